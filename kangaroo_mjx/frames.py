@@ -1,0 +1,57 @@
+"""Frames, axes and sign conventions, written once for the whole package.
+
+- World frame ``W``: z up, gravity ``-z``; the floor is ``z = 0``. Suffix ``_W``.
+- Heading frame ``H``: the world frame rotated by the walking heading ``yaw_rad`` about z;
+  ``+x_H`` is forward, ``+y_H`` is the robot's left. Suffix ``_H``.
+- Foot frame: the heading frame moved to the sole centre of a foot (feet are assumed to share
+  the heading yaw in the planner).
+- Push direction ``push_dir_deg``: the direction the force *points* in the heading frame,
+  0 deg = forward, 90 deg = left, 180 deg = backward, 270 (= -90) deg = right.
+- Angles in radians in code (``_rad``), degrees only at user-facing edges (``_deg``).
+- Positions in metres (``_m`` or a frame suffix), times in seconds (``_s``), forces in newtons
+  (``_N``), frequencies in hertz (``_hz``).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def rot2d(angle_rad):
+    """Planar rotation matrix.
+
+    Args:
+      angle_rad: [...] angle about +z [rad].
+
+    Returns:
+      [..., 2, 2] matrix R with R @ e_x = (cos, sin).
+    """
+    c, s = jnp.cos(angle_rad), jnp.sin(angle_rad)
+    return jnp.stack([jnp.stack([c, -s], -1), jnp.stack([s, c], -1)], -2)
+
+
+def heading_axes(yaw_rad):
+    """Forward and left unit vectors of the heading frame in the world frame.
+
+    Args:
+      yaw_rad: [...] heading [rad].
+
+    Returns:
+      (fwd_W [..., 2], left_W [..., 2]).
+    """
+    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    return jnp.stack([c, s], -1), jnp.stack([-s, c], -1)
+
+
+def push_direction_W(push_dir_deg, yaw_rad=0.0):
+    """Unit vector in the world frame of a push given in the heading frame.
+
+    Args:
+      push_dir_deg: [...] push direction in the heading frame [deg] (0 forward, 90 left).
+      yaw_rad: [...] heading [rad].
+
+    Returns:
+      [..., 3] unit vector (z = 0).
+    """
+    a = jnp.deg2rad(push_dir_deg) + yaw_rad
+    return jnp.stack([jnp.cos(a), jnp.sin(a), jnp.zeros_like(a)], -1)

@@ -1,0 +1,315 @@
+"""Small dense convex QP solver in JAX, jit- and vmap-able with a fixed cost under vmap.
+
+Problem (one solver for the planner's box QP and the whole-body controller's QP)::
+
+    minimise    1/2 x' H x + g' x
+    subject to  lb <= x <= ub          (bounds; +-inf entries are dropped)
+                l  <= A x <= u         (optional general rows; +-inf sides are dropped)
+                A_eq x = b_eq          (optional equality rows)
+
+``solve_box_qp`` is the bounds-only entry point, ``solve_qp`` takes the general and equality rows
+too; both run the same code. Shapes: ``H [n, n]``, ``g [n]``, ``lb, ub [n]``, ``A [m, n]``,
+``l, u [m]``, ``A_eq [p, n]``, ``b_eq [p]``. Leading batch axes are handled with ``jax.vmap``.
+
+Method: Mehrotra predictor-corrector primal-dual interior point on the inequality form
+``C x + s = d, s >= 0`` (the rows of C are +-I for the bounds and +-A for the general rows),
+with a FIXED number of iterations (``max_iter``, a Python int) run by ``lax.fori_loop``. Under
+``vmap`` every lane does the same work, so the cost is fixed; a lane whose residuals meet the
+tolerances is frozen (its step is masked to zero), which also keeps it away from the tiny slacks
+that would otherwise produce NaNs. Each iteration factorises one ``(n + p)`` KKT matrix (LU) and
+solves it twice (predictor, corrector). ``reg`` adds a small primal regularisation to the
+Newton matrix only (each solve gets one step of iterative refinement); the residuals, and hence
+the fixed point, are exact. The centring target never drops below ``eps_abs / 100``, which keeps
+``z / s`` bounded on degenerate problems.
+
+Why interior point: with 20-30 fixed iterations it reaches 1e-6 relative accuracy against PIQP
+on problems with condition number 1e4 and active bounds, where projected-gradient methods need
+hundreds to thousands of iterations (see ``../shared/docs/NOTES.md``).
+
+Precision: the caller chooses it by the dtype of the arrays. float64 is used for the
+cross-checks against PIQP (``jax_enable_x64`` is never flipped here); float32 is the GPU path and
+its accuracy is measured and tested at its own tolerance (tests/test_qp_jax.py).
+
+Status (``QPResult.status``): every result carries one, never a silent NaN.
+
+    SOLVED            0  residuals below tolerance
+    MAX_ITER_REACHED  1  ran ``max_iter`` iterations without meeting them (e.g. infeasible rows)
+    INVALID_BOUNDS    2  some lb > ub or l > u (or an infinite bound on the wrong side)
+    NON_FINITE        3  NaN/inf in H, g, A, A_eq, b_eq, or NaN in a bound
+    NOT_CONVEX        4  H is indefinite (smallest eigenvalue < -1e-8 * max(1, |H|))
+
+For statuses 2-4, ``x`` is filled with NaN *and* flagged by the status, so a caller that checks
+``result.converged`` (or ``status == SOLVED``) can fall back; ``x`` is never NaN with status 0.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from jax.scipy.linalg import lu_factor, lu_solve
+
+SOLVED = 0
+MAX_ITER_REACHED = 1
+INVALID_BOUNDS = 2
+NON_FINITE = 3
+NOT_CONVEX = 4
+
+STATUS_NAMES = {
+    SOLVED: "SOLVED",
+    MAX_ITER_REACHED: "MAX_ITER_REACHED",
+    INVALID_BOUNDS: "INVALID_BOUNDS",
+    NON_FINITE: "NON_FINITE",
+    NOT_CONVEX: "NOT_CONVEX",
+}
+
+_BIG = 1e20  # stand-in for masked (infinite) sides: never enters the arithmetic unmasked
+
+
+@struct.dataclass
+class QPResult:
+    """Result of one QP solve (add leading batch axes under vmap).
+
+    Attributes:
+      x: [n] primal solution (NaN only when status is 2, 3 or 4).
+      z_bounds: [n] multiplier of the bounds, positive where ub is active, negative where lb is.
+      z_rows: [m] multiplier of the general rows, same sign convention.
+      y_eq: [p] multiplier of the equality rows.
+      status: [] int32 status code (see module docstring).
+      converged: [] bool, status == SOLVED.
+      iterations: [] int32 iterations actually taken before the lane froze.
+      primal_residual: [] max constraint violation (inf-norm).
+      dual_residual: [] inf-norm of H x + g + C' z + A_eq' y.
+      gap: [] mean complementarity s' z / m.
+    """
+
+    x: jax.Array
+    z_bounds: jax.Array
+    z_rows: jax.Array
+    y_eq: jax.Array
+    status: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+    primal_residual: jax.Array
+    dual_residual: jax.Array
+    gap: jax.Array
+
+
+def default_tolerances(dtype) -> tuple[float, float]:
+    """(eps_abs, eps_rel) suited to a dtype: tight for float64, near the float32 plateau else."""
+    if jnp.dtype(dtype) == jnp.float64:
+        return 1e-10, 1e-10
+    return 1e-7, 1e-6
+
+
+def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
+                 eps_rel: float | None = None, reg: float | None = None) -> QPResult:
+    """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
+
+    Args:
+      H: [n, n] symmetric positive semi-definite Hessian.
+      g: [n] linear term.
+      lb, ub: [n] bounds; -inf / +inf drop a side.
+      max_iter: fixed number of interior-point iterations (static Python int, >= 1).
+      eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
+      reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
+
+    Returns:
+      QPResult with ``x [n]``.
+    """
+    n = jnp.shape(g)[-1]
+    dtype = jnp.result_type(H, g)
+    A = jnp.zeros((0, n), dtype)
+    e = jnp.zeros((0,), dtype)
+    return solve_qp(H, g, lb, ub, A, e, e, A_eq=None, b_eq=None, max_iter=max_iter,
+                    eps_abs=eps_abs, eps_rel=eps_rel, reg=reg)
+
+
+def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
+             eps_abs: float | None = None, eps_rel: float | None = None,
+             reg: float | None = None) -> QPResult:
+    """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
+
+    Args:
+      H: [n, n] symmetric positive semi-definite Hessian.
+      g: [n] linear term.
+      lb, ub: [n] bounds (+-inf drops a side).
+      A, l, u: [m, n], [m], [m] general rows, or None for none.
+      A_eq, b_eq: [p, n], [p] equality rows, or None for none.
+      max_iter: fixed number of iterations (static Python int, >= 1).
+      eps_abs, eps_rel: tolerances; default by dtype.
+      reg: Newton-matrix regularisation; default by dtype.
+
+    Returns:
+      QPResult.
+
+    Raises:
+      ValueError: on inconsistent static shapes or ``max_iter < 1`` (values themselves are
+        checked by the status, since they may be traced).
+    """
+    if not isinstance(max_iter, int) or max_iter < 1:
+        raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
+    H = jnp.asarray(H)
+    g = jnp.asarray(g)
+    dtype = jnp.result_type(H, g, lb, ub)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.float32
+    H = H.astype(dtype)
+    g = g.astype(dtype)
+    n = g.shape[-1]
+    if H.shape != (n, n):
+        raise ValueError(f"H must have shape ({n}, {n}) to match g [{n}], got {H.shape}")
+    lb = jnp.broadcast_to(jnp.asarray(lb, dtype), (n,))
+    ub = jnp.broadcast_to(jnp.asarray(ub, dtype), (n,))
+    if A is None:
+        A = jnp.zeros((0, n), dtype)
+        l = u = jnp.zeros((0,), dtype)
+    A = jnp.asarray(A, dtype)
+    m = A.shape[0]
+    if A.shape != (m, n):
+        raise ValueError(f"A must have shape (m, {n}), got {A.shape}")
+    l = jnp.broadcast_to(jnp.asarray(l, dtype), (m,))
+    u = jnp.broadcast_to(jnp.asarray(u, dtype), (m,))
+    if A_eq is None:
+        A_eq = jnp.zeros((0, n), dtype)
+        b_eq = jnp.zeros((0,), dtype)
+    A_eq = jnp.asarray(A_eq, dtype)
+    p = A_eq.shape[0]
+    if A_eq.shape != (p, n):
+        raise ValueError(f"A_eq must have shape (p, {n}), got {A_eq.shape}")
+    b_eq = jnp.broadcast_to(jnp.asarray(b_eq, dtype), (p,))
+    d_eps_abs, d_eps_rel = default_tolerances(dtype)
+    eps_abs = d_eps_abs if eps_abs is None else float(eps_abs)
+    eps_rel = d_eps_rel if eps_rel is None else float(eps_rel)
+    if reg is None:
+        reg = 1e-12 if dtype == jnp.float64 else 1e-7
+    return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg))
+
+
+def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
+    dtype = g.dtype
+    n, m, p = g.shape[0], A.shape[0], A_eq.shape[0]
+    H = 0.5 * (H + H.T)
+
+    # ---- input checks -> status (values may be traced, so no Python branching) ----
+    finite_data = (jnp.all(jnp.isfinite(H)) & jnp.all(jnp.isfinite(g)) & jnp.all(jnp.isfinite(A))
+                   & jnp.all(jnp.isfinite(A_eq)) & jnp.all(jnp.isfinite(b_eq)))
+    no_nan_bounds = ~(jnp.any(jnp.isnan(lb)) | jnp.any(jnp.isnan(ub)) | jnp.any(jnp.isnan(l))
+                      | jnp.any(jnp.isnan(u)))
+    bad_side = (jnp.any(lb == jnp.inf) | jnp.any(ub == -jnp.inf) | jnp.any(l == jnp.inf)
+                | jnp.any(u == -jnp.inf))
+    consistent = ~(jnp.any(lb > ub) | jnp.any(l > u) | bad_side)
+    H_safe = jnp.where(finite_data, H, jnp.eye(n, dtype=dtype))
+    eig = jnp.linalg.eigvalsh(H_safe)
+    scale_H = jnp.maximum(1.0, jnp.max(jnp.abs(eig)))
+    convex = eig[0] >= -1e-8 * scale_H
+    pre_status = jnp.where(
+        ~(finite_data & no_nan_bounds), NON_FINITE,
+        jnp.where(~consistent, INVALID_BOUNDS, jnp.where(~convex, NOT_CONVEX, SOLVED)))
+    valid = pre_status == SOLVED
+
+    # ---- inequality form C x <= d; masked rows (infinite sides) are inert ----
+    C = jnp.concatenate([jnp.eye(n, dtype=dtype), -jnp.eye(n, dtype=dtype), A, -A], axis=0)
+    d_raw = jnp.concatenate([ub, -lb, u, -l])
+    on = jnp.isfinite(d_raw) & valid
+    onf = on.astype(dtype)
+    d = jnp.where(on, d_raw, 0.0)
+    C = C * onf[:, None]
+    g_s = jnp.where(valid, g, 0.0)
+    H_s = jnp.where(valid, H, jnp.eye(n, dtype=dtype))
+    b_s = jnp.where(valid, b_eq, 0.0)
+    A_eq_s = jnp.where(valid, A_eq, 0.0)
+    n_on = jnp.maximum(jnp.sum(onf), 1.0)
+
+    # starting point: x inside the finite bounds, unit slacks/duals on live rows
+    lb_f = jnp.where(jnp.isfinite(lb) & valid, lb, -_BIG)
+    ub_f = jnp.where(jnp.isfinite(ub) & valid, ub, _BIG)
+    both = jnp.isfinite(lb) & jnp.isfinite(ub)
+    x0 = jnp.where(both, 0.5 * (lb_f + ub_f), jnp.clip(jnp.zeros(n, dtype), lb_f, ub_f))
+    x0 = jnp.where(valid, x0, 0.0)
+    s0 = jnp.where(on, jnp.maximum(d - C @ x0, 1.0), 1.0)
+    z0 = onf
+    y0 = jnp.zeros((p,), dtype)
+
+    tiny = jnp.finfo(dtype).tiny ** 0.5
+    scale_g = jnp.maximum(1.0, jnp.max(jnp.abs(g_s), initial=0.0))
+    scale_d = jnp.maximum(1.0, jnp.max(jnp.abs(d), initial=0.0))
+    scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(b_s), initial=0.0))
+
+    mu_floor = 1e-2 * eps_abs  # centring target never below this: keeps z / s bounded
+
+    def residuals(x, s, z, y):
+        r_d = H_s @ x + g_s + C.T @ z + A_eq_s.T @ y
+        r_p = (C @ x + s - d) * onf
+        r_e = A_eq_s @ x - b_s
+        mu = jnp.sum(s * z * onf) / n_on
+        return r_d, r_p, r_e, mu
+
+    def is_converged(x, s, z, y):
+        r_d, r_p, r_e, mu = residuals(x, s, z, y)
+        viol = jnp.max(jnp.maximum(C @ x - d, 0.0) * onf, initial=0.0)
+        prim = jnp.maximum(jnp.max(jnp.abs(r_p), initial=0.0), viol)
+        eq = jnp.max(jnp.abs(r_e), initial=0.0)
+        dual = jnp.max(jnp.abs(r_d), initial=0.0)
+        scale_dual = jnp.maximum(jnp.maximum(scale_g, jnp.max(jnp.abs(H_s @ x), initial=0.0)),
+                                 jnp.max(jnp.abs(C.T @ z), initial=0.0))
+        ok = ((prim <= eps_abs + eps_rel * scale_d) & (eq <= eps_abs + eps_rel * scale_b)
+              & (dual <= eps_abs + eps_rel * scale_dual) & (mu <= eps_abs))
+        return ok, jnp.maximum(viol, eq), dual, mu
+
+    def max_step(v, dv):
+        ratio = jnp.where((dv < 0) & on, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+        return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
+
+    def body(_, carry):
+        x, s, z, y, done, iters = carry
+        r_d, r_p, r_e, mu = residuals(x, s, z, y)
+        w = jnp.where(on, z / s, 0.0)
+        K = H_s + C.T @ (w[:, None] * C) + reg * jnp.eye(n, dtype=dtype)
+        KKT = jnp.block([[K, A_eq_s.T], [A_eq_s, -reg * jnp.eye(p, dtype=dtype)]])
+        lu = lu_factor(KKT)
+        s_inv = jnp.where(on, 1.0 / s, 0.0)
+
+        def newton(r_c):
+            rhs_x = -r_d - C.T @ (w * r_p - s_inv * r_c)
+            rhs = jnp.concatenate([rhs_x, -r_e])
+            sol = lu_solve(lu, rhs)
+            sol = sol + lu_solve(lu, rhs - KKT @ sol)  # one step of iterative refinement
+            dx, dy = sol[:n], sol[n:]
+            dz = (w * (C @ dx + r_p) - s_inv * r_c) * onf
+            ds = (-r_p - C @ dx) * onf
+            return dx, ds, dz, dy
+
+        # predictor (affine scaling)
+        dx_a, ds_a, dz_a, _ = newton(s * z * onf)
+        a_aff = jnp.minimum(max_step(s, ds_a), max_step(z, dz_a))
+        mu_aff = jnp.sum((s + a_aff * ds_a) * (z + a_aff * dz_a) * onf) / n_on
+        sigma = jnp.clip((mu_aff / jnp.maximum(mu, tiny)) ** 3, 0.0, 1.0)
+        # corrector
+        r_c = (s * z + ds_a * dz_a - jnp.maximum(sigma * mu, mu_floor)) * onf
+        dx, ds, dz, dy = newton(r_c)
+        alpha = 0.99 * jnp.minimum(max_step(s, ds), max_step(z, dz))
+        alpha = jnp.where(done, 0.0, alpha)
+        step_ok = jnp.all(jnp.isfinite(dx)) & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dy))
+        alpha = jnp.where(step_ok, alpha, 0.0)
+        x_n = x + alpha * jnp.where(step_ok, dx, 0.0)
+        s_n = jnp.where(on, jnp.maximum(s + alpha * jnp.where(step_ok, ds, 0.0), tiny), 1.0)
+        z_n = jnp.where(on, jnp.maximum(z + alpha * jnp.where(step_ok, dz, 0.0), tiny), 0.0)
+        y_n = y + alpha * jnp.where(step_ok, dy, 0.0)
+        conv_n, _, _, _ = is_converged(x_n, s_n, z_n, y_n)
+        iters_n = iters + jnp.where(done, 0, 1).astype(jnp.int32)
+        return x_n, s_n, z_n, y_n, done | conv_n | ~valid, iters_n
+
+    conv0, _, _, _ = is_converged(x0, s0, z0, y0)
+    carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32))
+    x, s, z, y, _, iters = jax.lax.fori_loop(0, max_iter, body, carry)
+    conv, prim, dual, gap = is_converged(x, s, z, y)
+    status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
+    status = status.astype(jnp.int32)
+    nan = jnp.full((n,), jnp.nan, dtype)
+    x_out = jnp.where(valid, x, nan)
+    z_b = z[:n] - z[n:2 * n]
+    z_r = z[2 * n:2 * n + m] - z[2 * n + m:]
+    return QPResult(x=x_out, z_bounds=z_b, z_rows=z_r, y_eq=y, status=status,
+                    converged=status == SOLVED, iterations=iters, primal_residual=prim,
+                    dual_residual=dual, gap=gap)

@@ -1,0 +1,42 @@
+"""PIQP 0.7 reference solves for the tests (keyword arguments only: see NOTES.md)."""
+
+import numpy as np
+import piqp
+
+
+def piqp_solve(H, g, lb, ub, A=None, l=None, u=None, A_eq=None, b_eq=None):
+    """Solve with PIQP's dense solver at 1e-12 tolerances; assert it reports SOLVED."""
+    s = piqp.DenseSolver()
+    s.settings.eps_abs = 1e-12
+    s.settings.eps_rel = 1e-12
+    s.settings.eps_duality_gap_abs = 1e-12
+    s.settings.eps_duality_gap_rel = 1e-12
+    kw = dict(P=np.asarray(H, float), c=np.asarray(g, float), x_l=np.asarray(lb, float),
+              x_u=np.asarray(ub, float))
+    if A is not None and len(A):
+        kw.update(G=np.asarray(A, float), h_l=np.asarray(l, float), h_u=np.asarray(u, float))
+    if A_eq is not None and len(A_eq):
+        kw.update(A=np.asarray(A_eq, float), b=np.asarray(b_eq, float))
+    s.setup(**kw)
+    status = s.solve()
+    assert status == piqp.PIQP_SOLVED, status
+    return np.array(s.result.x)
+
+
+def random_qp(rng, n, cond, m=0, p=0):
+    """Random convex QP with Hessian condition number ``cond`` and active bounds."""
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    H = Q @ np.diag(np.logspace(0, np.log10(cond), n)) @ Q.T
+    g = rng.standard_normal(n) * np.sqrt(cond)
+    lb = -rng.uniform(0.1, 1.0, n)
+    ub = rng.uniform(0.1, 1.0, n)
+    A = rng.standard_normal((m, n))
+    l = -rng.uniform(0.1, 1.0, m)
+    u = rng.uniform(0.1, 1.0, m)
+    A_eq = rng.standard_normal((p, n))
+    b_eq = 0.1 * rng.standard_normal(p)
+    return H, g, lb, ub, A, l, u, A_eq, b_eq
+
+
+def rel_err(x, x_ref):
+    return float(np.linalg.norm(np.asarray(x) - x_ref) / max(1.0, np.linalg.norm(x_ref)))

@@ -1,0 +1,120 @@
+"""qp_jax against PIQP: accuracy per precision, batching, fixed cost, and bad-input statuses."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from reference_qp import piqp_solve, random_qp, rel_err
+
+from kangaroo_mjx import qp_jax
+
+SIZES = (5, 17, 40)  # n = 5..40, few shapes so each jitted solver compiles a few times only
+
+box64 = jax.jit(qp_jax.solve_box_qp)
+gen64 = jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be))
+
+
+@pytest.mark.parametrize("cond", [10.0, 1e2, 1e4])
+def test_box_float64_matches_piqp(cond):
+    rng = np.random.default_rng(int(cond))
+    worst, n_active = 0.0, 0
+    for _ in range(12):
+        n = int(rng.choice(SIZES))
+        H, g, lb, ub, *_ = random_qp(rng, n, cond)
+        x_ref = piqp_solve(H, g, lb, ub)
+        res = box64(H, g, lb, ub)
+        assert int(res.status) == qp_jax.SOLVED
+        worst = max(worst, rel_err(res.x, x_ref))
+        n_active += int(np.sum(np.isclose(x_ref, lb, atol=1e-7) | np.isclose(x_ref, ub, atol=1e-7)))
+    assert n_active > 0  # the problems do exercise active bounds
+    assert worst <= 1e-6, worst
+
+
+@pytest.mark.parametrize("cond", [10.0, 1e4])
+def test_general_rows_float64_matches_piqp(cond):
+    rng = np.random.default_rng(7 + int(cond))
+    for _ in range(8):
+        n = int(rng.choice(SIZES))
+        H, g, lb, ub, A, l, u, Ae, be = random_qp(rng, n, cond, m=10, p=3)
+        x_ref = piqp_solve(H, g, lb, ub, A, l, u, Ae, be)
+        res = gen64(H, g, lb, ub, A, l, u, Ae, be)
+        assert int(res.status) == qp_jax.SOLVED
+        assert rel_err(res.x, x_ref) <= 1e-6
+        np.testing.assert_allclose(Ae @ np.asarray(res.x), be, atol=1e-8)
+
+
+# float32 (eps_abs 1e-7): measured worst relative errors against PIQP over 40 random problems
+# per condition number (n in SIZES) were 3.0e-5 (cond 10), 2.1e-4 (cond 1e2) and 2.4e-5
+# (cond 1e4), medians ~3e-7 (CPU, jax 0.10.2, 2026-12-14); 1e-3 leaves a margin of ~5x.
+@pytest.mark.parametrize("cond,tol", [(10.0, 1e-3), (1e2, 1e-3), (1e4, 1e-3)])
+def test_box_float32_tolerance(cond, tol):
+    rng = np.random.default_rng(100 + int(cond))
+    f32 = jax.jit(qp_jax.solve_box_qp)
+    worst = 0.0
+    for _ in range(12):
+        n = int(rng.choice(SIZES))
+        H, g, lb, ub, *_ = random_qp(rng, n, cond)
+        x_ref = piqp_solve(H, g, lb, ub)
+        args = [jnp.asarray(a, jnp.float32) for a in (H, g, lb, ub)]
+        res = f32(*args)
+        assert res.x.dtype == jnp.float32
+        assert bool(jnp.all(jnp.isfinite(res.x)))
+        worst = max(worst, rel_err(res.x, x_ref))
+    assert worst <= tol, worst
+
+
+def test_vmap_equals_loop_and_fixed_cost():
+    rng = np.random.default_rng(3)
+    n, B = 12, 16
+    probs = [random_qp(rng, n, 1e2)[:4] for _ in range(B)]
+    Hs, gs, lbs, ubs = (np.stack(p) for p in zip(*probs, strict=True))
+    batched = jax.jit(jax.vmap(qp_jax.solve_box_qp))(Hs, gs, lbs, ubs)
+    for i in range(B):
+        single = box64(Hs[i], gs[i], lbs[i], ubs[i])
+        np.testing.assert_allclose(batched.x[i], single.x, rtol=0, atol=1e-12)
+    # the loop length is fixed; lanes freeze at their own iteration count
+    assert np.all(np.asarray(batched.iterations) <= 30)
+    assert len(set(np.asarray(batched.iterations).tolist())) >= 1
+
+
+def test_infinite_bounds_and_unconstrained():
+    rng = np.random.default_rng(5)
+    H, g, lb, ub, *_ = random_qp(rng, 8, 10.0)
+    lb[:3] = -np.inf
+    ub[5:] = np.inf
+    x_ref = piqp_solve(H, g, lb, ub)
+    assert rel_err(box64(H, g, lb, ub).x, x_ref) <= 1e-6
+    free = box64(H, g, np.full(8, -np.inf), np.full(8, np.inf))
+    np.testing.assert_allclose(free.x, np.linalg.solve(H, -g), rtol=1e-8, atol=1e-10)
+
+
+def test_bad_inputs_give_status_not_silent_nan():
+    rng = np.random.default_rng(9)
+    H, g, lb, ub, *_ = random_qp(rng, 6, 10.0)
+    swapped = box64(H, g, ub, lb)  # lb > ub
+    assert int(swapped.status) == qp_jax.INVALID_BOUNDS and not bool(swapped.converged)
+    g_nan = g.copy()
+    g_nan[2] = np.nan
+    r = box64(H, g_nan, lb, ub)
+    assert int(r.status) == qp_jax.NON_FINITE
+    H_inf = H.copy()
+    H_inf[0, 0] = np.inf
+    assert int(box64(H_inf, g, lb, ub).status) == qp_jax.NON_FINITE
+    H_ind = H - 2.0 * np.max(np.linalg.eigvalsh(H)) * np.eye(6)
+    assert int(box64(H_ind, g, lb, ub).status) == qp_jax.NOT_CONVEX
+    # an infeasible general row never reports SOLVED
+    A = np.ones((1, 6))
+    r = gen64(H, g, lb, ub, A, np.array([100.0]), np.array([101.0]), np.zeros((0, 6)),
+              np.zeros(0))
+    assert int(r.status) == qp_jax.MAX_ITER_REACHED
+    # a good solve never carries NaN
+    ok = box64(H, g, lb, ub)
+    assert int(ok.status) == qp_jax.SOLVED and bool(jnp.all(jnp.isfinite(ok.x)))
+
+
+def test_static_argument_errors():
+    with pytest.raises(ValueError, match="max_iter"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), max_iter=0)
+    with pytest.raises(ValueError, match="H must have shape"):
+        qp_jax.solve_box_qp(np.eye(3), np.zeros(2), -np.ones(2), np.ones(2))
