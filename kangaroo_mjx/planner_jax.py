@@ -708,7 +708,9 @@ def build_step_qp(cfg: PlannerConfig, state: PlannerState, nom: NominalPlan, xi1
         ub = ub.at[0].set(tau_fix + 1.0)
         tau_d = tau_fix
 
-    d_nom = jnp.linalg.solve(M, u_d - u0)
+    # nominal offsets d_k = R_k' (u_k,d - u_k-1,d): M is block lower-triangular, no solve needed
+    prev = jnp.concatenate([p_st[None], nom.footsteps_W[:-1]], 0)
+    d_nom = jnp.einsum("kji,kj->ki", jnp.stack(blocks), nom.footsteps_W - prev).reshape(-1)
     x_nom = jnp.concatenate([jnp.reshape(tau_d, (1,)), jnp.clip(d_nom, d_lb.reshape(-1),
                                                                 d_ub.reshape(-1))])
     x_nom = x_nom.at[0].set(jnp.clip(x_nom[0], lb[0], ub[0]))

@@ -1,4 +1,4 @@
-"""Small dense convex QP solver in JAX, jit- and vmap-able with a fixed cost under vmap.
+"""Small dense convex QP solver in JAX, jit- and vmap-able, with a bounded cost under vmap.
 
 Problem (one solver for the planner's box QP and the whole-body controller's QP)::
 
@@ -13,16 +13,20 @@ too; both run the same code. Shapes: ``H [n, n]``, ``g [n]``, ``lb, ub [n]``, ``
 
 Method: Mehrotra predictor-corrector primal-dual interior point on the inequality form
 ``C x + s = d, s >= 0`` (the rows of C are +-I for the bounds and +-A for the general rows),
-with a FIXED number of iterations (``max_iter``, a Python int) run by ``lax.fori_loop``. Under
-``vmap`` every lane does the same work, so the cost is fixed; a lane whose residuals meet the
-tolerances is frozen (its step is masked to zero), which also keeps it away from the tiny slacks
-that would otherwise produce NaNs. Each iteration factorises one ``(n + p)`` KKT matrix (LU) and
-solves it twice (predictor, corrector). ``reg`` adds a small primal regularisation to the
-Newton matrix only (each solve gets one step of iterative refinement); the residuals, and hence
-the fixed point, are exact. The centring target never drops below ``eps_abs / 100``, which keeps
-``z / s`` bounded on degenerate problems.
+after a Jacobi scaling of the variables (unit Hessian diagonal). The iterations run in a
+``lax.while_loop`` bounded by ``max_iter`` (a Python int): a lane whose residuals meet the
+tolerances is frozen, so under ``vmap`` the loop runs until the slowest lane is done or
+``max_iter`` is reached, never longer, and frozen lanes stay away from the tiny slacks that
+would otherwise produce NaNs. Each iteration factorises the ``n x n`` Newton matrix with an
+unrolled Cholesky written in whole-array ops (no per-matrix LAPACK call under vmap), handles
+equality rows through a ``p x p`` Schur complement, and solves twice (predictor, corrector),
+each solve with one step of iterative refinement. ``reg`` adds a small primal regularisation
+to the Newton matrix only; the residuals, and hence the fixed point, are exact. The centring
+target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on degenerate
+problems. The dual residual is measured against the magnitudes of its summed terms
+(``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet it above its rounding floor.
 
-Why interior point: with 20-30 fixed iterations it reaches 1e-6 relative accuracy against PIQP
+Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
 hundreds to thousands of iterations (see ``../shared/docs/NOTES.md``).
 
@@ -36,7 +40,8 @@ Status (``QPResult.status``): every result carries one, never a silent NaN.
     MAX_ITER_REACHED  1  ran ``max_iter`` iterations without meeting them (e.g. infeasible rows)
     INVALID_BOUNDS    2  some lb > ub or l > u (or an infinite bound on the wrong side)
     NON_FINITE        3  NaN/inf in H, g, A, A_eq, b_eq, or NaN in a bound
-    NOT_CONVEX        4  H is indefinite (smallest eigenvalue < -1e-8 * max(1, |H|))
+    NOT_CONVEX        4  H is indefinite: the Cholesky of the scaled H + 1e-8 max(1, |H|) I
+                         meets a non-positive pivot
 
 For statuses 2-4, ``x`` is filled with NaN *and* flagged by the status, so a caller that checks
 ``result.converged`` (or ``status == SOLVED``) can fall back; ``x`` is never NaN with status 0.
@@ -47,7 +52,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 from flax import struct
-from jax.scipy.linalg import lu_factor, lu_solve
 
 SOLVED = 0
 MAX_ITER_REACHED = 1
@@ -77,7 +81,7 @@ class QPResult:
       y_eq: [p] multiplier of the equality rows.
       status: [] int32 status code (see module docstring).
       converged: [] bool, status == SOLVED.
-      iterations: [] int32 iterations actually taken before the lane froze.
+      iterations: [] int32 iterations this lane took before it froze (<= max_iter).
       primal_residual: [] max constraint violation (inf-norm).
       dual_residual: [] inf-norm of H x + g + C' z + A_eq' y.
       gap: [] mean complementarity s' z / m.
@@ -110,9 +114,10 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
       H: [n, n] symmetric positive semi-definite Hessian.
       g: [n] linear term.
       lb, ub: [n] bounds; -inf / +inf drop a side.
-      max_iter: fixed number of interior-point iterations (static Python int, >= 1).
+      max_iter: iteration bound (static Python int, >= 1).
       eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
       reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
+      (The Hessian is symmetrised as (H + H') / 2.)
 
     Returns:
       QPResult with ``x [n]``.
@@ -136,7 +141,7 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
       lb, ub: [n] bounds (+-inf drops a side).
       A, l, u: [m, n], [m], [m] general rows, or None for none.
       A_eq, b_eq: [p, n], [p] equality rows, or None for none.
-      max_iter: fixed number of iterations (static Python int, >= 1).
+      max_iter: iteration bound (static Python int, >= 1).
       eps_abs, eps_rel: tolerances; default by dtype.
       reg: Newton-matrix regularisation; default by dtype.
 
@@ -186,10 +191,43 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg))
 
 
+def _chol_inv(A, tiny):
+    """Inverse Cholesky factor of a small SPD matrix: (Linv [n, n], smallest pivot []).
+
+    ``A = L L'`` by a right-looking factorisation, then ``Linv = L^-1`` by forward
+    substitution, so that ``A^-1 b = Linv' (Linv b)`` is two mat-vecs. Both loops run over the
+    static n with whole-row/column array ops (2n steps), so under vmap every lane runs the same
+    fused code, without a per-matrix LAPACK call, on CPU and GPU alike. A pivot <= 0 (A not
+    positive definite) shows in the returned minimum and is clamped to ``tiny``.
+    """
+    n = A.shape[-1]
+    L = jnp.zeros_like(A)
+    minp = jnp.asarray(jnp.inf, A.dtype)
+    rows = jnp.arange(n)
+    for k in range(n):
+        piv = A[k, k]
+        minp = jnp.minimum(minp, piv)
+        d = jnp.sqrt(jnp.maximum(piv, tiny))
+        col = jnp.where(rows >= k, A[:, k] / d, 0.0)
+        L = L.at[:, k].set(col)
+        A = A - jnp.outer(col, col)
+    eye = jnp.eye(n, dtype=A.dtype)
+    X = jnp.zeros_like(A)
+    for k in range(n):
+        X = X.at[k].set((eye[k] - L[k] @ X) / L[k, k])
+    return X, minp
+
+
+def _inv_apply(Linv, b):
+    """(L L')^-1 b for b [n] or [n, r]."""
+    return Linv.T @ (Linv @ b)
+
+
 def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
     dtype = g.dtype
     n, m, p = g.shape[0], A.shape[0], A_eq.shape[0]
     H = 0.5 * (H + H.T)
+    tiny = jnp.finfo(dtype).tiny ** 0.5
 
     # ---- input checks -> status (values may be traced, so no Python branching) ----
     finite_data = (jnp.all(jnp.isfinite(H)) & jnp.all(jnp.isfinite(g)) & jnp.all(jnp.isfinite(A))
@@ -199,10 +237,23 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
     bad_side = (jnp.any(lb == jnp.inf) | jnp.any(ub == -jnp.inf) | jnp.any(l == jnp.inf)
                 | jnp.any(u == -jnp.inf))
     consistent = ~(jnp.any(lb > ub) | jnp.any(l > u) | bad_side)
-    H_safe = jnp.where(finite_data, H, jnp.eye(n, dtype=dtype))
-    eig = jnp.linalg.eigvalsh(H_safe)
-    scale_H = jnp.maximum(1.0, jnp.max(jnp.abs(eig)))
-    convex = eig[0] >= -1e-8 * scale_H
+    H = jnp.where(finite_data, H, jnp.eye(n, dtype=dtype))
+
+    # ---- Jacobi scaling x = D x~ (unit Hessian diagonal), undone on output ----
+    dH = jnp.diag(H)
+    Dv = jnp.clip(1.0 / jnp.sqrt(jnp.maximum(dH, tiny)), 1e-4, 1e4)
+    Dv = jnp.where(dH > 0, Dv, 1.0)
+    H = Dv[:, None] * H * Dv[None, :]
+    g = Dv * g
+    lb, ub = lb / Dv, ub / Dv
+    A = A * Dv[None, :]
+    A_eq = A_eq * Dv[None, :]
+
+    # convexity: Cholesky of H + delta I must have positive pivots
+    scale_H = jnp.maximum(1.0, jnp.max(jnp.abs(H)))
+    delta = 1e-8 * scale_H
+    _, min_piv = _chol_inv(H + delta * jnp.eye(n, dtype=dtype), tiny)
+    convex = min_piv > 0.0
     pre_status = jnp.where(
         ~(finite_data & no_nan_bounds), NON_FINITE,
         jnp.where(~consistent, INVALID_BOUNDS, jnp.where(~convex, NOT_CONVEX, SOLVED)))
@@ -231,7 +282,6 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
     z0 = onf
     y0 = jnp.zeros((p,), dtype)
 
-    tiny = jnp.finfo(dtype).tiny ** 0.5
     scale_g = jnp.maximum(1.0, jnp.max(jnp.abs(g_s), initial=0.0))
     scale_d = jnp.maximum(1.0, jnp.max(jnp.abs(d), initial=0.0))
     scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(b_s), initial=0.0))
@@ -251,8 +301,10 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
         prim = jnp.maximum(jnp.max(jnp.abs(r_p), initial=0.0), viol)
         eq = jnp.max(jnp.abs(r_e), initial=0.0)
         dual = jnp.max(jnp.abs(r_d), initial=0.0)
-        scale_dual = jnp.maximum(jnp.maximum(scale_g, jnp.max(jnp.abs(H_s @ x), initial=0.0)),
-                                 jnp.max(jnp.abs(C.T @ z), initial=0.0))
+        # magnitudes of the summed terms, so that the test sits above their rounding error
+        scale_dual = jnp.maximum(
+            jnp.maximum(scale_g, jnp.max(jnp.abs(H_s) @ jnp.abs(x), initial=0.0)),
+            jnp.max(jnp.abs(C.T) @ jnp.abs(z), initial=0.0))
         ok = ((prim <= eps_abs + eps_rel * scale_d) & (eq <= eps_abs + eps_rel * scale_b)
               & (dual <= eps_abs + eps_rel * scale_dual) & (mu <= eps_abs))
         return ok, jnp.maximum(viol, eq), dual, mu
@@ -261,21 +313,33 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
         ratio = jnp.where((dv < 0) & on, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
         return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
 
-    def body(_, carry):
+    def body(carry):
         x, s, z, y, done, iters = carry
         r_d, r_p, r_e, mu = residuals(x, s, z, y)
         w = jnp.where(on, z / s, 0.0)
         K = H_s + C.T @ (w[:, None] * C) + reg * jnp.eye(n, dtype=dtype)
-        KKT = jnp.block([[K, A_eq_s.T], [A_eq_s, -reg * jnp.eye(p, dtype=dtype)]])
-        lu = lu_factor(KKT)
+        L, _ = _chol_inv(K, tiny)
+        if p:
+            Y = _inv_apply(L, A_eq_s.T)  # K^-1 E'  [n, p]
+            Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
         s_inv = jnp.where(on, 1.0 / s, 0.0)
+
+        def kkt_solve(rx, ry):
+            """[K E'; E -reg] [dx; dy] = [rx; ry] through K's Cholesky and a Schur complement."""
+            if not p:
+                return _inv_apply(L, rx), jnp.zeros((0,), dtype)
+            kx = _inv_apply(L, rx)
+            dy = _inv_apply(Ls, A_eq_s @ kx - ry)
+            return kx - Y @ dy, dy
 
         def newton(r_c):
             rhs_x = -r_d - C.T @ (w * r_p - s_inv * r_c)
-            rhs = jnp.concatenate([rhs_x, -r_e])
-            sol = lu_solve(lu, rhs)
-            sol = sol + lu_solve(lu, rhs - KKT @ sol)  # one step of iterative refinement
-            dx, dy = sol[:n], sol[n:]
+            dx, dy = kkt_solve(rhs_x, -r_e)
+            # one step of iterative refinement
+            ex = rhs_x - (K @ dx + A_eq_s.T @ dy)
+            ey = -r_e - (A_eq_s @ dx - reg * dy)
+            cx, cy = kkt_solve(ex, ey)
+            dx, dy = dx + cx, dy + cy
             dz = (w * (C @ dx + r_p) - s_inv * r_c) * onf
             ds = (-r_p - C @ dx) * onf
             return dx, ds, dz, dy
@@ -300,14 +364,18 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
         iters_n = iters + jnp.where(done, 0, 1).astype(jnp.int32)
         return x_n, s_n, z_n, y_n, done | conv_n | ~valid, iters_n
 
+    def cond(carry):
+        return ~carry[4] & (carry[5] < max_iter)
+
     conv0, _, _, _ = is_converged(x0, s0, z0, y0)
     carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32))
-    x, s, z, y, _, iters = jax.lax.fori_loop(0, max_iter, body, carry)
+    x, s, z, y, _, iters = jax.lax.while_loop(cond, body, carry)
     conv, prim, dual, gap = is_converged(x, s, z, y)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)
     nan = jnp.full((n,), jnp.nan, dtype)
-    x_out = jnp.where(valid, x, nan)
+    x_out = jnp.where(valid, Dv * x, nan)
+    z = z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
     z_b = z[:n] - z[n:2 * n]
     z_r = z[2 * n:2 * n + m] - z[2 * n + m:]
     return QPResult(x=x_out, z_bounds=z_b, z_rows=z_r, y_eq=y, status=status,

@@ -7,12 +7,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from reference_qp import piqp_solve, rel_err
 from scipy.integrate import solve_ivp
 
 from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx.frames import rot2d
+from kangaroo_mjx.qp_reference import piqp_solve, rel_err
 
 CFG = P.PlannerConfig()
 B = CFG.b_s

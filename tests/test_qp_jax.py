@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from reference_qp import piqp_solve, random_qp, rel_err
 
 from kangaroo_mjx import qp_jax
+from kangaroo_mjx.qp_reference import piqp_solve, random_qp, rel_err
 
 SIZES = (5, 17, 40)  # n = 5..40, few shapes so each jitted solver compiles a few times only
 
@@ -45,8 +45,8 @@ def test_general_rows_float64_matches_piqp(cond):
 
 
 # float32 (eps_abs 1e-7): measured worst relative errors against PIQP over 40 random problems
-# per condition number (n in SIZES) were 3.0e-5 (cond 10), 2.1e-4 (cond 1e2) and 2.4e-5
-# (cond 1e4), medians ~3e-7 (CPU, jax 0.10.2, 2026-12-14); 1e-3 leaves a margin of ~5x.
+# per condition number (n in SIZES) were 8.5e-5 (cond 10), 1.0e-4 (cond 1e2) and 3.7e-6
+# (cond 1e4), medians ~5e-7 (CPU, jax 0.10.2, 2026-12-14); 1e-3 leaves a margin of ~10x.
 @pytest.mark.parametrize("cond,tol", [(10.0, 1e-3), (1e2, 1e-3), (1e4, 1e-3)])
 def test_box_float32_tolerance(cond, tol):
     rng = np.random.default_rng(100 + int(cond))

@@ -1,11 +1,23 @@
-"""PIQP 0.7 reference solves for the tests (keyword arguments only: see NOTES.md)."""
+"""PIQP reference solves and random test problems, for cross-checking ``qp_jax``.
+
+PIQP 0.7 is called with keyword arguments only: since 0.6 its inequality rows are two-sided and
+the old positional order is accepted silently and mis-assigned (see ../shared/docs/NOTES.md).
+Shapes as in ``qp_jax``: ``H [n, n]``, ``g [n]``, ``lb, ub [n]``, ``A [m, n]``, ``A_eq [p, n]``.
+"""
 
 import numpy as np
 import piqp
 
 
 def piqp_solve(H, g, lb, ub, A=None, l=None, u=None, A_eq=None, b_eq=None):
-    """Solve with PIQP's dense solver at 1e-12 tolerances; assert it reports SOLVED."""
+    """Solve with PIQP's dense solver at 1e-12 tolerances.
+
+    Returns:
+      [n] solution (float64).
+
+    Raises:
+      RuntimeError: if PIQP does not report PIQP_SOLVED.
+    """
     s = piqp.DenseSolver()
     s.settings.eps_abs = 1e-12
     s.settings.eps_rel = 1e-12
@@ -19,12 +31,22 @@ def piqp_solve(H, g, lb, ub, A=None, l=None, u=None, A_eq=None, b_eq=None):
         kw.update(A=np.asarray(A_eq, float), b=np.asarray(b_eq, float))
     s.setup(**kw)
     status = s.solve()
-    assert status == piqp.PIQP_SOLVED, status
+    if status != piqp.PIQP_SOLVED:
+        raise RuntimeError(f"PIQP did not solve the problem: status {status}")
     return np.array(s.result.x)
 
 
 def random_qp(rng, n, cond, m=0, p=0):
-    """Random convex QP with Hessian condition number ``cond`` and active bounds."""
+    """Random convex QP with Hessian condition number ``cond`` whose solution has active bounds.
+
+    Args:
+      rng: numpy Generator (the seed makes it reproducible).
+      n, m, p: variables, general rows, equality rows.
+      cond: condition number of H.
+
+    Returns:
+      (H, g, lb, ub, A, l, u, A_eq, b_eq) as float64 numpy arrays.
+    """
     Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
     H = Q @ np.diag(np.logspace(0, np.log10(cond), n)) @ Q.T
     g = rng.standard_normal(n) * np.sqrt(cond)
@@ -39,4 +61,5 @@ def random_qp(rng, n, cond, m=0, p=0):
 
 
 def rel_err(x, x_ref):
+    """||x - x_ref|| / max(1, ||x_ref||)."""
     return float(np.linalg.norm(np.asarray(x) - x_ref) / max(1.0, np.linalg.norm(x_ref)))
