@@ -73,8 +73,12 @@ GRAVITY_MPS2 = 9.81
 # ----------------------------------------------------------------------------------------------
 # validation helpers (values known at trace time are checked; traced values are clipped)
 # ----------------------------------------------------------------------------------------------
-def _is_static(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
+def _concrete(x):
+    """``x`` as a float numpy array, or None when it is traced (unknown until run time)."""
+    try:
+        return np.asarray(x, dtype=float)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
 
 
 def check_range(name: str, value, lo: float, hi: float, *, lo_open: bool = False,
@@ -83,9 +87,9 @@ def check_range(name: str, value, lo: float, hi: float, *, lo_open: bool = False
 
     Traced values are not checked (they cannot be inspected under jit); callers clip them.
     """
-    if value is None or not _is_static(value):
+    arr = None if value is None else _concrete(value)
+    if arr is None:
         return
-    arr = np.asarray(value, dtype=float)
     bad = ~np.isfinite(arr)
     bad |= (arr <= lo) if lo_open else (arr < lo)
     bad |= (arr >= hi) if hi_open else (arr > hi)
@@ -139,7 +143,7 @@ class PlannerConfig:
     w_step: float = struct.field(pytree_node=False, default=1.0)
     w_xi: float = struct.field(pytree_node=False, default=1e4)
     normalize_terminal_weight: bool = struct.field(pytree_node=False, default=True)
-    qp_max_iter: int = struct.field(pytree_node=False, default=30)
+    qp_max_iter: int = struct.field(pytree_node=False, default=40)
     # DCM tracking gain [1/s]
     K_xi: float = struct.field(pytree_node=False, default=3.0)
 
@@ -484,10 +488,10 @@ def _selection_matrices(K: int) -> tuple[np.ndarray, np.ndarray]:
     return S_ss, S_ds
 
 
-def _side_signs(swing_left, K: int):
+def _side_signs(swing_left, K: int, dtype):
     """[K] +1 where footstep k is a left foot, -1 where right (alternating from the swing foot)."""
-    s1 = jnp.where(swing_left, 1.0, -1.0)
-    return s1 * jnp.asarray([(-1.0) ** k for k in range(K)])
+    s1 = jnp.where(swing_left, 1.0, -1.0).astype(dtype)
+    return s1 * jnp.asarray([(-1.0) ** k for k in range(K)], dtype)
 
 
 def nominal_plan(cfg: PlannerConfig, state: PlannerState, v_ref_W, f_hz, r_ss, T_rem_s
@@ -511,7 +515,7 @@ def nominal_plan(cfg: PlannerConfig, state: PlannerState, v_ref_W, f_hz, r_ss, T
     T_ss, T_ds = phase_durations(f_hz, r_ss)
     fwd_W, left_W = heading_axes(state.yaw_rad)
     step_W = jnp.asarray(v_ref_W, dtype) / f_hz
-    sides = _side_signs(state.swing_left, K)
+    sides = _side_signs(state.swing_left, K, dtype)
     offsets = step_W[None, :] + (sides * cfg.step_width_m)[:, None] * left_W[None, :]
     footsteps = state.p_stance_W[None, :] + jnp.cumsum(offsets, axis=0)
     c0 = jnp.where(state.in_ss, state.p_stance_W, state.v1_W)
@@ -590,7 +594,7 @@ def region_bounds(cfg: PlannerConfig, swing_left, dtype=jnp.float32):
     Returns:
       (lb [K, 2], ub [K, 2]).
     """
-    sides = _side_signs(swing_left, cfg.n_preview_steps).astype(dtype)
+    sides = _side_signs(swing_left, cfg.n_preview_steps, dtype)
     y_lo = jnp.where(sides > 0, cfg.step_y_in_m, -cfg.step_y_out_m)
     y_hi = jnp.where(sides > 0, cfg.step_y_out_m, -cfg.step_y_in_m)
     x_lo = jnp.full_like(sides, cfg.step_x_min_m)
@@ -714,7 +718,7 @@ def build_step_qp(cfg: PlannerConfig, state: PlannerState, nom: NominalPlan, xi1
     x_nom = jnp.concatenate([jnp.reshape(tau_d, (1,)), jnp.clip(d_nom, d_lb.reshape(-1),
                                                                 d_ub.reshape(-1))])
     x_nom = x_nom.at[0].set(jnp.clip(x_nom[0], lb[0], ub[0]))
-    return StepQP(H, g, lb, ub, x_nom, u0, M, J, r0)
+    return StepQP(*(a.astype(dtype) for a in (H, g, lb, ub, x_nom, u0, M, J, r0)))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -23,8 +23,9 @@ equality rows through a ``p x p`` Schur complement, and solves twice (predictor,
 each solve with one step of iterative refinement. ``reg`` adds a small primal regularisation
 to the Newton matrix only; the residuals, and hence the fixed point, are exact. The centring
 target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on degenerate
-problems. The dual residual is measured against the magnitudes of its summed terms
-(``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet it above its rounding floor.
+problems. The primal and dual residuals are measured against the magnitudes of their summed
+terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet
+them above its rounding floor.
 
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
@@ -260,12 +261,28 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
     valid = pre_status == SOLVED
 
     # ---- inequality form C x <= d; masked rows (infinite sides) are inert ----
-    C = jnp.concatenate([jnp.eye(n, dtype=dtype), -jnp.eye(n, dtype=dtype), A, -A], axis=0)
+    # C = [I; -I; A; -A] is never formed: the bound rows are applied as +-x and their Newton
+    # contribution is diagonal
     d_raw = jnp.concatenate([ub, -lb, u, -l])
     on = jnp.isfinite(d_raw) & valid
     onf = on.astype(dtype)
     d = jnp.where(on, d_raw, 0.0)
-    C = C * onf[:, None]
+    A = jnp.where(valid, A, 0.0)
+
+    def C_mul(x):
+        """C x with masked rows zeroed: [2n + 2m]."""
+        Ax = A @ x
+        return jnp.concatenate([x, -x, Ax, -Ax]) * onf
+
+    def CT_mul(v):
+        """C' v over the live rows: [n]."""
+        v = v * onf
+        return v[:n] - v[n:2 * n] + A.T @ (v[2 * n:2 * n + m] - v[2 * n + m:])
+
+    def CT_abs(v):
+        """|C|' |v| over the live rows: [n]."""
+        v = jnp.abs(v) * onf
+        return v[:n] + v[n:2 * n] + jnp.abs(A.T) @ (v[2 * n:2 * n + m] + v[2 * n + m:])
     g_s = jnp.where(valid, g, 0.0)
     H_s = jnp.where(valid, H, jnp.eye(n, dtype=dtype))
     b_s = jnp.where(valid, b_eq, 0.0)
@@ -278,7 +295,7 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
     both = jnp.isfinite(lb) & jnp.isfinite(ub)
     x0 = jnp.where(both, 0.5 * (lb_f + ub_f), jnp.clip(jnp.zeros(n, dtype), lb_f, ub_f))
     x0 = jnp.where(valid, x0, 0.0)
-    s0 = jnp.where(on, jnp.maximum(d - C @ x0, 1.0), 1.0)
+    s0 = jnp.where(on, jnp.maximum(d - C_mul(x0), 1.0), 1.0)
     z0 = onf
     y0 = jnp.zeros((p,), dtype)
 
@@ -289,23 +306,25 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
     mu_floor = 1e-2 * eps_abs  # centring target never below this: keeps z / s bounded
 
     def residuals(x, s, z, y):
-        r_d = H_s @ x + g_s + C.T @ z + A_eq_s.T @ y
-        r_p = (C @ x + s - d) * onf
+        r_d = H_s @ x + g_s + CT_mul(z) + A_eq_s.T @ y
+        r_p = (C_mul(x) + s - d) * onf
         r_e = A_eq_s @ x - b_s
         mu = jnp.sum(s * z * onf) / n_on
         return r_d, r_p, r_e, mu
 
     def is_converged(x, s, z, y):
         r_d, r_p, r_e, mu = residuals(x, s, z, y)
-        viol = jnp.max(jnp.maximum(C @ x - d, 0.0) * onf, initial=0.0)
+        viol = jnp.max(jnp.maximum(C_mul(x) - d, 0.0) * onf, initial=0.0)
         prim = jnp.maximum(jnp.max(jnp.abs(r_p), initial=0.0), viol)
         eq = jnp.max(jnp.abs(r_e), initial=0.0)
         dual = jnp.max(jnp.abs(r_d), initial=0.0)
         # magnitudes of the summed terms, so that the test sits above their rounding error
         scale_dual = jnp.maximum(
             jnp.maximum(scale_g, jnp.max(jnp.abs(H_s) @ jnp.abs(x), initial=0.0)),
-            jnp.max(jnp.abs(C.T) @ jnp.abs(z), initial=0.0))
-        ok = ((prim <= eps_abs + eps_rel * scale_d) & (eq <= eps_abs + eps_rel * scale_b)
+            jnp.max(CT_abs(z), initial=0.0))
+        scale_p = jnp.maximum(scale_d, jnp.maximum(jnp.max(jnp.abs(C_mul(x)), initial=0.0),
+                                                   jnp.max(jnp.abs(s) * onf, initial=0.0)))
+        ok = ((prim <= eps_abs + eps_rel * scale_p) & (eq <= eps_abs + eps_rel * scale_b)
               & (dual <= eps_abs + eps_rel * scale_dual) & (mu <= eps_abs))
         return ok, jnp.maximum(viol, eq), dual, mu
 
@@ -317,7 +336,8 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
         x, s, z, y, done, iters = carry
         r_d, r_p, r_e, mu = residuals(x, s, z, y)
         w = jnp.where(on, z / s, 0.0)
-        K = H_s + C.T @ (w[:, None] * C) + reg * jnp.eye(n, dtype=dtype)
+        w_rows = w[2 * n:2 * n + m] + w[2 * n + m:]
+        K = (H_s + jnp.diag(w[:n] + w[n:2 * n] + reg) + A.T @ (w_rows[:, None] * A))
         L, _ = _chol_inv(K, tiny)
         if p:
             Y = _inv_apply(L, A_eq_s.T)  # K^-1 E'  [n, p]
@@ -333,15 +353,16 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
             return kx - Y @ dy, dy
 
         def newton(r_c):
-            rhs_x = -r_d - C.T @ (w * r_p - s_inv * r_c)
+            rhs_x = -r_d - CT_mul(w * r_p - s_inv * r_c)
             dx, dy = kkt_solve(rhs_x, -r_e)
             # one step of iterative refinement
             ex = rhs_x - (K @ dx + A_eq_s.T @ dy)
             ey = -r_e - (A_eq_s @ dx - reg * dy)
             cx, cy = kkt_solve(ex, ey)
             dx, dy = dx + cx, dy + cy
-            dz = (w * (C @ dx + r_p) - s_inv * r_c) * onf
-            ds = (-r_p - C @ dx) * onf
+            Cdx = C_mul(dx)
+            dz = (w * (Cdx + r_p) - s_inv * r_c) * onf
+            ds = (-r_p - Cdx) * onf
             return dx, ds, dz, dy
 
         # predictor (affine scaling)

@@ -318,3 +318,19 @@ def test_failed_qp_falls_back_to_nominal_plan(walking_states):
     _, r = tick(s, jnp.array([jnp.nan, 0.0]), V_REF)
     assert int(r.qp_status) == qp_jax.NON_FINITE
     assert bool(jnp.all(jnp.isfinite(r.footsteps_W)))
+
+
+def test_float32_path_matches_float64(walking_states):
+    """The GPU precision: a float32 state gives float32 outputs, every QP converges, and the
+    plan agrees with float64 to 1 mm / 1 ms."""
+    worst_p, worst_T = 0.0, 0.0
+    for s, xi, theta in situations(walking_states):
+        s32 = jax.tree.map(lambda a: a.astype(jnp.float32) if a.dtype == jnp.float64 else a, s)
+        _, r32 = tick(s32, jnp.asarray(xi, jnp.float32), jnp.asarray(V_REF, jnp.float32),
+                      theta_rad=jnp.float32(theta))
+        _, r64 = tick(s, xi, V_REF, theta_rad=theta)
+        assert r32.footsteps_W.dtype == jnp.float32 and r32.xi_ref_W.dtype == jnp.float32
+        assert int(r32.qp_status) == qp_jax.SOLVED
+        worst_p = max(worst_p, float(jnp.max(jnp.abs(r32.footsteps_W - r64.footsteps_W))))
+        worst_T = max(worst_T, abs(float(r32.T_rem_s) - float(r64.T_rem_s)))
+    assert worst_p <= 1e-3 and worst_T <= 1e-3, (worst_p, worst_T)
