@@ -1,8 +1,12 @@
-"""Robot model loading: the Kangaroo scene as MuJoCo and MJX models, with names resolved once.
+"""Robot model: the Kangaroo scene, names resolved once, and dynamics quantities for the WBC.
 
 ``load_model()`` compiles ``assets/kangaroo/scene.xml``; ``RobotInfo`` holds every id the rest
 of the package needs (joints, actuators, sole sites, collision geoms), looked up by name once,
-so no module uses magic indices.
+so no module uses magic indices. ``DynamicsModel`` computes ``DynamicsQuantities`` (mass
+matrix, bias forces, sole/CoM/base Jacobians and their Jdot qd) with MJX from (qpos, qvel);
+plain MuJoCo data goes through the same code, so the whole-body controller sees the same
+quantities on both engines. Jdot qd is the exact directional derivative of ``J(q) qd`` along
+the motion (``jax.jvp``), checked against finite differences in tests/test_robot.py.
 """
 
 from __future__ import annotations
@@ -10,8 +14,12 @@ from __future__ import annotations
 import pathlib
 from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
+from flax import struct
+from mujoco import mjx
 
 ASSET_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "kangaroo"
 SCENE_XML = ASSET_DIR / "scene.xml"
@@ -94,3 +102,135 @@ class RobotInfo:
             total_mass_kg=float(m.body_subtreemass[base]),
             stance_key_id=oid(mujoco.mjtObj.mjOBJ_KEY, "stance"),
         )
+
+
+# ----------------------------------------------------------------------------------------------
+# dynamics quantities for the whole-body controller, one code path for MJX and plain MuJoCo
+# ----------------------------------------------------------------------------------------------
+
+
+@struct.dataclass
+class DynamicsQuantities:
+    """Everything the whole-body controller needs, in the world frame (nv = 18).
+
+    Attributes:
+      M: [nv, nv] joint-space inertia (armature included).
+      h: [nv] bias forces (Coriolis, centrifugal, gravity) = MuJoCo's qfrc_bias.
+      qvel: [nv] generalised velocity (free joint: world linear, body-frame angular).
+      q_act: [12], qd_act: [12] actuated joint positions / velocities (left leg, right leg).
+      com_W: [3] whole-body CoM [m]; com_vel_W: [3] [m/s].
+      J_com: [3, nv] CoM Jacobian; dJqd_com: [3] its Jdot qd [m/s^2].
+      p_sole_W: [2, 3] sole centres (left, right) [m]; R_sole_W: [2, 3, 3] sole orientations.
+      J_sole: [2, 6, nv] sole Jacobians (rows: linear xyz, angular xyz, world frame).
+      dJqd_sole: [2, 6] their Jdot qd.
+      v_sole_W: [2, 6] sole twists (linear, angular).
+      R_base_W: [3, 3] base orientation; w_base_W: [3] base angular velocity [rad/s].
+      J_base_ang: [3, nv] base angular Jacobian (world); dJqd_base_ang: [3].
+    """
+
+    M: jax.Array
+    h: jax.Array
+    qvel: jax.Array
+    q_act: jax.Array
+    qd_act: jax.Array
+    com_W: jax.Array
+    com_vel_W: jax.Array
+    J_com: jax.Array
+    dJqd_com: jax.Array
+    p_sole_W: jax.Array
+    R_sole_W: jax.Array
+    J_sole: jax.Array
+    dJqd_sole: jax.Array
+    v_sole_W: jax.Array
+    R_base_W: jax.Array
+    w_base_W: jax.Array
+    J_base_ang: jax.Array
+    dJqd_base_ang: jax.Array
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _integrate_first_order(qpos, qvel, t):
+    """q(t) with the right first derivative at t = 0 (free joint first, then scalar joints).
+
+    Free joint: position + t v_W; quaternion normalise(q + t/2 q (x) [0, w_body]) (MuJoCo's free
+    joint angular velocity is in the body frame). Scalar joints: q + t qd.
+    """
+    pos = qpos[:3] + t * qvel[:3]
+    quat = qpos[3:7]
+    dq = 0.5 * _quat_mul(quat, jnp.concatenate([jnp.zeros(1, qvel.dtype), qvel[3:6]]))
+    quat = quat + t * dq
+    quat = quat / jnp.linalg.norm(quat)
+    return jnp.concatenate([pos, quat, qpos[7:] + t * qvel[6:]])
+
+
+class DynamicsModel:
+    """Computes ``DynamicsQuantities`` from (qpos, qvel) with MJX.
+
+    Plain MuJoCo data goes through the same code (``from_mujoco_data``), so the controller sees
+    identical quantities on both engines. Static ids are resolved once at construction.
+    """
+
+    def __init__(self, m: mujoco.MjModel):
+        self.info = RobotInfo.from_model(m)
+        self.mx = mjx.put_model(m)
+        self._d0 = mjx.make_data(self.mx)
+        self._sole_sites = np.array([self.info.sole_site_ids[s] for s in SIDES])
+        self._sole_bodies = np.array([m.site_bodyid[i] for i in self._sole_sites])
+        self._bodies = np.arange(1, m.nbody)
+        self._masses = jnp.asarray(m.body_mass[1:])
+        self._total_mass = float(np.sum(m.body_mass[1:]))
+        self.nv = m.nv
+
+    def _kin(self, qpos):
+        d = self._d0.replace(qpos=qpos)
+        d = mjx.kinematics(self.mx, d)
+        d = mjx.com_pos(self.mx, d)
+        return d
+
+    def _jacs(self, d):
+        """(J_sole [2, 6, nv], J_com [3, nv], J_base_ang [3, nv]) at kinematics data d."""
+        def site_jac(site, body):
+            jp, jr = mjx.jac(self.mx, d, d.site_xpos[site], body)
+            return jnp.concatenate([jp.T, jr.T], 0)
+        J_sole = jnp.stack([site_jac(s, b) for s, b in zip(self._sole_sites, self._sole_bodies,
+                                                              strict=True)])
+        jps = [mjx.jac(self.mx, d, d.xipos[b], b)[0].T for b in self._bodies]
+        J_com = jnp.einsum("b,bij->ij", self._masses, jnp.stack(jps)) / self._total_mass
+        _, jr_base = mjx.jac(self.mx, d, d.xpos[self.info.base_body_id], self.info.base_body_id)
+        return J_sole, J_com, jr_base.T
+
+    def __call__(self, qpos, qvel) -> DynamicsQuantities:
+        """Dynamics quantities at (qpos [nq], qvel [nv])."""
+        d = self._kin(qpos).replace(qvel=qvel)
+        d = mjx.crb(self.mx, d)
+        d = mjx.com_vel(self.mx, d)
+        d = mjx.rne(self.mx, d)
+        M = mjx.full_m(self.mx, d)
+        J_sole, J_com, J_ba = self._jacs(d)
+
+        def jqd(t):
+            dt_ = self._kin(_integrate_first_order(qpos, qvel, t))
+            js, jc, jb = self._jacs(dt_)
+            return js @ qvel, jc @ qvel, jb @ qvel
+
+        _, (dJs, dJc, dJb) = jax.jvp(jqd, (jnp.zeros((), qvel.dtype),),
+                                     (jnp.ones((), qvel.dtype),))
+        R_sole = d.site_xmat[self._sole_sites].reshape(2, 3, 3)
+        return DynamicsQuantities(
+            M=M, h=d.qfrc_bias, qvel=qvel, q_act=qpos[self.info.qpos_adr],
+            qd_act=qvel[self.info.dof_adr], com_W=d.subtree_com[self.info.base_body_id],
+            com_vel_W=J_com @ qvel, J_com=J_com, dJqd_com=dJc,
+            p_sole_W=d.site_xpos[self._sole_sites], R_sole_W=R_sole, J_sole=J_sole,
+            dJqd_sole=dJs, v_sole_W=J_sole @ qvel,
+            R_base_W=d.xmat[self.info.base_body_id].reshape(3, 3), w_base_W=J_ba @ qvel,
+            J_base_ang=J_ba, dJqd_base_ang=dJb)
+
+    def from_mujoco_data(self, d: mujoco.MjData) -> DynamicsQuantities:
+        """The same quantities from plain MuJoCo data (its qpos, qvel through this code)."""
+        return self(jnp.asarray(d.qpos), jnp.asarray(d.qvel))

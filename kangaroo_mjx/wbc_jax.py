@@ -1,0 +1,271 @@
+"""Inverse-dynamics task-space whole-body controller (TSID-style), one QP per 1 ms tick.
+
+Decision variables ``x = [qdd (nv), rho (2 feet x 4 corners x 4 edges = 32)]``: joint
+accelerations and the non-negative coefficients of a 4-edge friction pyramid at each sole
+corner. With forces only at the corners, along pyramid edges, friction (``mu``), unilateral
+normal force and the CoP inside the foot are all the plain bound ``rho >= 0``.
+
+Constraints:
+  - the 6 floating-base rows of ``M qdd + h = S' tau + G rho`` (equality rows),
+  - the torque limits: ``tau = M_a qdd + h_a - G_a rho`` within the model's effort limits
+    (general rows),
+  - ``0 <= rho <= rho_max`` (bounds). A foot out of contact has its generator columns zeroed
+    (mask), so its coefficients carry no force; a unit linear cost holds them at zero.
+
+Tasks (weighted least squares on ``J qdd + Jdot qd = a_des``, weights and gains in
+``WBCConfig``): CoM acceleration from the commanded VRP, ``a_com = (x - v) / b^2`` (the paper's
+force relation ``F = m / b^2 (x - v)``) plus a PD on the CoM height; base orientation; swing
+sole pose along its trajectory; stance soles held (``a = -Kd v``); joint posture; and a small
+regularisation of ``qdd`` and ``rho``.
+
+The controller takes a ``robot.DynamicsQuantities`` pytree, which ``robot.DynamicsModel``
+computes from MJX data or, through the same code, from plain MuJoCo data, so it runs unchanged
+on both engines. ``build_wbc_qp`` returns the QP (for cross-checks against PIQP);
+``solve_wbc`` solves it with ``qp_jax.solve_qp`` and returns torques and contact forces.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from kangaroo_mjx import qp_jax
+from kangaroo_mjx.planner_jax import check_range
+from kangaroo_mjx.robot import DynamicsQuantities
+
+N_CORNERS = 4
+N_EDGES = 4
+
+
+@struct.dataclass
+class WBCConfig:
+    """Static whole-body controller configuration (weights, gains, limits)."""
+
+    mu: float = struct.field(pytree_node=False, default=0.7)
+    foot_half_length_m: float = struct.field(pytree_node=False, default=0.105)
+    foot_half_width_m: float = struct.field(pytree_node=False, default=0.045)
+    rho_max_N: float = struct.field(pytree_node=False, default=1000.0)
+    com_height_m: float = struct.field(pytree_node=False, default=0.83)
+    gravity_mps2: float = struct.field(pytree_node=False, default=9.81)
+    w_com: float = struct.field(pytree_node=False, default=100.0)
+    w_base: float = struct.field(pytree_node=False, default=50.0)
+    w_stance: float = struct.field(pytree_node=False, default=1000.0)
+    w_swing: float = struct.field(pytree_node=False, default=30.0)
+    w_posture: float = struct.field(pytree_node=False, default=0.1)
+    w_qdd: float = struct.field(pytree_node=False, default=1e-4)
+    w_rho: float = struct.field(pytree_node=False, default=1e-5)
+    kp_com_z: float = struct.field(pytree_node=False, default=100.0)
+    kp_base: float = struct.field(pytree_node=False, default=300.0)
+    kp_swing: float = struct.field(pytree_node=False, default=400.0)
+    kd_stance: float = struct.field(pytree_node=False, default=40.0)
+    kp_posture: float = struct.field(pytree_node=False, default=50.0)
+    qp_max_iter: int = struct.field(pytree_node=False, default=40)
+
+    def __post_init__(self):
+        check_range("mu", self.mu, 0.0, 5.0, lo_open=True)
+        for n in ("foot_half_length_m", "foot_half_width_m", "com_height_m"):
+            check_range(n, getattr(self, n), 0.0, 5.0, lo_open=True, unit="m")
+        check_range("rho_max_N", self.rho_max_N, 0.0, math.inf, lo_open=True, unit="N")
+        for n in ("w_com", "w_base", "w_stance", "w_swing", "w_posture", "kp_com_z", "kp_base",
+                  "kp_swing", "kd_stance", "kp_posture"):
+            check_range(n, getattr(self, n), 0.0, math.inf)
+        for n in ("w_qdd", "w_rho"):
+            check_range(n, getattr(self, n), 0.0, math.inf, lo_open=True)
+
+    @property
+    def b_s(self) -> float:
+        return math.sqrt(self.com_height_m / self.gravity_mps2)
+
+
+@struct.dataclass
+class WBCTargets:
+    """What the walking controller asks of the WBC at one tick.
+
+    Attributes:
+      v_cmd_W: [3] commanded VRP (after DCM tracking) [m].
+      com_z_ref_m: [] CoM height reference [m].
+      R_base_ref_W: [3, 3] base orientation reference.
+      in_contact: [2] bool, (left, right) sole in contact (stance).
+      p_swing_ref_W, v_swing_ref_W, a_swing_ref_W: [2, 3] sole position / velocity /
+        acceleration references, used for the feet not in contact [m, m/s, m/s^2].
+      q_posture: [12] posture reference of the actuated joints [rad, m].
+    """
+
+    v_cmd_W: jax.Array
+    com_z_ref_m: jax.Array
+    R_base_ref_W: jax.Array
+    in_contact: jax.Array
+    p_swing_ref_W: jax.Array
+    v_swing_ref_W: jax.Array
+    a_swing_ref_W: jax.Array
+    q_posture: jax.Array
+
+
+class WBCQP(NamedTuple):
+    """The WBC's QP: 1/2 x'Hx + g'x, lb <= x <= ub, l <= A x <= u, A_eq x = b_eq."""
+
+    H: jax.Array
+    g: jax.Array
+    lb: jax.Array
+    ub: jax.Array
+    A: jax.Array
+    l: jax.Array
+    u: jax.Array
+    A_eq: jax.Array
+    b_eq: jax.Array
+    G: jax.Array  # [nv, 32] generalised force of the generators
+
+
+@struct.dataclass
+class WBCOutput:
+    """Attributes: tau [12] joint torques/forces [Nm, N]; qdd [nv]; rho [32];
+    f_sole_W [2, 3] total contact force per sole [N]; status [] qp_jax status."""
+
+    tau: jax.Array
+    qdd: jax.Array
+    rho: jax.Array
+    f_sole_W: jax.Array
+    status: jax.Array
+
+
+def _skew(r):
+    x, y, z = r[..., 0], r[..., 1], r[..., 2]
+    o = jnp.zeros_like(x)
+    return jnp.stack([jnp.stack([o, -z, y], -1), jnp.stack([z, o, -x], -1),
+                      jnp.stack([-y, x, o], -1)], -2)
+
+
+def _so3_log_vec(R):
+    """Rotation vector of R (axis * angle), valid away from angle = pi."""
+    c = jnp.clip((jnp.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = jnp.arccos(c)
+    v = jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = jnp.sin(angle)
+    scale = jnp.where(s > 1e-6, angle / (2.0 * jnp.where(s > 1e-6, s, 1.0)), 0.5)
+    return scale * v
+
+
+def generator_directions(cfg: WBCConfig, dtype=jnp.float64):
+    """[4 corners, 2] corner offsets in the sole frame [m] and [4 edges, 3] unit edge
+    directions of the friction pyramid in the sole frame."""
+    l, w = cfg.foot_half_length_m, cfg.foot_half_width_m
+    corners = jnp.asarray([[l, w], [l, -w], [-l, w], [-l, -w]], dtype)
+    mu = cfg.mu
+    e = np.array([[mu, 0, 1], [-mu, 0, 1], [0, mu, 1], [0, -mu, 1]]) / math.sqrt(1 + mu * mu)
+    return corners, jnp.asarray(e, dtype)
+
+
+def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCQP:
+    """The whole-body QP of one tick.
+
+    Args:
+      cfg: WBC configuration.
+      dyn: dynamics quantities (``robot.DynamicsModel``).
+      tgt: task targets.
+      tau_max: [12] effort limits of the actuated joints [Nm, N].
+
+    Returns:
+      WBCQP with n = nv + 32 variables, 12 torque rows and 6 floating-base equality rows.
+    """
+    dtype = dyn.M.dtype
+    nv = dyn.M.shape[0]
+    corners, edges = generator_directions(cfg, dtype)
+    cols = []
+    for f in range(2):
+        R = dyn.R_sole_W[f]
+        Jl, Ja = dyn.J_sole[f, :3], dyn.J_sole[f, 3:]
+        for c in range(N_CORNERS):
+            r_W = R @ jnp.concatenate([corners[c], jnp.zeros(1, dtype)])
+            Jc = Jl - _skew(r_W) @ Ja  # point Jacobian of the corner
+            for k in range(N_EDGES):
+                cols.append(Jc.T @ (R @ edges[k]) * tgt.in_contact[f].astype(dtype))
+    G = jnp.stack(cols, 1)  # [nv, 32]
+    n_rho = G.shape[1]
+
+    rows, targets, weights = [], [], []
+
+    def task(J, dJqd, a, w):
+        rows.append(jnp.concatenate([J, jnp.zeros((J.shape[0], n_rho), dtype)], 1))
+        targets.append(a - dJqd)
+        weights.append(jnp.broadcast_to(jnp.asarray(w, dtype), (J.shape[0],)))
+
+    # CoM from the VRP (paper: F = m / b^2 (x - v)), height held by a PD
+    b = cfg.b_s
+    a_com = (dyn.com_W - tgt.v_cmd_W) / b**2
+    a_com_z = (cfg.kp_com_z * (tgt.com_z_ref_m - dyn.com_W[2])
+               - 2.0 * math.sqrt(cfg.kp_com_z) * dyn.com_vel_W[2])
+    a_com = a_com.at[2].set(a_com_z)
+    task(dyn.J_com, dyn.dJqd_com, a_com, cfg.w_com)
+    # base orientation
+    e_R = _so3_log_vec(tgt.R_base_ref_W @ dyn.R_base_W.T)
+    a_base = cfg.kp_base * e_R - 2.0 * math.sqrt(cfg.kp_base) * dyn.w_base_W
+    task(dyn.J_base_ang, dyn.dJqd_base_ang, a_base, cfg.w_base)
+    # soles: stance held, swing tracked (position; orientation kept flat and level)
+    kd_sw = 2.0 * math.sqrt(cfg.kp_swing)
+    for f in range(2):
+        stance = tgt.in_contact[f]
+        a_st = -cfg.kd_stance * dyn.v_sole_W[f]
+        e_p = tgt.p_swing_ref_W[f] - dyn.p_sole_W[f]
+        a_lin = tgt.a_swing_ref_W[f] + kd_sw * (tgt.v_swing_ref_W[f] - dyn.v_sole_W[f, :3]) \
+            + cfg.kp_swing * e_p
+        R_ref = tgt.R_base_ref_W  # soles level, aligned with the base heading
+        e_o = _so3_log_vec(R_ref @ dyn.R_sole_W[f].T)
+        a_ang = cfg.kp_swing * e_o - kd_sw * dyn.v_sole_W[f, 3:]
+        a_sw = jnp.concatenate([a_lin, a_ang])
+        a = jnp.where(stance, a_st, a_sw)
+        w = jnp.where(stance, cfg.w_stance, cfg.w_swing)
+        task(dyn.J_sole[f], dyn.dJqd_sole[f], a, w)
+    # posture of the actuated joints
+    S = jnp.zeros((12, nv), dtype).at[jnp.arange(12), 6 + jnp.arange(12)].set(1.0)
+    a_post = cfg.kp_posture * (tgt.q_posture - dyn.q_act) \
+        - 2.0 * math.sqrt(cfg.kp_posture) * dyn.qd_act
+    task(S, jnp.zeros(12, dtype), a_post, cfg.w_posture)
+
+    Jt = jnp.concatenate(rows, 0)
+    at = jnp.concatenate(targets, 0)
+    wt = jnp.concatenate(weights, 0)
+    reg = jnp.concatenate([jnp.full((nv,), cfg.w_qdd, dtype), jnp.full((n_rho,), cfg.w_rho,
+                                                                        dtype)])
+    H = 2.0 * (Jt.T @ (wt[:, None] * Jt) + jnp.diag(reg))
+    g = -2.0 * Jt.T @ (wt * at)
+    # coefficients of a foot out of contact carry no force: a linear cost puts them firmly on
+    # their bound 0 (a strictly complementary optimum, instead of a degenerate one)
+    off = jnp.repeat(1.0 - tgt.in_contact.astype(dtype), N_CORNERS * N_EDGES)
+    g = g.at[nv:].add(off)
+
+    lb = jnp.concatenate([jnp.full((nv,), -jnp.inf, dtype), jnp.zeros((n_rho,), dtype)])
+    ub = jnp.concatenate([jnp.full((nv,), jnp.inf, dtype), jnp.full((n_rho,), cfg.rho_max_N,
+                                                                     dtype)])
+    A_eq = jnp.concatenate([dyn.M[:6], -G[:6]], 1)
+    b_eq = -dyn.h[:6]
+    A = jnp.concatenate([dyn.M[6:], -G[6:]], 1)
+    tau_max = jnp.asarray(tau_max, dtype)
+    l = -tau_max - dyn.h[6:]
+    u = tau_max - dyn.h[6:]
+    return WBCQP(H, g, lb, ub, A, l, u, A_eq, b_eq, G)
+
+
+def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:
+    """Solve the whole-body QP and return torques (``tau = M_a qdd + h_a - G_a rho``).
+
+    Where the QP does not report SOLVED, the torques are still finite (taken from the last
+    iterate, clipped to the limits) and ``status`` says so.
+    """
+    qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
+    res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
+                          b_eq=qp.b_eq, max_iter=cfg.qp_max_iter)
+    nv = dyn.M.shape[0]
+    x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
+    qdd, rho = x[:nv], x[nv:]
+    tau = dyn.M[6:] @ qdd + dyn.h[6:] - qp.G[6:] @ rho
+    tau = jnp.clip(tau, -jnp.asarray(tau_max), jnp.asarray(tau_max))
+    corners, edges = generator_directions(cfg, dyn.M.dtype)
+    rho_f = rho.reshape(2, N_CORNERS, N_EDGES)
+    f_local = jnp.einsum("fck,kj->fj", rho_f, edges)
+    f_W = jnp.einsum("fij,fj->fi", dyn.R_sole_W, f_local) * tgt.in_contact[:, None]
+    return WBCOutput(tau=tau, qdd=qdd, rho=rho, f_sole_W=f_W, status=res.status)

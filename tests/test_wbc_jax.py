@@ -1,0 +1,117 @@
+"""wbc_jax on states captured from plain MuJoCo: dynamics, limits, PIQP, and standing."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from kangaroo_mjx import qp_jax
+from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx.qp_reference import piqp_solve, rel_err
+from kangaroo_mjx.robot import SIDES, DynamicsModel, load_model
+
+CFG = W.WBCConfig()
+K_XI = 3.0  # DCM tracking gain of the standing loop [1/s]
+
+
+@pytest.fixture(scope="module")
+def rig():
+    m = load_model()
+    dm = DynamicsModel(m)
+    tau_max = jnp.asarray(m.actuator_ctrlrange[dm.info.actuator_ids, 1])
+    q_post = jnp.asarray(m.key_qpos[dm.info.stance_key_id][dm.info.qpos_adr])
+
+    @jax.jit
+    def control(qpos, qvel, p_feet_W, in_contact):
+        dyn = dm(qpos, qvel)
+        b = CFG.b_s
+        xi = dyn.com_W + b * dyn.com_vel_W
+        xi_ref = jnp.concatenate([jnp.mean(p_feet_W[:, :2], 0), jnp.array([CFG.com_height_m])])
+        v_cmd = xi_ref + (1.0 + b * K_XI) * (xi - xi_ref)
+        tgt = W.WBCTargets(v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(0.829),
+                           R_base_ref_W=jnp.eye(3), in_contact=in_contact,
+                           p_swing_ref_W=p_feet_W + jnp.array([0.0, 0.0, 0.05]),
+                           v_swing_ref_W=jnp.zeros((2, 3)), a_swing_ref_W=jnp.zeros((2, 3)),
+                           q_posture=q_post)
+        return W.solve_wbc(CFG, dyn, tgt, tau_max), W.build_wbc_qp(CFG, dyn, tgt, tau_max), dyn
+
+    return m, dm, control, np.asarray(tau_max)
+
+
+def feet(m, dm, d):
+    return jnp.asarray(np.stack([d.site_xpos[dm.info.sole_site_ids[s]] for s in SIDES]))
+
+
+def captured_states(m, n=4, seed=0):
+    """Stance keyframe settled on the floor, then perturbed joints and velocities."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        for _ in range(3):
+            mujoco.mj_step(m, d)
+        d.qpos[7:] += rng.normal(0, 0.03, 12)
+        d.qvel[:] = rng.normal(0, 0.3, m.nv)
+        mujoco.mj_forward(m, d)
+        out.append(d)
+    return out
+
+
+@pytest.mark.parametrize("contact", [(True, True), (True, False)])
+def test_wbc_dynamics_limits_and_piqp(rig, contact):
+    m, dm, control, tau_max = rig
+    for d in captured_states(m):
+        out, qp, dyn = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), feet(m, dm, d),
+                               jnp.asarray(contact))
+        assert int(out.status) == qp_jax.SOLVED
+        # floating-base dynamics (and the actuated rows through tau): M qdd + h = S'tau + G rho
+        gen = np.asarray(qp.G) @ np.asarray(out.rho)
+        S_tau = np.concatenate([np.zeros(6), np.asarray(out.tau)])
+        resid = np.asarray(dyn.M) @ np.asarray(out.qdd) + np.asarray(dyn.h) - S_tau - gen
+        assert np.max(np.abs(resid)) <= 1e-8
+        # torque limits, unilateral generators, friction pyramid, no force on a swing foot
+        assert np.all(np.abs(np.asarray(out.tau)) <= tau_max + 1e-8)
+        assert np.min(np.asarray(out.rho)) >= -1e-9
+        for f in range(2):
+            R = np.asarray(dyn.R_sole_W[f])
+            f_S = R.T @ np.asarray(out.f_sole_W[f])
+            if contact[f]:
+                assert f_S[2] >= 0.0
+                assert abs(f_S[0]) <= CFG.mu * f_S[2] + 1e-8
+                assert abs(f_S[1]) <= CFG.mu * f_S[2] + 1e-8
+            else:
+                np.testing.assert_allclose(f_S, 0.0, atol=1e-12)
+        # PIQP on the same QP (float64)
+        x = np.concatenate([np.asarray(out.qdd), np.asarray(out.rho)])
+        x_ref = piqp_solve(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, qp.A_eq, qp.b_eq)
+        assert rel_err(x, x_ref) <= 1e-5
+
+
+def test_standing_with_a_push_in_plain_mujoco(rig):
+    """0.7 s of standing in plain MuJoCo with the WBC and DCM feedback, a 40 N lateral push
+    for 0.1 s: no fall, the CoM comes back over the feet."""
+    m, dm, control, _ = rig
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    p_feet = feet(m, dm, d)
+    both = jnp.asarray([True, True])
+    center = np.asarray(jnp.mean(p_feet[:, :2], 0))
+    dev = []
+    for k in range(700):
+        d.xfrc_applied[dm.info.base_body_id, :3] = [0.0, 40.0, 0.0] if 100 <= k < 200 else 0.0
+        out, _, dyn = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), p_feet, both)
+        d.ctrl[dm.info.actuator_ids] = np.asarray(out.tau)
+        mujoco.mj_step(m, d)
+        dev.append(np.linalg.norm(np.asarray(dyn.com_W[:2]) - center))
+    assert max(dev[150:250]) > 0.005  # the push did move the robot
+    assert dev[-1] < 0.03
+    assert d.qpos[2] > 0.9
+
+
+def test_config_errors_name_the_argument():
+    with pytest.raises(ValueError, match="mu"):
+        W.WBCConfig(mu=0.0)
+    with pytest.raises(ValueError, match="w_rho"):
+        W.WBCConfig(w_rho=0.0)
