@@ -7,7 +7,9 @@ Public API (the JAX planner library):
 - ``kangaroo_mjx.qp_jax``: the batched interior-point QP solver (``solve_box_qp``,
   ``solve_qp``).
 - ``kangaroo_mjx.frames``: frame, unit and push-direction conventions.
-- ``kangaroo_mjx.robot``: the Kangaroo model (imports MuJoCo; not imported here).
+- ``kangaroo_mjx.robot``: the Kangaroo model and its dynamics quantities (imports MuJoCo and
+  MJX; not imported here).
+- ``kangaroo_mjx.wbc_jax``: the whole-body controller (imports ``robot``; not imported here).
 
 Importing the package imports JAX but not MuJoCo, so the planner runs wherever JAX does.
 """
