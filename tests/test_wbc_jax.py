@@ -95,6 +95,7 @@ def test_standing_with_a_push_in_plain_mujoco(rig):
     m, dm, control, _ = rig
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)  # site positions of the keyframe
     p_feet = feet(m, dm, d)
     both = jnp.asarray([True, True])
     center = np.asarray(jnp.mean(p_feet[:, :2], 0))
