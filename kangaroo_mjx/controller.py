@@ -25,6 +25,7 @@ from flax import struct
 
 from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx.frames import yaw_rotation_W
 from kangaroo_mjx.planner_jax import check_range
 from kangaroo_mjx.robot import DynamicsModel
 
@@ -131,16 +132,9 @@ class WalkingController:
         # the swing reference applies to whichever foot is out of contact
         tgt = W.WBCTargets(
             v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.cfg.com_height_ref_m, qvel.dtype),
-            R_base_ref_W=_yaw_matrix(ps.yaw_rad), in_contact=in_contact,
+            R_base_ref_W=yaw_rotation_W(ps.yaw_rad), in_contact=in_contact,
             p_swing_ref_W=jnp.stack([p, p]), v_swing_ref_W=jnp.stack([v, v]),
             a_swing_ref_W=jnp.stack([a, a]), q_posture=self.q_posture)
         out = W.solve_wbc(self.wbc_cfg, dyn, tgt, self.tau_max)
         new = ControllerState(planner=ps_new, t_s=state.t_s + pcfg.dt_s)
         return new, out.tau, dict(refs=refs, wbc=out, xi_W=xi, in_contact=in_contact)
-
-
-def _yaw_matrix(yaw_rad):
-    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
-    z, o = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
-

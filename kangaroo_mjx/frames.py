@@ -30,6 +30,13 @@ def rot2d(angle_rad):
     return jnp.stack([jnp.stack([c, -s], -1), jnp.stack([s, c], -1)], -2)
 
 
+def yaw_rotation_W(yaw_rad):
+    """[3, 3] rotation about world z by ``yaw_rad`` [rad] (the heading frame's orientation)."""
+    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
+
+
 def heading_axes(yaw_rad):
     """Forward and left unit vectors of the heading frame in the world frame.
 

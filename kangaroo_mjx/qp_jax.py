@@ -83,8 +83,8 @@ class QPResult:
       status: [] int32 status code (see module docstring).
       converged: [] bool, status == SOLVED.
       iterations: [] int32 iterations this lane took before it froze (<= max_iter).
-      primal_residual: [] max constraint violation (inf-norm).
-      dual_residual: [] inf-norm of H x + g + C' z + A_eq' y.
+      primal_residual: [] max constraint violation (inf-norm), in the Jacobi-scaled variables.
+      dual_residual: [] inf-norm of H x + g + C' z + A_eq' y, in the Jacobi-scaled variables.
       gap: [] mean complementarity s' z / m.
     """
 

@@ -207,20 +207,22 @@ class DynamicsModel:
 
     def __call__(self, qpos, qvel) -> DynamicsQuantities:
         """Dynamics quantities at (qpos [nq], qvel [nv])."""
-        d = self._kin(qpos).replace(qvel=qvel)
+        def kin_jacs(t):
+            d_t = self._kin(_integrate_first_order(qpos, qvel, t))
+            return d_t, self._jacs(d_t)
+
+        # one forward-mode pass gives the kinematics and Jacobians (primal) and the Jacobians'
+        # time derivatives along the motion (tangent): Jdot qd = (dJ/dt) qd, and the
+        # kinematics are computed once
+        (d, jacs), (_, djacs) = jax.jvp(kin_jacs, (jnp.zeros((), qvel.dtype),),
+                                        (jnp.ones((), qvel.dtype),))
+        J_sole, J_com, J_ba = jacs
+        dJs, dJc, dJb = (dj @ qvel for dj in djacs)
+        d = d.replace(qvel=qvel)
         d = mjx.crb(self.mx, d)
         d = mjx.com_vel(self.mx, d)
         d = mjx.rne(self.mx, d)
         M = mjx.full_m(self.mx, d)
-        J_sole, J_com, J_ba = self._jacs(d)
-
-        def jqd(t):
-            dt_ = self._kin(_integrate_first_order(qpos, qvel, t))
-            js, jc, jb = self._jacs(dt_)
-            return js @ qvel, jc @ qvel, jb @ qvel
-
-        _, (dJs, dJc, dJb) = jax.jvp(jqd, (jnp.zeros((), qvel.dtype),),
-                                     (jnp.ones((), qvel.dtype),))
         R_sole = d.site_xmat[self._sole_sites].reshape(2, 3, 3)
         return DynamicsQuantities(
             M=M, h=d.qfrc_bias, qvel=qvel, q_act=qpos[self.info.qpos_adr],

@@ -8,6 +8,7 @@ import pytest
 
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx.planner_jax import dcm_tracking_vrp
 from kangaroo_mjx.qp_reference import piqp_solve, rel_err
 from kangaroo_mjx.robot import SIDES, DynamicsModel, load_model
 
@@ -28,7 +29,7 @@ def rig():
         b = CFG.b_s
         xi = dyn.com_W + b * dyn.com_vel_W
         xi_ref = jnp.concatenate([jnp.mean(p_feet_W[:, :2], 0), jnp.array([CFG.com_height_m])])
-        v_cmd = xi_ref + (1.0 + b * K_XI) * (xi - xi_ref)
+        v_cmd = dcm_tracking_vrp(xi, xi_ref, xi_ref, b, K_XI)  # VRP ref = DCM ref at rest
         tgt = W.WBCTargets(v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(0.829),
                            R_base_ref_W=jnp.eye(3), in_contact=in_contact,
                            p_swing_ref_W=p_feet_W + jnp.array([0.0, 0.0, 0.05]),
