@@ -5,15 +5,20 @@ One pure tick at 1 kHz (``WalkingController.step``), jit/vmap-able, engine-agnos
 
 Per tick:
   1. dynamics quantities (``robot.DynamicsModel``) and the measured DCM ``xi = x + b x_dot``;
-  2. planner tick (``planner_jax.plan_tick``, baseline mode by default, or (f, r, theta));
-  3. DCM tracking law -> commanded VRP;
-  4. swing sole reference from the lift-off point to the planned footstep (``swing_reference``),
-     re-targeted every tick as the plan changes;
-  5. WBC (``wbc_jax.solve_wbc``) with the stance feet from the planner's phase.
-
-Status of this first version (see the issue tracker): stance switches happen at the planned
-time (the planner's own phase machine), not yet at measured touchdown; the lift-off point and
-the stance foot are the planned ones, not yet re-measured at touchdown.
+  2. mode: **baseline** (the paper's model-based method: nominal f, r, theta = 0, QP timing
+     adaptation on) or **parametrised** (f, r, theta from outside, e.g. an RL policy at 50 Hz,
+     with the paper's eta gating ``f = f_nom + eta f_hat``, ``r = r_nom + eta r_hat``, eta = 1
+     only while the step strategy is active, i.e. the previous tick's ``xi_step != 0``; the QP
+     timing term off);
+  3. planner tick (``planner_jax.plan_tick`` with ``advance=False``);
+  4. DCM tracking law -> commanded VRP;
+  5. swing sole reference from the measured lift-off point to the planned footstep
+     (``swing_reference``), re-targeted every tick as the plan and T_rem change;
+  6. WBC (``wbc_jax.solve_wbc``) with the stance feet from the planner's phase;
+  7. phase machine: SS -> DS at touchdown (the engine's foot-contact flags) or at the planned
+     time if the foot has not touched down; DS -> SS at the planned time. The stance foot is
+     re-measured at touchdown and the lift-off point at lift-off, so the plan follows the
+     physics.
 """
 
 from __future__ import annotations
@@ -30,24 +35,70 @@ from kangaroo_mjx.planner_jax import check_range
 from kangaroo_mjx.robot import DynamicsModel
 
 
+MODES = ("baseline", "parametrised")
+
+
 @struct.dataclass
 class ControllerConfig:
-    """Static walking-controller settings (the planner and the WBC have their own configs)."""
+    """Static walking-controller settings (the planner and the WBC have their own configs).
+
+    Attributes:
+      swing_apex_m: swing-foot apex height above the floor [m].
+      com_height_ref_m: CoM height held by the WBC [m].
+      touchdown_min_frac: in single support, a swing-foot contact counts as touchdown only once
+        this fraction of the planned single support has passed (so the lift-off contact of the
+        first milliseconds is not taken for a touchdown).
+      gate_theta: parametrised mode only: apply the region angle theta only while the step
+        strategy is active (the eta of the paper's f, r gating applied to theta too). Off by
+        default, as in the paper, where the policy itself keeps theta at 0 when it is not needed.
+    """
 
     swing_apex_m: float = struct.field(pytree_node=False, default=0.06)
     com_height_ref_m: float = struct.field(pytree_node=False, default=0.829)
+    touchdown_min_frac: float = struct.field(pytree_node=False, default=0.5)
+    gate_theta: bool = struct.field(pytree_node=False, default=False)
 
     def __post_init__(self):
         check_range("swing_apex_m", self.swing_apex_m, 0.0, 0.5, unit="m")
         check_range("com_height_ref_m", self.com_height_ref_m, 0.3, 1.5, unit="m")
+        check_range("touchdown_min_frac", self.touchdown_min_frac, 0.0, 1.0)
 
 
 @struct.dataclass
 class ControllerState:
-    """Attributes: planner: planner_jax.PlannerState; t_s: [] time since start [s]."""
+    """Attributes:
+      planner: planner_jax.PlannerState.
+      t_s: [] time since start [s].
+      xi_step_W: [2] step part of the DCM error at the last tick [m] (drives the eta gating).
+      n_touchdowns: [] int32 touchdowns detected from contacts.
+      n_planned_switches: [] int32 SS -> DS switches at the planned time without contact.
+    """
 
     planner: P.PlannerState
     t_s: jax.Array
+    xi_step_W: jax.Array
+    n_touchdowns: jax.Array
+    n_planned_switches: jax.Array
+
+
+@struct.dataclass
+class StepParams:
+    """Parametrised-mode inputs (the RL action): one value each, or a batch under vmap.
+
+    Attributes:
+      f_hz: [] step frequency [Hz] (applied as f_nom + eta (f - f_nom)).
+      r_ss: [] single-support ratio (applied as r_nom + eta (r - r_nom)).
+      theta_rad: [] region rotation about the stance foot [rad], in [-pi/2, pi/2].
+    """
+
+    f_hz: jax.Array
+    r_ss: jax.Array
+    theta_rad: jax.Array
+
+    @classmethod
+    def nominal(cls, cfg: P.PlannerConfig, theta_rad=0.0, dtype=jnp.float32) -> StepParams:
+        return cls(f_hz=jnp.asarray(cfg.f_nom_hz, dtype), r_ss=jnp.asarray(cfg.r_ss_nom, dtype),
+                   theta_rad=jnp.asarray(theta_rad, dtype))
 
 
 def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
@@ -79,7 +130,7 @@ def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
 
 
 class WalkingController:
-    """The model-based walking controller of the paper (its baseline, or RL-parametrised).
+    """The model-based walking controller of the paper (its baseline, or parametrised).
 
     Static model data (ids, effort limits, posture, configs) are resolved once here; ``init``
     and ``step`` are pure functions of their arguments.
@@ -89,7 +140,8 @@ class WalkingController:
                  wbc_cfg: W.WBCConfig | None = None, cfg: ControllerConfig | None = None):
         self.dyn_model = DynamicsModel(m)
         self.info = self.dyn_model.info
-        self.planner_cfg = planner_cfg or P.PlannerConfig(com_height_m=0.829)
+        self.planner_cfg = planner_cfg or P.PlannerConfig(com_height_m=0.829,
+                                                          lateral_line_gain=0.3)
         self.wbc_cfg = wbc_cfg or W.WBCConfig(com_height_m=self.planner_cfg.com_height_m)
         self.cfg = cfg or ControllerConfig()
         self.tau_max = jnp.asarray(m.actuator_ctrlrange[self.info.actuator_ids, 1])
@@ -100,30 +152,66 @@ class WalkingController:
         dyn = self.dyn_model(qpos, qvel)
         ps = P.init_state(self.planner_cfg, dyn.p_sole_W[0, :2], dyn.p_sole_W[1, :2],
                           yaw_rad=yaw_rad, swing_left=False, dtype=qvel.dtype)
-        return ControllerState(planner=ps, t_s=jnp.zeros((), qvel.dtype))
+        z = jnp.zeros((), jnp.int32)
+        return ControllerState(planner=ps, t_s=jnp.zeros((), qvel.dtype),
+                               xi_step_W=jnp.zeros(2, qvel.dtype), n_touchdowns=z,
+                               n_planned_switches=z)
 
-    def step(self, state: ControllerState, qpos, qvel, v_ref_W, *, f_hz=None, r_ss=None,
-             theta_rad=0.0, adapt_timing: bool = True):
+    def step(self, state: ControllerState, qpos, qvel, v_ref_W, foot_contact=None, *,
+             mode: str = "baseline", params: StepParams | None = None):
         """One 1 kHz tick.
+
+        Phase machine: the planner's own (``plan_tick`` with ``advance=False``), with these
+        events, all masks: SS -> DS at touchdown (the swing foot in contact after
+        ``touchdown_min_frac`` of the single support) or, failing that, at the planned time;
+        DS -> SS at the planned time. At SS -> DS the new stance foot is the *measured* sole
+        position of the landed foot; at DS -> SS the lift-off point is the measured trailing
+        sole.
 
         Args:
           state: controller state.
           qpos: [nq], qvel: [nv] measured state.
           v_ref_W: [2] reference walking velocity [m/s].
-          f_hz, r_ss, theta_rad, adapt_timing: planner mode (see ``planner_jax.plan_tick``).
+          foot_contact: [2] bool (left, right) sole in contact with the floor, from the engine;
+            None = no touchdown detection (switches at the planned time only).
+          mode: static, ``"baseline"`` (model-based timing adaptation, theta = 0) or
+            ``"parametrised"`` (f, r, theta from ``params``, eta-gated; QP timing term off).
+          params: StepParams, required in parametrised mode.
 
         Returns:
           (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), info dict with
           the planner references ``refs``, the WBC output ``wbc``, the measured DCM ``xi_W``
-          [3] and the contact mask ``in_contact`` [2]).
+          [3], the stance mask ``in_contact`` [2], the measured soles ``p_sole_W`` [2, 3], the
+          applied ``f_hz``, ``r_ss``, ``theta_rad`` and ``eta``, and the event flags
+          ``touchdown`` and ``liftoff``).
+
+        Raises:
+          ValueError: for an unknown mode, or parametrised mode without params.
         """
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         pcfg = self.planner_cfg
+        dtype = qvel.dtype
         dyn = self.dyn_model(qpos, qvel)
         b = pcfg.b_s
         xi = dyn.com_W + b * dyn.com_vel_W
         ps = state.planner
-        ps_new, refs = P.plan_tick(pcfg, ps, xi[:2], v_ref_W, f_hz=f_hz, r_ss=r_ss,
-                                   theta_rad=theta_rad, adapt_timing=adapt_timing)
+        if mode == "baseline":
+            f = jnp.asarray(pcfg.f_nom_hz, dtype)
+            r = jnp.asarray(pcfg.r_ss_nom, dtype)
+            theta = jnp.zeros((), dtype)
+            eta = jnp.zeros((), dtype)
+        else:
+            if params is None:
+                raise ValueError("mode='parametrised' needs params (StepParams)")
+            f, r, eta = P.gate_timing(pcfg, jnp.asarray(params.f_hz, dtype) - pcfg.f_nom_hz,
+                                      jnp.asarray(params.r_ss, dtype) - pcfg.r_ss_nom,
+                                      state.xi_step_W)
+            theta = jnp.asarray(params.theta_rad, dtype)
+            if self.cfg.gate_theta:
+                theta = eta * theta
+        ps_new, refs = P.plan_tick(pcfg, ps, xi[:2], v_ref_W, f_hz=f, r_ss=r, theta_rad=theta,
+                                   adapt_timing=(mode == "baseline"), advance=False)
         v_cmd = P.dcm_tracking_vrp(xi, refs.xi_ref_W, refs.v_ref_W, b, pcfg.K_xi)
         in_contact = jnp.where(ps.in_ss, jnp.stack([~ps.swing_left, ps.swing_left]),
                                jnp.array([True, True]))
@@ -131,10 +219,38 @@ class WalkingController:
                                   ps.t_phase_s + refs.T_rem_s, self.cfg.swing_apex_m)
         # the swing reference applies to whichever foot is out of contact
         tgt = W.WBCTargets(
-            v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.cfg.com_height_ref_m, qvel.dtype),
+            v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.cfg.com_height_ref_m, dtype),
             R_base_ref_W=yaw_rotation_W(ps.yaw_rad), in_contact=in_contact,
             p_swing_ref_W=jnp.stack([p, p]), v_swing_ref_W=jnp.stack([v, v]),
             a_swing_ref_W=jnp.stack([a, a]), q_posture=self.q_posture)
         out = W.solve_wbc(self.wbc_cfg, dyn, tgt, self.tau_max)
-        new = ControllerState(planner=ps_new, t_s=state.t_s + pcfg.dt_s)
-        return new, out.tau, dict(refs=refs, wbc=out, xi_W=xi, in_contact=in_contact)
+
+        # ---- phase machine: advance time, switch at touchdown or at the planned time
+        p_sole = dyn.p_sole_W[:, :2]
+        p_swing = jnp.where(ps.swing_left, p_sole[0], p_sole[1])
+        T_star = refs.T_rem_s
+        adv = ps_new.replace(t_phase_s=ps.t_phase_s + pcfg.dt_s, T_rem_s=T_star - pcfg.dt_s,
+                             v1_W=refs.v_ref_W[:2],
+                             p_line_W=ps.p_line_W + pcfg.dt_s * jnp.asarray(v_ref_W, dtype)[:2])
+        planned = adv.T_rem_s <= 0.5 * pcfg.dt_s
+        if foot_contact is None:
+            touchdown = jnp.zeros((), bool)
+        else:
+            fc = jnp.asarray(foot_contact, bool)
+            swing_in_contact = jnp.where(ps.swing_left, fc[0], fc[1])
+            T_ss_planned = ps.t_phase_s + T_star
+            touchdown = (ps.in_ss & swing_in_contact
+                         & (ps.t_phase_s >= self.cfg.touchdown_min_frac * T_ss_planned))
+        switch = planned | touchdown
+        liftoff = switch & ~ps.in_ss
+        land = switch & ps.in_ss
+        # measured lift-off point of the trailing foot (DS -> SS)
+        adv = adv.replace(p_trail_W=jnp.where(liftoff, p_swing, adv.p_trail_W))
+        ps_next = P.switch_phase(pcfg, adv, switch, p_swing, f, r)
+        new = ControllerState(
+            planner=ps_next, t_s=state.t_s + pcfg.dt_s, xi_step_W=refs.xi_step_W,
+            n_touchdowns=state.n_touchdowns + (land & touchdown).astype(jnp.int32),
+            n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32))
+        info = dict(refs=refs, wbc=out, xi_W=xi, in_contact=in_contact, p_sole_W=dyn.p_sole_W,
+                    f_hz=f, r_ss=r, theta_rad=theta, eta=eta, touchdown=land, liftoff=liftoff)
+        return new, out.tau, info

@@ -118,6 +118,9 @@ class PlannerConfig:
     f_nom_hz: float = struct.field(pytree_node=False, default=1.6)
     r_ss_nom: float = struct.field(pytree_node=False, default=0.8)
     step_width_m: float = struct.field(pytree_node=False, default=0.2938)
+    # fraction of the stance foot's lateral offset from the walking line (the reference path)
+    # that each nominal step removes; 0 = footsteps relative to the stance foot only
+    lateral_line_gain: float = struct.field(pytree_node=False, default=0.0)
     f_min_hz: float = struct.field(pytree_node=False, default=0.8)
     f_max_hz: float = struct.field(pytree_node=False, default=3.0)
     r_ss_min: float = struct.field(pytree_node=False, default=0.5)
@@ -161,6 +164,7 @@ class PlannerConfig:
         check_range("r_ss_max", self.r_ss_max, self.r_ss_min, 1.0, hi_open=True)
         check_range("r_ss_nom", self.r_ss_nom, self.r_ss_min, self.r_ss_max)
         check_range("step_width_m", self.step_width_m, 0.0, 2.0, unit="m")
+        check_range("lateral_line_gain", self.lateral_line_gain, 0.0, 1.0)
         for name in ("foot_half_length_m", "foot_half_width_m"):
             check_range(name, getattr(self, name), 0.0, 1.0, lo_open=True, unit="m")
         check_range("ankle_margin", self.ankle_margin, 0.0, 1.0)
@@ -204,6 +208,8 @@ class PlannerState:
       v1_W: [2] current VRP reference (horizontal) [m].
       yaw_rad: [] walking heading [rad].
       footsteps_W: [K, 2] last planned footsteps u_1..u_K [m].
+      p_line_W: [2] a point of the walking line (the reference path along the heading), which
+        moves with the reference velocity; see ``PlannerConfig.lateral_line_gain`` [m].
     """
 
     t_phase_s: jax.Array
@@ -215,6 +221,7 @@ class PlannerState:
     v1_W: jax.Array
     yaw_rad: jax.Array
     footsteps_W: jax.Array
+    p_line_W: jax.Array
 
 
 class NominalPlan(NamedTuple):
@@ -516,8 +523,17 @@ def nominal_plan(cfg: PlannerConfig, state: PlannerState, v_ref_W, f_hz, r_ss, T
     fwd_W, left_W = heading_axes(state.yaw_rad)
     step_W = jnp.asarray(v_ref_W, dtype) / f_hz
     sides = _side_signs(state.swing_left, K, dtype)
-    offsets = step_W[None, :] + (sides * cfg.step_width_m)[:, None] * left_W[None, :]
-    footsteps = state.p_stance_W[None, :] + jnp.cumsum(offsets, axis=0)
+    # lateral placement (heading frame, relative to the walking line): footstep k sits at
+    # side_k w / 2 plus the stance foot's offset e from its own line position, decayed by
+    # (1 - g)^k; g = 0 gives the stance-relative gait (each step +-w from its predecessor)
+    w = cfg.step_width_m
+    stance_lat = jnp.dot(state.p_stance_W - state.p_line_W, left_W)
+    e = stance_lat + sides[0] * (0.5 * w)
+    decay = jnp.asarray([(1.0 - cfg.lateral_line_gain) ** (k + 1) for k in range(K)], dtype)
+    lat = sides * (0.5 * w) + decay * e
+    ks = jnp.arange(1, K + 1, dtype=dtype)
+    footsteps = (state.p_stance_W[None, :] + ks[:, None] * step_W[None, :]
+                 + (lat - stance_lat)[:, None] * left_W[None, :])
     c0 = jnp.where(state.in_ss, state.p_stance_W, state.v1_W)
     c1 = state.p_stance_W
     slots = jnp.concatenate([c0[None], c1[None], footsteps], 0)
@@ -752,7 +768,7 @@ def init_state(cfg: PlannerConfig, p_left_W, p_right_W, *, yaw_rad=0.0, swing_le
         t_phase_s=jnp.zeros((), dtype), T_rem_s=jnp.asarray(T_ds, dtype),
         in_ss=jnp.asarray(False), swing_left=swing_left, p_stance_W=p_st, p_trail_W=p_tr,
         v1_W=0.5 * (pl + pr), yaw_rad=jnp.asarray(yaw_rad, dtype),
-        footsteps_W=jnp.tile(p_st, (K, 1)))
+        footsteps_W=jnp.tile(p_st, (K, 1)), p_line_W=0.5 * (pl + pr))
 
 
 def switch_phase(cfg: PlannerConfig, state: PlannerState, switch, p_landed_W, f_hz, r_ss
@@ -785,7 +801,8 @@ def switch_phase(cfg: PlannerConfig, state: PlannerState, switch, p_landed_W, f_
         yaw_rad=state.yaw_rad,
         footsteps_W=jnp.where(ss, jnp.concatenate([state.footsteps_W[1:],
                                                    state.footsteps_W[-1:]], 0),
-                              state.footsteps_W))
+                              state.footsteps_W),
+        p_line_W=state.p_line_W)
     return jax.tree.map(lambda a, b_: jnp.where(switch, a, b_), new, state)
 
 
@@ -899,7 +916,9 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
     new_state = state.replace(footsteps_W=footsteps, T_rem_s=T_star)
     if advance:
         new_state = new_state.replace(t_phase_s=state.t_phase_s + cfg.dt_s,
-                                      T_rem_s=T_star - cfg.dt_s, v1_W=v_next)
+                                      T_rem_s=T_star - cfg.dt_s, v1_W=v_next,
+                                      p_line_W=state.p_line_W + cfg.dt_s
+                                      * jnp.asarray(v_ref_W, dtype)[:2])
         switch = new_state.T_rem_s <= 0.5 * cfg.dt_s
         new_state = switch_phase(cfg, new_state, switch, footsteps[0], f, r)
     return new_state, refs

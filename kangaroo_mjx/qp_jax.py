@@ -17,8 +17,8 @@ after a Jacobi scaling of the variables (unit Hessian diagonal). The iterations 
 ``lax.while_loop`` bounded by ``max_iter`` (a Python int): a lane whose residuals meet the
 tolerances is frozen, so under ``vmap`` the loop runs until the slowest lane is done or
 ``max_iter`` is reached, never longer, and frozen lanes stay away from the tiny slacks that
-would otherwise produce NaNs. Each iteration factorises the ``n x n`` Newton matrix with an
-unrolled Cholesky written in whole-array ops (no per-matrix LAPACK call under vmap), handles
+would otherwise produce NaNs. Each iteration factorises the ``n x n`` Newton matrix (an unrolled Cholesky in
+whole-array ops for ``n <= UNROLL_MAX_N``, LAPACK / cuSOLVER above: see ``_chol_inv``), handles
 equality rows through a ``p x p`` Schur complement, and solves twice (predictor, corrector),
 each solve with one step of iterative refinement. ``reg`` adds a small primal regularisation
 to the Newton matrix only; the residuals, and hence the fixed point, are exact. The centring
@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.linalg
 from flax import struct
 
 SOLVED = 0
@@ -192,16 +193,35 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg))
 
 
+# largest n factorised by the unrolled Cholesky; larger systems use LAPACK / cuSOLVER (measured
+# on the 2-core CPU: at n = 50 the unrolled form took 1.30 ms against 0.056 ms for
+# jnp.linalg.cholesky + a triangular solve; at n = 7 it was 40 us against 22 us, single calls
+# with dispatch included)
+UNROLL_MAX_N = 8
+
+
 def _chol_inv(A, tiny):
     """Inverse Cholesky factor of a small SPD matrix: (Linv [n, n], smallest pivot []).
 
-    ``A = L L'`` by a right-looking factorisation, then ``Linv = L^-1`` by forward
-    substitution, so that ``A^-1 b = Linv' (Linv b)`` is two mat-vecs. Both loops run over the
-    static n with whole-row/column array ops (2n steps), so under vmap every lane runs the same
-    fused code, without a per-matrix LAPACK call, on CPU and GPU alike. A pivot <= 0 (A not
-    positive definite) shows in the returned minimum and is clamped to ``tiny``.
+    ``A = L L'``, then ``Linv = L^-1``, so that ``A^-1 b = Linv' (Linv b)`` is two mat-vecs.
+    For ``n <= UNROLL_MAX_N`` a right-looking factorisation and a forward substitution are
+    unrolled over the static n with whole-row/column array ops (2n fused steps, the same code in
+    every lane under vmap); above it, ``jnp.linalg.cholesky`` and ``solve_triangular`` (LAPACK
+    on the CPU, batched cuSOLVER under vmap on the GPU). The smallest pivot ``L_kk^2`` is
+    returned; a pivot <= 0 (A not positive definite) shows in it (as -inf on the LAPACK path),
+    and the factor is then clamped (unrolled) or replaced by the identity (LAPACK), so the
+    result stays finite and the caller's status reports the failure.
     """
     n = A.shape[-1]
+    eye = jnp.eye(n, dtype=A.dtype)
+    if n > UNROLL_MAX_N:
+        L = jnp.linalg.cholesky(A)
+        ok = jnp.all(jnp.isfinite(L))
+        dL = jnp.diag(L)
+        minp = jnp.where(ok, jnp.min(dL) ** 2, -jnp.inf).astype(A.dtype)
+        L = jnp.where(ok & (jnp.min(dL) > 0), L, eye)
+        X = jax.scipy.linalg.solve_triangular(L, eye, lower=True)
+        return X, minp
     L = jnp.zeros_like(A)
     minp = jnp.asarray(jnp.inf, A.dtype)
     rows = jnp.arange(n)
@@ -212,7 +232,6 @@ def _chol_inv(A, tiny):
         col = jnp.where(rows >= k, A[:, k] / d, 0.0)
         L = L.at[:, k].set(col)
         A = A - jnp.outer(col, col)
-    eye = jnp.eye(n, dtype=A.dtype)
     X = jnp.zeros_like(A)
     for k in range(n):
         X = X.at[k].set((eye[k] - L[k] @ X) / L[k, k])

@@ -124,13 +124,15 @@ class WBCQP(NamedTuple):
 @struct.dataclass
 class WBCOutput:
     """Attributes: tau [12] joint torques/forces [Nm, N]; qdd [nv]; rho [32];
-    f_sole_W [2, 3] total contact force per sole [N]; status [] qp_jax status."""
+    f_sole_W [2, 3] total contact force per sole [N]; status [] qp_jax status;
+    iterations [] int32 interior-point iterations."""
 
     tau: jax.Array
     qdd: jax.Array
     rho: jax.Array
     f_sole_W: jax.Array
     status: jax.Array
+    iterations: jax.Array
 
 
 def _skew(r):
@@ -268,4 +270,5 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     rho_f = rho.reshape(2, N_CORNERS, N_EDGES)
     f_local = jnp.einsum("fck,kj->fj", rho_f, edges)
     f_W = jnp.einsum("fij,fj->fi", dyn.R_sole_W, f_local) * tgt.in_contact[:, None]
-    return WBCOutput(tau=tau, qdd=qdd, rho=rho, f_sole_W=f_W, status=res.status)
+    return WBCOutput(tau=tau, qdd=qdd, rho=rho, f_sole_W=f_W, status=res.status,
+                     iterations=res.iterations)

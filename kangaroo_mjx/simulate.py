@@ -1,0 +1,139 @@
+"""Command line: simulate the controlled Kangaroo in MJX and report what happened.
+
+Example::
+
+    python -m kangaroo_mjx.simulate --mode baseline --seconds 20 --vref 0.3 \\
+        --push 150,90,2.0 --json
+
+``--push FORCE_N,DIR_DEG,T_S`` may be repeated: FORCE_N > 0 is the magnitude [N], DIR_DEG the
+direction the force points in the robot's heading frame (0 = forward, 90 = left) [deg], T_S the
+onset [s]; every push lasts ``--push-duration`` (0.1 s). ``--json`` prints one JSON object
+(schema in ``RESULT_KEYS`` and ``PUSH_KEYS``); without it a short text summary is printed.
+Progress lines go to stderr. In parametrised mode, ``--f``, ``--r`` and ``--theta`` give the
+step parameters (eta-gated as in the paper).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+RESULT_KEYS = ("mode", "seconds", "vref_mps", "fell", "fall_time_s", "self_collision",
+               "collision_time_s", "mean_speed_mps", "max_lateral_dev_m", "lateral_drift_m",
+               "pushes", "planner_qp_failures", "wbc_qp_failures", "sim_time_s", "wall_s",
+               "compile_s", "device")
+PUSH_KEYS = ("force_N", "dir_deg", "t_s", "recovered", "recovery_time_s", "window_complete")
+
+
+def _push_arg(text: str):
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(
+            f"--push expects FORCE_N,DIR_DEG,T_S (three comma-separated numbers), got {text!r}")
+    try:
+        f, d, t = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--push values must be numbers, got {text!r}") from None
+    if not (math.isfinite(f) and 0.0 < f <= 5000.0):
+        raise argparse.ArgumentTypeError(f"--push FORCE_N must be in (0, 5000] N, got {f:g}")
+    if not (math.isfinite(d) and -360.0 <= d <= 360.0):
+        raise argparse.ArgumentTypeError(f"--push DIR_DEG must be in [-360, 360] deg, got {d:g}")
+    if not (math.isfinite(t) and t >= 0.0):
+        raise argparse.ArgumentTypeError(f"--push T_S must be >= 0 s, got {t:g}")
+    return (f, d, t)
+
+
+def _ranged(name, lo, hi, unit=""):
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{name} must be in [{lo:g}, {hi:g}]{unit}, "
+                                             f"got {v:g}")
+        return v
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m kangaroo_mjx.simulate",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--mode", choices=("baseline", "parametrised"), default="baseline")
+    p.add_argument("--seconds", type=_ranged("--seconds", 0.01, 600.0, " s"), default=5.0,
+                   help="simulated time [s]")
+    p.add_argument("--vref", type=_ranged("--vref", -1.0, 1.0, " m/s"), default=0.3,
+                   help="forward reference speed [m/s]")
+    p.add_argument("--push", type=_push_arg, action="append", default=[],
+                   metavar="FORCE_N,DIR_DEG,T_S", help="a push on the torso (repeatable)")
+    p.add_argument("--push-duration", type=_ranged("--push-duration", 0.001, 2.0, " s"),
+                   default=0.1, help="duration of every push [s]")
+    p.add_argument("--f", type=_ranged("--f", 0.8, 3.0, " Hz"), default=None,
+                   help="parametrised mode: step frequency [Hz]")
+    p.add_argument("--r", type=_ranged("--r", 0.5, 0.95), default=None,
+                   help="parametrised mode: single-support ratio")
+    p.add_argument("--theta", type=_ranged("--theta", -90.0, 90.0, " deg"), default=0.0,
+                   help="parametrised mode: region angle [deg]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.mode == "baseline" and (args.f is not None or args.r is not None or args.theta):
+        parser.error("--f, --r and --theta apply only with --mode parametrised")
+    max_pushes = max(4, len(args.push))
+    if len(args.push) > 64:
+        parser.error(f"--push: at most 64 pushes, got {len(args.push)}")
+
+    import contextlib
+
+    import jax
+    import jax.numpy as jnp
+
+    from kangaroo_mjx.controller import StepParams
+    from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
+
+    cfg = SimConfig(mode=args.mode, push_duration_s=args.push_duration, max_pushes=max_pushes)
+    sim = WalkingSim(cfg=cfg)
+    pcfg = sim.ctl.planner_cfg
+    params = None
+    if args.mode == "parametrised":
+        params = StepParams(
+            f_hz=jnp.asarray(pcfg.f_nom_hz if args.f is None else args.f, jnp.float32),
+            r_ss=jnp.asarray(pcfg.r_ss_nom if args.r is None else args.r, jnp.float32),
+            theta_rad=jnp.asarray(math.radians(args.theta), jnp.float32))
+    pushes = Pushes.make(args.push, max_pushes=max_pushes)
+    v_ref = jnp.asarray([args.vref, 0.0], jnp.float32)
+    runner = ChunkRunner(sim, chunk_s=min(1.0, args.seconds))
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(sys.stderr):
+        s, log, timing = runner.run(sim.reset(), args.seconds, v_ref, pushes, params,
+                                    progress=not args.quiet, label="simulate")
+    out = summarize(log, args.push, cfg, v_ref_W=(args.vref, 0.0))
+    out.update(mode=args.mode, seconds=args.seconds, vref_mps=args.vref,
+               wall_s=time.perf_counter() - t0, compile_s=timing["compile_s"],
+               device=str(jax.devices()[0].platform))
+    out = {k: out[k] for k in RESULT_KEYS}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"mode {args.mode}, {args.seconds:g} s at v_ref {args.vref:g} m/s: "
+              f"{'FELL at %.2f s' % out['fall_time_s'] if out['fell'] else 'no fall'}, "
+              f"self-collision {'yes' if out['self_collision'] else 'no'}, "
+              f"mean speed {out['mean_speed_mps']:.3f} m/s, "
+              f"max lateral deviation {out['max_lateral_dev_m']:.3f} m")
+        for p in out["pushes"]:
+            rt = p["recovery_time_s"]
+            print(f"  push {p['force_N']:g} N toward {p['dir_deg']:g} deg at {p['t_s']:g} s: "
+                  + (f"recovered in {rt:.2f} s" if p["recovered"] else "not recovered"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
