@@ -210,7 +210,8 @@ class TickLog:
     """One log sample (leading axes [time] or [batch, time] when stacked).
 
     Attributes:
-      t_s: [] time [s]; base_W: [3] base position [m]; com_W: [3] CoM [m].
+      t_s: [] time [s]; qpos: [nq] generalised position (for replay and rendering);
+      base_W: [3] base position [m]; com_W: [3] CoM [m].
       xi_W: [2] measured DCM; xi_ref_W: [2] DCM reference; xi1_des_W: [2] nominal DCM start;
       xi_step_W: [2] step part of the DCM error [m].
       T_rem_s: [] adapted remaining phase time; T_rem_nom_s: [] nominal one [s].
@@ -223,6 +224,7 @@ class TickLog:
     """
 
     t_s: jax.Array
+    qpos: jax.Array
     base_W: jax.Array
     com_W: jax.Array
     xi_W: jax.Array
@@ -277,6 +279,9 @@ class WalkingSim:
         self.act_ids = jnp.asarray(self.info.actuator_ids)
         self.dt_s = float(self.m.opt.timestep)
         self._reset = jax.jit(self._reset_impl)
+        q_key, v_key = self.keyframe_state()
+        self._ctl_key = jax.tree.map(np.asarray, jax.jit(self.ctl.init)(jnp.asarray(q_key),
+                                                                        jnp.asarray(v_key)))
         if abs(self.dt_s - self.ctl.planner_cfg.dt_s) > 1e-12:
             raise ValueError(f"model timestep {self.dt_s} s differs from the planner's dt_s "
                              f"{self.ctl.planner_cfg.dt_s} s")
@@ -325,7 +330,15 @@ class WalkingSim:
         """One 1 kHz tick: controller, push, ``mjx.step``, event detection."""
         cfg = self.cfg
         d = s.data
-        ctl_new, tau, info = self.ctl.step(s.ctl, d.qpos, d.qvel, v_ref_W, s.flags.foot,
+        # a fallen robot's controller sees the resting keyframe instead of its frozen state, so
+        # its QPs converge at once and do not hold up the batch's solver loops under vmap
+        q_key, v_key = self.keyframe_state()
+        dt = d.qpos.dtype
+        q_in = jnp.where(s.fell, jnp.asarray(q_key, dt), d.qpos)
+        v_in = jnp.where(s.fell, jnp.asarray(v_key, dt), d.qvel)
+        ctl_key = jax.tree.map(lambda a, b: jnp.asarray(a, b.dtype), self._ctl_key, s.ctl)
+        ctl_in = jax.tree.map(lambda a, b: jnp.where(s.fell, a, b), ctl_key, s.ctl)
+        ctl_new, tau, info = self.ctl.step(ctl_in, q_in, v_in, v_ref_W, s.flags.foot,
                                            mode=cfg.mode, params=params)
         t = s.ctl.t_s
         f_push = push_force_W(pushes, t, s.ctl.planner.yaw_rad, cfg.push_duration_s)
@@ -351,7 +364,7 @@ class WalkingSim:
             nonfinite=s.nonfinite | ~finite)
         refs = info["refs"]
         log = TickLog(
-            t_s=t_new, base_W=d_out.qpos[:3], com_W=d_out.subtree_com[self.base_body],
+            t_s=t_new, qpos=d_out.qpos, base_W=d_out.qpos[:3], com_W=d_out.subtree_com[self.base_body],
             xi_W=info["xi_W"][:2], xi_ref_W=refs.xi_ref_W[:2], xi1_des_W=refs.xi1_des_W,
             xi_step_W=refs.xi_step_W, T_rem_s=refs.T_rem_s, T_rem_nom_s=refs.T_rem_nom_s,
             footstep_W=refs.footsteps_W[0], footstep_nom_W=refs.footsteps_nom_W[0],
@@ -424,7 +437,7 @@ class ChunkRunner:
                 first = time.perf_counter() - tc
             if progress:
                 fell = np.asarray(s.fell)
-                sim_t = (i + 1) * self.n_ticks * self.sim.dt_s
+                sim_t = float(np.max(np.asarray(s.ctl.t_s)))
                 print(f"[{label}] t = {sim_t:6.2f} s  chunk {i + 1}/{n_chunks}  "
                       f"fallen {int(fell.sum())}/{fell.size}  "
                       f"wall {time.perf_counter() - t0:7.1f} s", flush=True)

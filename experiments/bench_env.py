@@ -1,0 +1,110 @@
+"""Benchmark (``make bench``): the controlled environment step against the bare ``mjx.step``.
+
+For each batch size B, in the same process on the same device:
+  - **bare**: ``jit(vmap(scan(mjx.step)))`` of the Kangaroo model, zero torques;
+  - **controlled**: ``jit(vmap(WalkingSim.rollout))``: contact flags, planner tick, DCM
+    tracking, swing trajectory, WBC QP, push force and ``mjx.step``.
+Both run ``--ticks`` 1 ms ticks per call from B copies of the stance keyframe (the controlled
+robots walk at 0.3 m/s). Reported: compile time (first call), the steady time per call (median
+of ``--repeats`` after one warm-up), physics steps/s = B * ticks / time, and the ratio
+controlled / bare throughput (the issue's goal: >= 0.5 on the GPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import pathlib
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from kangaroo_mjx.walking_env import Pushes, WalkingSim
+
+
+def _time_calls(fn, args, repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return compile_s, float(np.median(ts))
+
+
+def bench(sizes, ticks, repeats):
+    sim = WalkingSim()
+    mx = sim.mx
+    rows = []
+    for B in sizes:
+        s0 = sim.reset(np.tile(sim.keyframe_state()[0], (B, 1)), np.zeros((B, sim.m.nv)))
+        d0 = s0.data
+
+        def bare(d):
+            return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), d, None, length=ticks)[0]
+
+        bare_fn = jax.jit(jax.vmap(bare))
+        pushes = jax.tree.map(lambda a: jnp.tile(a, (B, 1)), Pushes.make([]))
+        v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
+
+        def ctl(s, v, p):
+            return sim.rollout(s, ticks, v, p)[0].data.qpos
+
+        ctl_fn = jax.jit(jax.vmap(ctl))
+        c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
+        c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
+        row = dict(B=B, ticks=ticks, bare_compile_s=c_bare, bare_call_s=t_bare,
+                   bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl, ctl_call_s=t_ctl,
+                   ctl_steps_per_s=B * ticks / t_ctl, ratio=t_bare / t_ctl)
+        rows.append(row)
+        print(f"B={B:5d}: bare {row['bare_steps_per_s']:10.0f} steps/s (compile "
+              f"{c_bare:5.1f} s) | controlled {row['ctl_steps_per_s']:10.0f} steps/s (compile "
+              f"{c_ctl:5.1f} s) | ratio {row['ratio']:.3f}", flush=True)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=None,
+                    help="comma-separated batch sizes (default: 1,64 on CPU, "
+                         "1024,4096,8192 on GPU)")
+    ap.add_argument("--ticks", type=int, default=100, help="ticks per timed call")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
+    a = ap.parse_args(argv)
+    dev = jax.devices()[0]
+    if a.sizes is None:
+        sizes = [1, 64] if dev.platform == "cpu" else [1024, 4096, 8192]
+    else:
+        try:
+            sizes = [int(x) for x in a.sizes.split(",")]
+        except ValueError:
+            ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
+        if any(b < 1 for b in sizes):
+            ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
+    if a.ticks < 1 or a.repeats < 1:
+        ap.error("--ticks and --repeats must be >= 1")
+    info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
+                platform=dev.platform, jax=jax.__version__, python=platform.python_version(),
+                cpu_count=__import__("os").cpu_count())
+    print(info, flush=True)
+    rows = bench(sizes, a.ticks, a.repeats)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = a.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(dict(info=info, rows=rows), indent=1))
+    tmp.replace(a.out)
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

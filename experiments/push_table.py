@@ -1,0 +1,203 @@
+"""Baseline push recovery table (MJX, batched): the largest force recovered per direction and
+phase quarter, and a plot of the step-timing adaptation for one push.
+
+Protocol (issue 3, section 3):
+  - every robot walks at 0.3 m/s under the baseline controller (model-based timing, theta = 0);
+  - all robots run the same unpushed pre-roll to ``--t-pre`` seconds; a reference robot then
+    walks on, and its phase log gives the first double support (DS) and the following single
+    support (SS) that start at least 0.1 s after ``--t-pre``;
+  - each pushed robot gets one 0.1 s push on the torso with its onset in the middle of one
+    phase quarter: first / second half of that DS, first / second half of that SS;
+  - directions every 360 / ``--n-dirs`` degrees in the heading frame (0 forward, 90 left), forces
+    ``--forces`` (default 50 to 800 N in steps of 50 N);
+  - recovered = no fall within 3 s of the onset and the step part of the DCM error settled
+    (``walking_env.SimConfig``: below 5 mm for 0.5 s) within that window.
+The table reports, per quarter and direction, the largest force F such that every force up to F
+was recovered (``max_recovered_N``), and the largest recovered force at all. Outputs go to
+``--out``: ``push_table.json``, ``push_table.md``, ``push_polar.png`` and ``push_trem.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
+
+QUARTERS = ("DS first half", "DS second half", "SS first half", "SS second half")
+
+
+def phase_onsets(log0, t_after):
+    """Onset times [s] at the middle of the four quarters of the first DS starting after
+    ``t_after`` and of the SS that follows it, from one robot's log."""
+    t = np.asarray(log0.t_s)
+    ss = np.asarray(log0.in_ss).astype(bool)
+    ds_start = [t[i] for i in range(1, t.size) if ss[i - 1] and not ss[i] and t[i] >= t_after]
+    if not ds_start:
+        raise RuntimeError("no double support found in the reference log")
+    t_ds = ds_start[0]
+    ss_start = [t[i] for i in range(1, t.size) if not ss[i - 1] and ss[i] and t[i] > t_ds]
+    ds_next = [x for x in ds_start if x > t_ds]
+    if not ss_start or not ds_next:
+        raise RuntimeError("the reference log is too short to time the phases")
+    t_ss, t_end = ss_start[0], ds_next[0]
+    T_ds, T_ss = t_ss - t_ds, t_end - t_ss
+    onsets = [t_ds + 0.25 * T_ds, t_ds + 0.75 * T_ds, t_ss + 0.25 * T_ss, t_ss + 0.75 * T_ss]
+    return [round(float(x), 3) for x in onsets], dict(
+        ds_start_s=float(t_ds), ss_start_s=float(t_ss), T_ds_s=float(T_ds), T_ss_s=float(T_ss))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--forces", default="50:800:50", help="LO:HI:STEP or a comma list [N]")
+    ap.add_argument("--n-dirs", type=int, default=8)
+    ap.add_argument("--quarters", default="0,1,2,3", help="which quarters (0-3)")
+    ap.add_argument("--t-pre", type=float, default=2.5, help="unpushed pre-roll [s]")
+    ap.add_argument("--vref", type=float, default=0.3)
+    ap.add_argument("--chunk-s", type=float, default=0.5)
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/push_table"))
+    a = ap.parse_args(argv)
+    try:
+        if ":" in a.forces:
+            lo, hi, st = (float(x) for x in a.forces.split(":"))
+            forces = [float(x) for x in np.arange(lo, hi + 1e-9, st)]
+        else:
+            forces = [float(x) for x in a.forces.split(",")]
+        quarters = [int(x) for x in a.quarters.split(",")]
+    except ValueError:
+        ap.error("--forces must be LO:HI:STEP or a comma list; --quarters a comma list of ints")
+    if not forces or min(forces) <= 0 or max(forces) > 5000:
+        ap.error(f"--forces must lie in (0, 5000] N, got {a.forces!r}")
+    if any(q not in range(4) for q in quarters):
+        ap.error(f"--quarters must be in 0..3, got {a.quarters!r}")
+    if not 1 <= a.n_dirs <= 72:
+        ap.error(f"--n-dirs must be in [1, 72], got {a.n_dirs}")
+    dirs = [360.0 * k / a.n_dirs for k in range(a.n_dirs)]
+    cfg = SimConfig(log_every=10)
+    sim = WalkingSim(cfg=cfg)
+    cases = [(q, d, f) for q in quarters for d in dirs for f in forces]
+    B = len(cases) + 1  # + the unpushed reference robot (index 0)
+    print(f"{len(cases)} pushed robots + 1 reference on {jax.devices()[0].device_kind}",
+          flush=True)
+    q0, v0 = sim.keyframe_state()
+    s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
+    v = jnp.tile(jnp.asarray([a.vref, 0.0], jnp.float32), (B, 1))
+    none = jax.tree.map(lambda x: jnp.tile(x, (B, 1)), Pushes.make([]))
+    runner = ChunkRunner(sim, chunk_s=a.chunk_s, batched=True)
+    t0 = time.perf_counter()
+    s_pre, log_pre, tm = runner.run(s, a.t_pre, v, none, label="pre-roll")
+    _, log_ref, _ = runner.run(s_pre, 1.5, v, none, label="phase timing")
+    ref0 = jax.tree.map(lambda x: x[0], log_ref)
+    onsets, timing = phase_onsets(ref0, a.t_pre + 0.1)
+    print(f"phase timing after the pre-roll: {timing}; onsets {np.round(onsets, 3)}",
+          flush=True)
+    plist = [[]] + [[(f, d, onsets[q])] for (q, d, f) in cases]
+    pushes = jax.tree.map(lambda *x: jnp.stack(x), *[Pushes.make(p) for p in plist])
+    t_run = max(onsets[q] for q in quarters) + cfg.recovery_window_s - a.t_pre + 0.05
+    s_end, log, _ = runner.run(s_pre, t_run, v, pushes, label="pushed")
+    wall = time.perf_counter() - t0
+    full = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), log_pre, log)
+    res = []
+    for i, (q, d, f) in enumerate(cases, start=1):
+        one = jax.tree.map(lambda x, i=i: x[i], full)
+        sm = summarize(one, plist[i], cfg, v_ref_W=(a.vref, 0.0))
+        p = sm["pushes"][0]
+        res.append(dict(quarter=q, dir_deg=d, force_N=f, recovered=p["recovered"],
+                        recovery_time_s=p["recovery_time_s"], fell=sm["fell"],
+                        self_collision=sm["self_collision"]))
+    table = {}
+    for q in quarters:
+        for d in dirs:
+            rs = sorted((r for r in res if r["quarter"] == q and r["dir_deg"] == d),
+                        key=lambda r: r["force_N"])
+            mono = 0.0
+            for r in rs:
+                if not r["recovered"]:
+                    break
+                mono = r["force_N"]
+            anyrec = max([r["force_N"] for r in rs if r["recovered"]], default=0.0)
+            table[f"{q}/{d:g}"] = dict(max_recovered_N=mono, max_any_recovered_N=anyrec)
+    dev = jax.devices()[0]
+    out = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
+               platform=dev.platform, jax=jax.__version__, vref_mps=a.vref, forces_N=forces,
+               dirs_deg=dirs, quarters=[QUARTERS[q] for q in quarters], onsets_s=onsets,
+               phase_timing=timing, reference_fell=bool(np.asarray(s_end.fell)[0]),
+               compile_s=tm["compile_s"], wall_s=wall, table=table, cases=res)
+    a.out.mkdir(parents=True, exist_ok=True)
+    tmp = a.out / "push_table.json.tmp"
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(a.out / "push_table.json")
+    lines = ["| quarter | " + " | ".join(f"{d:g} deg" for d in dirs) + " |",
+             "| --- |" + " --- |" * len(dirs)]
+    for q in quarters:
+        lines.append(f"| {QUARTERS[q]} | " + " | ".join(
+            f"{table[f'{q}/{d:g}']['max_recovered_N']:g}" for d in dirs) + " |")
+    (a.out / "push_table.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wall {wall:.1f} s (first chunk with compile {tm['compile_s']:.1f} s)")
+    _figures(a.out, full, cases, res, quarters, dirs, table, onsets)
+    return 0
+
+
+def _figures(out_dir, full, cases, res, quarters, dirs, table, onsets):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # polar plot of the largest recovered force per direction, one curve per quarter
+    fig = plt.figure(figsize=(5.5, 5))
+    ax = fig.add_subplot(projection="polar")
+    th = np.deg2rad(dirs + [dirs[0]])
+    for q in quarters:
+        r = [table[f"{q}/{d:g}"]["max_recovered_N"] for d in dirs]
+        ax.plot(th, r + [r[0]], "o-", label=QUARTERS[q])
+    ax.set_title("baseline: largest force recovered [N]\n(0 deg = forward, 90 deg = left)")
+    ax.legend(loc="lower left", fontsize=7, bbox_to_anchor=(-0.15, -0.15))
+    fig.tight_layout()
+    fig.savefig(out_dir / "push_polar.png", dpi=120)
+    plt.close(fig)
+
+    # T_rem adaptation: the strongest recovered push, in SS first half if there is one
+    rec = [i for i, r in enumerate(res) if r["recovered"]]
+    pref = [i for i in rec if res[i]["quarter"] == 2] or rec
+    if not pref:
+        return
+    i = max(pref, key=lambda k: res[k]["force_N"]) + 1
+    one = jax.tree.map(lambda x: x[i], full)
+    ref = jax.tree.map(lambda x: x[0], full)
+    c = res[i - 1]
+    t0 = onsets[c["quarter"]]
+    t = np.asarray(one.t_s)
+    sel = (t > t0 - 0.4) & (t < t0 + 2.0)
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axs[0].plot(t[sel], one.T_rem_nom_s[sel], "--", color="gray", label="T_rem nominal")
+    axs[0].plot(t[sel], one.T_rem_s[sel], color="C3", label="T_rem adapted (QP)")
+    axs[0].set_ylabel("T_rem [s]")
+    axs[0].legend(fontsize=8)
+    axs[1].plot(t[sel], ref.footstep_W[sel, 1], ":", color="k", label="unpushed robot")
+    axs[1].plot(t[sel], one.footstep_nom_W[sel, 1], "--", color="gray", label="nominal")
+    axs[1].plot(t[sel], one.footstep_W[sel, 1], color="C0", label="adapted")
+    axs[1].set_ylabel("next footstep y [m]")
+    axs[1].legend(fontsize=8)
+    axs[2].plot(t[sel], np.linalg.norm(one.xi_step_W[sel], axis=-1), color="C2")
+    axs[2].set_ylabel("|xi_step| [m]")
+    axs[2].set_xlabel("t [s]")
+    for ax in axs:
+        ax.axvspan(t0, t0 + 0.1, color="orange", alpha=0.3)
+    axs[0].set_title(f"baseline, {c['force_N']:g} N toward {c['dir_deg']:g} deg in "
+                     f"{QUARTERS[c['quarter']]} (orange: push)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "push_trem.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

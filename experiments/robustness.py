@@ -1,0 +1,101 @@
+"""Robustness in parallel: N robots walking at 0.3 m/s from perturbed initial states (MJX).
+
+Every robot starts from the stance keyframe with, drawn uniformly from a seeded generator:
+actuated joint angles +-``--dq`` [rad], base horizontal velocity +-``--dv`` [m/s] and joint
+velocities +-``--dqd`` [rad/s]. All robots run ``--seconds`` under the baseline controller in
+one vmapped, chunked rollout. Reported: the fraction that survives (no fall), self-collisions,
+forward speed and lateral drift statistics of the survivors, compile and wall time. Results go
+to ``--out`` (JSON, written atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
+
+
+def perturbed_states(sim: WalkingSim, n, rng, dq, dv, dqd):
+    """(qpos [n, nq], qvel [n, nv]) around the stance keyframe."""
+    q0, _ = sim.keyframe_state()
+    qpos = np.tile(q0, (n, 1))
+    qvel = np.zeros((n, sim.m.nv))
+    qpos[:, sim.info.qpos_adr] += rng.uniform(-dq, dq, (n, len(sim.info.qpos_adr)))
+    qvel[:, :2] = rng.uniform(-dv, dv, (n, 2))
+    qvel[:, sim.info.dof_adr] = rng.uniform(-dqd, dqd, (n, len(sim.info.dof_adr)))
+    return qpos, qvel
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n-envs", type=int, default=1000)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--vref", type=float, default=0.3)
+    ap.add_argument("--dq", type=float, default=0.02, help="joint angle noise [rad]")
+    ap.add_argument("--dv", type=float, default=0.05, help="base velocity noise [m/s]")
+    ap.add_argument("--dqd", type=float, default=0.05, help="joint velocity noise [rad/s]")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--chunk-s", type=float, default=2.0)
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/robustness.json"))
+    a = ap.parse_args(argv)
+    if a.n_envs < 1:
+        ap.error(f"--n-envs must be >= 1, got {a.n_envs}")
+    if not 0.0 < a.seconds <= 600.0:
+        ap.error(f"--seconds must be in (0, 600], got {a.seconds}")
+    for name in ("dq", "dv", "dqd"):
+        if not 0.0 <= getattr(a, name) <= 1.0:
+            ap.error(f"--{name} must be in [0, 1], got {getattr(a, name)}")
+    sim = WalkingSim(cfg=SimConfig(log_every=20))
+    rng = np.random.default_rng(a.seed)
+    qpos, qvel = perturbed_states(sim, a.n_envs, rng, a.dq, a.dv, a.dqd)
+    s = sim.reset(qpos, qvel)
+    B = a.n_envs
+    pushes = jax.tree.map(lambda x: jnp.tile(x, (B, 1)), Pushes.make([]))
+    v = jnp.tile(jnp.asarray([a.vref, 0.0], jnp.float32), (B, 1))
+    runner = ChunkRunner(sim, chunk_s=a.chunk_s, batched=True)
+    t0 = time.perf_counter()
+    s, log, timing = runner.run(s, a.seconds, v, pushes, label=f"robustness B={B}")
+    wall = time.perf_counter() - t0
+    fell = np.asarray(s.fell)
+    per = [summarize(jax.tree.map(lambda x, i=i: x[i], log), [], sim.cfg,
+                     v_ref_W=(a.vref, 0.0)) for i in range(B)]
+    alive = [p for p in per if not p["fell"]]
+    speeds = np.array([p["mean_speed_mps"] for p in alive])
+    drift = np.array([abs(p["lateral_drift_m"]) for p in alive])
+    maxdev = np.array([p["max_lateral_dev_m"] for p in alive])
+    dev = jax.devices()[0]
+    out = dict(
+        date=datetime.date.today().isoformat(), device=str(dev.device_kind),
+        platform=dev.platform, jax=jax.__version__, n_envs=B, seconds=a.seconds,
+        vref_mps=a.vref, seed=a.seed, noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd),
+        survived=int((~fell).sum()), survival_rate=float((~fell).mean()),
+        self_collisions=int(np.asarray(s.self_collision).sum()),
+        fall_times_s=[p["fall_time_s"] for p in per if p["fell"]],
+        speed_mps=dict(mean=float(speeds.mean()), min=float(speeds.min()),
+                       max=float(speeds.max())) if alive else None,
+        lateral_drift_m=dict(mean_abs=float(drift.mean()), max_abs=float(drift.max()))
+        if alive else None,
+        max_lateral_dev_m=float(maxdev.max()) if alive else None,
+        planner_qp_failure_ticks=int(sum(p["planner_qp_failures"] for p in per)),
+        wbc_qp_failure_samples=int(sum(p["wbc_qp_failures"] for p in per)),
+        compile_s=timing["compile_s"], wall_s=wall,
+        env_steps_per_s=B * timing["ticks"] / wall)
+    print(json.dumps(out, indent=1))
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = a.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""The simulate CLI: its JSON schema on a short run, and usage errors that name the argument."""
+
+import json
+
+import pytest
+
+from kangaroo_mjx import simulate
+
+
+@pytest.mark.parametrize("bad, needle", [
+    (["--push", "100,90"], "--push"),
+    (["--push", "100,abc,1"], "--push"),
+    (["--push", "-5,90,1"], "FORCE_N"),
+    (["--push", "100,90,-1"], "T_S"),
+    (["--seconds", "0"], "--seconds"),
+    (["--vref", "nan"], "--vref"),
+    (["--mode", "rl"], "--mode"),
+    (["--theta", "30"], "--theta"),  # theta without parametrised mode
+])
+def test_bad_arguments_give_usage_error(bad, needle, capsys):
+    with pytest.raises(SystemExit) as e:
+        simulate.main(bad + ["--json"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage:" in err and needle in err, err
+
+
+def test_json_schema(capsys):
+    rc = simulate.main(["--seconds", "0.6", "--vref", "0.3", "--push", "100,90,0.2",
+                        "--push", "50,0,0.4", "--json", "--quiet"])
+    assert rc == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1, out
+    res = json.loads(out[0])
+    assert set(simulate.RESULT_KEYS) <= set(res)
+    assert isinstance(res["fell"], bool) and isinstance(res["self_collision"], bool)
+    assert res["fell"] is False and res["fall_time_s"] is None
+    assert isinstance(res["mean_speed_mps"], float)
+    assert isinstance(res["max_lateral_dev_m"], float) and res["max_lateral_dev_m"] >= 0
+    assert len(res["pushes"]) == 2
+    for p, (f, d, t) in zip(res["pushes"], [(100, 90, 0.2), (50, 0, 0.4)], strict=True):
+        assert set(simulate.PUSH_KEYS) <= set(p)
+        assert (p["force_N"], p["dir_deg"], p["t_s"]) == (f, d, t)
+        # the 3 s recovery window is not complete in a 0.6 s run
+        assert p["window_complete"] is False and p["recovered"] is False
+        assert p["recovery_time_s"] is None
+    assert res["sim_time_s"] == pytest.approx(0.6, abs=2e-3)

@@ -1,0 +1,122 @@
+"""walking_env: contact flags against MuJoCo, the push impulse, walking in MJX, and MJX against
+plain MuJoCo driving the same controller.
+
+One ChunkRunner (module fixture) is shared, so the controlled MJX step compiles once.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from kangaroo_mjx.walking_env import (ChunkRunner, Pushes, SimConfig, WalkingSim, run_mujoco,
+                                      summarize)
+
+V_REF = (0.3, 0.0)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return WalkingSim(cfg=SimConfig(log_every=10))
+
+
+@pytest.fixture(scope="module")
+def runner(sim):
+    return ChunkRunner(sim, chunk_s=0.5)
+
+
+@pytest.fixture(scope="module")
+def walk_2s(sim, runner):
+    s, log, _ = runner.run(sim.reset(), 2.0, jnp.asarray(V_REF), Pushes.make([]),
+                           progress=False)
+    return s, log
+
+
+def _crossed_legs_qpos(sim):
+    """Keyframe with the legs rolled toward each other until the shanks interpenetrate."""
+    q, _ = sim.keyframe_state()
+    q = q.copy()
+    q[2] += 0.3
+    j = sim.info.joint_ids
+    q[sim.m.jnt_qposadr[j["left_hip_roll"]]] = -0.25
+    q[sim.m.jnt_qposadr[j["right_hip_roll"]]] = 0.25
+    return q
+
+
+@pytest.mark.parametrize("case", ["stance", "lifted", "crossed"])
+def test_contact_flags_match_mujoco(sim, case):
+    q, _ = sim.keyframe_state()
+    if case == "lifted":
+        q = q.copy()
+        q[2] += 0.3
+    elif case == "crossed":
+        q = _crossed_legs_qpos(sim)
+    d = mujoco.MjData(sim.m)
+    d.qpos[:] = q
+    mujoco.mj_forward(sim.m, d)
+    ref = sim.sensor.from_mujoco(d)
+    dx = jax.jit(mjx.forward)(sim.mx, mjx.make_data(sim.mx).replace(qpos=jnp.asarray(q)))
+    got = sim.sensor(dx)
+    np.testing.assert_array_equal(np.asarray(got.foot), np.asarray(ref.foot))
+    assert bool(got.self_collision) == bool(ref.self_collision)
+    assert bool(got.floor_nonfoot) == bool(ref.floor_nonfoot)
+    expect_feet = case == "stance"
+    assert np.asarray(ref.foot).tolist() == [expect_feet, expect_feet]
+    assert bool(ref.self_collision) == (case == "crossed")
+
+
+def test_push_impulse_free_floating(sim, runner):
+    """High above the floor nothing but gravity and the push acts on the robot, so the push
+    changes the horizontal CoM velocity by F * 0.1 s / m, whatever the joints do."""
+    q, v = sim.keyframe_state()
+    q = q.copy()
+    q[2] += 3.0
+    F, direction = 200.0, 30.0
+    s0 = sim.reset(q, v)
+    s1, log, _ = runner.run(s0, 0.5, jnp.asarray(V_REF), Pushes.make([(F, direction, 0.1)]),
+                            progress=False)
+    assert not bool(s1.fell)
+    # the logged force is F while on (samples every 10 ms: 10 of them in [0.1, 0.2) s)
+    mag = np.linalg.norm(np.asarray(log.push_W), axis=-1)
+    assert int(np.sum(mag > 0)) == 10
+    np.testing.assert_allclose(mag[mag > 0], F, rtol=1e-6)
+    dyn = sim.ctl.dyn_model
+    dv = (np.asarray(dyn(s1.data.qpos, s1.data.qvel).com_vel_W)
+          - np.asarray(dyn(s0.data.qpos, s0.data.qvel).com_vel_W))
+    m = sim.info.total_mass_kg
+    a = np.deg2rad(direction)
+    expect = F * 0.1 / m * np.array([np.cos(a), np.sin(a)])
+    np.testing.assert_allclose(dv[:2], expect, atol=2e-3 * np.linalg.norm(expect))
+    # and gravity alone acts vertically over the 0.5 s
+    assert dv[2] == pytest.approx(sim.m.opt.gravity[2] * 0.5, rel=2e-3)
+
+
+def test_walks_in_mjx(sim, walk_2s):
+    """2 s of walking at 0.3 m/s in MJX: no fall, no self-collision, forward progress, the
+    stance switches and the solvers solve."""
+    s, log = walk_2s
+    sm = summarize(log, [], sim.cfg, v_ref_W=V_REF)
+    print(sm)
+    assert not sm["fell"] and not sm["self_collision"]
+    assert 0.2 <= sm["mean_speed_mps"] <= 0.4, sm["mean_speed_mps"]
+    n_switch = int(s.ctl.n_touchdowns) + int(s.ctl.n_planned_switches)
+    assert n_switch >= 2, n_switch
+    assert sm["planner_qp_failures"] == 0
+    assert np.mean(np.asarray(log.wbc_ok)) >= 0.98
+
+
+def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
+    """The same controller driven by plain MuJoCo and by MJX for 1 s: base trajectories within
+    5 mm and the same stance phases (see docs/benchmarks.md for the measured difference)."""
+    _, log = walk_2s
+    ref = run_mujoco(sim, 1.0, jnp.asarray(V_REF), Pushes.make([]))
+    n = ref["t_s"].size
+    np.testing.assert_allclose(np.asarray(log.t_s)[:n], ref["t_s"], atol=1e-6)
+    err = np.abs(np.asarray(log.base_W)[:n] - ref["qpos"][:, :3]).max()
+    print(f"max base position difference MJX vs MuJoCo over 1 s: {err * 1e3:.3f} mm")
+    assert err < 5e-3, err
+    same_phase = np.mean(np.asarray(log.in_ss)[:n] == ref["in_ss"])
+    assert same_phase >= 0.97, same_phase
+    assert not ref["fell"]
