@@ -20,10 +20,12 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) experiments/demo_walk.py --out results
 	$(PY) experiments/demo_planner.py --out results
 
 bench: $(STAMP)
 	$(PY) experiments/bench.py --out results/bench.json
+	$(PY) experiments/bench_env.py --out results/bench_env.json
 
 lint: $(STAMP)
 	$(PY) -m ruff check kangaroo_mjx tests experiments

@@ -53,7 +53,7 @@ def bench(sizes, ticks, repeats):
             return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), d, None, length=ticks)[0]
 
         bare_fn = jax.jit(jax.vmap(bare))
-        pushes = jax.tree.map(lambda a: jnp.tile(a, (B, 1)), Pushes.make([]))
+        pushes = jax.tree.map(lambda a, B=B: jnp.tile(a, (B, 1)), Pushes.make([]))
         v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
 
         def ctl(s, v, p):

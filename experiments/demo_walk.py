@@ -27,8 +27,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from kangaroo_mjx.walking_env import (ChunkRunner, Pushes, SimConfig, WalkingSim,  # noqa: E402
-                                      summarize)
+from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -189,7 +188,8 @@ def main(argv=None):
     tmp.replace(a.out / "demo_walk.json")
     p = summary["pushes"][0]
     print("\n=== summary ===")
-    print(f"fell: {'YES at %.2f s' % summary['fall_time_s'] if summary['fell'] else 'no'}")
+    fell_txt = f"YES at {summary['fall_time_s']:.2f} s" if summary["fell"] else "no"
+    print(f"fell: {fell_txt}")
     if p["recovered"]:
         print(f"push {p['force_N']:g} N toward {p['dir_deg']:g} deg at {p['t_s']:g} s: "
               f"recovered in {p['recovery_time_s']:.2f} s (step part of the DCM error below "

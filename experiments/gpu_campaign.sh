@@ -24,6 +24,8 @@ if [ "$PART" = all ] || [ "$PART" = sim ]; then
   rm -f "$OUT/push_table/push_table.md"  # the table is in campaign.log; keeps $OUT under 8 files
 fi
 if [ "$PART" = all ] || [ "$PART" = bench ]; then
+  timeout 150 python3 experiments/crossover.py --out "$OUT/crossover" 2>&1 | grep -v warp \
+    | grep -v "^\[" | tee -a "$OUT/campaign.log"
   timeout 200 python3 experiments/bench_env.py --out "$OUT/bench_env_gpu.json" 2>&1 \
     | grep -v warp | tee -a "$OUT/campaign.log"
   timeout 150 python3 experiments/bench.py --out "$OUT/bench_gpu.json" 2>&1 | grep -v warp \

@@ -34,7 +34,6 @@ from kangaroo_mjx.frames import yaw_rotation_W
 from kangaroo_mjx.planner_jax import check_range
 from kangaroo_mjx.robot import DynamicsModel
 
-
 MODES = ("baseline", "parametrised")
 
 

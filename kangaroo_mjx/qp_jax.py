@@ -17,8 +17,9 @@ after a Jacobi scaling of the variables (unit Hessian diagonal). The iterations 
 ``lax.while_loop`` bounded by ``max_iter`` (a Python int): a lane whose residuals meet the
 tolerances is frozen, so under ``vmap`` the loop runs until the slowest lane is done or
 ``max_iter`` is reached, never longer, and frozen lanes stay away from the tiny slacks that
-would otherwise produce NaNs. Each iteration factorises the ``n x n`` Newton matrix (an unrolled Cholesky in
-whole-array ops for ``n <= UNROLL_MAX_N``, LAPACK / cuSOLVER above: see ``_chol_inv``), handles
+would otherwise produce NaNs. Each iteration factorises the ``n x n`` Newton matrix (an
+unrolled Cholesky in whole-array ops for ``n <= UNROLL_MAX_N``, LAPACK / cuSOLVER above: see
+``_chol_inv``), handles
 equality rows through a ``p x p`` Schur complement, and solves twice (predictor, corrector),
 each solve with one step of iterative refinement. ``reg`` adds a small primal regularisation
 to the Newton matrix only; the residuals, and hence the fixed point, are exact. The centring

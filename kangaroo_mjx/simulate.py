@@ -124,7 +124,7 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         print(f"mode {args.mode}, {args.seconds:g} s at v_ref {args.vref:g} m/s: "
-              f"{'FELL at %.2f s' % out['fall_time_s'] if out['fell'] else 'no fall'}, "
+              f"{'FELL at {:.2f} s'.format(out['fall_time_s']) if out['fell'] else 'no fall'}, "
               f"self-collision {'yes' if out['self_collision'] else 'no'}, "
               f"mean speed {out['mean_speed_mps']:.3f} m/s, "
               f"max lateral deviation {out['max_lateral_dev_m']:.3f} m")

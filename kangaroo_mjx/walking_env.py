@@ -43,7 +43,7 @@ from mujoco import mjx
 
 from kangaroo_mjx.controller import MODES, ControllerState, StepParams, WalkingController
 from kangaroo_mjx.frames import heading_axes, push_direction_W
-from kangaroo_mjx.planner_jax import _concrete, check_range
+from kangaroo_mjx.planner_jax import check_range
 from kangaroo_mjx.robot import SIDES, load_model
 
 
@@ -317,7 +317,10 @@ class WalkingSim:
         dtype = jnp.result_type(float)
         d = mjx.make_data(self.mx).replace(qpos=qpos, qvel=qvel)
         d = mjx.forward(self.mx, d)
-        d = jax.tree.map(lambda a: a.astype(jnp.int32) if a.dtype == jnp.int64 else a, d)
+        # match the dtypes mjx.step produces (they differ from make_data's under x64), so the
+        # state can be a scan carry
+        out = jax.eval_shape(lambda x: mjx.step(self.mx, x), d)
+        d = jax.tree.map(lambda a, o: a.astype(o.dtype), d, out)
         inf = jnp.asarray(jnp.inf, dtype)
         f = jnp.zeros((), bool)
         return SimState(data=d, ctl=self.ctl.init(qpos, qvel, yaw_rad=yaw_rad),
@@ -325,6 +328,17 @@ class WalkingSim:
                         collision_time_s=inf, nonfinite=f)
 
     # ---------------------------------------------------------------------------- tick
+    def apply_push(self, d: mjx.Data, pushes: Pushes, t_s, yaw_rad):
+        """(data with the push force on the torso at time t_s, that force [3] [N]).
+
+        The force acts on the base body at its CoM (``xfrc_applied``) from each onset for
+        ``push_duration_s``; any other applied wrench is cleared.
+        """
+        f_push = push_force_W(pushes, t_s, yaw_rad, self.cfg.push_duration_s)
+        xfrc = jnp.zeros_like(d.xfrc_applied).at[self.base_body, :3].set(
+            f_push.astype(d.xfrc_applied.dtype))
+        return d.replace(xfrc_applied=xfrc), f_push
+
     def step(self, s: SimState, v_ref_W, pushes: Pushes, params: StepParams | None = None
              ) -> tuple[SimState, TickLog]:
         """One 1 kHz tick: controller, push, ``mjx.step``, event detection."""
@@ -341,10 +355,9 @@ class WalkingSim:
         ctl_new, tau, info = self.ctl.step(ctl_in, q_in, v_in, v_ref_W, s.flags.foot,
                                            mode=cfg.mode, params=params)
         t = s.ctl.t_s
-        f_push = push_force_W(pushes, t, s.ctl.planner.yaw_rad, cfg.push_duration_s)
-        xfrc = d.xfrc_applied.at[self.base_body, :3].set(f_push.astype(d.xfrc_applied.dtype))
+        d_push, f_push = self.apply_push(d, pushes, t, s.ctl.planner.yaw_rad)
         ctrl = jnp.zeros_like(d.ctrl).at[self.act_ids].set(tau.astype(d.ctrl.dtype))
-        d_new = mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
+        d_new = mjx.step(self.mx, d_push.replace(ctrl=ctrl))
         flags = self.sensor(d_new)
         com_z = d_new.subtree_com[self.base_body, 2]
         finite = jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))
@@ -364,7 +377,8 @@ class WalkingSim:
             nonfinite=s.nonfinite | ~finite)
         refs = info["refs"]
         log = TickLog(
-            t_s=t_new, qpos=d_out.qpos, base_W=d_out.qpos[:3], com_W=d_out.subtree_com[self.base_body],
+            t_s=t_new, qpos=d_out.qpos, base_W=d_out.qpos[:3],
+            com_W=d_out.subtree_com[self.base_body],
             xi_W=info["xi_W"][:2], xi_ref_W=refs.xi_ref_W[:2], xi1_des_W=refs.xi1_des_W,
             xi_step_W=refs.xi_step_W, T_rem_s=refs.T_rem_s, T_rem_nom_s=refs.T_rem_nom_s,
             footstep_W=refs.footsteps_W[0], footstep_nom_W=refs.footsteps_nom_W[0],

@@ -11,8 +11,14 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from kangaroo_mjx.walking_env import (ChunkRunner, Pushes, SimConfig, WalkingSim, run_mujoco,
-                                      summarize)
+from kangaroo_mjx.walking_env import (
+    ChunkRunner,
+    Pushes,
+    SimConfig,
+    WalkingSim,
+    run_mujoco,
+    summarize,
+)
 
 V_REF = (0.3, 0.0)
 
@@ -48,6 +54,9 @@ def _crossed_legs_qpos(sim):
 @pytest.mark.parametrize("case", ["stance", "lifted", "crossed"])
 def test_contact_flags_match_mujoco(sim, case):
     q, _ = sim.keyframe_state()
+    q = q.copy()
+    if case == "stance":  # the keyframe's soles touch the floor exactly: press them in 0.5 mm
+        q[2] -= 5e-4
     if case == "lifted":
         q = q.copy()
         q[2] += 0.3
@@ -67,30 +76,38 @@ def test_contact_flags_match_mujoco(sim, case):
     assert bool(ref.self_collision) == (case == "crossed")
 
 
-def test_push_impulse_free_floating(sim, runner):
-    """High above the floor nothing but gravity and the push acts on the robot, so the push
-    changes the horizontal CoM velocity by F * 0.1 s / m, whatever the joints do."""
+def test_push_impulse_free_floating(sim):
+    """High above the floor, with zero torques, nothing but gravity and the push acts on the
+    robot: the push (``WalkingSim.apply_push``, as every tick applies it) must change the
+    horizontal CoM velocity by F * 0.1 s / m in the commanded direction of the heading frame.
+    (Zero torques keep the joints still, so the rotor inertia (armature) of the joint model,
+    which has no reaction on the base, plays no part.)"""
     q, v = sim.keyframe_state()
     q = q.copy()
     q[2] += 3.0
-    F, direction = 200.0, 30.0
+    F, direction, t0, yaw = 200.0, 30.0, 0.1, 0.4
+    pushes = Pushes.make([(F, direction, t0)])
     s0 = sim.reset(q, v)
-    s1, log, _ = runner.run(s0, 0.5, jnp.asarray(V_REF), Pushes.make([(F, direction, 0.1)]),
-                            progress=False)
-    assert not bool(s1.fell)
-    # the logged force is F while on (samples every 10 ms: 10 of them in [0.1, 0.2) s)
-    mag = np.linalg.norm(np.asarray(log.push_W), axis=-1)
-    assert int(np.sum(mag > 0)) == 10
-    np.testing.assert_allclose(mag[mag > 0], F, rtol=1e-6)
+
+    def tick(d, i):
+        t = i * sim.dt_s
+        d, f = sim.apply_push(d, pushes, t, yaw)
+        return mjx.step(sim.mx, d), jnp.linalg.norm(f)
+
+    d1, mags = jax.jit(lambda d: jax.lax.scan(tick, d, jnp.arange(500)))(s0.data)
+    mags = np.asarray(mags)
+    assert int(np.sum(mags > 0)) == 100  # exactly 0.1 s of force
+    np.testing.assert_allclose(mags[mags > 0], F, rtol=1e-6)
+    assert np.flatnonzero(mags)[0] == 100  # onset at 0.1 s
     dyn = sim.ctl.dyn_model
-    dv = (np.asarray(dyn(s1.data.qpos, s1.data.qvel).com_vel_W)
+    dv = (np.asarray(dyn(d1.qpos, d1.qvel).com_vel_W)
           - np.asarray(dyn(s0.data.qpos, s0.data.qvel).com_vel_W))
     m = sim.info.total_mass_kg
-    a = np.deg2rad(direction)
+    a = np.deg2rad(direction) + yaw
     expect = F * 0.1 / m * np.array([np.cos(a), np.sin(a)])
-    np.testing.assert_allclose(dv[:2], expect, atol=2e-3 * np.linalg.norm(expect))
+    np.testing.assert_allclose(dv[:2], expect, atol=1e-3 * np.linalg.norm(expect))
     # and gravity alone acts vertically over the 0.5 s
-    assert dv[2] == pytest.approx(sim.m.opt.gravity[2] * 0.5, rel=2e-3)
+    assert dv[2] == pytest.approx(sim.m.opt.gravity[2] * 0.5, rel=1e-3)
 
 
 def test_walks_in_mjx(sim, walk_2s):

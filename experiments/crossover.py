@@ -1,0 +1,160 @@
+"""Cross-over steps: a strong lateral push, baseline against parametrised mode with a hand-set
+region angle theta toward the push (MJX, batched over forces).
+
+Every robot walks at 0.3 m/s and is pushed toward ``--dir`` (default 90 deg, to the left) at
+``--t-push``, while the right foot swings (at the default times). The parametrised robots use
+nominal f and r and ``theta = --theta-deg`` (toward the push: positive for a push to the left),
+applied only while the step strategy is active (``ControllerConfig.gate_theta``), so the swing
+foot may land across the stance foot. Reported per force: fell, recovery time, whether a
+cross-over step happened (a right foot landing left of the left foot, or the reverse, in the
+heading frame), and whether the legs collided (any leg-vs-leg contact, ``walking_env``).
+Writes ``--out``/crossover.json and crossover.png (footsteps of the largest force).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import pathlib
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
+from kangaroo_mjx.robot import load_model
+from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
+
+
+def crossings(log):
+    """Landings [(t_s, side, y_rel_m)] and whether any foot landed across the other one.
+
+    ``y_rel`` is the landed foot's lateral position relative to the other (stance) foot in
+    the heading frame (yaw 0: world y); a left foot with y_rel < 0 or a right foot with
+    y_rel > 0 has crossed over.
+    """
+    p = np.asarray(log.p_stance_W)
+    swl = np.asarray(log.swing_left).astype(bool)
+    ss = np.asarray(log.in_ss).astype(bool)
+    t = np.asarray(log.t_s)
+    out = []
+    for i in range(1, len(t)):
+        if ss[i - 1] and not ss[i]:  # touchdown: the foot that swung is the new stance
+            landed_left = bool(swl[i - 1])
+            # the previous stance foot is where the planner's stance was during the SS
+            y_rel = float(p[i, 1] - p[i - 1, 1])
+            out.append((float(t[i]), "left" if landed_left else "right", y_rel))
+    crossed = any((side == "left" and y < 0) or (side == "right" and y > 0)
+                  for _, side, y in out)
+    return out, crossed
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--forces", default="150,200,250,300,350", help="comma list [N]")
+    ap.add_argument("--dir", type=float, default=90.0, help="push direction [deg]")
+    ap.add_argument("--t-push", type=float, default=2.5, help="push onset [s]")
+    ap.add_argument("--theta-deg", type=float, default=60.0)
+    ap.add_argument("--seconds", type=float, default=5.5)
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/crossover"))
+    a = ap.parse_args(argv)
+    try:
+        forces = [float(x) for x in a.forces.split(",")]
+    except ValueError:
+        ap.error(f"--forces must be a comma list of numbers, got {a.forces!r}")
+    if not forces or min(forces) <= 0:
+        ap.error("--forces must be > 0")
+    if not -90 <= a.theta_deg <= 90:
+        ap.error(f"--theta-deg must be in [-90, 90], got {a.theta_deg}")
+    m = load_model()
+    B = len(forces)
+    pushes = jax.tree.map(lambda *x: jnp.stack(x),
+                          *[Pushes.make([(f, a.dir, a.t_push)]) for f in forces])
+    v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
+    q0 = None
+    results = {}
+    logs = {}
+    for mode in ("baseline", "parametrised"):
+        ctl = WalkingController(m, cfg=ControllerConfig(gate_theta=True))
+        sim = WalkingSim(m, ctl, SimConfig(mode=mode, log_every=10))
+        q0, v0 = sim.keyframe_state()
+        s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
+        params = None
+        if mode == "parametrised":
+            pc = ctl.planner_cfg
+            params = StepParams(f_hz=jnp.full(B, pc.f_nom_hz, jnp.float32),
+                                r_ss=jnp.full(B, pc.r_ss_nom, jnp.float32),
+                                theta_rad=jnp.full(B, math.radians(a.theta_deg), jnp.float32))
+        runner = ChunkRunner(sim, chunk_s=0.5, batched=True)
+        s, log, tm = runner.run(s, a.seconds, v, pushes, params, label=mode)
+        rows = []
+        for i, f in enumerate(forces):
+            one = jax.tree.map(lambda x, i=i: x[i], log)
+            sm = summarize(one, [(f, a.dir, a.t_push)], sim.cfg)
+            lands, crossed = crossings(one)
+            rows.append(dict(force_N=f, fell=sm["fell"], fall_time_s=sm["fall_time_s"],
+                             recovered=sm["pushes"][0]["recovered"],
+                             recovery_time_s=sm["pushes"][0]["recovery_time_s"],
+                             cross_over=crossed, self_collision=sm["self_collision"],
+                             collision_time_s=sm["collision_time_s"],
+                             landings=[x for x in lands if x[0] > a.t_push][:4]))
+        results[mode] = rows
+        logs[mode] = log
+        for r in rows:
+            print(f"{mode:12s} {r['force_N']:5.0f} N: fell {r['fell']!s:5s} recovered "
+                  f"{r['recovered']!s:5s} cross-over {r['cross_over']!s:5s} "
+                  f"legs collided {r['self_collision']}", flush=True)
+    dev = jax.devices()[0]
+    out = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
+               platform=dev.platform, dir_deg=a.dir, t_push_s=a.t_push,
+               theta_deg=a.theta_deg, results=results)
+    a.out.mkdir(parents=True, exist_ok=True)
+    tmp = a.out / "crossover.json.tmp"
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(a.out / "crossover.json")
+    _figure(a.out / "crossover.png", logs, forces, results, a)
+    return 0
+
+
+def _figure(path, logs, forces, results, a):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    # the largest force the parametrised mode recovered, else the largest force
+    rec = [i for i, r in enumerate(results["parametrised"]) if r["recovered"]]
+    i = max(rec) if rec else len(forces) - 1
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    for ax, mode in zip(axs, ("baseline", "parametrised"), strict=True):
+        log = jax.tree.map(lambda x: np.asarray(x[i]), logs[mode])
+        t = log.t_s
+        sel = t < a.t_push + 2.5
+        p = log.p_stance_W[sel]
+        swl = log.swing_left[sel].astype(bool)
+        ss = log.in_ss[sel].astype(bool)
+        for k in range(1, p.shape[0]):
+            if ss[k - 1] and not ss[k]:
+                left = bool(swl[k - 1])
+                ax.add_patch(Rectangle((p[k, 0] - 0.105, p[k, 1] - 0.045), 0.21, 0.09,
+                                       fill=False, color="C0" if left else "C3",
+                                       lw=2 if t[sel][k] > a.t_push else 0.8))
+        ax.plot(log.com_W[sel, 0], log.com_W[sel, 1], color="C2", lw=1)
+        r = results[mode][i]
+        ax.set_title(f"{mode}: {forces[i]:g} N toward {a.dir:g} deg - "
+                     + ("fell" if r["fell"] else "recovered" if r["recovered"] else "no fall")
+                     + (", cross-over" if r["cross_over"] else "")
+                     + (", LEGS COLLIDED" if r["self_collision"] else ""), fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+    axs[0].set_ylabel("y [m] (blue: left foot, red: right; bold: after the push)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
