@@ -9,7 +9,8 @@ Writes to ``--out`` (default ``results/``):
     GL context can be made, only the video is skipped, with a message;
   - ``demo_walk.json``: the summary printed at the end (fell or not, recovery time, largest
     deviation from the nominal path).
-Runs on the CPU by default (about 2-3 minutes on a 2-core machine, most of it one compile).
+Runs on the CPU by default; the first simulated second includes the one compile (52-75 s on
+the 2-core CPU machine), each further second took about 4.4 s there.
 """
 
 from __future__ import annotations
