@@ -23,22 +23,17 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from bench import timeit  # experiments/bench.py (the script's folder is on sys.path)
 from mujoco import mjx
 
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
 
 
 def _time_calls(fn, args, repeats):
+    """(first call incl. compile [s], steady median [s]) of fn(*args)."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return compile_s, float(np.median(ts))
+    return time.perf_counter() - t0, timeit(fn, *args, repeats=repeats)
 
 
 def bench(sizes, ticks, repeats):

@@ -26,27 +26,25 @@ import numpy as np
 
 from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
 from kangaroo_mjx.robot import load_model
-from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
+from kangaroo_mjx.walking_env import (
+    ChunkRunner,
+    Pushes,
+    SimConfig,
+    WalkingSim,
+    summarize,
+    touchdowns,
+)
 
 
 def crossings(log):
     """Landings [(t_s, side, y_rel_m)] and whether any foot landed across the other one.
 
-    ``y_rel`` is the landed foot's lateral position relative to the other (stance) foot in
+    ``y_rel`` is the landed foot's lateral position relative to the foot it stepped from, in
     the heading frame (yaw 0: world y); a left foot with y_rel < 0 or a right foot with
     y_rel > 0 has crossed over.
     """
-    p = np.asarray(log.p_stance_W)
-    swl = np.asarray(log.swing_left).astype(bool)
-    ss = np.asarray(log.in_ss).astype(bool)
-    t = np.asarray(log.t_s)
-    out = []
-    for i in range(1, len(t)):
-        if ss[i - 1] and not ss[i]:  # touchdown: the foot that swung is the new stance
-            landed_left = bool(swl[i - 1])
-            # the previous stance foot is where the planner's stance was during the SS
-            y_rel = float(p[i, 1] - p[i - 1, 1])
-            out.append((float(t[i]), "left" if landed_left else "right", y_rel))
+    out = [(t, "left" if left else "right", float(p[1] - q[1]))
+           for t, left, p, q in touchdowns(log)]
     crossed = any((side == "left" and y < 0) or (side == "right" and y > 0)
                   for _, side, y in out)
     return out, crossed
@@ -74,7 +72,6 @@ def main(argv=None):
     pushes = jax.tree.map(lambda *x: jnp.stack(x),
                           *[Pushes.make([(f, a.dir, a.t_push)]) for f in forces])
     v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
-    q0 = None
     results = {}
     logs = {}
     for mode in ("baseline", "parametrised"):
@@ -133,15 +130,11 @@ def _figure(path, logs, forces, results, a):
         log = jax.tree.map(lambda x: np.asarray(x[i]), logs[mode])
         t = log.t_s
         sel = t < a.t_push + 2.5
-        p = log.p_stance_W[sel]
-        swl = log.swing_left[sel].astype(bool)
-        ss = log.in_ss[sel].astype(bool)
-        for k in range(1, p.shape[0]):
-            if ss[k - 1] and not ss[k]:
-                left = bool(swl[k - 1])
-                ax.add_patch(Rectangle((p[k, 0] - 0.105, p[k, 1] - 0.045), 0.21, 0.09,
+        for tk, left, p, _ in touchdowns(log):
+            if tk < a.t_push + 2.5:
+                ax.add_patch(Rectangle((p[0] - 0.105, p[1] - 0.045), 0.21, 0.09,
                                        fill=False, color="C0" if left else "C3",
-                                       lw=2 if t[sel][k] > a.t_push else 0.8))
+                                       lw=2 if tk > a.t_push else 0.8))
         ax.plot(log.com_W[sel, 0], log.com_W[sel, 1], color="C2", lw=1)
         r = results[mode][i]
         ax.set_title(f"{mode}: {forces[i]:g} N toward {a.dir:g} deg - "

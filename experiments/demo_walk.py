@@ -28,7 +28,14 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize  # noqa: E402
+from kangaroo_mjx.walking_env import (  # noqa: E402
+    ChunkRunner,
+    Pushes,
+    SimConfig,
+    WalkingSim,
+    summarize,
+    touchdowns,
+)
 
 
 def parse_args(argv=None):
@@ -53,17 +60,6 @@ def parse_args(argv=None):
     return a
 
 
-def landed_footsteps(log):
-    """[(t_s, p_W [2])] of every stance foot the controller took (at its touchdown)."""
-    p = np.asarray(log.p_stance_W)
-    t = np.asarray(log.t_s)
-    out = [(t[0], p[0])]
-    for i in range(1, len(t)):
-        if np.linalg.norm(p[i] - p[i - 1]) > 1e-6:
-            out.append((t[i], p[i]))
-    return out
-
-
 def figure(log, push, path, summary, vref):
     import matplotlib
     matplotlib.use("Agg")
@@ -75,7 +71,9 @@ def figure(log, push, path, summary, vref):
     fig = plt.figure(figsize=(11, 7.5))
     gs = fig.add_gridspec(3, 2, width_ratios=[1.25, 1])
     ax = fig.add_subplot(gs[:, 0])
-    for tk, p in landed_footsteps(log):
+    p0 = np.asarray(log.p_stance_W)[0]
+    steps = [(float(t[0]), p0)] + [(tk, p) for tk, _, p, _ in touchdowns(log)]
+    for tk, p in steps:
         ax.add_patch(Rectangle((p[0] - 0.105, p[1] - 0.045), 0.21, 0.09, fill=False,
                                color="C3" if tk > t_p else "k", lw=1.2))
     ax.plot([], [], "s", mfc="none", color="k", label="landed before the push")

@@ -94,11 +94,6 @@ class StepParams:
     r_ss: jax.Array
     theta_rad: jax.Array
 
-    @classmethod
-    def nominal(cls, cfg: P.PlannerConfig, theta_rad=0.0, dtype=jnp.float32) -> StepParams:
-        return cls(f_hz=jnp.asarray(cfg.f_nom_hz, dtype), r_ss=jnp.asarray(cfg.r_ss_nom, dtype),
-                   theta_rad=jnp.asarray(theta_rad, dtype))
-
 
 def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
     """Swing sole position, velocity and acceleration from p0 to p1 over T.
@@ -224,28 +219,21 @@ class WalkingController:
             a_swing_ref_W=jnp.stack([a, a]), q_posture=self.q_posture)
         out = W.solve_wbc(self.wbc_cfg, dyn, tgt, self.tau_max)
 
-        # ---- phase machine: advance time, switch at touchdown or at the planned time
+        # ---- phase machine: switch at touchdown (measured) or at the planned time
         p_sole = dyn.p_sole_W[:, :2]
         p_swing = jnp.where(ps.swing_left, p_sole[0], p_sole[1])
-        T_star = refs.T_rem_s
-        adv = ps_new.replace(t_phase_s=ps.t_phase_s + pcfg.dt_s, T_rem_s=T_star - pcfg.dt_s,
-                             v1_W=refs.v_ref_W[:2],
-                             p_line_W=ps.p_line_W + pcfg.dt_s * jnp.asarray(v_ref_W, dtype)[:2])
-        planned = adv.T_rem_s <= 0.5 * pcfg.dt_s
         if foot_contact is None:
             touchdown = jnp.zeros((), bool)
         else:
             fc = jnp.asarray(foot_contact, bool)
             swing_in_contact = jnp.where(ps.swing_left, fc[0], fc[1])
-            T_ss_planned = ps.t_phase_s + T_star
+            T_ss_planned = ps.t_phase_s + refs.T_rem_s
             touchdown = (ps.in_ss & swing_in_contact
                          & (ps.t_phase_s >= self.cfg.touchdown_min_frac * T_ss_planned))
-        switch = planned | touchdown
+        ps_next, switch = P.advance_phase(pcfg, ps, ps_new, refs, v_ref_W, f, r, p_swing,
+                                          touchdown=touchdown, p_liftoff_W=p_swing)
         liftoff = switch & ~ps.in_ss
         land = switch & ps.in_ss
-        # measured lift-off point of the trailing foot (DS -> SS)
-        adv = adv.replace(p_trail_W=jnp.where(liftoff, p_swing, adv.p_trail_W))
-        ps_next = P.switch_phase(pcfg, adv, switch, p_swing, f, r)
         new = ControllerState(
             planner=ps_next, t_s=state.t_s + pcfg.dt_s, xi_step_W=refs.xi_step_W,
             n_touchdowns=state.n_touchdowns + (land & touchdown).astype(jnp.int32),

@@ -47,7 +47,8 @@ Design (what a tick does, ``plan_tick``)
    tracking law ``v = v_ref + (1 + b K_xi)(xi - xi_ref)`` (``dcm_tracking_vrp``).
 6. **State update**: time advances by ``dt_s``; when ``T_rem`` runs out the phase switches
    (SS -> DS: the swing foot lands on the planned footstep; DS -> SS: the trailing foot lifts).
-   A walking controller that detects touchdown from contacts calls ``switch_phase`` itself.
+   A walking controller that detects touchdown from contacts runs ``plan_tick`` with
+   ``advance=False`` and then ``advance_phase`` with its touchdown flag.
 
 Deviation from the paper, on purpose: the paper writes the DS linearisation as
 ``gamma ~ gamma_c + gamma_l T`` with ``gamma_c = exp(T0/b)``, which is only a Taylor expansion if
@@ -872,7 +873,7 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
       theta_rad: [] region rotation in [-pi/2, pi/2] [rad]; clipped likewise.
       adapt_timing: static; the QP's timing term on (baseline) or pinned (RL).
       advance: static; advance time by ``dt_s`` and switch phases at the planned time. A
-        controller that switches on touchdown passes False and calls ``switch_phase``.
+        controller that switches on touchdown passes False and calls ``advance_phase``.
 
     Returns:
       (new PlannerState, PlanRefs).
@@ -915,10 +916,41 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
 
     new_state = state.replace(footsteps_W=footsteps, T_rem_s=T_star)
     if advance:
-        new_state = new_state.replace(t_phase_s=state.t_phase_s + cfg.dt_s,
-                                      T_rem_s=T_star - cfg.dt_s, v1_W=v_next,
-                                      p_line_W=state.p_line_W + cfg.dt_s
-                                      * jnp.asarray(v_ref_W, dtype)[:2])
-        switch = new_state.T_rem_s <= 0.5 * cfg.dt_s
-        new_state = switch_phase(cfg, new_state, switch, footsteps[0], f, r)
+        new_state, _ = advance_phase(cfg, state, new_state, refs, v_ref_W, f, r, footsteps[0])
     return new_state, refs
+
+
+def advance_phase(cfg: PlannerConfig, state: PlannerState, planned: PlannerState,
+                  refs: PlanRefs, v_ref_W, f_hz, r_ss, p_landed_W, *, touchdown=False,
+                  p_liftoff_W=None) -> tuple[PlannerState, jax.Array]:
+    """Advance one sample after a tick and switch phase where due (masks, no branches).
+
+    Time advances by ``dt_s`` (``T_rem = T* - dt``), the current VRP moves to the tick's
+    reference and the walking line moves with ``v_ref``. The phase switches when ``T_rem``
+    runs out or, in single support, where ``touchdown`` is true (a controller that senses
+    contacts passes it); the landing point is ``p_landed_W`` and, at a DS -> SS switch, the
+    lift-off point is ``p_liftoff_W`` (default: the trailing foot already in the state).
+
+    Args:
+      cfg: planner configuration.
+      state: the state the tick started from.
+      planned: the state ``plan_tick(..., advance=False)`` returned.
+      refs: that tick's PlanRefs.
+      v_ref_W: [2] reference walking velocity [m/s].
+      f_hz, r_ss: [] timing of the next phase.
+      p_landed_W: [2] where the swing foot lands at an SS -> DS switch [m].
+      touchdown: [] bool, early SS -> DS switch.
+      p_liftoff_W: [2] or None, measured trailing foot at a DS -> SS switch [m].
+
+    Returns:
+      (new PlannerState, switched [] bool).
+    """
+    dtype = state.p_stance_W.dtype
+    adv = planned.replace(t_phase_s=state.t_phase_s + cfg.dt_s,
+                          T_rem_s=refs.T_rem_s - cfg.dt_s, v1_W=refs.v_ref_W[:2],
+                          p_line_W=state.p_line_W + cfg.dt_s * jnp.asarray(v_ref_W, dtype)[:2])
+    switch = (adv.T_rem_s <= 0.5 * cfg.dt_s) | (state.in_ss & touchdown)
+    if p_liftoff_W is not None:
+        adv = adv.replace(p_trail_W=jnp.where(switch & ~state.in_ss, p_liftoff_W,
+                                              adv.p_trail_W))
+    return switch_phase(cfg, adv, switch, p_landed_W, f_hz, r_ss), switch

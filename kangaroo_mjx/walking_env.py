@@ -136,7 +136,7 @@ class ContactFlags(NamedTuple):
 class ContactSensor:
     """Contact flags from MJX data (static slot masks resolved once) or plain MuJoCo data."""
 
-    def __init__(self, m: mujoco.MjModel, mx: mjx.Model, info):
+    def __init__(self, mx: mjx.Model, info):
         # the contact slots (geom pairs) are fixed per model; collision fills them in
         c = jax.jit(mjx.forward)(mx, mjx.make_data(mx))._impl.contact
         g1, g2 = np.asarray(c.geom1), np.asarray(c.geom2)
@@ -274,7 +274,7 @@ class WalkingSim:
         self.cfg = cfg or SimConfig()
         self.info = self.ctl.info
         self.mx = mjx.put_model(self.m)
-        self.sensor = ContactSensor(self.m, self.mx, self.info)
+        self.sensor = ContactSensor(self.mx, self.info)
         self.base_body = self.info.base_body_id
         self.act_ids = jnp.asarray(self.info.actuator_ids)
         self.dt_s = float(self.m.opt.timestep)
@@ -463,6 +463,20 @@ class ChunkRunner:
 
 # -------------------------------------------------------------------------------------------
 # figures of merit from one robot's log
+# -------------------------------------------------------------------------------------------
+def touchdowns(log: TickLog):
+    """Every SS -> DS switch of one robot's log: a list of ``(t_s, landed_left, p_landed_W
+    [2], p_other_W [2])``, the landed foot (the new stance foot) and the foot it stepped from
+    (the stance foot of the single support) [m]."""
+    p = np.asarray(log.p_stance_W)
+    swl = np.asarray(log.swing_left).astype(bool)
+    ss = np.asarray(log.in_ss).astype(bool)
+    t = np.asarray(log.t_s)
+    return [(float(t[i]), bool(swl[i - 1]), p[i], p[i - 1]) for i in range(1, t.size)
+            if ss[i - 1] and not ss[i]]
+
+
+# -------------------------------------------------------------------------------------------
 # -------------------------------------------------------------------------------------------
 def _settle_time(t, xi_step_norm, t_from, t_to, thresh, hold_s):
     """First time in [t_from, t_to] from which ``xi_step_norm < thresh`` holds for ``hold_s``
