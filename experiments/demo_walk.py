@@ -135,7 +135,7 @@ def render_video(sim, log, path, fps=25):
     d = mujoco.MjData(sim.m)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.distance, cam.azimuth, cam.elevation = 3.2, 135.0, -15.0
+    cam.distance, cam.azimuth, cam.elevation = 4.5, 135.0, -12.0
     t = np.asarray(log.t_s)
     dt_log = float(t[1] - t[0])
     stride = max(1, int(round(1.0 / (fps * dt_log))))
@@ -144,7 +144,7 @@ def render_video(sim, log, path, fps=25):
     for i in range(0, len(t), stride):
         d.qpos[:] = np.asarray(log.qpos[i], float)
         mujoco.mj_forward(sim.m, d)
-        cam.lookat[:] = [d.qpos[0], d.qpos[1], 0.7]
+        cam.lookat[:] = [d.qpos[0], d.qpos[1], 0.75]
         renderer.update_scene(d, camera=cam)
         img = renderer.render()
         if push[max(0, i - stride):i + 1].max() > 0:  # orange frame while pushed
