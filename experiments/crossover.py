@@ -3,11 +3,12 @@ region angle theta toward the push (MJX, batched over forces).
 
 Every robot walks at 0.3 m/s and is pushed toward ``--dir`` (default 90 deg, to the left) at
 ``--t-push``, while the right foot swings (at the default times). The parametrised robots use
-nominal f and r and ``theta = --theta-deg`` (toward the push: positive for a push to the left),
-applied only while the step strategy is active (``ControllerConfig.gate_theta``), so the swing
-foot may land across the stance foot. Reported per force: fell, recovery time, whether a
-cross-over step happened (a right foot landing left of the left foot, or the reverse, in the
-heading frame), and whether the legs collided (any leg-vs-leg contact, ``walking_env``).
+nominal f and r; theta is 0 until the push and ``--theta-deg`` from its onset on (toward the
+push: positive for a push to the left), applied only while the step strategy is active
+(``ControllerConfig.gate_theta``), so the swing foot may land across the stance foot.
+Reported per force: fell, recovery time, whether a cross-over step happened (a right foot
+landing left of the left foot, or the reverse, in the heading frame), and whether the legs
+collided (any leg-vs-leg contact, ``walking_env``).
 Writes ``--out``/crossover.json and crossover.png (footsteps of the largest force).
 """
 
@@ -79,14 +80,21 @@ def main(argv=None):
         sim = WalkingSim(m, ctl, SimConfig(mode=mode, log_every=10))
         q0, v0 = sim.keyframe_state()
         s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
-        params = None
+        params = params0 = None
         if mode == "parametrised":
             pc = ctl.planner_cfg
-            params = StepParams(f_hz=jnp.full(B, pc.f_nom_hz, jnp.float32),
-                                r_ss=jnp.full(B, pc.r_ss_nom, jnp.float32),
-                                theta_rad=jnp.full(B, math.radians(a.theta_deg), jnp.float32))
+
+            def step_params(theta_deg, pc=pc):
+                return StepParams(f_hz=jnp.full(B, pc.f_nom_hz, jnp.float32),
+                                  r_ss=jnp.full(B, pc.r_ss_nom, jnp.float32),
+                                  theta_rad=jnp.full(B, math.radians(theta_deg), jnp.float32))
+
+            # theta = 0 until the push, the hand-set angle from its onset on
+            params0, params = step_params(0.0), step_params(a.theta_deg)
         runner = ChunkRunner(sim, chunk_s=0.5, batched=True)
-        s, log, tm = runner.run(s, a.seconds, v, pushes, params, label=mode)
+        s, log0, _ = runner.run(s, a.t_push, v, pushes, params0, label=mode)
+        s, log1, _ = runner.run(s, a.seconds - a.t_push, v, pushes, params, label=mode)
+        log = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), log0, log1)
         rows = []
         for i, f in enumerate(forces):
             one = jax.tree.map(lambda x, i=i: x[i], log)

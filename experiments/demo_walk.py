@@ -41,8 +41,8 @@ from kangaroo_mjx.walking_env import (  # noqa: E402
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vref", type=float, default=0.3, help="forward speed [m/s]")
-    ap.add_argument("--seconds", type=float, default=6.0, help="simulated time [s]")
-    ap.add_argument("--push", default="150,90,2.5", help="FORCE_N,DIR_DEG,T_S of the push")
+    ap.add_argument("--seconds", type=float, default=6.5, help="simulated time [s]")
+    ap.add_argument("--push", default="150,90,3.05", help="FORCE_N,DIR_DEG,T_S of the push")
     ap.add_argument("--no-video", action="store_true")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
     a = ap.parse_args(argv)
