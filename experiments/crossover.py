@@ -1,11 +1,14 @@
 """Cross-over steps: a strong lateral push, baseline against parametrised mode with a hand-set
 region angle theta toward the push (MJX, batched over forces).
 
-Every robot walks at 0.3 m/s and is pushed toward ``--dir`` (default 90 deg, to the left) at
-``--t-push``, while the right foot swings (at the default times). The parametrised robots use
-nominal f and r; theta is 0 until the push and ``--theta-deg`` from its onset on (toward the
-push: positive for a push to the left), applied only while the step strategy is active
-(``ControllerConfig.gate_theta``), so the swing foot may land across the stance foot.
+Every robot walks at 0.3 m/s under the baseline controller until ``--t-push``, when it is
+pushed toward ``--dir`` (default 90 deg, to the left) while the right foot swings (at the
+default times). From the push on, the parametrised robots switch to parametrised mode: nominal
+f and r, no QP timing adaptation, and theta = ``--theta-deg`` (toward the push: positive for a
+push to the left), applied only while the step strategy is active
+(``ControllerConfig.gate_theta``), so the swing foot may land across the stance foot. (Run in
+parametrised mode from rest, with theta = 0, the robot fell at 1.38 s, before any push: the
+start from rest needs the baseline's timing adaptation.)
 Reported per force: fell, recovery time, whether a cross-over step happened (a right foot
 landing left of the left foot, or the reverse, in the heading frame), and whether the legs
 collided (any leg-vs-leg contact, ``walking_env``).
@@ -75,26 +78,25 @@ def main(argv=None):
     v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
     results = {}
     logs = {}
+    pre = None  # (state at the push, log up to it): the baseline's, shared by both modes
     for mode in ("baseline", "parametrised"):
         ctl = WalkingController(m, cfg=ControllerConfig(gate_theta=True))
         sim = WalkingSim(m, ctl, SimConfig(mode=mode, log_every=10))
-        q0, v0 = sim.keyframe_state()
-        s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
-        params = params0 = None
+        runner = ChunkRunner(sim, chunk_s=0.5, batched=True)
+        params = None
         if mode == "parametrised":
             pc = ctl.planner_cfg
-
-            def step_params(theta_deg, pc=pc):
-                return StepParams(f_hz=jnp.full(B, pc.f_nom_hz, jnp.float32),
-                                  r_ss=jnp.full(B, pc.r_ss_nom, jnp.float32),
-                                  theta_rad=jnp.full(B, math.radians(theta_deg), jnp.float32))
-
-            # theta = 0 until the push, the hand-set angle from its onset on
-            params0, params = step_params(0.0), step_params(a.theta_deg)
-        runner = ChunkRunner(sim, chunk_s=0.5, batched=True)
-        s, log0, _ = runner.run(s, a.t_push, v, pushes, params0, label=mode)
-        s, log1, _ = runner.run(s, a.seconds - a.t_push, v, pushes, params, label=mode)
-        log = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), log0, log1)
+            params = StepParams(f_hz=jnp.full(B, pc.f_nom_hz, jnp.float32),
+                                r_ss=jnp.full(B, pc.r_ss_nom, jnp.float32),
+                                theta_rad=jnp.full(B, math.radians(a.theta_deg), jnp.float32))
+        else:
+            q0, v0 = sim.keyframe_state()
+            s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
+            # both modes walk the same baseline gait until the push (the parametrised mode
+            # without timing adaptation does not start from rest: see the module docstring)
+            pre = runner.run(s, a.t_push, v, pushes, None, label="pre-roll (baseline)")[:2]
+        s, log1, _ = runner.run(pre[0], a.seconds - a.t_push, v, pushes, params, label=mode)
+        log = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), pre[1], log1)
         rows = []
         for i, f in enumerate(forces):
             one = jax.tree.map(lambda x, i=i: x[i], log)
