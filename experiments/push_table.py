@@ -165,12 +165,21 @@ def _figures(out_dir, full, cases, res, quarters, dirs, table, onsets):
     fig.savefig(out_dir / "push_polar.png", dpi=120)
     plt.close(fig)
 
-    # T_rem adaptation: the strongest recovered push, in SS first half if there is one
+    # T_rem adaptation: of the recovered pushes (in SS first half if there are any), the one
+    # whose adapted T_rem fell furthest below the nominal one within 1.5 s of the onset
     rec = [i for i, r in enumerate(res) if r["recovered"]]
     pref = [i for i in rec if res[i]["quarter"] == 2] or rec
     if not pref:
         return
-    i = max(pref, key=lambda k: res[k]["force_N"]) + 1
+
+    def shortening(k):
+        t_k = np.asarray(full.t_s[k + 1])
+        t0_k = onsets[res[k]["quarter"]]
+        w = (t_k > t0_k) & (t_k < t0_k + 1.5)
+        d = np.asarray(full.T_rem_nom_s[k + 1])[w] - np.asarray(full.T_rem_s[k + 1])[w]
+        return float(np.max(d, initial=0.0))
+
+    i = max(pref, key=shortening) + 1
     one = jax.tree.map(lambda x: x[i], full)
     ref = jax.tree.map(lambda x: x[0], full)
     c = res[i - 1]
