@@ -13,7 +13,12 @@ Protocol (issue 3, section 3):
   - recovered = no fall within 3 s of the onset and the step part of the DCM error settled
     (``walking_env.SimConfig``: below 5 mm for 0.5 s) within that window.
 The table reports, per quarter and direction, the largest force F such that every force up to F
-was recovered (``max_recovered_N``), and the largest recovered force at all. Outputs go to
+was recovered (``max_recovered_N``; marked ">=" where no tested force failed), and the largest
+recovered force at all. ``--search grid`` (default) runs every (condition, force) robot in one
+batch, which suits a GPU; ``--search ladder`` runs one batch per force level, every condition at
+that force, and stops once every condition has failed at least once. The ladder gives the same
+``max_recovered_N`` at a fraction of the CPU time, but ``max_any_recovered_N`` only over the
+forces it tried. Outputs go to
 ``--out``: ``push_table.json``, ``push_table.md``, ``push_polar.png`` and ``push_trem.png``.
 """
 
@@ -30,29 +35,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
-
-QUARTERS = ("DS first half", "DS second half", "SS first half", "SS second half")
-
-
-def phase_onsets(log0, t_after):
-    """Onset times [s] at the middle of the four quarters of the first DS starting after
-    ``t_after`` and of the SS that follows it, from one robot's log."""
-    t = np.asarray(log0.t_s)
-    ss = np.asarray(log0.in_ss).astype(bool)
-    ds_start = [t[i] for i in range(1, t.size) if ss[i - 1] and not ss[i] and t[i] >= t_after]
-    if not ds_start:
-        raise RuntimeError("no double support found in the reference log")
-    t_ds = ds_start[0]
-    ss_start = [t[i] for i in range(1, t.size) if not ss[i - 1] and ss[i] and t[i] > t_ds]
-    ds_next = [x for x in ds_start if x > t_ds]
-    if not ss_start or not ds_next:
-        raise RuntimeError("the reference log is too short to time the phases")
-    t_ss, t_end = ss_start[0], ds_next[0]
-    T_ds, T_ss = t_ss - t_ds, t_end - t_ss
-    onsets = [t_ds + 0.25 * T_ds, t_ds + 0.75 * T_ds, t_ss + 0.25 * T_ss, t_ss + 0.75 * T_ss]
-    return [round(float(x), 3) for x in onsets], dict(
-        ds_start_s=float(t_ds), ss_start_s=float(t_ss), T_ds_s=float(T_ds), T_ss_s=float(T_ss))
+from kangaroo_mjx.walking_env import (
+    PHASE_QUARTERS,
+    ChunkRunner,
+    Pushes,
+    SimConfig,
+    WalkingSim,
+    phase_quarter_onsets,
+    summarize,
+)
 
 
 def main(argv=None):
@@ -63,6 +54,9 @@ def main(argv=None):
     ap.add_argument("--t-pre", type=float, default=2.5, help="unpushed pre-roll [s]")
     ap.add_argument("--vref", type=float, default=0.3)
     ap.add_argument("--chunk-s", type=float, default=0.5)
+    ap.add_argument("--search", choices=("grid", "ladder"), default="grid",
+                    help="grid: all forces in one batch (GPU); ladder: one force per batch, "
+                         "stopping once every condition has failed (CPU)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/push_table"))
     a = ap.parse_args(argv)
     try:
@@ -83,10 +77,13 @@ def main(argv=None):
     dirs = [360.0 * k / a.n_dirs for k in range(a.n_dirs)]
     cfg = SimConfig(log_every=10)
     sim = WalkingSim(cfg=cfg)
-    cases = [(q, d, f) for q in quarters for d in dirs for f in forces]
-    B = len(cases) + 1  # + the unpushed reference robot (index 0)
-    print(f"{len(cases)} pushed robots + 1 reference on {jax.devices()[0].device_kind}",
-          flush=True)
+    conds = [(q, d) for q in quarters for d in dirs]
+    # grid: every (condition, force) robot in one batch; ladder: one batch per force level,
+    # all conditions at that force, until every condition has failed once (same compiled step)
+    levels = [forces] if a.search == "grid" else [[f] for f in forces]
+    B = len(conds) * len(levels[0]) + 1  # + the unpushed reference robot (index 0)
+    print(f"{a.search} search: {len(conds)} conditions x {len(forces)} forces, batches of "
+          f"{B - 1} pushed robots + 1 reference on {jax.devices()[0].device_kind}", flush=True)
     q0, v0 = sim.keyframe_state()
     s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
     v = jnp.tile(jnp.asarray([a.vref, 0.0], jnp.float32), (B, 1))
@@ -96,23 +93,37 @@ def main(argv=None):
     s_pre, log_pre, tm = runner.run(s, a.t_pre, v, none, label="pre-roll")
     _, log_ref, _ = runner.run(s_pre, 1.5, v, none, label="phase timing")
     ref0 = jax.tree.map(lambda x: x[0], log_ref)
-    onsets, timing = phase_onsets(ref0, a.t_pre + 0.1)
+    onsets, timing = phase_quarter_onsets(ref0, a.t_pre + 0.1)
     print(f"phase timing after the pre-roll: {timing}; onsets {np.round(onsets, 3)}",
           flush=True)
-    plist = [[]] + [[(f, d, onsets[q])] for (q, d, f) in cases]
-    pushes = jax.tree.map(lambda *x: jnp.stack(x), *[Pushes.make(p) for p in plist])
     t_run = max(onsets[q] for q in quarters) + cfg.recovery_window_s - a.t_pre + 0.05
-    s_end, log, _ = runner.run(s_pre, t_run, v, pushes, label="pushed")
+    res, where, level_logs, failed, ref_fell = [], [], [], set(), False
+    for lv, fl in enumerate(levels):
+        cases = [(q, d, f) for (q, d) in conds for f in fl]
+        plist = [[]] + [[(f, d, onsets[q])] for (q, d, f) in cases]
+        pushes = jax.tree.map(lambda *x: jnp.stack(x), *[Pushes.make(p) for p in plist])
+        s_end, log, _ = runner.run(s_pre, t_run, v, pushes,
+                                   label=f"pushed {'/'.join(f'{f:g}' for f in fl)} N")
+        ref_fell |= bool(np.asarray(s_end.fell)[0])
+        full = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), log_pre, log)
+        level_logs.append(full)
+        for i, (q, d, f) in enumerate(cases, start=1):
+            one = jax.tree.map(lambda x, i=i: x[i], full)
+            sm = summarize(one, plist[i], cfg, v_ref_W=(a.vref, 0.0))
+            p = sm["pushes"][0]
+            res.append(dict(quarter=q, dir_deg=d, force_N=f, recovered=p["recovered"],
+                            recovery_time_s=p["recovery_time_s"], fell=sm["fell"],
+                            self_collision=sm["self_collision"]))
+            where.append((lv, i))  # res[k] is robot i of level lv
+            if not p["recovered"]:
+                failed.add((q, d))
+        if a.search == "ladder":
+            n_rec = sum(r["recovered"] for r in res[-len(cases):])
+            print(f"  {fl[0]:g} N: {n_rec}/{len(cases)} recovered; {len(failed)}/{len(conds)} "
+                  f"conditions have failed once", flush=True)
+            if len(failed) == len(conds):
+                break
     wall = time.perf_counter() - t0
-    full = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), log_pre, log)
-    res = []
-    for i, (q, d, f) in enumerate(cases, start=1):
-        one = jax.tree.map(lambda x, i=i: x[i], full)
-        sm = summarize(one, plist[i], cfg, v_ref_W=(a.vref, 0.0))
-        p = sm["pushes"][0]
-        res.append(dict(quarter=q, dir_deg=d, force_N=f, recovered=p["recovered"],
-                        recovery_time_s=p["recovery_time_s"], fell=sm["fell"],
-                        self_collision=sm["self_collision"]))
     table = {}
     for q in quarters:
         for d in dirs:
@@ -124,12 +135,13 @@ def main(argv=None):
                     break
                 mono = r["force_N"]
             anyrec = max([r["force_N"] for r in rs if r["recovered"]], default=0.0)
-            table[f"{q}/{d:g}"] = dict(max_recovered_N=mono, max_any_recovered_N=anyrec)
+            table[f"{q}/{d:g}"] = dict(max_recovered_N=mono, max_any_recovered_N=anyrec,
+                                       never_failed=all(r["recovered"] for r in rs))
     dev = jax.devices()[0]
     out = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                platform=dev.platform, jax=jax.__version__, vref_mps=a.vref, forces_N=forces,
-               dirs_deg=dirs, quarters=[QUARTERS[q] for q in quarters], onsets_s=onsets,
-               phase_timing=timing, reference_fell=bool(np.asarray(s_end.fell)[0]),
+               dirs_deg=dirs, quarters=[PHASE_QUARTERS[q] for q in quarters], onsets_s=onsets,
+               phase_timing=timing, search=a.search, reference_fell=ref_fell,
                compile_s=tm["compile_s"], wall_s=wall, table=table, cases=res)
     a.out.mkdir(parents=True, exist_ok=True)
     tmp = a.out / "push_table.json.tmp"
@@ -138,16 +150,21 @@ def main(argv=None):
     lines = ["| quarter | " + " | ".join(f"{d:g} deg" for d in dirs) + " |",
              "| --- |" + " --- |" * len(dirs)]
     for q in quarters:
-        lines.append(f"| {QUARTERS[q]} | " + " | ".join(
-            f"{table[f'{q}/{d:g}']['max_recovered_N']:g}" for d in dirs) + " |")
+        lines.append(f"| {PHASE_QUARTERS[q]} | " + " | ".join(
+            _cell(table[f"{q}/{d:g}"]) for d in dirs) + " |")
     (a.out / "push_table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wall {wall:.1f} s (first chunk with compile {tm['compile_s']:.1f} s)")
-    _figures(a.out, full, cases, res, quarters, dirs, table, onsets)
+    _figures(a.out, level_logs, where, res, quarters, dirs, table, onsets)
     return 0
 
 
-def _figures(out_dir, full, cases, res, quarters, dirs, table, onsets):
+def _cell(entry):
+    """Markdown cell: the largest force recovered, '>=' where no tested force failed."""
+    return (">=" if entry["never_failed"] else "") + f"{entry['max_recovered_N']:g}"
+
+
+def _figures(out_dir, level_logs, where, res, quarters, dirs, table, onsets):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -158,7 +175,7 @@ def _figures(out_dir, full, cases, res, quarters, dirs, table, onsets):
     th = np.deg2rad(dirs + [dirs[0]])
     for q in quarters:
         r = [table[f"{q}/{d:g}"]["max_recovered_N"] for d in dirs]
-        ax.plot(th, r + [r[0]], "o-", label=QUARTERS[q])
+        ax.plot(th, r + [r[0]], "o-", label=PHASE_QUARTERS[q])
     ax.set_title("baseline: largest force recovered [N]\n(0 deg = forward, 90 deg = left)")
     ax.legend(loc="lower left", fontsize=7, bbox_to_anchor=(-0.15, -0.15))
     fig.tight_layout()
@@ -172,17 +189,22 @@ def _figures(out_dir, full, cases, res, quarters, dirs, table, onsets):
     if not pref:
         return
 
+    def robot(k):
+        lv, i = where[k]
+        return jax.tree.map(lambda x: x[i], level_logs[lv])
+
     def shortening(k):
-        t_k = np.asarray(full.t_s[k + 1])
+        one = robot(k)
+        t_k = np.asarray(one.t_s)
         t0_k = onsets[res[k]["quarter"]]
         w = (t_k > t0_k) & (t_k < t0_k + 1.5)
-        d = np.asarray(full.T_rem_nom_s[k + 1])[w] - np.asarray(full.T_rem_s[k + 1])[w]
+        d = np.asarray(one.T_rem_nom_s)[w] - np.asarray(one.T_rem_s)[w]
         return float(np.max(d, initial=0.0))
 
-    i = max(pref, key=shortening) + 1
-    one = jax.tree.map(lambda x: x[i], full)
-    ref = jax.tree.map(lambda x: x[0], full)
-    c = res[i - 1]
+    k = max(pref, key=shortening)
+    one = robot(k)
+    ref = jax.tree.map(lambda x: x[0], level_logs[where[k][0]])
+    c = res[k]
     t0 = onsets[c["quarter"]]
     t = np.asarray(one.t_s)
     sel = (t > t0 - 0.4) & (t < t0 + 2.0)
@@ -202,7 +224,7 @@ def _figures(out_dir, full, cases, res, quarters, dirs, table, onsets):
     for ax in axs:
         ax.axvspan(t0, t0 + 0.1, color="orange", alpha=0.3)
     axs[0].set_title(f"baseline, {c['force_N']:g} N toward {c['dir_deg']:g} deg in "
-                     f"{QUARTERS[c['quarter']]} (orange: push)")
+                     f"{PHASE_QUARTERS[c['quarter']]} (orange: push)")
     fig.tight_layout()
     fig.savefig(out_dir / "push_trem.png", dpi=120)
     plt.close(fig)

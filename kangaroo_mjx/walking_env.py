@@ -477,7 +477,46 @@ def touchdowns(log: TickLog):
 
 
 # -------------------------------------------------------------------------------------------
-# -------------------------------------------------------------------------------------------
+PHASE_QUARTERS = ("DS first half", "DS second half", "SS first half", "SS second half")
+
+
+def phase_quarter_onsets(log: TickLog, t_after_s: float):
+    """Push onsets [s] in the middle of the four phase quarters of one robot's log.
+
+    The quarters (``PHASE_QUARTERS``) are the first and second half of the first double support
+    that starts at or after ``t_after_s``, and of the single support that follows it; the onset
+    is the middle of each half (at 1/4 and 3/4 of the phase).
+
+    Args:
+      log: one robot's ``TickLog`` (fields ``t_s [T]`` and ``in_ss [T]``).
+      t_after_s: earliest start of the double support [s].
+
+    Returns:
+      ``(onsets_s, timing)``: four onset times [s], and a dict with ``ds_start_s``,
+      ``ss_start_s``, ``T_ds_s`` and ``T_ss_s``.
+
+    Raises:
+      ValueError: if the log holds no such double support followed by a whole single support.
+    """
+    t = np.asarray(log.t_s)
+    ss = np.asarray(log.in_ss).astype(bool)
+    ds_start = [t[i] for i in range(1, t.size) if ss[i - 1] and not ss[i] and t[i] >= t_after_s]
+    if not ds_start:
+        raise ValueError(f"no double support starts at or after t_after_s = {t_after_s} s in a "
+                         f"log of [{t[0]:.3f}, {t[-1]:.3f}] s")
+    t_ds = ds_start[0]
+    ss_start = [t[i] for i in range(1, t.size) if not ss[i - 1] and ss[i] and t[i] > t_ds]
+    ds_next = [x for x in ds_start if x > t_ds]
+    if not ss_start or not ds_next:
+        raise ValueError(f"the log ends at {t[-1]:.3f} s, before the single support after the "
+                         f"double support at {t_ds:.3f} s is complete")
+    t_ss, t_end = ss_start[0], ds_next[0]
+    T_ds, T_ss = t_ss - t_ds, t_end - t_ss
+    onsets = [t_ds + 0.25 * T_ds, t_ds + 0.75 * T_ds, t_ss + 0.25 * T_ss, t_ss + 0.75 * T_ss]
+    return [round(float(x), 3) for x in onsets], dict(
+        ds_start_s=float(t_ds), ss_start_s=float(t_ss), T_ds_s=float(T_ds), T_ss_s=float(T_ss))
+
+
 def _settle_time(t, xi_step_norm, t_from, t_to, thresh, hold_s):
     """First time in [t_from, t_to] from which ``xi_step_norm < thresh`` holds for ``hold_s``
     (or until the end of the log); None if never."""

@@ -16,6 +16,7 @@ from kangaroo_mjx.walking_env import (
     Pushes,
     SimConfig,
     WalkingSim,
+    phase_quarter_onsets,
     run_mujoco,
     summarize,
 )
@@ -137,3 +138,20 @@ def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
     same_phase = np.mean(np.asarray(log.in_ss)[:n] == ref["in_ss"])
     assert same_phase >= 0.97, same_phase
     assert not ref["fell"]
+
+
+def test_phase_quarter_onsets_on_a_hand_made_log():
+    """Onsets in the middle of each half of the first DS after t_after and of the next SS."""
+    from types import SimpleNamespace
+
+    t = np.round(np.arange(0.0, 2.0, 0.01), 3)
+    # SS until 1.00 s, DS 1.00-1.12 s, SS 1.12-1.62 s, DS 1.62-1.74 s, SS after
+    in_ss = ~(((t >= 1.0) & (t < 1.12)) | ((t >= 1.62) & (t < 1.74)))
+    log = SimpleNamespace(t_s=t, in_ss=in_ss)
+    onsets, timing = phase_quarter_onsets(log, 0.9)
+    np.testing.assert_allclose(onsets, [1.03, 1.09, 1.245, 1.495], atol=1e-9)
+    assert timing["T_ds_s"] == pytest.approx(0.12) and timing["T_ss_s"] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="t_after_s"):
+        phase_quarter_onsets(log, 1.9)
+    with pytest.raises(ValueError, match="before the single support"):
+        phase_quarter_onsets(SimpleNamespace(t_s=t[:150], in_ss=in_ss[:150]), 0.9)
