@@ -5,7 +5,10 @@ For each batch size B, in the same process on the same device:
   - **controlled**: ``jit(vmap(WalkingSim.rollout))``: contact flags, planner tick, DCM
     tracking, swing trajectory, WBC QP, push force and ``mjx.step``.
 Both run ``--ticks`` 1 ms ticks per call from B copies of the stance keyframe (the controlled
-robots walk at 0.3 m/s). Reported: compile time (first call), the steady time per call (median
+robots walk at 0.3 m/s). The controlled step is timed once per ``--qp-loops`` entry, the QP
+iteration loop of the planner and the WBC (``qp_jax.solve_qp``'s ``loop``: ``while`` stops when
+every lane has converged, ``fixed`` always runs ``qp_max_iter`` iterations; by default both on a
+GPU, ``auto`` on the CPU). Reported: compile time (first call), the steady time per call (median
 of ``--repeats`` after one warm-up), physics steps/s = B * ticks / time, and the ratio
 controlled / bare throughput (the issue's goal: >= 0.5 on the GPU).
 """
@@ -26,7 +29,16 @@ import numpy as np
 from bench import timeit  # experiments/bench.py (the script's folder is on sys.path)
 from mujoco import mjx
 
+from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
+
+
+def sim_with_qp_loop(base: WalkingSim, loop: str) -> WalkingSim:
+    """A copy of ``base`` whose planner and WBC QPs use the iteration loop ``loop``."""
+    c = base.ctl
+    ctl = WalkingController(base.m, planner_cfg=c.planner_cfg.replace(qp_loop=loop),
+                            wbc_cfg=c.wbc_cfg.replace(qp_loop=loop), cfg=c.cfg)
+    return WalkingSim(base.m, ctl, base.cfg)
 
 
 def _time_calls(fn, args, repeats):
@@ -36,12 +48,13 @@ def _time_calls(fn, args, repeats):
     return time.perf_counter() - t0, timeit(fn, *args, repeats=repeats)
 
 
-def bench(sizes, ticks, repeats):
-    sim = WalkingSim()
-    mx = sim.mx
+def bench(sizes, ticks, repeats, loops):
+    base = WalkingSim()
+    sims = {lp: sim_with_qp_loop(base, lp) for lp in loops}
+    mx = base.mx
     rows = []
     for B in sizes:
-        s0 = sim.reset(np.tile(sim.keyframe_state()[0], (B, 1)), np.zeros((B, sim.m.nv)))
+        s0 = base.reset(np.tile(base.keyframe_state()[0], (B, 1)), np.zeros((B, base.m.nv)))
         d0 = s0.data
 
         def bare(d):
@@ -50,20 +63,23 @@ def bench(sizes, ticks, repeats):
         bare_fn = jax.jit(jax.vmap(bare))
         pushes = jax.tree.map(lambda a, B=B: jnp.tile(a, (B, 1)), Pushes.make([]))
         v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
-
-        def ctl(s, v, p):
-            return sim.rollout(s, ticks, v, p)[0].data.qpos
-
-        ctl_fn = jax.jit(jax.vmap(ctl))
         c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
-        c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
-        row = dict(B=B, ticks=ticks, bare_compile_s=c_bare, bare_call_s=t_bare,
-                   bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl, ctl_call_s=t_ctl,
-                   ctl_steps_per_s=B * ticks / t_ctl, ratio=t_bare / t_ctl)
-        rows.append(row)
-        print(f"B={B:5d}: bare {row['bare_steps_per_s']:10.0f} steps/s (compile "
-              f"{c_bare:5.1f} s) | controlled {row['ctl_steps_per_s']:10.0f} steps/s (compile "
-              f"{c_ctl:5.1f} s) | ratio {row['ratio']:.3f}", flush=True)
+        for lp, sim in sims.items():
+
+            def ctl(s, v, p, sim=sim):
+                return sim.rollout(s, ticks, v, p)[0].data.qpos
+
+            ctl_fn = jax.jit(jax.vmap(ctl))
+            c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
+            row = dict(B=B, ticks=ticks, qp_loop=lp, bare_compile_s=c_bare, bare_call_s=t_bare,
+                       bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl,
+                       ctl_call_s=t_ctl, ctl_steps_per_s=B * ticks / t_ctl,
+                       ratio=t_bare / t_ctl)
+            rows.append(row)
+            print(f"B={B:5d}: bare {row['bare_steps_per_s']:10.0f} steps/s (compile "
+                  f"{c_bare:5.1f} s) | controlled, QP loop {lp:5s} "
+                  f"{row['ctl_steps_per_s']:10.0f} steps/s (compile {c_ctl:5.1f} s) | "
+                  f"ratio {row['ratio']:.3f}", flush=True)
     return rows
 
 
@@ -74,6 +90,9 @@ def main(argv=None):
                          "1024,4096,8192 on GPU)")
     ap.add_argument("--ticks", type=int, default=100, help="ticks per timed call")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--qp-loops", default=None,
+                    help="comma-separated QP loops among auto,while,fixed (default: auto on "
+                         "CPU, while,fixed on GPU)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
@@ -88,11 +107,17 @@ def main(argv=None):
             ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
+    if a.qp_loops is None:
+        loops = ["auto"] if dev.platform == "cpu" else ["while", "fixed"]
+    else:
+        loops = a.qp_loops.split(",")
+        if not loops or any(lp not in ("auto", "while", "fixed") for lp in loops):
+            ap.error(f"--qp-loops must be a comma list of auto, while, fixed; got {a.qp_loops!r}")
     info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                 platform=dev.platform, jax=jax.__version__, python=platform.python_version(),
                 cpu_count=__import__("os").cpu_count())
     print(info, flush=True)
-    rows = bench(sizes, a.ticks, a.repeats)
+    rows = bench(sizes, a.ticks, a.repeats, loops)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = a.out.with_suffix(".tmp")
     tmp.write_text(json.dumps(dict(info=info, rows=rows), indent=1))

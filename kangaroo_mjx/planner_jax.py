@@ -148,10 +148,17 @@ class PlannerConfig:
     w_xi: float = struct.field(pytree_node=False, default=1e4)
     normalize_terminal_weight: bool = struct.field(pytree_node=False, default=True)
     qp_max_iter: int = struct.field(pytree_node=False, default=40)
+    # QP iteration loop (qp_jax.solve_qp): "while" stops when converged, "fixed" always runs
+    # qp_max_iter iterations, "auto" is "while" on the CPU backend and "fixed" on a GPU
+    qp_loop: str = struct.field(pytree_node=False, default="auto")
     # DCM tracking gain [1/s]
     K_xi: float = struct.field(pytree_node=False, default=3.0)
 
     def __post_init__(self):
+        if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
+            raise ValueError(f"qp_max_iter must be an int in [1, 1000], got {self.qp_max_iter!r}")
+        if self.qp_loop not in qp_jax.LOOPS:
+            raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
         check_range("com_height_m", self.com_height_m, 0.0, 5.0, lo_open=True, unit="m")
         check_range("gravity_mps2", self.gravity_mps2, 0.0, 100.0, lo_open=True, unit="m/s^2")
         check_range("dt_s", self.dt_s, 0.0, 0.1, lo_open=True, unit="s")
@@ -887,7 +894,8 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
     b = cfg.b_s
     nom, qp, xi1, f, r = prob.nominal, prob.qp, prob.xi1_W, prob.f_hz, prob.r_ss
     T_lo, T_hi, T_cur = prob.T_lo_s, prob.T_hi_s, prob.T_lin_s
-    res = qp_jax.solve_box_qp(qp.H, qp.g, qp.lb, qp.ub, max_iter=cfg.qp_max_iter)
+    res = qp_jax.solve_box_qp(qp.H, qp.g, qp.lb, qp.ub, max_iter=cfg.qp_max_iter,
+                              loop=cfg.qp_loop)
     x = jnp.where(res.converged, res.x, qp.x_nom)
     tau = x[0]
     T_star = jnp.where(state.in_ss, b * jnp.log(jnp.maximum(tau, 1.0 + 1e-12)), tau)

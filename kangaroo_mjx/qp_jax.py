@@ -11,22 +11,25 @@ Problem (one solver for the planner's box QP and the whole-body controller's QP)
 too; both run the same code. Shapes: ``H [n, n]``, ``g [n]``, ``lb, ub [n]``, ``A [m, n]``,
 ``l, u [m]``, ``A_eq [p, n]``, ``b_eq [p]``. Leading batch axes are handled with ``jax.vmap``.
 
-Method: Mehrotra predictor-corrector primal-dual interior point on the inequality form
-``C x + s = d, s >= 0`` (the rows of C are +-I for the bounds and +-A for the general rows),
-after a Jacobi scaling of the variables (unit Hessian diagonal). The iterations run in a
-``lax.while_loop`` bounded by ``max_iter`` (a Python int): a lane whose residuals meet the
-tolerances is frozen, so under ``vmap`` the loop runs until the slowest lane is done or
-``max_iter`` is reached, never longer, and frozen lanes stay away from the tiny slacks that
-would otherwise produce NaNs. Each iteration factorises the ``n x n`` Newton matrix (an
+Method: Mehrotra predictor-corrector primal-dual interior point on the inequality form ``C x + s
+= d, s >= 0`` (the rows of C are +-I for the bounds and +-A for the general rows), after a
+Jacobi scaling of the variables (unit Hessian diagonal). A lane whose residuals meet the
+tolerances is frozen (it takes zero steps from then on), which keeps it away from the tiny
+slacks that would otherwise produce NaNs. ``loop`` chooses how the iterations run: ``"while"``
+(the default on the CPU backend) is a ``lax.while_loop`` that stops once every lane is frozen or
+``max_iter`` is reached, so under ``vmap`` it runs as long as the slowest lane; ``"fixed"``
+always runs ``max_iter`` iterations (``lax.fori_loop`` with a static trip count; the default
+elsewhere), which gives the same solution on every lane and spares the per-iteration stop test:
+XLA:GPU copies a while loop's condition to the host and waits for the stream every iteration,
+unless the trip count is known. Each iteration factorises the ``n x n`` Newton matrix (an
 unrolled Cholesky in whole-array ops for ``n <= UNROLL_MAX_N``, LAPACK / cuSOLVER above: see
-``_chol_inv``), handles
-equality rows through a ``p x p`` Schur complement, and solves twice (predictor, corrector),
-each solve with one step of iterative refinement. ``reg`` adds a small primal regularisation
-to the Newton matrix only; the residuals, and hence the fixed point, are exact. The centring
-target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on degenerate
-problems. The primal and dual residuals are measured against the magnitudes of their summed
-terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet
-them above its rounding floor.
+``_chol_inv``), handles equality rows through a ``p x p`` Schur complement, and solves twice
+(predictor, corrector), each solve with one step of iterative refinement. ``reg`` adds a small
+primal regularisation to the Newton matrix only; the residuals, and hence the fixed point, are
+exact. The centring target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on
+degenerate problems. The primal and dual residuals are measured against the magnitudes of their
+summed terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can
+meet them above its rounding floor.
 
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
@@ -55,6 +58,8 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.linalg
 from flax import struct
+
+LOOPS = ("auto", "while", "fixed")
 
 SOLVED = 0
 MAX_ITER_REACHED = 1
@@ -110,7 +115,8 @@ def default_tolerances(dtype) -> tuple[float, float]:
 
 
 def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
-                 eps_rel: float | None = None, reg: float | None = None) -> QPResult:
+                 eps_rel: float | None = None, reg: float | None = None,
+                 loop: str = "auto") -> QPResult:
     """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
 
     Args:
@@ -120,6 +126,7 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
       max_iter: iteration bound (static Python int, >= 1).
       eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
       reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
+      loop: ``"auto"``, ``"while"`` or ``"fixed"`` (see ``solve_qp``).
       (The Hessian is symmetrised as (H + H') / 2.)
 
     Returns:
@@ -130,12 +137,12 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
     A = jnp.zeros((0, n), dtype)
     e = jnp.zeros((0,), dtype)
     return solve_qp(H, g, lb, ub, A, e, e, A_eq=None, b_eq=None, max_iter=max_iter,
-                    eps_abs=eps_abs, eps_rel=eps_rel, reg=reg)
+                    eps_abs=eps_abs, eps_rel=eps_rel, reg=reg, loop=loop)
 
 
 def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
              eps_abs: float | None = None, eps_rel: float | None = None,
-             reg: float | None = None) -> QPResult:
+             reg: float | None = None, loop: str = "auto") -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
     Args:
@@ -147,16 +154,23 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
       max_iter: iteration bound (static Python int, >= 1).
       eps_abs, eps_rel: tolerances; default by dtype.
       reg: Newton-matrix regularisation; default by dtype.
+      loop: ``"while"`` (stop when every lane is done), ``"fixed"`` (always ``max_iter``
+        iterations) or ``"auto"`` (``"while"`` on the CPU backend, ``"fixed"`` on others,
+        decided at trace time from ``jax.default_backend()``); see the module docstring.
 
     Returns:
       QPResult.
 
     Raises:
-      ValueError: on inconsistent static shapes or ``max_iter < 1`` (values themselves are
-        checked by the status, since they may be traced).
+      ValueError: on inconsistent static shapes, ``max_iter < 1`` or an unknown ``loop``
+        (values themselves are checked by the status, since they may be traced).
     """
     if not isinstance(max_iter, int) or max_iter < 1:
         raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
+    if loop not in LOOPS:
+        raise ValueError(f"loop must be one of {LOOPS}, got {loop!r}")
+    if loop == "auto":
+        loop = "while" if jax.default_backend() == "cpu" else "fixed"
     H = jnp.asarray(H)
     g = jnp.asarray(g)
     dtype = jnp.result_type(H, g, lb, ub)
@@ -191,7 +205,8 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     eps_rel = d_eps_rel if eps_rel is None else float(eps_rel)
     if reg is None:
         reg = 1e-12 if dtype == jnp.float64 else 1e-7
-    return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg))
+    return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg),
+                  loop)
 
 
 # largest n factorised by the unrolled Cholesky; larger systems use LAPACK / cuSOLVER (measured
@@ -244,7 +259,7 @@ def _inv_apply(Linv, b):
     return Linv.T @ (Linv @ b)
 
 
-def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
+def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, loop):
     dtype = g.dtype
     n, m, p = g.shape[0], A.shape[0], A_eq.shape[0]
     H = 0.5 * (H + H.T)
@@ -410,7 +425,10 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg):
 
     conv0, _, _, _ = is_converged(x0, s0, z0, y0)
     carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32))
-    x, s, z, y, _, iters = jax.lax.while_loop(cond, body, carry)
+    if loop == "while":
+        x, s, z, y, _, iters = jax.lax.while_loop(cond, body, carry)
+    else:
+        x, s, z, y, _, iters = jax.lax.fori_loop(0, max_iter, lambda _, c: body(c), carry)
     conv, prim, dual, gap = is_converged(x, s, z, y)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)

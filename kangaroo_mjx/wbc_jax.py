@@ -65,8 +65,15 @@ class WBCConfig:
     kd_stance: float = struct.field(pytree_node=False, default=40.0)
     kp_posture: float = struct.field(pytree_node=False, default=50.0)
     qp_max_iter: int = struct.field(pytree_node=False, default=40)
+    # QP iteration loop (qp_jax.solve_qp): "while" stops when converged, "fixed" always runs
+    # qp_max_iter iterations, "auto" is "while" on the CPU backend and "fixed" on a GPU
+    qp_loop: str = struct.field(pytree_node=False, default="auto")
 
     def __post_init__(self):
+        if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
+            raise ValueError(f"qp_max_iter must be an int in [1, 1000], got {self.qp_max_iter!r}")
+        if self.qp_loop not in qp_jax.LOOPS:
+            raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
         check_range("mu", self.mu, 0.0, 5.0, lo_open=True)
         for n in ("foot_half_length_m", "foot_half_width_m", "com_height_m"):
             check_range(n, getattr(self, n), 0.0, 5.0, lo_open=True, unit="m")
@@ -260,7 +267,7 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     """
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
     res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
-                          b_eq=qp.b_eq, max_iter=cfg.qp_max_iter)
+                          b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop)
     nv = dyn.M.shape[0]
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]

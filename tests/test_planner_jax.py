@@ -311,6 +311,10 @@ def test_invalid_parameters_raise_naming_the_argument(walking_states):
         P.PlannerConfig(f_nom_hz=-1.0)
     with pytest.raises(ValueError, match="n_preview_steps"):
         P.PlannerConfig(n_preview_steps=0)
+    with pytest.raises(ValueError, match="qp_loop"):
+        P.PlannerConfig(qp_loop="forever")
+    with pytest.raises(ValueError, match="qp_max_iter"):
+        P.PlannerConfig(qp_max_iter=0)
 
 
 def test_failed_qp_falls_back_to_nominal_plan(walking_states):

@@ -70,12 +70,35 @@ def test_vmap_equals_loop_and_fixed_cost():
     probs = [random_qp(rng, n, 1e2)[:4] for _ in range(B)]
     Hs, gs, lbs, ubs = (np.stack(p) for p in zip(*probs, strict=True))
     batched = jax.jit(jax.vmap(qp_jax.solve_box_qp))(Hs, gs, lbs, ubs)
+    its = np.asarray(batched.iterations)
     for i in range(B):
         single = box64(Hs[i], gs[i], lbs[i], ubs[i])
         np.testing.assert_allclose(batched.x[i], single.x, rtol=0, atol=1e-12)
-    # the loop length is fixed; lanes freeze at their own iteration count
-    assert np.all(np.asarray(batched.iterations) <= 30)
-    assert len(set(np.asarray(batched.iterations).tolist())) >= 1
+        # each lane froze at its own iteration count, the one it takes alone
+        assert its[i] == int(single.iterations)
+    assert np.all(its <= 30)
+    assert len(set(its.tolist())) >= 2, its  # the lanes do differ, so freezing is exercised
+
+
+@pytest.mark.parametrize("loop", ["while", "fixed"])
+def test_loop_modes_match_piqp_and_each_other(loop):
+    """Both iteration loops reach the PIQP solution; a lane converged under the fixed loop
+    is frozen, so it ends where the while loop stops (same iterate, same count)."""
+    rng = np.random.default_rng(11)
+    n, B = 17, 8
+    probs = [random_qp(rng, n, 1e2, m=10, p=3) for _ in range(B)]
+    stack = [np.stack(p) for p in zip(*probs, strict=True)]
+
+    def solve(lp):
+        return jax.jit(jax.vmap(lambda H, g, lb, ub, A, l, u, Ae, be: qp_jax.solve_qp(
+            H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, max_iter=40, loop=lp)))(*stack)
+
+    res, ref = solve(loop), solve("while" if loop == "fixed" else "fixed")
+    assert np.all(np.asarray(res.status) == qp_jax.SOLVED)
+    for i in range(B):
+        assert rel_err(res.x[i], piqp_solve(*probs[i])) <= 1e-6
+    np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(res.iterations, ref.iterations)
 
 
 def test_infinite_bounds_and_unconstrained():
@@ -116,5 +139,7 @@ def test_bad_inputs_give_status_not_silent_nan():
 def test_static_argument_errors():
     with pytest.raises(ValueError, match="max_iter"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), max_iter=0)
+    with pytest.raises(ValueError, match="loop must be one of"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), loop="until")
     with pytest.raises(ValueError, match="H must have shape"):
         qp_jax.solve_box_qp(np.eye(3), np.zeros(2), -np.ones(2), np.ones(2))

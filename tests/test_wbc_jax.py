@@ -117,3 +117,5 @@ def test_config_errors_name_the_argument():
         W.WBCConfig(mu=0.0)
     with pytest.raises(ValueError, match="w_rho"):
         W.WBCConfig(w_rho=0.0)
+    with pytest.raises(ValueError, match="qp_loop"):
+        W.WBCConfig(qp_loop="forever")
