@@ -147,8 +147,7 @@ def main(argv=None):
     dev = jax.devices()[0]
     info = dict(date=datetime.date.today().isoformat(), backend=jax.default_backend(),
                 device=getattr(dev, "device_kind", str(dev)), jax=jax.__version__,
-                python=platform.python_version(), host_cpu=platform.processor() or "unknown",
-                qp_loop="while" if jax.default_backend() == "cpu" else "fixed")  # loop="auto"
+                python=platform.python_version(), host_cpu=platform.processor() or "unknown")
     print(f"[bench] {info}", flush=True)
     cfg = P.PlannerConfig()
     rng = np.random.default_rng(a.seed)

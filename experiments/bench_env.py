@@ -8,8 +8,8 @@ Both run ``--ticks`` 1 ms ticks per call from B copies of the stance keyframe (t
 robots walk at 0.3 m/s). The controlled step is timed once per ``--qp-loops`` entry, the QP
 iteration loop of the planner and the WBC (``qp_jax.solve_qp``'s ``loop``: ``while`` stops when
 every lane has converged, ``fixed`` always runs ``qp_max_iter`` iterations; by default both on a
-GPU, ``auto`` on the CPU). Reported: compile time (first call), the steady time per call (median
-of ``--repeats`` after one warm-up), physics steps/s = B * ticks / time, and the ratio
+GPU, ``while`` alone on the CPU). Reported: compile time (first call), the steady time per call
+(median of ``--repeats`` after one warm-up), physics steps/s = B * ticks / time, and the ratio
 controlled / bare throughput (the issue's goal: >= 0.5 on the GPU).
 """
 
@@ -91,7 +91,7 @@ def main(argv=None):
     ap.add_argument("--ticks", type=int, default=100, help="ticks per timed call")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--qp-loops", default=None,
-                    help="comma-separated QP loops among auto,while,fixed (default: auto on "
+                    help="comma-separated QP loops among while,fixed (default: while on "
                          "CPU, while,fixed on GPU)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
@@ -108,11 +108,11 @@ def main(argv=None):
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
     if a.qp_loops is None:
-        loops = ["auto"] if dev.platform == "cpu" else ["while", "fixed"]
+        loops = ["while"] if dev.platform == "cpu" else ["while", "fixed"]
     else:
         loops = a.qp_loops.split(",")
-        if not loops or any(lp not in ("auto", "while", "fixed") for lp in loops):
-            ap.error(f"--qp-loops must be a comma list of auto, while, fixed; got {a.qp_loops!r}")
+        if not loops or any(lp not in ("while", "fixed") for lp in loops):
+            ap.error(f"--qp-loops must be a comma list of while, fixed; got {a.qp_loops!r}")
     info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                 platform=dev.platform, jax=jax.__version__, python=platform.python_version(),
                 cpu_count=__import__("os").cpu_count())

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The GPU measurements of issues 2 and 3, for one device-tool call (see docs/benchmarks.md).
-# Usage: OUT=/path bash experiments/gpu_campaign.sh [part]   (part: all | env | rest)
-# Wheels the GPU image lacks are expected in .whl/ (../shared/tools/device_wheels.sh).
+# The GPU measurements of issues 2 and 3, in device-tool calls (see docs/benchmarks.md).
+# Usage: OUT=/path bash experiments/gpu_campaign.sh [part]   (part: all | env | robust | rest)
+# Wheels the GPU image lacks are expected in .whl/: ../shared/tools/device_wheels.sh, plus
+# trimesh, which mujoco-mjx imports (`.venv/bin/pip download --no-deps -d .whl trimesh`).
 set -u
 OUT=${OUT:-results/gpu}
 PART=${1:-all}
@@ -16,13 +17,20 @@ fi
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>&1 | tee -a "$OUT/campaign.log"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" 2>&1 | tee -a "$OUT/campaign.log"
-# part "env": the section-5 benchmark (controlled vs bare step, QP loops while and fixed) and
-# the 1000-robot robustness run; part "rest": the full push table, the QP/planner tests on this
-# jax, the issue-2 QP benchmark and the cross-over runs. Each part fits one 600 s device call.
+python3 -c "from mujoco import mjx" 2>&1 | tail -1 | tee -a "$OUT/campaign.log"
+# Three parts, each one device call of at most 600 s (H100, jax 0.11.2, 2026-12-15: the controlled
+# step compiles in 66-74 s per batch size and QP loop, and B = 1000 robots walk at ~63k steps/s):
+#   env:    the section-5 benchmark, controlled vs bare step at B = 1024, 4096, 8192 (QP loop
+#           while; the fixed loop was 0.74x as fast at B = 1024);
+#   robust: 1000 robots walking 20 s;
+#   rest:   the QP/planner tests on this jax, the full push table, the issue-2 QP benchmark and
+#           the cross-over runs.
 if [ "$PART" = all ] || [ "$PART" = env ]; then
-  timeout 300 python3 experiments/bench_env.py --out "$OUT/bench_env_gpu.json" 2>&1 \
+  timeout 540 python3 experiments/bench_env.py --qp-loops while --out "$OUT/bench_env_gpu.json" 2>&1 \
     | grep -v warp | tee -a "$OUT/campaign.log"
-  timeout 270 python3 experiments/robustness.py --n-envs 1000 --seconds 20 --chunk-s 2 \
+fi
+if [ "$PART" = all ] || [ "$PART" = robust ]; then
+  timeout 540 python3 experiments/robustness.py --n-envs 1000 --seconds 20 --chunk-s 2 \
     --out "$OUT/robustness_gpu.json" 2>&1 | grep -v "warp" | tail -40 | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then

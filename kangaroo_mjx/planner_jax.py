@@ -148,9 +148,9 @@ class PlannerConfig:
     w_xi: float = struct.field(pytree_node=False, default=1e4)
     normalize_terminal_weight: bool = struct.field(pytree_node=False, default=True)
     qp_max_iter: int = struct.field(pytree_node=False, default=40)
-    # QP iteration loop (qp_jax.solve_qp): "while" stops when converged, "fixed" always runs
-    # qp_max_iter iterations, "auto" is "while" on the CPU backend and "fixed" on a GPU
-    qp_loop: str = struct.field(pytree_node=False, default="auto")
+    # QP iteration loop (qp_jax.solve_qp): "while" stops when every lane has converged,
+    # "fixed" always runs qp_max_iter iterations
+    qp_loop: str = struct.field(pytree_node=False, default="while")
     # DCM tracking gain [1/s]
     K_xi: float = struct.field(pytree_node=False, default=3.0)
 

@@ -16,20 +16,21 @@ Method: Mehrotra predictor-corrector primal-dual interior point on the inequalit
 Jacobi scaling of the variables (unit Hessian diagonal). A lane whose residuals meet the
 tolerances is frozen (it takes zero steps from then on), which keeps it away from the tiny
 slacks that would otherwise produce NaNs. ``loop`` chooses how the iterations run: ``"while"``
-(the default on the CPU backend) is a ``lax.while_loop`` that stops once every lane is frozen or
-``max_iter`` is reached, so under ``vmap`` it runs as long as the slowest lane; ``"fixed"``
-always runs ``max_iter`` iterations (``lax.fori_loop`` with a static trip count; the default
-elsewhere), which gives the same solution on every lane and spares the per-iteration stop test:
-XLA:GPU copies a while loop's condition to the host and waits for the stream every iteration,
-unless the trip count is known. Each iteration factorises the ``n x n`` Newton matrix (an
-unrolled Cholesky in whole-array ops for ``n <= UNROLL_MAX_N``, LAPACK / cuSOLVER above: see
-``_chol_inv``), handles equality rows through a ``p x p`` Schur complement, and solves twice
-(predictor, corrector), each solve with one step of iterative refinement. ``reg`` adds a small
-primal regularisation to the Newton matrix only; the residuals, and hence the fixed point, are
-exact. The centring target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on
-degenerate problems. The primal and dual residuals are measured against the magnitudes of their
-summed terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can
-meet them above its rounding floor.
+(the default) is a ``lax.while_loop`` that stops once every lane is frozen or ``max_iter`` is
+reached, so under ``vmap`` it runs as long as the slowest lane; ``"fixed"`` always runs
+``max_iter`` iterations (``lax.fori_loop`` with a static trip count), which gives the same
+solution on every lane and spares the per-iteration stop test (XLA:GPU copies a while loop's
+condition to the host and waits for the stream every iteration unless the trip count is known).
+Measured on an H100 (docs/benchmarks.md), the walking controller at B = 1024 ran 1.35 times
+faster with ``"while"``: the iterations it saves outweigh the host round trips. Each iteration
+factorises the ``n x n`` Newton matrix (an unrolled Cholesky in whole-array ops for ``n <=
+UNROLL_MAX_N``, LAPACK / cuSOLVER above: see ``_chol_inv``), handles equality rows through a ``p
+x p`` Schur complement, and solves twice (predictor, corrector), each solve with one step of
+iterative refinement. ``reg`` adds a small primal regularisation to the Newton matrix only; the
+residuals, and hence the fixed point, are exact. The centring target never drops below ``eps_abs
+/ 100``, which keeps ``z / s`` bounded on degenerate problems. The primal and dual residuals are
+measured against the magnitudes of their summed terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``,
+``|C'||z|``, ``|g|``), so that float32 can meet them above its rounding floor.
 
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
@@ -59,7 +60,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg
 from flax import struct
 
-LOOPS = ("auto", "while", "fixed")
+LOOPS = ("while", "fixed")
 
 SOLVED = 0
 MAX_ITER_REACHED = 1
@@ -116,7 +117,7 @@ def default_tolerances(dtype) -> tuple[float, float]:
 
 def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
                  eps_rel: float | None = None, reg: float | None = None,
-                 loop: str = "auto") -> QPResult:
+                 loop: str = "while") -> QPResult:
     """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
 
     Args:
@@ -126,7 +127,7 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
       max_iter: iteration bound (static Python int, >= 1).
       eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
       reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
-      loop: ``"auto"``, ``"while"`` or ``"fixed"`` (see ``solve_qp``).
+      loop: ``"while"`` or ``"fixed"`` (see ``solve_qp``).
       (The Hessian is symmetrised as (H + H') / 2.)
 
     Returns:
@@ -142,7 +143,7 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
 
 def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
              eps_abs: float | None = None, eps_rel: float | None = None,
-             reg: float | None = None, loop: str = "auto") -> QPResult:
+             reg: float | None = None, loop: str = "while") -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
     Args:
@@ -154,9 +155,8 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
       max_iter: iteration bound (static Python int, >= 1).
       eps_abs, eps_rel: tolerances; default by dtype.
       reg: Newton-matrix regularisation; default by dtype.
-      loop: ``"while"`` (stop when every lane is done), ``"fixed"`` (always ``max_iter``
-        iterations) or ``"auto"`` (``"while"`` on the CPU backend, ``"fixed"`` on others,
-        decided at trace time from ``jax.default_backend()``); see the module docstring.
+      loop: ``"while"`` (stop when every lane is done) or ``"fixed"`` (always ``max_iter``
+        iterations); see the module docstring.
 
     Returns:
       QPResult.
@@ -169,8 +169,6 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
         raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
     if loop not in LOOPS:
         raise ValueError(f"loop must be one of {LOOPS}, got {loop!r}")
-    if loop == "auto":
-        loop = "while" if jax.default_backend() == "cpu" else "fixed"
     H = jnp.asarray(H)
     g = jnp.asarray(g)
     dtype = jnp.result_type(H, g, lb, ub)

@@ -65,9 +65,9 @@ class WBCConfig:
     kd_stance: float = struct.field(pytree_node=False, default=40.0)
     kp_posture: float = struct.field(pytree_node=False, default=50.0)
     qp_max_iter: int = struct.field(pytree_node=False, default=40)
-    # QP iteration loop (qp_jax.solve_qp): "while" stops when converged, "fixed" always runs
-    # qp_max_iter iterations, "auto" is "while" on the CPU backend and "fixed" on a GPU
-    qp_loop: str = struct.field(pytree_node=False, default="auto")
+    # QP iteration loop (qp_jax.solve_qp): "while" stops when every lane has converged,
+    # "fixed" always runs qp_max_iter iterations
+    qp_loop: str = struct.field(pytree_node=False, default="while")
 
     def __post_init__(self):
         if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
