@@ -5,7 +5,9 @@ actuated joint angles +-``--dq`` [rad], base horizontal velocity +-``--dv`` [m/s
 velocities +-``--dqd`` [rad/s]. All robots run ``--seconds`` under the baseline controller in
 one vmapped, chunked rollout. Reported: the fraction that survives (no fall), self-collisions,
 forward speed and lateral drift statistics of the survivors, compile and wall time. Results go
-to ``--out`` (JSON, written atomically).
+to ``--out`` (JSON, written atomically); after every chunk a partial result (``"partial":
+true``, survival up to the time reached) is written there, so a run cut off by a time limit
+still leaves one.
 """
 
 from __future__ import annotations
@@ -63,7 +65,22 @@ def main(argv=None):
     v = jnp.tile(jnp.asarray([a.vref, 0.0], jnp.float32), (B, 1))
     runner = ChunkRunner(sim, chunk_s=a.chunk_s, batched=True)
     t0 = time.perf_counter()
-    s, log, timing = runner.run(s, a.seconds, v, pushes, label=f"robustness B={B}")
+    dev = jax.devices()[0]
+    head = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
+                platform=dev.platform, jax=jax.__version__, n_envs=B, seconds=a.seconds,
+                vref_mps=a.vref, seed=a.seed,
+                noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd))
+
+    def save_partial(i, n, s_i):
+        # survival so far, so a run stopped by a time limit still leaves a result
+        f = np.asarray(s_i.fell)
+        _write(a.out, dict(head, partial=True, chunks_done=i, chunks=n,
+                           t_reached_s=float(np.max(np.asarray(s_i.ctl.t_s))),
+                           survived=int((~f).sum()), survival_rate=float((~f).mean()),
+                           wall_s=time.perf_counter() - t0))
+
+    s, log, timing = runner.run(s, a.seconds, v, pushes, label=f"robustness B={B}",
+                                on_chunk=save_partial)
     wall = time.perf_counter() - t0
     fell = np.asarray(s.fell)
     per = [summarize(jax.tree.map(lambda x, i=i: x[i], log), [], sim.cfg,
@@ -72,12 +89,8 @@ def main(argv=None):
     speeds = np.array([p["mean_speed_mps"] for p in alive])
     drift = np.array([abs(p["lateral_drift_m"]) for p in alive])
     maxdev = np.array([p["max_lateral_dev_m"] for p in alive])
-    dev = jax.devices()[0]
     out = dict(
-        date=datetime.date.today().isoformat(), device=str(dev.device_kind),
-        platform=dev.platform, jax=jax.__version__, n_envs=B, seconds=a.seconds,
-        vref_mps=a.vref, seed=a.seed, noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd),
-        survived=int((~fell).sum()), survival_rate=float((~fell).mean()),
+        head, partial=False, survived=int((~fell).sum()), survival_rate=float((~fell).mean()),
         self_collisions=int(np.asarray(s.self_collision).sum()),
         fall_times_s=[p["fall_time_s"] for p in per if p["fell"]],
         speed_mps=dict(mean=float(speeds.mean()), min=float(speeds.min()),
@@ -90,11 +103,16 @@ def main(argv=None):
         compile_s=timing["compile_s"], wall_s=wall,
         env_steps_per_s=B * timing["ticks"] / wall)
     print(json.dumps(out, indent=1))
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out)
+    _write(a.out, out)
     return 0
+
+
+def _write(path: pathlib.Path, obj):
+    """Write JSON atomically (temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    tmp.replace(path)
 
 
 if __name__ == "__main__":

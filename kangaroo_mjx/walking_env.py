@@ -431,12 +431,14 @@ class ChunkRunner:
         self._chunk = jax.jit(jax.vmap(chunk) if batched else chunk)
 
     def run(self, s: SimState, seconds: float, v_ref_W, pushes: Pushes,
-            params: StepParams | None = None, *, progress: bool = True, label: str = "sim"
-            ) -> tuple[SimState, TickLog, dict]:
+            params: StepParams | None = None, *, progress: bool = True, label: str = "sim",
+            on_chunk=None) -> tuple[SimState, TickLog, dict]:
         """Simulate ``seconds`` (rounded up to whole chunks); returns (state, log, timing).
 
         The log's time axis is the last (batched) or first axis. ``timing`` holds
         ``compile_s`` (first chunk, compile included), ``wall_s`` and ``ticks``.
+        ``on_chunk(i, n_chunks, state)``, if given, is called after each chunk ``i``
+        (1-based) with the state reached, e.g. to save partial results of a long run.
         """
         check_range("seconds", seconds, 0.0, 3600.0, lo_open=True, unit="s")
         n_chunks = int(math.ceil(seconds / (self.n_ticks * self.sim.dt_s) - 1e-9))
@@ -449,6 +451,8 @@ class ChunkRunner:
             logs.append(jax.tree.map(np.asarray, lg))
             if first is None:
                 first = time.perf_counter() - tc
+            if on_chunk is not None:
+                on_chunk(i + 1, n_chunks, s)
             if progress:
                 fell = np.asarray(s.fell)
                 sim_t = float(np.max(np.asarray(s.ctl.t_s)))

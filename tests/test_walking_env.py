@@ -34,10 +34,15 @@ def runner(sim):
     return ChunkRunner(sim, chunk_s=0.5)
 
 
+_CHUNK_CALLS = []  # (chunk, n_chunks, t_s) seen by ChunkRunner's on_chunk in walk_2s
+
+
 @pytest.fixture(scope="module")
 def walk_2s(sim, runner):
     s, log, _ = runner.run(sim.reset(), 2.0, jnp.asarray(V_REF), Pushes.make([]),
-                           progress=False)
+                           progress=False,
+                           on_chunk=lambda i, n, st: _CHUNK_CALLS.append(
+                               (i, n, float(st.ctl.t_s))))
     return s, log
 
 
@@ -123,6 +128,14 @@ def test_walks_in_mjx(sim, walk_2s):
     assert n_switch >= 2, n_switch
     assert sm["planner_qp_failures"] == 0
     assert np.mean(np.asarray(log.wbc_ok)) >= 0.98
+
+
+def test_chunk_callback_sees_every_chunk(walk_2s):
+    """on_chunk is called once per 0.5 s chunk with the state at the chunk's end."""
+    s, _ = walk_2s
+    assert [(i, n) for i, n, _ in _CHUNK_CALLS] == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    np.testing.assert_allclose([t for *_, t in _CHUNK_CALLS], [0.5, 1.0, 1.5, 2.0], atol=2e-3)
+    assert _CHUNK_CALLS[-1][2] == pytest.approx(float(s.ctl.t_s))
 
 
 def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
