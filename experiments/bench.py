@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import functools
-import json
 import pathlib
 import platform
 import sys
@@ -30,6 +29,7 @@ import numpy as np
 from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx.qp_reference import piqp_solve, random_qp
+from kangaroo_mjx.results_io import write_json_atomic
 
 
 def timeit(fn, *args, repeats=5):
@@ -157,8 +157,7 @@ def main(argv=None):
         states, xis = walking_states(cfg, 25, dtype)
         rows += bench_qp(sizes, dtype, a.repeats, rng, cfg, states, xis)
         rows += bench_planner(sizes, dtype, a.repeats, rng, cfg, states, xis)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(dict(info=info, rows=rows), indent=2))
+    write_json_atomic(a.out, dict(info=info, rows=rows), indent=2)
     print(f"[bench] wrote {a.out}")
     return 0
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import pathlib
 import platform
 import sys
@@ -30,6 +29,7 @@ from bench import timeit  # experiments/bench.py (the script's folder is on sys.
 from mujoco import mjx
 
 from kangaroo_mjx.controller import WalkingController
+from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
 
 
@@ -118,10 +118,7 @@ def main(argv=None):
                 cpu_count=__import__("os").cpu_count())
     print(info, flush=True)
     rows = bench(sizes, a.ticks, a.repeats, loops)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(dict(info=info, rows=rows), indent=1))
-    tmp.replace(a.out)
+    write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")
     return 0
 

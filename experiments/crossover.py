@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import math
 import pathlib
 import sys
@@ -29,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
+from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.walking_env import (
     ChunkRunner,
@@ -118,10 +118,7 @@ def main(argv=None):
     out = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                platform=dev.platform, dir_deg=a.dir, t_push_s=a.t_push,
                theta_deg=a.theta_deg, results=results)
-    a.out.mkdir(parents=True, exist_ok=True)
-    tmp = a.out / "crossover.json.tmp"
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out / "crossover.json")
+    write_json_atomic(a.out / "crossover.json", out)
     _figure(a.out / "crossover.png", logs, forces, results, a)
     return 0
 

@@ -16,7 +16,6 @@ the 2-core CPU machine), each further second took about 4.4 s there.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import sys
@@ -28,6 +27,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from kangaroo_mjx.results_io import write_json_atomic  # noqa: E402
 from kangaroo_mjx.walking_env import (  # noqa: E402
     ChunkRunner,
     Pushes,
@@ -182,9 +182,7 @@ def main(argv=None):
                                                                       a.out / "demo_walk.gif")
     summary["video"] = msg
     summary["wall_s"] = time.perf_counter() - t0
-    tmp = a.out / "demo_walk.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    tmp.replace(a.out / "demo_walk.json")
+    write_json_atomic(a.out / "demo_walk.json", summary)
     p = summary["pushes"][0]
     print("\n=== summary ===")
     fell_txt = f"YES at {summary['fall_time_s']:.2f} s" if summary["fell"] else "no"

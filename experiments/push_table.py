@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import pathlib
 import sys
 import time
@@ -35,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.walking_env import (
     PHASE_QUARTERS,
     ChunkRunner,
@@ -143,10 +143,7 @@ def main(argv=None):
                dirs_deg=dirs, quarters=[PHASE_QUARTERS[q] for q in quarters], onsets_s=onsets,
                phase_timing=timing, search=a.search, reference_fell=ref_fell,
                compile_s=tm["compile_s"], wall_s=wall, table=table, cases=res)
-    a.out.mkdir(parents=True, exist_ok=True)
-    tmp = a.out / "push_table.json.tmp"
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out / "push_table.json")
+    write_json_atomic(a.out / "push_table.json", out)
     lines = ["| quarter | " + " | ".join(f"{d:g} deg" for d in dirs) + " |",
              "| --- |" + " --- |" * len(dirs)]
     for q in quarters:

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
 
 
@@ -74,10 +75,10 @@ def main(argv=None):
     def save_partial(i, n, s_i):
         # survival so far, so a run stopped by a time limit still leaves a result
         f = np.asarray(s_i.fell)
-        _write(a.out, dict(head, partial=True, chunks_done=i, chunks=n,
-                           t_reached_s=float(np.max(np.asarray(s_i.ctl.t_s))),
-                           survived=int((~f).sum()), survival_rate=float((~f).mean()),
-                           wall_s=time.perf_counter() - t0))
+        write_json_atomic(a.out, dict(
+            head, partial=True, chunks_done=i, chunks=n,
+            t_reached_s=float(np.max(np.asarray(s_i.ctl.t_s))), survived=int((~f).sum()),
+            survival_rate=float((~f).mean()), wall_s=time.perf_counter() - t0))
 
     s, log, timing = runner.run(s, a.seconds, v, pushes, label=f"robustness B={B}",
                                 on_chunk=save_partial)
@@ -103,16 +104,9 @@ def main(argv=None):
         compile_s=timing["compile_s"], wall_s=wall,
         env_steps_per_s=B * timing["ticks"] / wall)
     print(json.dumps(out, indent=1))
-    _write(a.out, out)
+    write_json_atomic(a.out, out)
     return 0
 
-
-def _write(path: pathlib.Path, obj):
-    """Write JSON atomically (temporary file, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
 
 
 if __name__ == "__main__":
