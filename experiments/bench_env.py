@@ -5,12 +5,14 @@ For each batch size B, in the same process on the same device:
   - **controlled**: ``jit(vmap(WalkingSim.rollout))``: contact flags, planner tick, DCM
     tracking, swing trajectory, WBC QP, push force and ``mjx.step``.
 Both run ``--ticks`` 1 ms ticks per call from B copies of the stance keyframe (the controlled
-robots walk at 0.3 m/s). The controlled step is timed once per ``--qp-loops`` entry, the QP
-iteration loop of the planner and the WBC (``qp_jax.solve_qp``'s ``loop``: ``while`` stops when
-every lane has converged, ``fixed`` always runs ``qp_max_iter`` iterations; by default both on a
-GPU, ``while`` alone on the CPU). Reported: compile time (first call), the steady time per call
-(median of ``--repeats`` after one warm-up), physics steps/s = B * ticks / time, and the ratio
-controlled / bare throughput (the issue's goal: >= 0.5 on the GPU).
+robots walk at 0.3 m/s). The controlled step is timed once per combination of a ``--qp-loops``
+entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``loop``:
+``while``, the default, stops when every lane has converged, ``fixed`` always runs
+``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve,
+``structured``, the default, or ``dense``; ``wbc_jax.WBCConfig.qp_newton``). Reported: compile
+time (first call), the steady time per call (median of ``--repeats`` after one warm-up),
+physics steps/s = B * ticks / time, and the ratio controlled / bare throughput (the issue's
+goal: >= 0.5 on the GPU).
 """
 
 from __future__ import annotations
@@ -31,13 +33,16 @@ from mujoco import mjx
 from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
+from kangaroo_mjx.wbc_jax import NEWTON_MODES
 
 
-def sim_with_qp_loop(base: WalkingSim, loop: str) -> WalkingSim:
-    """A copy of ``base`` whose planner and WBC QPs use the iteration loop ``loop``."""
+def sim_with_qp(base: WalkingSim, loop: str, newton: str) -> WalkingSim:
+    """A copy of ``base`` whose planner and WBC QPs use the iteration loop ``loop`` and whose
+    WBC QP uses the Newton solve ``newton`` (``wbc_jax.NEWTON_MODES``)."""
     c = base.ctl
     ctl = WalkingController(base.m, planner_cfg=c.planner_cfg.replace(qp_loop=loop),
-                            wbc_cfg=c.wbc_cfg.replace(qp_loop=loop), cfg=c.cfg)
+                            wbc_cfg=c.wbc_cfg.replace(qp_loop=loop, qp_newton=newton),
+                            cfg=c.cfg)
     return WalkingSim(base.m, ctl, base.cfg)
 
 
@@ -48,9 +53,9 @@ def _time_calls(fn, args, repeats):
     return time.perf_counter() - t0, timeit(fn, *args, repeats=repeats)
 
 
-def bench(sizes, ticks, repeats, loops):
+def bench(sizes, ticks, repeats, loops, newtons=("structured",)):
     base = WalkingSim()
-    sims = {lp: sim_with_qp_loop(base, lp) for lp in loops}
+    sims = {(lp, nt): sim_with_qp(base, lp, nt) for lp in loops for nt in newtons}
     mx = base.mx
     rows = []
     for B in sizes:
@@ -64,20 +69,21 @@ def bench(sizes, ticks, repeats, loops):
         pushes = jax.tree.map(lambda a, B=B: jnp.tile(a, (B, 1)), Pushes.make([]))
         v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
         c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
-        for lp, sim in sims.items():
+        for (lp, nt), sim in sims.items():
 
             def ctl(s, v, p, sim=sim):
                 return sim.rollout(s, ticks, v, p)[0].data.qpos
 
             ctl_fn = jax.jit(jax.vmap(ctl))
             c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
-            row = dict(B=B, ticks=ticks, qp_loop=lp, bare_compile_s=c_bare, bare_call_s=t_bare,
+            row = dict(B=B, ticks=ticks, qp_loop=lp, wbc_newton=nt, bare_compile_s=c_bare,
+                       bare_call_s=t_bare,
                        bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl,
                        ctl_call_s=t_ctl, ctl_steps_per_s=B * ticks / t_ctl,
                        ratio=t_bare / t_ctl)
             rows.append(row)
             print(f"B={B:5d}: bare {row['bare_steps_per_s']:10.0f} steps/s (compile "
-                  f"{c_bare:5.1f} s) | controlled, QP loop {lp:5s} "
+                  f"{c_bare:5.1f} s) | controlled, QP loop {lp:5s}, WBC Newton {nt:10s} "
                   f"{row['ctl_steps_per_s']:10.0f} steps/s (compile {c_ctl:5.1f} s) | "
                   f"ratio {row['ratio']:.3f}", flush=True)
     return rows
@@ -91,8 +97,9 @@ def main(argv=None):
     ap.add_argument("--ticks", type=int, default=100, help="ticks per timed call")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--qp-loops", default=None,
-                    help="comma-separated QP loops among while,fixed (default: while on "
-                         "CPU, while,fixed on GPU)")
+                    help="comma-separated QP loops among while,fixed (default: while)")
+    ap.add_argument("--wbc-newton", default="structured",
+                    help="comma-separated WBC Newton solves among structured,dense")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
@@ -108,16 +115,20 @@ def main(argv=None):
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
     if a.qp_loops is None:
-        loops = ["while"] if dev.platform == "cpu" else ["while", "fixed"]
+        loops = ["while"]
     else:
         loops = a.qp_loops.split(",")
         if not loops or any(lp not in ("while", "fixed") for lp in loops):
             ap.error(f"--qp-loops must be a comma list of while, fixed; got {a.qp_loops!r}")
+    newtons = a.wbc_newton.split(",")
+    if not newtons or any(nt not in NEWTON_MODES for nt in newtons):
+        ap.error(f"--wbc-newton must be a comma list of {', '.join(NEWTON_MODES)}; "
+                 f"got {a.wbc_newton!r}")
     info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                 platform=dev.platform, jax=jax.__version__, python=platform.python_version(),
                 cpu_count=__import__("os").cpu_count())
     print(info, flush=True)
-    rows = bench(sizes, a.ticks, a.repeats, loops)
+    rows = bench(sizes, a.ticks, a.repeats, loops, newtons)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")
     return 0

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU measurements of issues 2 and 3, in device-tool calls (see docs/benchmarks.md).
-# Usage: OUT=/path bash experiments/gpu_campaign.sh [part]   (part: all | env | robust | rest)
+# Usage: OUT=/path bash experiments/gpu_campaign.sh [part]   (part: all | env | robust | parts | rest)
 # Wheels the GPU image lacks are expected in .whl/: ../shared/tools/device_wheels.sh, plus
 # trimesh, which mujoco-mjx imports (`.venv/bin/pip download --no-deps -d .whl trimesh`).
 set -u
@@ -23,15 +23,21 @@ python3 -c "from mujoco import mjx" 2>&1 | tail -1 | tee -a "$OUT/campaign.log"
 #   env:    the section-5 benchmark, controlled vs bare step at B = 1024, 4096, 8192 (QP loop
 #           while; the fixed loop was 0.74x as fast at B = 1024);
 #   robust: 1000 robots walking 20 s;
+#   parts:  where the controlled step's time goes (experiments/bench_ctl_parts.py, B = 1024);
 #   rest:   the QP/planner tests on this jax, the full push table, the issue-2 QP benchmark and
 #           the cross-over runs.
 if [ "$PART" = all ] || [ "$PART" = env ]; then
-  timeout 540 python3 experiments/bench_env.py --qp-loops while --out "$OUT/bench_env_gpu.json" 2>&1 \
-    | grep -v warp | tee -a "$OUT/campaign.log"
+  timeout ${ENV_TIMEOUT:-540} python3 experiments/bench_env.py --qp-loops while \
+    --sizes ${ENV_SIZES:-1024,4096,8192} --wbc-newton ${ENV_NEWTON:-structured} \
+    --out "$OUT/bench_env_gpu${ENV_TAG:-}.json" 2>&1 | grep -v warp | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = robust ]; then
-  timeout 540 python3 experiments/robustness.py --n-envs 1000 --seconds 20 --chunk-s 2 \
+  timeout ${ROBUST_TIMEOUT:-540} python3 experiments/robustness.py --n-envs 1000 --seconds 20 --chunk-s 2 \
     --out "$OUT/robustness_gpu.json" 2>&1 | grep -v "warp" | tail -40 | tee -a "$OUT/campaign.log"
+fi
+if [ "$PART" = all ] || [ "$PART" = parts ]; then
+  timeout ${PARTS_TIMEOUT:-300} python3 experiments/bench_ctl_parts.py --settle ${PARTS_SETTLE:-0} \
+    --out "$OUT/bench_ctl_parts_gpu.json" 2>&1 | grep -v warp | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then
   timeout 100 python3 -m pytest -q -x -p no:cacheprovider tests/test_qp_jax.py \

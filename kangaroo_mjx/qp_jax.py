@@ -32,6 +32,19 @@ residuals, and hence the fixed point, are exact. The centring target never drops
 measured against the magnitudes of their summed terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``,
 ``|C'||z|``, ``|g|``), so that float32 can meet them above its rounding floor.
 
+Structured Newton solve (``dense_head=k``): where H is block diagonal, a dense ``k x k`` block
+on the first k variables, which carry no finite bounds, and a diagonal on the rest (the
+whole-body controller: joint accelerations, then contact-force coefficients), the Newton matrix
+is ``K = B + A' W A`` with ``B = blockdiag(H_head + reg I, diagonal)``. ``H_head`` is factorised
+once per solve, and each iteration solves with K through the Woodbury identity::
+
+    K^-1 = B^-1 - B^-1 A' W^1/2 S^-1 W^1/2 A B^-1,   S = I + W^1/2 (A B^-1 A') W^1/2  [m x m]
+
+so an iteration factorises ``m x m`` instead of ``n x n`` (the WBC: 12 torque rows against 50
+variables). The iterate and the residuals are those of the dense path; the structure is checked
+at run time (exact zeros of H off the head and off the diagonal, infinite head bounds) and a
+mismatch is reported as ``INVALID_STRUCTURE``, never solved wrongly.
+
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
 hundreds to thousands of iterations (see ``../shared/docs/NOTES.md``).
@@ -48,8 +61,9 @@ Status (``QPResult.status``): every result carries one, never a silent NaN.
     NON_FINITE        3  NaN/inf in H, g, A, A_eq, b_eq, or NaN in a bound
     NOT_CONVEX        4  H is indefinite: the Cholesky of the scaled H + 1e-8 max(1, |H|) I
                          meets a non-positive pivot
+    INVALID_STRUCTURE 5  ``dense_head`` was given but H or the bounds do not have that structure
 
-For statuses 2-4, ``x`` is filled with NaN *and* flagged by the status, so a caller that checks
+For statuses 2-5, ``x`` is filled with NaN *and* flagged by the status, so a caller that checks
 ``result.converged`` (or ``status == SOLVED``) can fall back; ``x`` is never NaN with status 0.
 """
 
@@ -67,6 +81,7 @@ MAX_ITER_REACHED = 1
 INVALID_BOUNDS = 2
 NON_FINITE = 3
 NOT_CONVEX = 4
+INVALID_STRUCTURE = 5
 
 STATUS_NAMES = {
     SOLVED: "SOLVED",
@@ -74,6 +89,7 @@ STATUS_NAMES = {
     INVALID_BOUNDS: "INVALID_BOUNDS",
     NON_FINITE: "NON_FINITE",
     NOT_CONVEX: "NOT_CONVEX",
+    INVALID_STRUCTURE: "INVALID_STRUCTURE",
 }
 
 _BIG = 1e20  # stand-in for masked (infinite) sides: never enters the arithmetic unmasked
@@ -84,7 +100,7 @@ class QPResult:
     """Result of one QP solve (add leading batch axes under vmap).
 
     Attributes:
-      x: [n] primal solution (NaN only when status is 2, 3 or 4).
+      x: [n] primal solution (NaN only when status is 2, 3, 4 or 5).
       z_bounds: [n] multiplier of the bounds, positive where ub is active, negative where lb is.
       z_rows: [m] multiplier of the general rows, same sign convention.
       y_eq: [p] multiplier of the equality rows.
@@ -117,7 +133,7 @@ def default_tolerances(dtype) -> tuple[float, float]:
 
 def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
                  eps_rel: float | None = None, reg: float | None = None,
-                 loop: str = "while") -> QPResult:
+                 loop: str = "while", dense_head: int | None = None) -> QPResult:
     """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
 
     Args:
@@ -128,6 +144,7 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
       eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
       reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
       loop: ``"while"`` or ``"fixed"`` (see ``solve_qp``).
+      dense_head: structured Newton solve (see ``solve_qp``).
       (The Hessian is symmetrised as (H + H') / 2.)
 
     Returns:
@@ -138,12 +155,14 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
     A = jnp.zeros((0, n), dtype)
     e = jnp.zeros((0,), dtype)
     return solve_qp(H, g, lb, ub, A, e, e, A_eq=None, b_eq=None, max_iter=max_iter,
-                    eps_abs=eps_abs, eps_rel=eps_rel, reg=reg, loop=loop)
+                    eps_abs=eps_abs, eps_rel=eps_rel, reg=reg, loop=loop,
+                    dense_head=dense_head)
 
 
 def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
              eps_abs: float | None = None, eps_rel: float | None = None,
-             reg: float | None = None, loop: str = "while") -> QPResult:
+             reg: float | None = None, loop: str = "while",
+             dense_head: int | None = None) -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
     Args:
@@ -157,13 +176,18 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
       reg: Newton-matrix regularisation; default by dtype.
       loop: ``"while"`` (stop when every lane is done) or ``"fixed"`` (always ``max_iter``
         iterations); see the module docstring.
+      dense_head: None (a dense n x n factorisation per iteration) or k in [0, n]: H is
+        ``blockdiag(H[:k, :k], diagonal)`` and the first k variables have no finite bounds; the
+        Newton systems are then solved through H's head and an m x m Woodbury correction (see
+        the module docstring). Checked at run time (status ``INVALID_STRUCTURE``).
 
     Returns:
       QPResult.
 
     Raises:
-      ValueError: on inconsistent static shapes, ``max_iter < 1`` or an unknown ``loop``
-        (values themselves are checked by the status, since they may be traced).
+      ValueError: on inconsistent static shapes, ``max_iter < 1``, an unknown ``loop`` or a
+        ``dense_head`` outside [0, n] (values themselves are checked by the status, since they
+        may be traced).
     """
     if not isinstance(max_iter, int) or max_iter < 1:
         raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
@@ -203,8 +227,11 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     eps_rel = d_eps_rel if eps_rel is None else float(eps_rel)
     if reg is None:
         reg = 1e-12 if dtype == jnp.float64 else 1e-7
+    if dense_head is not None and (isinstance(dense_head, bool) or not isinstance(
+            dense_head, int) or not 0 <= dense_head <= n):
+        raise ValueError(f"dense_head must be None or an int in [0, {n}], got {dense_head!r}")
     return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg),
-                  loop)
+                  loop, dense_head)
 
 
 # largest n factorised by the unrolled Cholesky; larger systems use LAPACK / cuSOLVER (measured
@@ -257,7 +284,7 @@ def _inv_apply(Linv, b):
     return Linv.T @ (Linv @ b)
 
 
-def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, loop):
+def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, loop, k):
     dtype = g.dtype
     n, m, p = g.shape[0], A.shape[0], A_eq.shape[0]
     H = 0.5 * (H + H.T)
@@ -271,6 +298,13 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
     bad_side = (jnp.any(lb == jnp.inf) | jnp.any(ub == -jnp.inf) | jnp.any(l == jnp.inf)
                 | jnp.any(u == -jnp.inf))
     consistent = ~(jnp.any(lb > ub) | jnp.any(l > u) | bad_side)
+    if k is None:
+        structured = jnp.ones((), bool)
+    else:
+        # dense_head=k: H = blockdiag(H[:k, :k], diagonal), the head variables unbounded
+        off = jnp.ones((n, n), bool).at[:k, :k].set(False) & ~jnp.eye(n, dtype=bool)
+        structured = (jnp.all(jnp.where(off, H, 0.0) == 0.0) & jnp.all(lb[:k] == -jnp.inf)
+                      & jnp.all(ub[:k] == jnp.inf))
     H = jnp.where(finite_data, H, jnp.eye(n, dtype=dtype))
 
     # ---- Jacobi scaling x = D x~ (unit Hessian diagonal), undone on output ----
@@ -286,11 +320,17 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
     # convexity: Cholesky of H + delta I must have positive pivots
     scale_H = jnp.maximum(1.0, jnp.max(jnp.abs(H)))
     delta = 1e-8 * scale_H
-    _, min_piv = _chol_inv(H + delta * jnp.eye(n, dtype=dtype), tiny)
+    if k is None:
+        _, min_piv = _chol_inv(H + delta * jnp.eye(n, dtype=dtype), tiny)
+    else:  # block diagonal: the head's pivots and the diagonal tail
+        _, min_piv = _chol_inv(H[:k, :k] + delta * jnp.eye(k, dtype=dtype), tiny)
+        min_piv = jnp.minimum(min_piv, jnp.min(jnp.diag(H)[k:] + delta, initial=jnp.inf))
     convex = min_piv > 0.0
     pre_status = jnp.where(
         ~(finite_data & no_nan_bounds), NON_FINITE,
-        jnp.where(~consistent, INVALID_BOUNDS, jnp.where(~convex, NOT_CONVEX, SOLVED)))
+        jnp.where(~consistent, INVALID_BOUNDS,
+                  jnp.where(~structured, INVALID_STRUCTURE,
+                            jnp.where(~convex, NOT_CONVEX, SOLVED))))
     valid = pre_status == SOLVED
 
     # ---- inequality form C x <= d; masked rows (infinite sides) are inert ----
@@ -365,35 +405,96 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         ratio = jnp.where((dv < 0) & on, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
         return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
 
+    if k is not None:
+        # structured path: the head of B = H + diag(w_vars) is H's head (+ reg), constant over
+        # the iterations; its factor and A B_head^-1 A' are computed once
+        A_h = A[:, :k]
+        L_head, _ = _chol_inv(H_s[:k, :k] + reg * jnp.eye(k, dtype=dtype), tiny)
+        P_head = A_h @ _inv_apply(L_head, A_h.T)  # [m, m]
+        h_tail = jnp.diag(H_s)[k:]
+
+    def newton_system(w_vars, w_rows):
+        """Solver of the Newton system with K = H + diag(w_vars) + A' diag(w_rows) A and the
+        equality rows: ``kkt(rx, ry) -> (dx, dy, A dx)`` for ``[K E'; E -reg] [dx; dy] = [rx;
+        ry]``, and ``residual(rx, ry, dx, dy, Adx) -> (ex, ey)`` for iterative refinement.
+
+        Dense: K's Cholesky. Structured (``dense_head``): the augmented rows ``lam = W A dx``,
+        ``[B A'; A -W^-1] [dx; lam] = [rx; 0]``, solved through B (block diagonal) and the m x m
+        Schur complement ``A B^-1 A' + W^-1`` (Woodbury). There ``A dx`` is returned as
+        ``W^-1 lam``, not as the product ``A dx``: on an active row (large w) the product
+        carries a cancellation error that w would amplify into the row's multiplier step.
+        """
+        if k is None:
+            K = H_s + jnp.diag(w_vars) + A.T @ (w_rows[:, None] * A)
+            L, _ = _chol_inv(K, tiny)
+            if p:
+                Y = _inv_apply(L, A_eq_s.T)  # K^-1 E'  [n, p]
+                Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
+
+            def kkt(rx, ry):
+                kx = _inv_apply(L, rx)
+                if not p:
+                    return kx, jnp.zeros((0,), dtype), A @ kx
+                dy = _inv_apply(Ls, A_eq_s @ kx - ry)
+                dx = kx - Y @ dy
+                return dx, dy, A @ dx
+
+            def residual(rx, ry, dx, dy, Adx):
+                return (rx - (K @ dx + A_eq_s.T @ dy), ry - (A_eq_s @ dx - reg * dy))
+            return kkt, residual
+
+        d_tail = h_tail + w_vars[k:]
+        A_t = A[:, k:]
+        w_safe = jnp.maximum(w_rows, tiny)
+        P = P_head + (A_t / d_tail[None, :]) @ A_t.T
+        Lw, _ = _chol_inv(P + jnp.diag(1.0 / w_safe), tiny)
+
+        def B_inv(r):
+            tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
+            return jnp.concatenate([_inv_apply(L_head, r[:k]), tail], 0)
+
+        def aug(r):
+            """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
+            br = B_inv(r)
+            lam = _inv_apply(Lw, A @ br)
+            return br - B_inv(A.T @ lam), lam
+
+        if p:
+            Y, lam_Y = aug(A_eq_s.T)  # [n, p], [m, p]
+            Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
+
+        def kkt(rx, ry):
+            kx, lam = aug(rx)
+            if p:
+                dy = _inv_apply(Ls, A_eq_s @ kx - ry)
+                kx, lam = kx - Y @ dy, lam - lam_Y @ dy
+            else:
+                dy = jnp.zeros((0,), dtype)
+            return kx, dy, lam / w_safe
+
+        def residual(rx, ry, dx, dy, Adx):
+            # K dx = H dx + diag(w_vars) dx + A' W (A dx), with W (A dx) = lam
+            Kdx = H_s @ dx + w_vars * dx + A.T @ (w_rows * Adx)
+            return rx - (Kdx + A_eq_s.T @ dy), ry - (A_eq_s @ dx - reg * dy)
+        return kkt, residual
+
     def body(carry):
         x, s, z, y, done, iters = carry
         r_d, r_p, r_e, mu = residuals(x, s, z, y)
         w = jnp.where(on, z / s, 0.0)
         w_rows = w[2 * n:2 * n + m] + w[2 * n + m:]
-        K = (H_s + jnp.diag(w[:n] + w[n:2 * n] + reg) + A.T @ (w_rows[:, None] * A))
-        L, _ = _chol_inv(K, tiny)
-        if p:
-            Y = _inv_apply(L, A_eq_s.T)  # K^-1 E'  [n, p]
-            Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
+        w_vars = w[:n] + w[n:2 * n] + reg
+        kkt, kkt_residual = newton_system(w_vars, w_rows)
         s_inv = jnp.where(on, 1.0 / s, 0.0)
-
-        def kkt_solve(rx, ry):
-            """[K E'; E -reg] [dx; dy] = [rx; ry] through K's Cholesky and a Schur complement."""
-            if not p:
-                return _inv_apply(L, rx), jnp.zeros((0,), dtype)
-            kx = _inv_apply(L, rx)
-            dy = _inv_apply(Ls, A_eq_s @ kx - ry)
-            return kx - Y @ dy, dy
 
         def newton(r_c):
             rhs_x = -r_d - CT_mul(w * r_p - s_inv * r_c)
-            dx, dy = kkt_solve(rhs_x, -r_e)
+            dx, dy, Adx = kkt(rhs_x, -r_e)
             # one step of iterative refinement
-            ex = rhs_x - (K @ dx + A_eq_s.T @ dy)
-            ey = -r_e - (A_eq_s @ dx - reg * dy)
-            cx, cy = kkt_solve(ex, ey)
-            dx, dy = dx + cx, dy + cy
-            Cdx = C_mul(dx)
+            ex, ey = kkt_residual(rhs_x, -r_e, dx, dy, Adx)
+            cx, cy, cA = kkt(ex, ey)
+            dx, dy, Adx = dx + cx, dy + cy, Adx + cA
+            Cdx = jnp.concatenate([dx, -dx, Adx, -Adx]) * onf
             dz = (w * (Cdx + r_p) - s_inv * r_c) * onf
             ds = (-r_p - Cdx) * onf
             return dx, ds, dz, dy

@@ -63,3 +63,23 @@ def random_qp(rng, n, cond, m=0, p=0):
 def rel_err(x, x_ref):
     """||x - x_ref|| / max(1, ||x_ref||)."""
     return float(np.linalg.norm(np.asarray(x) - x_ref) / max(1.0, np.linalg.norm(x_ref)))
+
+
+def random_structured_qp(rng, k, n_tail, cond, m=0, p=0):
+    """Random convex QP of the structure ``qp_jax.solve_qp(..., dense_head=k)`` exploits, shaped
+    like the whole-body controller's: k unbounded variables with a dense Hessian block
+    (condition number ``cond``), then ``n_tail`` bounded variables with a diagonal Hessian, and
+    general and equality rows over all of them.
+
+    Returns:
+      (H, g, lb, ub, A, l, u, A_eq, b_eq) as float64 numpy arrays, n = k + n_tail.
+    """
+    n = k + n_tail
+    H, g, lb, ub, A, l, u, A_eq, b_eq = random_qp(rng, n, cond, m, p)
+    Q, _ = np.linalg.qr(rng.standard_normal((k, k)))
+    H = np.zeros((n, n))
+    H[:k, :k] = Q @ np.diag(np.logspace(0, np.log10(cond), k)) @ Q.T
+    H[k:, k:] = np.diag(rng.uniform(1e-3, 1.0, n_tail))
+    lb[:k], ub[:k] = -np.inf, np.inf
+    lb[k:], ub[k:] = 0.0, rng.uniform(0.5, 2.0, n_tail)
+    return H, g, lb, ub, A, l, u, A_eq, b_eq

@@ -40,6 +40,7 @@ from kangaroo_mjx.robot import DynamicsQuantities
 
 N_CORNERS = 4
 N_EDGES = 4
+NEWTON_MODES = ("structured", "dense")
 
 
 @struct.dataclass
@@ -68,12 +69,24 @@ class WBCConfig:
     # QP iteration loop (qp_jax.solve_qp): "while" stops when every lane has converged,
     # "fixed" always runs qp_max_iter iterations
     qp_loop: str = struct.field(pytree_node=False, default="while")
+    # Newton systems of the QP: "structured" (qp_jax's dense_head = nv: the task Hessian lives
+    # on qdd alone, the generators carry a diagonal regularisation, so each iteration factorises
+    # the 12 x 12 torque-row Schur complement) or "dense" (a 50 x 50 Cholesky per iteration)
+    qp_newton: str = struct.field(pytree_node=False, default="structured")
+    # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
+    qp_eps_abs: float | None = struct.field(pytree_node=False, default=None)
+    qp_eps_rel: float | None = struct.field(pytree_node=False, default=None)
 
     def __post_init__(self):
         if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
             raise ValueError(f"qp_max_iter must be an int in [1, 1000], got {self.qp_max_iter!r}")
         if self.qp_loop not in qp_jax.LOOPS:
             raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
+        if self.qp_newton not in NEWTON_MODES:
+            raise ValueError(f"qp_newton must be one of {NEWTON_MODES}, got {self.qp_newton!r}")
+        for n in ("qp_eps_abs", "qp_eps_rel"):
+            if getattr(self, n) is not None:
+                check_range(n, getattr(self, n), 0.0, 1.0, lo_open=True)
         check_range("mu", self.mu, 0.0, 5.0, lo_open=True)
         for n in ("foot_half_length_m", "foot_half_width_m", "com_height_m"):
             check_range(n, getattr(self, n), 0.0, 5.0, lo_open=True, unit="m")
@@ -266,9 +279,11 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     iterate, clipped to the limits) and ``status`` says so.
     """
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
-    res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
-                          b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop)
     nv = dyn.M.shape[0]
+    res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
+                          b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
+                          dense_head=nv if cfg.qp_newton == "structured" else None,
+                          eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel)
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]
     tau = dyn.M[6:] @ qdd + dyn.h[6:] - qp.G[6:] @ rho

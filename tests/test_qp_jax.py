@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from kangaroo_mjx import qp_jax
-from kangaroo_mjx.qp_reference import piqp_solve, random_qp, rel_err
+from kangaroo_mjx.qp_reference import piqp_solve, random_qp, random_structured_qp, rel_err
 
 SIZES = (5, 17, 40)  # n = 5..40, few shapes so each jitted solver compiles a few times only
 
@@ -99,6 +99,52 @@ def test_loop_modes_match_piqp_and_each_other(loop):
         assert rel_err(res.x[i], piqp_solve(*probs[i])) <= 1e-6
     np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(res.iterations, ref.iterations)
+
+
+K_HEAD = 18  # the whole-body controller's shape: 18 free accelerations, 32 bounded generators
+struct64 = jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=K_HEAD))
+
+
+@pytest.mark.parametrize("cond", [10.0, 1e3, 1e5])
+def test_structured_newton_matches_piqp_and_dense(cond):
+    """dense_head: the Woodbury Newton solve reaches PIQP's solution and takes the dense
+    path's iterations (same iterates up to rounding)."""
+    rng = np.random.default_rng(21 + int(cond))
+    n_active = 0
+    for _ in range(5):
+        prob = random_structured_qp(rng, K_HEAD, 32, cond, m=12, p=6)
+        x_ref = piqp_solve(*prob)
+        res, dense = struct64(*prob), gen64(*prob)
+        assert int(res.status) == qp_jax.SOLVED
+        assert rel_err(res.x, x_ref) <= 1e-6
+        assert abs(int(res.iterations) - int(dense.iterations)) <= 2
+        # the multipliers too (they drive the next iterations, and the controller's forces)
+        np.testing.assert_allclose(res.z_rows, dense.z_rows, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(res.y_eq, dense.y_eq, rtol=1e-5, atol=1e-6)
+        n_active += int(np.sum(np.isclose(x_ref[K_HEAD:], 0.0, atol=1e-7)))
+        n_active += int(np.sum(np.isclose(prob[4] @ x_ref, prob[6], atol=1e-7)
+                               | np.isclose(prob[4] @ x_ref, prob[5], atol=1e-7)))
+    assert n_active > 0
+
+
+def test_structured_newton_checks_the_structure():
+    rng = np.random.default_rng(4)
+    prob = list(random_structured_qp(rng, 5, 7, 10.0, m=3, p=1))
+    solve = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], dense_head=5))
+    assert int(solve(*prob).status) == qp_jax.SOLVED
+    H = prob[0].copy()
+    H[1, 8] = H[8, 1] = 0.1  # a head-tail coupling
+    bad = solve(H, *prob[1:])
+    assert int(bad.status) == qp_jax.INVALID_STRUCTURE and bool(jnp.all(jnp.isnan(bad.x)))
+    H = prob[0].copy()
+    H[6, 9] = H[9, 6] = 0.1  # the tail is not diagonal
+    assert int(solve(H, *prob[1:]).status) == qp_jax.INVALID_STRUCTURE
+    lb = prob[2].copy()
+    lb[0] = -1.0  # a bounded head variable
+    assert int(solve(prob[0], prob[1], lb, *prob[3:]).status) == qp_jax.INVALID_STRUCTURE
+    with pytest.raises(ValueError, match="dense_head must be None or an int in"):
+        qp_jax.solve_qp(*prob[:7], A_eq=prob[7], b_eq=prob[8], dense_head=13)
 
 
 def test_infinite_bounds_and_unconstrained():

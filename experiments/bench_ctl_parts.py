@@ -1,0 +1,221 @@
+"""Where the controlled step's time goes: each part of one controller tick, timed alone.
+
+For each batch size B, on B walking-like states (the stance keyframe with the perturbations of
+``experiments/robustness.py``, after ``--settle`` controlled ticks), each part is jitted and
+vmapped on its own and timed as a single call (median of ``--repeats`` after a warm-up; a call's
+dispatch is included, about 0.05-0.1 ms on a GPU):
+
+  - ``mjx_step``: the bare physics step (the reference the issue's ratio is taken against);
+  - ``dynamics``: ``robot.DynamicsModel`` (kinematics, Jacobians and their Jdot qd by jvp, mass
+    matrix, bias forces);
+  - ``planner``: ``planner_jax.plan_tick`` (DCM recursion, box QP);
+  - ``wbc_build``: ``wbc_jax.build_wbc_qp`` (tasks -> dense QP);
+  - ``wbc_solve[variant]``: ``wbc_jax.solve_wbc`` for the variants named in ``--wbc-variants``
+    (``VARIANTS``: the Newton solve ``structured`` or ``dense``, the QP loop ``while`` or
+    ``fixed``, LAPACK / cuSOLVER or an unrolled Cholesky);
+  - ``ctl_tick``: the whole controller tick (``WalkingController.step``);
+  - ``chol[kind]``: the Newton-matrix factorisation alone on B random SPD matrices of the WBC's
+    size, for the factorisations the QP could use.
+
+The mean and largest WBC interior-point iterations over the B lanes are reported with each WBC
+variant (a batched while loop runs as long as its slowest lane), and the largest torque
+difference to the first variant's (``dtau_max_Nm``). Results go to ``--out``,
+rewritten atomically after every row, so a run cut off by a time limit keeps what it measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from bench import timeit  # experiments/bench.py (the script's folder is on sys.path)
+from mujoco import mjx
+from robustness import perturbed_states
+
+from kangaroo_mjx import qp_jax
+from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx.planner_jax import plan_tick
+from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.walking_env import Pushes, WalkingSim
+
+# WBC solver variants: name -> (WBCConfig overrides, qp_jax.UNROLL_MAX_N while tracing)
+VARIANTS = {
+    "structured": (dict(qp_loop="while", qp_newton="structured"), None),
+    "dense": (dict(qp_loop="while", qp_newton="dense"), None),
+    "structured_fixed": (dict(qp_loop="fixed", qp_newton="structured"), None),
+    "dense_fixed": (dict(qp_loop="fixed", qp_newton="dense"), None),
+    "dense_unrolled_chol": (dict(qp_loop="while", qp_newton="dense"), 64),
+    "structured_eps1e-5": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-5,
+                                qp_eps_rel=1e-5), None),
+    "structured_eps1e-4": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-4,
+                                qp_eps_rel=1e-4), None),
+}
+
+
+@contextlib.contextmanager
+def _unroll_max_n(n):
+    old = qp_jax.UNROLL_MAX_N
+    if n is not None:
+        qp_jax.UNROLL_MAX_N = n
+    try:
+        yield
+    finally:
+        qp_jax.UNROLL_MAX_N = old
+
+
+def wbc_inputs(ctl, state, qpos, qvel, v_ref, fc):
+    """(DynamicsQuantities, WBCTargets) that ``ctl.step`` hands the WBC at this tick."""
+    box = {}
+    orig = W.solve_wbc
+
+    def spy(cfg, dyn, tgt, tau_max):
+        box["x"] = (dyn, tgt)
+        return orig(cfg, dyn, tgt, tau_max)
+
+    W.solve_wbc = spy
+    try:
+        ctl.step(state, qpos, qvel, v_ref, fc)
+    finally:
+        W.solve_wbc = orig
+    return box["x"]
+
+
+def _first_call(fn, *args):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return time.perf_counter() - t0, out
+
+
+def bench(sizes, repeats, settle, variants, out_path, info):
+    sim = WalkingSim()
+    ctl, mx = sim.ctl, sim.mx
+    rows = []
+
+    def record(B, part, compile_s, call_s, **extra):
+        row = dict(B=B, part=part, compile_s=compile_s, call_ms=1e3 * call_s, **extra)
+        rows.append(row)
+        ex = " ".join(f"{k}={v}" for k, v in extra.items())
+        print(f"B={B:5d} {part:24s} {1e3 * call_s:9.3f} ms/call (compile {compile_s:5.1f} s) "
+              f"{ex}", flush=True)
+        write_json_atomic(out_path, dict(info=info, rows=rows))
+
+    for B in sizes:
+        rng = np.random.default_rng(0)
+        qpos, qvel = perturbed_states(sim, B, rng, 0.02, 0.05, 0.05)
+        s = sim.reset(qpos, qvel)
+        pushes = jax.tree.map(lambda a, B=B: jnp.tile(a, (B, 1)), Pushes.make([]))
+        v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
+        if settle:
+            roll = jax.jit(jax.vmap(lambda s_, v_, p_: sim.rollout(s_, settle, v_, p_)[0]))
+            c, s = _first_call(roll, s, v, pushes)
+            print(f"B={B:5d} settled {settle} ticks (compile+run {c:.1f} s), "
+                  f"fallen {int(np.asarray(s.fell).sum())}", flush=True)
+        d = s.data
+        q, qd, fc = d.qpos, d.qvel, s.flags.foot
+
+        f = jax.jit(jax.vmap(lambda x: mjx.step(mx, x)))
+        c, _ = _first_call(f, d)
+        record(B, "mjx_step", c, timeit(f, d, repeats=repeats))
+
+        f = jax.jit(jax.vmap(ctl.dyn_model))
+        c, dyn = _first_call(f, q, qd)
+        record(B, "dynamics", c, timeit(f, q, qd, repeats=repeats))
+
+        xi = dyn.com_W[:, :2] + ctl.planner_cfg.b_s * dyn.com_vel_W[:, :2]
+
+        def plan(ps, xi_, v_, pc=ctl.planner_cfg):
+            return plan_tick(pc, ps, xi_, v_, f_hz=pc.f_nom_hz, r_ss=pc.r_ss_nom, theta_rad=0.0,
+                             adapt_timing=True, advance=False)
+        f = jax.jit(jax.vmap(plan))
+        c, _ = _first_call(f, s.ctl.planner, xi, v)
+        record(B, "planner", c, timeit(f, s.ctl.planner, xi, v, repeats=repeats))
+
+        f = jax.jit(jax.vmap(lambda *a: wbc_inputs(ctl, *a)))
+        _, (dyn, tgt) = _first_call(f, s.ctl, q, qd, v, fc)
+        f = jax.jit(jax.vmap(lambda dy, tg: W.build_wbc_qp(ctl.wbc_cfg, dy, tg, ctl.tau_max)))
+        c, qp = _first_call(f, dyn, tgt)
+        record(B, "wbc_build", c, timeit(f, dyn, tgt, repeats=repeats))
+
+        tau_ref = None
+        for name in variants:
+            over, unroll = VARIANTS[name]
+            wcfg = ctl.wbc_cfg.replace(**over)
+            with _unroll_max_n(unroll):
+                f = jax.jit(jax.vmap(lambda dy, tg, wcfg=wcfg: W.solve_wbc(wcfg, dy, tg,
+                                                                           ctl.tau_max)))
+                c, o = _first_call(f, dyn, tgt)
+            it = np.asarray(o.iterations)
+            tau = np.asarray(o.tau)
+            tau_ref = tau if tau_ref is None else tau_ref
+            record(B, f"wbc_solve[{name}]", c, timeit(f, dyn, tgt, repeats=repeats),
+                   iters_mean=round(float(it.mean()), 2), iters_max=int(it.max()),
+                   solved=int((np.asarray(o.status) == 0).sum()),
+                   dtau_max_Nm=float(np.max(np.abs(tau - tau_ref))))
+
+        f = jax.jit(jax.vmap(lambda st, a, b, c_, e: ctl.step(st, a, b, c_, e)[1]))
+        c, _ = _first_call(f, s.ctl, q, qd, v, fc)
+        record(B, "ctl_tick", c, timeit(f, s.ctl, q, qd, v, fc, repeats=repeats))
+
+        # the Newton matrix's factorisation alone, at the WBC's size
+        n = qp.H.shape[-1]
+        X = jax.random.normal(jax.random.PRNGKey(0), (B, n, n), jnp.float32)
+        K = X @ jnp.swapaxes(X, 1, 2) / n + jnp.eye(n, dtype=jnp.float32)
+        for name, unroll in (("cusolver_or_lapack", None), ("unrolled", 64)):
+            with _unroll_max_n(unroll):
+                f = jax.jit(jax.vmap(lambda k: qp_jax._chol_inv(k, 1e-19)[0]))
+                c, _ = _first_call(f, K)
+            record(B, f"chol_inv[{name}]", c, timeit(f, K, repeats=repeats), n=n)
+        f = jax.jit(jnp.linalg.cholesky)
+        c, _ = _first_call(f, K)
+        record(B, "cholesky_only", c, timeit(f, K, repeats=repeats), n=n)
+        f = jax.jit(jnp.linalg.inv)
+        c, _ = _first_call(f, K)
+        record(B, "inv_lu", c, timeit(f, K, repeats=repeats), n=n)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=None,
+                    help="comma-separated batch sizes (default: 64 on CPU, 1024 on GPU)")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--settle", type=int, default=200,
+                    help="controlled ticks before timing (walking states), multiple of 10")
+    ap.add_argument("--wbc-variants", default="structured,dense,structured_fixed",
+                    help=f"comma list among {','.join(VARIANTS)}")
+    ap.add_argument("--out", type=pathlib.Path,
+                    default=pathlib.Path("results/bench_ctl_parts.json"))
+    a = ap.parse_args(argv)
+    dev = jax.devices()[0]
+    try:
+        sizes = ([64] if dev.platform == "cpu" else [1024]) if a.sizes is None else \
+            [int(x) for x in a.sizes.split(",")]
+    except ValueError:
+        ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
+    if any(b < 1 for b in sizes):
+        ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
+    if a.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {a.repeats}")
+    if a.settle < 0 or a.settle % 10:
+        ap.error(f"--settle must be a non-negative multiple of 10, got {a.settle}")
+    variants = a.wbc_variants.split(",")
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad:
+        ap.error(f"--wbc-variants: unknown {bad}; choose among {list(VARIANTS)}")
+    info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
+                platform=dev.platform, jax=jax.__version__)
+    print(info, flush=True)
+    bench(sizes, a.repeats, a.settle, variants, a.out, info)
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
