@@ -48,6 +48,7 @@ from kangaroo_mjx.walking_env import Pushes, WalkingSim
 # WBC solver variants: name -> (WBCConfig overrides, qp_jax.UNROLL_MAX_N while tracing)
 VARIANTS = {
     "structured": (dict(qp_loop="while", qp_newton="structured"), None),
+    "structured_map": (dict(qp_loop="while", qp_newton="structured_map"), None),
     "dense": (dict(qp_loop="while", qp_newton="dense"), None),
     "structured_fixed": (dict(qp_loop="fixed", qp_newton="structured"), None),
     "dense_fixed": (dict(qp_loop="fixed", qp_newton="dense"), None),
@@ -188,7 +189,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--settle", type=int, default=200,
                     help="controlled ticks before timing (walking states), multiple of 10")
-    ap.add_argument("--wbc-variants", default="structured,dense,structured_fixed",
+    ap.add_argument("--wbc-variants", default="structured,structured_map,dense",
                     help=f"comma list among {','.join(VARIANTS)}")
     ap.add_argument("--out", type=pathlib.Path,
                     default=pathlib.Path("results/bench_ctl_parts.json"))

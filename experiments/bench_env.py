@@ -8,11 +8,11 @@ Both run ``--ticks`` 1 ms ticks per call from B copies of the stance keyframe (t
 robots walk at 0.3 m/s). The controlled step is timed once per combination of a ``--qp-loops``
 entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``loop``:
 ``while``, the default, stops when every lane has converged, ``fixed`` always runs
-``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve,
-``structured``, the default, or ``dense``; ``wbc_jax.WBCConfig.qp_newton``). Reported: compile
-time (first call), the steady time per call (median of ``--repeats`` after one warm-up),
-physics steps/s = B * ticks / time, and the ratio controlled / bare throughput (the issue's
-goal: >= 0.5 on the GPU).
+``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve:
+``structured``, the default, ``structured_map`` or ``dense``; ``wbc_jax.WBCConfig.qp_newton``).
+Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
+one warm-up), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput
+(the issue's goal: >= 0.5 on the GPU).
 """
 
 from __future__ import annotations
@@ -99,7 +99,8 @@ def main(argv=None):
     ap.add_argument("--qp-loops", default=None,
                     help="comma-separated QP loops among while,fixed (default: while)")
     ap.add_argument("--wbc-newton", default="structured",
-                    help="comma-separated WBC Newton solves among structured,dense")
+                    help="comma-separated WBC Newton solves among "
+                         f"{','.join(NEWTON_MODES)}")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]

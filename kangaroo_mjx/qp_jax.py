@@ -75,6 +75,7 @@ import jax.scipy.linalg
 from flax import struct
 
 LOOPS = ("while", "fixed")
+KKT_FORMS = ("factor", "map")
 
 SOLVED = 0
 MAX_ITER_REACHED = 1
@@ -133,7 +134,8 @@ def default_tolerances(dtype) -> tuple[float, float]:
 
 def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
                  eps_rel: float | None = None, reg: float | None = None,
-                 loop: str = "while", dense_head: int | None = None) -> QPResult:
+                 loop: str = "while", dense_head: int | None = None,
+                 kkt_form: str = "factor") -> QPResult:
     """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
 
     Args:
@@ -144,7 +146,7 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
       eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
       reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
       loop: ``"while"`` or ``"fixed"`` (see ``solve_qp``).
-      dense_head: structured Newton solve (see ``solve_qp``).
+      dense_head, kkt_form: structured Newton solve (see ``solve_qp``).
       (The Hessian is symmetrised as (H + H') / 2.)
 
     Returns:
@@ -156,13 +158,13 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
     e = jnp.zeros((0,), dtype)
     return solve_qp(H, g, lb, ub, A, e, e, A_eq=None, b_eq=None, max_iter=max_iter,
                     eps_abs=eps_abs, eps_rel=eps_rel, reg=reg, loop=loop,
-                    dense_head=dense_head)
+                    dense_head=dense_head, kkt_form=kkt_form)
 
 
 def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
              eps_abs: float | None = None, eps_rel: float | None = None,
              reg: float | None = None, loop: str = "while",
-             dense_head: int | None = None) -> QPResult:
+             dense_head: int | None = None, kkt_form: str = "factor") -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
     Args:
@@ -180,14 +182,17 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
         ``blockdiag(H[:k, :k], diagonal)`` and the first k variables have no finite bounds; the
         Newton systems are then solved through H's head and an m x m Woodbury correction (see
         the module docstring). Checked at run time (status ``INVALID_STRUCTURE``).
+      kkt_form: with ``dense_head``, how each iteration's four Newton solves are done:
+        ``"factor"`` (through the factors, fewest flops) or ``"map"`` (the solution map formed
+        as one matrix, then one mat-vec per solve: fewer, larger operations).
 
     Returns:
       QPResult.
 
     Raises:
-      ValueError: on inconsistent static shapes, ``max_iter < 1``, an unknown ``loop`` or a
-        ``dense_head`` outside [0, n] (values themselves are checked by the status, since they
-        may be traced).
+      ValueError: on inconsistent static shapes, ``max_iter < 1``, an unknown ``loop`` or
+        ``kkt_form``, or a ``dense_head`` outside [0, n] (values themselves are checked by the
+        status, since they may be traced).
     """
     if not isinstance(max_iter, int) or max_iter < 1:
         raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
@@ -230,8 +235,10 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     if dense_head is not None and (isinstance(dense_head, bool) or not isinstance(
             dense_head, int) or not 0 <= dense_head <= n):
         raise ValueError(f"dense_head must be None or an int in [0, {n}], got {dense_head!r}")
+    if kkt_form not in KKT_FORMS:
+        raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {kkt_form!r}")
     return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg),
-                  loop, dense_head)
+                  loop, dense_head, kkt_form)
 
 
 # largest n factorised by the unrolled Cholesky; larger systems use LAPACK / cuSOLVER (measured
@@ -284,7 +291,8 @@ def _inv_apply(Linv, b):
     return Linv.T @ (Linv @ b)
 
 
-def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, loop, k):
+def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, loop, k,
+           kkt_form):
     dtype = g.dtype
     n, m, p = g.shape[0], A.shape[0], A_eq.shape[0]
     H = 0.5 * (H + H.T)
@@ -386,7 +394,9 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         return r_d, r_p, r_e, mu
 
     def is_converged(x, s, z, y):
-        r_d, r_p, r_e, mu = residuals(x, s, z, y)
+        """(converged, primal residual, dual residual, gap, the residuals (r_d, r_p, r_e,
+        mu)), the residuals handed to the next iteration so that it does not recompute them."""
+        r_d, r_p, r_e, mu = res = residuals(x, s, z, y)
         viol = jnp.max(jnp.maximum(C_mul(x) - d, 0.0) * onf, initial=0.0)
         prim = jnp.maximum(jnp.max(jnp.abs(r_p), initial=0.0), viol)
         eq = jnp.max(jnp.abs(r_e), initial=0.0)
@@ -399,7 +409,7 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
                                                    jnp.max(jnp.abs(s) * onf, initial=0.0)))
         ok = ((prim <= eps_abs + eps_rel * scale_p) & (eq <= eps_abs + eps_rel * scale_b)
               & (dual <= eps_abs + eps_rel * scale_dual) & (mu <= eps_abs))
-        return ok, jnp.maximum(viol, eq), dual, mu
+        return ok, jnp.maximum(viol, eq), dual, mu, res
 
     def max_step(v, dv):
         ratio = jnp.where((dv < 0) & on, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
@@ -412,6 +422,9 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         L_head, _ = _chol_inv(H_s[:k, :k] + reg * jnp.eye(k, dtype=dtype), tiny)
         P_head = A_h @ _inv_apply(L_head, A_h.T)  # [m, m]
         h_tail = jnp.diag(H_s)[k:]
+        if kkt_form == "map":
+            Binv_head = L_head.T @ L_head  # [k, k]
+            G_head = A_h @ Binv_head  # A_head B_head^-1  [m, k]
 
     def newton_system(w_vars, w_rows):
         """Solver of the Newton system with K = H + diag(w_vars) + A' diag(w_rows) A and the
@@ -446,31 +459,58 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         d_tail = h_tail + w_vars[k:]
         A_t = A[:, k:]
         w_safe = jnp.maximum(w_rows, tiny)
-        P = P_head + (A_t / d_tail[None, :]) @ A_t.T
-        Lw, _ = _chol_inv(P + jnp.diag(1.0 / w_safe), tiny)
+        if kkt_form == "factor":
+            # B^-1 and S^-1 applied through their factors, 13 small mat-vecs per solve
+            Lw, _ = _chol_inv(P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
+                              tiny)
 
-        def B_inv(r):
-            tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
-            return jnp.concatenate([_inv_apply(L_head, r[:k]), tail], 0)
+            def B_inv(r):
+                tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
+                return jnp.concatenate([_inv_apply(L_head, r[:k]), tail], 0)
 
-        def aug(r):
-            """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
-            br = B_inv(r)
-            lam = _inv_apply(Lw, A @ br)
-            return br - B_inv(A.T @ lam), lam
+            def aug(r):
+                """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
+                br = B_inv(r)
+                lam = _inv_apply(Lw, A @ br)
+                return br - B_inv(A.T @ lam), lam
 
-        if p:
-            Y, lam_Y = aug(A_eq_s.T)  # [n, p], [m, p]
-            Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
-
-        def kkt(rx, ry):
-            kx, lam = aug(rx)
             if p:
-                dy = _inv_apply(Ls, A_eq_s @ kx - ry)
-                kx, lam = kx - Y @ dy, lam - lam_Y @ dy
+                Y, lam_Y = aug(A_eq_s.T)  # [n, p], [m, p]
+                Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
+
+            def kkt(rx, ry):
+                kx, lam = aug(rx)
+                if p:
+                    dy = _inv_apply(Ls, A_eq_s @ kx - ry)
+                    kx, lam = kx - Y @ dy, lam - lam_Y @ dy
+                else:
+                    dy = jnp.zeros((0,), dtype)
+                return kx, dy, lam / w_safe
+        else:
+            # the solution map [rx; ry] -> [dx; lam; dy] as one matrix, one mat-vec per solve
+            G_tail = A_t / d_tail[None, :]
+            G = jnp.concatenate([G_head, G_tail], 1)  # A B^-1  [m, n]
+            Lw, _ = _chol_inv(P_head + G_tail @ A_t.T + jnp.diag(1.0 / w_safe), tiny)
+            Lam = Lw.T @ (Lw @ G)  # S^-1 A B^-1: rx -> lam  [m, n]
+            Kinv = (jnp.zeros((n, n), dtype).at[:k, :k].set(Binv_head)
+                    + jnp.diag(jnp.concatenate([jnp.zeros(k, dtype), 1.0 / d_tail]))
+                    - G.T @ Lam)
+            if p:
+                Y = Kinv @ A_eq_s.T  # K^-1 E'  [n, p]
+                Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
+                Se_inv = Ls.T @ Ls  # [p, p]
+                Dyx = Se_inv @ Y.T  # rx -> dy  [p, n]
+                LamE = Lam @ A_eq_s.T  # [m, p]
+                M = jnp.concatenate([
+                    jnp.concatenate([Kinv - Y @ Dyx, Y @ Se_inv], 1),
+                    jnp.concatenate([Lam - LamE @ Dyx, LamE @ Se_inv], 1),
+                    jnp.concatenate([Dyx, -Se_inv], 1)], 0)  # [n + m + p, n + p]
             else:
-                dy = jnp.zeros((0,), dtype)
-            return kx, dy, lam / w_safe
+                M = jnp.concatenate([Kinv, Lam], 0)
+
+            def kkt(rx, ry):
+                sol = M @ jnp.concatenate([rx, ry])
+                return sol[:n], sol[n + m:], sol[n:n + m] / w_safe
 
         def residual(rx, ry, dx, dy, Adx):
             # K dx = H dx + diag(w_vars) dx + A' W (A dx), with W (A dx) = lam
@@ -479,8 +519,7 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         return kkt, residual
 
     def body(carry):
-        x, s, z, y, done, iters = carry
-        r_d, r_p, r_e, mu = residuals(x, s, z, y)
+        x, s, z, y, done, iters, (r_d, r_p, r_e, mu) = carry
         w = jnp.where(on, z / s, 0.0)
         w_rows = w[2 * n:2 * n + m] + w[2 * n + m:]
         w_vars = w[:n] + w[n:2 * n] + reg
@@ -515,20 +554,20 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         s_n = jnp.where(on, jnp.maximum(s + alpha * jnp.where(step_ok, ds, 0.0), tiny), 1.0)
         z_n = jnp.where(on, jnp.maximum(z + alpha * jnp.where(step_ok, dz, 0.0), tiny), 0.0)
         y_n = y + alpha * jnp.where(step_ok, dy, 0.0)
-        conv_n, _, _, _ = is_converged(x_n, s_n, z_n, y_n)
+        conv_n, _, _, _, res_n = is_converged(x_n, s_n, z_n, y_n)
         iters_n = iters + jnp.where(done, 0, 1).astype(jnp.int32)
-        return x_n, s_n, z_n, y_n, done | conv_n | ~valid, iters_n
+        return x_n, s_n, z_n, y_n, done | conv_n | ~valid, iters_n, res_n
 
     def cond(carry):
         return ~carry[4] & (carry[5] < max_iter)
 
-    conv0, _, _, _ = is_converged(x0, s0, z0, y0)
-    carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32))
+    conv0, _, _, _, res0 = is_converged(x0, s0, z0, y0)
+    carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0)
     if loop == "while":
-        x, s, z, y, _, iters = jax.lax.while_loop(cond, body, carry)
+        x, s, z, y, _, iters, res = jax.lax.while_loop(cond, body, carry)
     else:
-        x, s, z, y, _, iters = jax.lax.fori_loop(0, max_iter, lambda _, c: body(c), carry)
-    conv, prim, dual, gap = is_converged(x, s, z, y)
+        x, s, z, y, _, iters, res = jax.lax.fori_loop(0, max_iter, lambda _, c: body(c), carry)
+    conv, prim, dual, gap, _ = is_converged(x, s, z, y)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)
     nan = jnp.full((n,), jnp.nan, dtype)

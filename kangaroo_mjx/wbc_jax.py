@@ -40,7 +40,7 @@ from kangaroo_mjx.robot import DynamicsQuantities
 
 N_CORNERS = 4
 N_EDGES = 4
-NEWTON_MODES = ("structured", "dense")
+NEWTON_MODES = ("structured", "structured_map", "dense")
 
 
 @struct.dataclass
@@ -71,7 +71,8 @@ class WBCConfig:
     qp_loop: str = struct.field(pytree_node=False, default="while")
     # Newton systems of the QP: "structured" (qp_jax's dense_head = nv: the task Hessian lives
     # on qdd alone, the generators carry a diagonal regularisation, so each iteration factorises
-    # the 12 x 12 torque-row Schur complement) or "dense" (a 50 x 50 Cholesky per iteration)
+    # the 12 x 12 torque-row Schur complement), "structured_map" (the same, with the solution
+    # map formed as one matrix: kkt_form="map") or "dense" (a 50 x 50 Cholesky per iteration)
     qp_newton: str = struct.field(pytree_node=False, default="structured")
     # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
     qp_eps_abs: float | None = struct.field(pytree_node=False, default=None)
@@ -282,7 +283,8 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     nv = dyn.M.shape[0]
     res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
                           b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
-                          dense_head=nv if cfg.qp_newton == "structured" else None,
+                          dense_head=None if cfg.qp_newton == "dense" else nv,
+                          kkt_form="map" if cfg.qp_newton == "structured_map" else "factor",
                           eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel)
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]

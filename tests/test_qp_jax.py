@@ -102,20 +102,22 @@ def test_loop_modes_match_piqp_and_each_other(loop):
 
 
 K_HEAD = 18  # the whole-body controller's shape: 18 free accelerations, 32 bounded generators
-struct64 = jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be: qp_jax.solve_qp(
-    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=K_HEAD))
+STRUCT64 = {form: jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be, form=form: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=K_HEAD, kkt_form=form))
+    for form in qp_jax.KKT_FORMS}
 
 
+@pytest.mark.parametrize("form", qp_jax.KKT_FORMS)
 @pytest.mark.parametrize("cond", [10.0, 1e3, 1e5])
-def test_structured_newton_matches_piqp_and_dense(cond):
-    """dense_head: the Woodbury Newton solve reaches PIQP's solution and takes the dense
-    path's iterations (same iterates up to rounding)."""
+def test_structured_newton_matches_piqp_and_dense(cond, form):
+    """dense_head: the Woodbury Newton solve (both forms) reaches PIQP's solution and takes
+    the dense path's iterations (same iterates up to rounding)."""
     rng = np.random.default_rng(21 + int(cond))
     n_active = 0
     for _ in range(5):
         prob = random_structured_qp(rng, K_HEAD, 32, cond, m=12, p=6)
         x_ref = piqp_solve(*prob)
-        res, dense = struct64(*prob), gen64(*prob)
+        res, dense = STRUCT64[form](*prob), gen64(*prob)
         assert int(res.status) == qp_jax.SOLVED
         assert rel_err(res.x, x_ref) <= 1e-6
         assert abs(int(res.iterations) - int(dense.iterations)) <= 2
@@ -145,6 +147,8 @@ def test_structured_newton_checks_the_structure():
     assert int(solve(prob[0], prob[1], lb, *prob[3:]).status) == qp_jax.INVALID_STRUCTURE
     with pytest.raises(ValueError, match="dense_head must be None or an int in"):
         qp_jax.solve_qp(*prob[:7], A_eq=prob[7], b_eq=prob[8], dense_head=13)
+    with pytest.raises(ValueError, match="kkt_form must be one of"):
+        qp_jax.solve_qp(*prob[:7], A_eq=prob[7], b_eq=prob[8], dense_head=5, kkt_form="lu")
 
 
 def test_infinite_bounds_and_unconstrained():

@@ -131,7 +131,8 @@ def test_wbc_float32_matches_piqp(rig, newton):
     nv = m.nv
     solve = jax.jit(lambda *a: qp_jax.solve_qp(
         *a[:7], A_eq=a[7], b_eq=a[8], max_iter=CFG.qp_max_iter,
-        dense_head=nv if newton == "structured" else None))
+        dense_head=None if newton == "dense" else nv,
+        kkt_form="map" if newton == "structured_map" else "factor"))
     worst = 0.0
     for contact in [(True, True), (True, False)]:
         for d in captured_states(m, n=3, seed=1):
