@@ -18,10 +18,14 @@ export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>&1 | tee -a "$OUT/campaign.log"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" 2>&1 | tee -a "$OUT/campaign.log"
 python3 -c "from mujoco import mjx" 2>&1 | tail -1 | tee -a "$OUT/campaign.log"
-# Three parts, each one device call of at most 600 s (H100, jax 0.11.2, 2026-12-15: the controlled
-# step compiles in 66-74 s per batch size and QP loop, and B = 1000 robots walk at ~63k steps/s):
-#   env:    the section-5 benchmark, controlled vs bare step at B = 1024, 4096, 8192 (QP loop
-#           while; the fixed loop was 0.74x as fast at B = 1024);
+# Parts, each sized for one device call of at most 600 s (H100, jax 0.11.2, 2026-12-15: the
+# controlled step compiled in 66-74 s per batch size and QP variant, and B = 1000 robots walked
+# at ~63k steps/s with the dense WBC Newton solve). Environment variables set the timeouts
+# (ENV_TIMEOUT, ROBUST_TIMEOUT, PARTS_TIMEOUT) and the env part's batch sizes and WBC Newton
+# solves (ENV_SIZES, ENV_NEWTON, ENV_TAG for the output name):
+#   env:    the section-5 benchmark, controlled vs bare step (QP loop while; the fixed loop was
+#           0.74x as fast at B = 1024), e.g. ENV_SIZES=1024 ENV_NEWTON=structured,structured_map,dense
+#           for the Newton solves side by side, then ENV_SIZES=4096,8192 for the default alone;
 #   robust: 1000 robots walking 20 s;
 #   parts:  where the controlled step's time goes (experiments/bench_ctl_parts.py, B = 1024);
 #   rest:   the QP/planner tests on this jax, the full push table, the issue-2 QP benchmark and
@@ -32,8 +36,8 @@ if [ "$PART" = all ] || [ "$PART" = env ]; then
     --out "$OUT/bench_env_gpu${ENV_TAG:-}.json" 2>&1 | grep -v warp | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = robust ]; then
-  timeout ${ROBUST_TIMEOUT:-540} python3 experiments/robustness.py --n-envs 1000 --seconds 20 --chunk-s 2 \
-    --out "$OUT/robustness_gpu.json" 2>&1 | grep -v "warp" | tail -40 | tee -a "$OUT/campaign.log"
+  timeout ${ROBUST_TIMEOUT:-540} python3 experiments/robustness.py --n-envs 1000 --seconds 20 \
+    --chunk-s 2 --out "$OUT/robustness_gpu.json" 2>&1 | grep -v "warp" | tail -40 | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = parts ]; then
   timeout ${PARTS_TIMEOUT:-300} python3 experiments/bench_ctl_parts.py --settle ${PARTS_SETTLE:-0} \
