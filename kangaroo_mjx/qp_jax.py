@@ -36,14 +36,24 @@ Structured Newton solve (``dense_head=k``): where H is block diagonal, a dense `
 on the first k variables, which carry no finite bounds, and a diagonal on the rest (the
 whole-body controller: joint accelerations, then contact-force coefficients), the Newton matrix
 is ``K = B + A' W A`` with ``B = blockdiag(H_head + reg I, diagonal)``. ``H_head`` is factorised
-once per solve, and each iteration solves with K through the Woodbury identity::
+once per solve. Each iteration solves the augmented system with ``lam = W A dx``::
 
-    K^-1 = B^-1 - B^-1 A' W^1/2 S^-1 W^1/2 A B^-1,   S = I + W^1/2 (A B^-1 A') W^1/2  [m x m]
+    [B  A'  ] [dx ]   [r]        lam = S^-1 A B^-1 r,   S = A B^-1 A' + W^-1   [m x m]
+    [A -W^-1] [lam] = [0],       dx  = B^-1 (r - A' lam)
 
-so an iteration factorises ``m x m`` instead of ``n x n`` (the WBC: 12 torque rows against 50
-variables). The iterate and the residuals are those of the dense path; the structure is checked
-at run time (exact zeros of H off the head and off the diagonal, infinite head bounds) and a
-mismatch is reported as ``INVALID_STRUCTURE``, never solved wrongly.
+(the Woodbury identity), so an iteration factorises ``m x m`` instead of ``n x n`` (the WBC: 12
+torque rows against 50 variables). The row products ``A dx`` that the multiplier steps need are
+taken as ``W^-1 lam``: formed as ``A dx`` they would carry a cancellation error that a large w
+(an active row) amplifies. ``kkt_form`` chooses how the four solves of an iteration are done:
+``"factor"`` applies B^-1 and S^-1 through their factors (fewest flops), ``"map"`` first forms
+the whole solution map ``[r; r_eq] -> [dx; lam; dy]`` as one matrix, so each solve is a single
+mat-vec (fewer, larger operations, for devices where an iteration costs its number of kernels).
+In float64 the iterates are those of the dense path. The structure is checked at run time
+(exact zeros of H off the head and off the diagonal, infinite head bounds) and a mismatch is
+reported as ``INVALID_STRUCTURE``, never solved wrongly. On random problems with strongly
+active two-sided general rows the structured path is less accurate than the dense one in
+float32 (tests/test_qp_jax.py checks it in float64; the WBC's own float32 accuracy is checked
+in tests/test_wbc_jax.py).
 
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
@@ -460,7 +470,7 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         A_t = A[:, k:]
         w_safe = jnp.maximum(w_rows, tiny)
         if kkt_form == "factor":
-            # B^-1 and S^-1 applied through their factors, 13 small mat-vecs per solve
+            # B^-1 and S^-1 applied through their factors: several small mat-vecs per solve
             Lw, _ = _chol_inv(P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
                               tiny)
 
@@ -564,9 +574,10 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
     conv0, _, _, _, res0 = is_converged(x0, s0, z0, y0)
     carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0)
     if loop == "while":
-        x, s, z, y, _, iters, res = jax.lax.while_loop(cond, body, carry)
+        x, s, z, y, _, iters, _res = jax.lax.while_loop(cond, body, carry)
     else:
-        x, s, z, y, _, iters, res = jax.lax.fori_loop(0, max_iter, lambda _, c: body(c), carry)
+        x, s, z, y, _, iters, _res = jax.lax.fori_loop(0, max_iter, lambda _, c: body(c),
+                                                       carry)
     conv, prim, dual, gap, _ = is_converged(x, s, z, y)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)

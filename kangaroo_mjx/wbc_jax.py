@@ -273,6 +273,22 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
     return WBCQP(H, g, lb, ub, A, l, u, A_eq, b_eq, G)
 
 
+def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
+    """Solve a whole-body QP with the config's solver settings (Newton solve, loop, iteration
+    bound, tolerances), in the dtype of ``qp``'s arrays.
+
+    Args:
+      cfg: WBC configuration.
+      qp: the QP of ``build_wbc_qp`` (n = nv + 32 variables, the joint accelerations first).
+    """
+    nv = qp.G.shape[0]
+    return qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
+                           b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
+                           dense_head=None if cfg.qp_newton == "dense" else nv,
+                           kkt_form="map" if cfg.qp_newton == "structured_map" else "factor",
+                           eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel)
+
+
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:
     """Solve the whole-body QP and return torques (``tau = M_a qdd + h_a - G_a rho``).
 
@@ -281,11 +297,7 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     """
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
     nv = dyn.M.shape[0]
-    res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
-                          b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
-                          dense_head=None if cfg.qp_newton == "dense" else nv,
-                          kkt_form="map" if cfg.qp_newton == "structured_map" else "factor",
-                          eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel)
+    res = solve_wbc_qp(cfg, qp)
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]
     tau = dyn.M[6:] @ qdd + dyn.h[6:] - qp.G[6:] @ rho

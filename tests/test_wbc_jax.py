@@ -128,11 +128,7 @@ def test_config_errors_name_the_argument():
 @pytest.mark.parametrize("newton", W.NEWTON_MODES)
 def test_wbc_float32_matches_piqp(rig, newton):
     m, dm, control, _ = rig
-    nv = m.nv
-    solve = jax.jit(lambda *a: qp_jax.solve_qp(
-        *a[:7], A_eq=a[7], b_eq=a[8], max_iter=CFG.qp_max_iter,
-        dense_head=None if newton == "dense" else nv,
-        kkt_form="map" if newton == "structured_map" else "factor"))
+    solve = jax.jit(lambda q: W.solve_wbc_qp(CFG.replace(qp_newton=newton), q))
     worst = 0.0
     for contact in [(True, True), (True, False)]:
         for d in captured_states(m, n=3, seed=1):
@@ -140,7 +136,7 @@ def test_wbc_float32_matches_piqp(rig, newton):
                                jnp.asarray(contact))
             args = [np.asarray(a) for a in (qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u,
                                            qp.A_eq, qp.b_eq)]
-            res = solve(*[jnp.asarray(a, jnp.float32) for a in args])
+            res = solve(jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), qp))
             assert res.x.dtype == jnp.float32 and int(res.status) == qp_jax.SOLVED
             worst = max(worst, rel_err(res.x, piqp_solve(*args)))
     assert worst <= 3e-3, worst
