@@ -14,8 +14,9 @@ dispatch is included, about 0.05-0.1 ms on a GPU):
     (``VARIANTS``: the Newton solve ``structured`` or ``dense``, the QP loop ``while`` or
     ``fixed``, LAPACK / cuSOLVER or an unrolled Cholesky);
   - ``ctl_tick``: the whole controller tick (``WalkingController.step``);
-  - ``chol[kind]``: the Newton-matrix factorisation alone on B random SPD matrices of the WBC's
-    size, for the factorisations the QP could use.
+  - ``chol_inv[cusolver_or_lapack]``, ``chol_inv[unrolled]``, ``cholesky_only``, ``inv_lu``:
+    the dense path's Newton-matrix factorisation alone (``qp_jax._chol_inv`` either way, the
+    bare Cholesky, an LU inverse) on B random SPD matrices of the WBC's size.
 
 The mean and largest WBC interior-point iterations over the B lanes are reported with each WBC
 variant (a batched while loop runs as long as its slowest lane), and the largest torque

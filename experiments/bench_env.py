@@ -53,8 +53,9 @@ def _time_calls(fn, args, repeats):
     return time.perf_counter() - t0, timeit(fn, *args, repeats=repeats)
 
 
-def bench(sizes, ticks, repeats, loops, newtons=("structured",)):
+def bench(sizes, ticks, repeats, loops, newtons=None):
     base = WalkingSim()
+    newtons = newtons or [base.ctl.wbc_cfg.qp_newton]
     sims = {(lp, nt): sim_with_qp(base, lp, nt) for lp in loops for nt in newtons}
     mx = base.mx
     rows = []
