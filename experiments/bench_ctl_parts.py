@@ -72,23 +72,6 @@ def _unroll_max_n(n):
         qp_jax.UNROLL_MAX_N = old
 
 
-def wbc_inputs(ctl, state, qpos, qvel, v_ref, fc):
-    """(DynamicsQuantities, WBCTargets) that ``ctl.step`` hands the WBC at this tick."""
-    box = {}
-    orig = W.solve_wbc
-
-    def spy(cfg, dyn, tgt, tau_max):
-        box["x"] = (dyn, tgt)
-        return orig(cfg, dyn, tgt, tau_max)
-
-    W.solve_wbc = spy
-    try:
-        ctl.step(state, qpos, qvel, v_ref, fc)
-    finally:
-        W.solve_wbc = orig
-    return box["x"]
-
-
 def _first_call(fn, *args):
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(*args))
@@ -139,8 +122,8 @@ def bench(sizes, repeats, settle, variants, out_path, info):
         c, _ = _first_call(f, s.ctl.planner, xi, v)
         record(B, "planner", c, timeit(f, s.ctl.planner, xi, v, repeats=repeats))
 
-        f = jax.jit(jax.vmap(lambda *a: wbc_inputs(ctl, *a)))
-        _, (dyn, tgt) = _first_call(f, s.ctl, q, qd, v, fc)
+        f = jax.jit(jax.vmap(ctl.wbc_targets))
+        _, (dyn, tgt) = _first_call(f, s.ctl, q, qd, v)
         f = jax.jit(jax.vmap(lambda dy, tg: W.build_wbc_qp(ctl.wbc_cfg, dy, tg, ctl.tau_max)))
         c, qp = _first_call(f, dyn, tgt)
         record(B, "wbc_build", c, timeit(f, dyn, tgt, repeats=repeats))

@@ -151,37 +151,23 @@ class WalkingController:
                                xi_step_W=jnp.zeros(2, qvel.dtype), n_touchdowns=z,
                                n_planned_switches=z)
 
-    def step(self, state: ControllerState, qpos, qvel, v_ref_W, foot_contact=None, *,
-             mode: str = "baseline", params: StepParams | None = None):
-        """One 1 kHz tick.
+    def wbc_targets(self, state: ControllerState, qpos, qvel, v_ref_W, *,
+                    mode: str = "baseline", params: StepParams | None = None):
+        """The WBC's inputs at this tick, as ``step`` computes them (no state change).
 
-        Phase machine: the planner's own (``plan_tick`` with ``advance=False``), with these
-        events, all masks: SS -> DS at touchdown (the swing foot in contact after
-        ``touchdown_min_frac`` of the single support) or, failing that, at the planned time;
-        DS -> SS at the planned time. At SS -> DS the new stance foot is the *measured* sole
-        position of the landed foot; at DS -> SS the lift-off point is the measured trailing
-        sole.
+        For timing or checking the WBC on its own (``experiments/bench_ctl_parts.py``).
 
         Args:
-          state: controller state.
-          qpos: [nq], qvel: [nv] measured state.
-          v_ref_W: [2] reference walking velocity [m/s].
-          foot_contact: [2] bool (left, right) sole in contact with the floor, from the engine;
-            None = no touchdown detection (switches at the planned time only).
-          mode: static, ``"baseline"`` (model-based timing adaptation, theta = 0) or
-            ``"parametrised"`` (f, r, theta from ``params``, eta-gated; QP timing term off).
-          params: StepParams, required in parametrised mode.
+          state, qpos, qvel, v_ref_W, mode, params: as for ``step``.
 
         Returns:
-          (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), info dict with
-          the planner references ``refs``, the WBC output ``wbc``, the measured DCM ``xi_W``
-          [3], the stance mask ``in_contact`` [2], the measured soles ``p_sole_W`` [2, 3], the
-          applied ``f_hz``, ``r_ss``, ``theta_rad`` and ``eta``, and the event flags
-          ``touchdown`` and ``liftoff``).
-
-        Raises:
-          ValueError: for an unknown mode, or parametrised mode without params.
+          (wbc_jax.DynamicsQuantities, wbc_jax.WBCTargets).
         """
+        tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
+        return tk["dyn"], tk["tgt"]
+
+    def _tick_targets(self, state, qpos, qvel, v_ref_W, mode, params):
+        """Dynamics, step parameters, planner tick and WBC targets of one tick (a dict)."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         pcfg = self.planner_cfg
@@ -217,6 +203,45 @@ class WalkingController:
             R_base_ref_W=yaw_rotation_W(ps.yaw_rad), in_contact=in_contact,
             p_swing_ref_W=jnp.stack([p, p]), v_swing_ref_W=jnp.stack([v, v]),
             a_swing_ref_W=jnp.stack([a, a]), q_posture=self.q_posture)
+        return dict(dyn=dyn, tgt=tgt, refs=refs, ps_new=ps_new, xi_W=xi, f_hz=f, r_ss=r,
+                    theta_rad=theta, eta=eta)
+
+    def step(self, state: ControllerState, qpos, qvel, v_ref_W, foot_contact=None, *,
+             mode: str = "baseline", params: StepParams | None = None):
+        """One 1 kHz tick.
+
+        Phase machine: the planner's own (``plan_tick`` with ``advance=False``), with these
+        events, all masks: SS -> DS at touchdown (the swing foot in contact after
+        ``touchdown_min_frac`` of the single support) or, failing that, at the planned time;
+        DS -> SS at the planned time. At SS -> DS the new stance foot is the *measured* sole
+        position of the landed foot; at DS -> SS the lift-off point is the measured trailing
+        sole.
+
+        Args:
+          state: controller state.
+          qpos: [nq], qvel: [nv] measured state.
+          v_ref_W: [2] reference walking velocity [m/s].
+          foot_contact: [2] bool (left, right) sole in contact with the floor, from the engine;
+            None = no touchdown detection (switches at the planned time only).
+          mode: static, ``"baseline"`` (model-based timing adaptation, theta = 0) or
+            ``"parametrised"`` (f, r, theta from ``params``, eta-gated; QP timing term off).
+          params: StepParams, required in parametrised mode.
+
+        Returns:
+          (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), info dict with
+          the planner references ``refs``, the WBC output ``wbc``, the measured DCM ``xi_W``
+          [3], the stance mask ``in_contact`` [2], the measured soles ``p_sole_W`` [2, 3], the
+          applied ``f_hz``, ``r_ss``, ``theta_rad`` and ``eta``, and the event flags
+          ``touchdown`` and ``liftoff``).
+
+        Raises:
+          ValueError: for an unknown mode, or parametrised mode without params.
+        """
+        pcfg = self.planner_cfg
+        tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
+        dyn, tgt, ps, ps_new, refs = tk["dyn"], tk["tgt"], state.planner, tk["ps_new"], tk["refs"]
+        f, r, theta, eta, xi = tk["f_hz"], tk["r_ss"], tk["theta_rad"], tk["eta"], tk["xi_W"]
+        in_contact = tgt.in_contact
         out = W.solve_wbc(self.wbc_cfg, dyn, tgt, self.tau_max)
 
         # ---- phase machine: switch at touchdown (measured) or at the planned time

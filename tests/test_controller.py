@@ -49,3 +49,30 @@ def test_walks_forward_in_plain_mujoco():
     speed = (x[-1, 0] - x[749, 0]) / 1.25
     print(f"mean forward speed over 0.75-2.0 s: {speed:.3f} m/s")
     assert abs(speed - 0.3) <= 0.06, speed
+
+
+def test_wbc_targets_are_the_inputs_step_solves():
+    """``wbc_targets`` gives the WBC exactly the inputs of ``step``: solving them reproduces
+    step's torques, on a state 0.3 s into walking (a planner phase other than the first)."""
+    from kangaroo_mjx import wbc_jax as W
+
+    m = load_model()
+    ctl = WalkingController(m)
+    v_ref = jnp.array([0.3, 0.0])
+    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref)[:2])
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
+    state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+    for _ in range(300):
+        state, tau = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+        d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
+        mujoco.mj_step(m, d)
+    q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
+    _, tau_step = step(state, q, qd)
+    solve = jax.jit(lambda s, q, v: W.solve_wbc(ctl.wbc_cfg, *ctl.wbc_targets(s, q, v, v_ref),
+                                                ctl.tau_max))
+    out = solve(state, q, qd)
+    assert int(out.status) == 0
+    np.testing.assert_allclose(np.asarray(out.tau), np.asarray(tau_step), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="params"):
+        ctl.wbc_targets(state, q, qd, v_ref, mode="parametrised")
