@@ -54,6 +54,12 @@ VARIANTS = {
     "structured_fixed": (dict(qp_loop="fixed", qp_newton="structured"), None),
     "dense_fixed": (dict(qp_loop="fixed", qp_newton="dense"), None),
     "dense_unrolled_chol": (dict(qp_loop="while", qp_newton="dense"), 64),
+    # the structured solves' 12 x 12 Schur complement (and 6 x 6 head) factorised unrolled
+    "structured_unrolled_chol": (dict(qp_loop="while", qp_newton="structured"), 16),
+    "structured_map_unrolled_chol": (dict(qp_loop="while", qp_newton="structured_map"), 16),
+    # a fixed trip count near the largest while-loop count seen (lanes not converged by then
+    # count as unsolved in ``solved``)
+    "structured_fixed24": (dict(qp_loop="fixed", qp_newton="structured", qp_max_iter=24), None),
     "structured_eps1e-5": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-5,
                                 qp_eps_rel=1e-5), None),
     "structured_eps1e-4": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-4,

@@ -21,7 +21,8 @@ python3 -c "from mujoco import mjx" 2>&1 | tail -1 | tee -a "$OUT/campaign.log"
 # Parts, each sized for one device call of at most 600 s (H100, jax 0.11.2, 2026-12-15: the
 # controlled step compiled in 66-74 s per batch size and QP variant, and B = 1000 robots walked
 # at ~63k steps/s with the dense WBC Newton solve). Environment variables set the timeouts
-# (ENV_TIMEOUT, ROBUST_TIMEOUT, PARTS_TIMEOUT) and the env part's batch sizes and WBC Newton
+# (ENV_TIMEOUT, ROBUST_TIMEOUT, PARTS_TIMEOUT), the parts part's WBC variants (PARTS_VARIANTS,
+# names of experiments/bench_ctl_parts.py's VARIANTS) and the env part's batch sizes and WBC Newton
 # solves (ENV_SIZES, ENV_NEWTON, ENV_TAG for the output name):
 #   env:    the section-5 benchmark, controlled vs bare step (QP loop while; the fixed loop was
 #           0.74x as fast at B = 1024), e.g. ENV_SIZES=1024 ENV_NEWTON=structured,structured_map,dense
@@ -41,6 +42,7 @@ if [ "$PART" = all ] || [ "$PART" = robust ]; then
 fi
 if [ "$PART" = all ] || [ "$PART" = parts ]; then
   timeout ${PARTS_TIMEOUT:-300} python3 experiments/bench_ctl_parts.py --settle ${PARTS_SETTLE:-0} \
+    --wbc-variants ${PARTS_VARIANTS:-structured,structured_map,dense} \
     --out "$OUT/bench_ctl_parts_gpu.json" 2>&1 | grep -v warp | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then
