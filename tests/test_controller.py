@@ -31,10 +31,15 @@ def test_swing_reference_endpoints_and_derivatives():
 
 def test_walks_forward_in_plain_mujoco():
     """2 s of walking at 0.3 m/s in plain MuJoCo from the stance keyframe: no fall, and the
-    base advances at the reference speed (within 20 %) over the last 1.25 s (two steps)."""
+    base advances at the reference speed (within 20 %) over the last 1.25 s (two steps).
+    At the end, ``wbc_targets`` gives the WBC exactly the inputs of ``step``: solving them
+    reproduces step's torques."""
+    from kangaroo_mjx import wbc_jax as W
+
     m = load_model()
     ctl = WalkingController(m)
-    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, jnp.array([0.3, 0.0]))[:2])
+    v_ref = jnp.array([0.3, 0.0])
+    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref)[:2])
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
     state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
@@ -50,23 +55,6 @@ def test_walks_forward_in_plain_mujoco():
     print(f"mean forward speed over 0.75-2.0 s: {speed:.3f} m/s")
     assert abs(speed - 0.3) <= 0.06, speed
 
-
-def test_wbc_targets_are_the_inputs_step_solves():
-    """``wbc_targets`` gives the WBC exactly the inputs of ``step``: solving them reproduces
-    step's torques, on a state 0.3 s into walking (a planner phase other than the first)."""
-    from kangaroo_mjx import wbc_jax as W
-
-    m = load_model()
-    ctl = WalkingController(m)
-    v_ref = jnp.array([0.3, 0.0])
-    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref)[:2])
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
-    state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-    for _ in range(300):
-        state, tau = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-        d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
-        mujoco.mj_step(m, d)
     q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
     _, tau_step = step(state, q, qd)
     solve = jax.jit(lambda s, q, v: W.solve_wbc(ctl.wbc_cfg, *ctl.wbc_targets(s, q, v, v_ref),
@@ -76,3 +64,4 @@ def test_wbc_targets_are_the_inputs_step_solves():
     np.testing.assert_allclose(np.asarray(out.tau), np.asarray(tau_step), rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="params"):
         ctl.wbc_targets(state, q, qd, v_ref, mode="parametrised")
+
