@@ -14,9 +14,11 @@ dispatch is included, about 0.05-0.1 ms on a GPU):
     (``VARIANTS``: the Newton solve ``structured`` or ``dense``, the QP loop ``while`` or
     ``fixed``, LAPACK / cuSOLVER or an unrolled Cholesky);
   - ``ctl_tick``: the whole controller tick (``WalkingController.step``);
-  - ``chol_inv[cusolver_or_lapack]``, ``chol_inv[unrolled]``, ``cholesky_only``, ``inv_lu``:
-    the dense path's Newton-matrix factorisation alone (``qp_jax._chol_inv`` either way, the
-    bare Cholesky, an LU inverse) on B random SPD matrices of the WBC's size.
+  - ``chol_inv[cusolver_or_lapack]``, ``chol_inv[lapack_batched]``, ``chol_inv[unrolled]``,
+    ``cholesky_only``, ``inv_lu``: the dense path's Newton-matrix factorisation alone
+    (``qp_jax._chol_inv`` as used, on the CPU in inline-sized chunks; with one batched LAPACK
+    call; unrolled; the bare Cholesky; an LU inverse) on B random SPD matrices of the WBC's
+    size.
 
 The mean and largest WBC interior-point iterations over the B lanes are reported with each WBC
 variant (a batched while loop runs as long as its slowest lane), and the largest torque
@@ -42,11 +44,15 @@ from robustness import perturbed_states
 
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx.cpu_batch import cpu_batch_error
 from kangaroo_mjx.planner_jax import plan_tick
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
 
-# WBC solver variants: name -> (WBCConfig overrides, qp_jax.UNROLL_MAX_N while tracing)
+# WBC solver variants: name -> (WBCConfig overrides, qp_jax.UNROLL_MAX_N while tracing); the
+# "_batched_lapack" variants trace with qp_jax.CPU_SEQUENTIAL_LAPACK off (below the batch size
+# where jaxlib 0.10 splits a factorisation, see kangaroo_mjx/cpu_batch.py)
 VARIANTS = {
     "structured": (dict(qp_loop="while", qp_newton="structured"), None),
     "structured_map": (dict(qp_loop="while", qp_newton="structured_map"), None),
@@ -60,6 +66,8 @@ VARIANTS = {
     # a fixed trip count near the largest while-loop count seen (lanes not converged by then
     # count as unsolved in ``solved``)
     "structured_fixed24": (dict(qp_loop="fixed", qp_newton="structured", qp_max_iter=24), None),
+    "structured_batched_lapack": (dict(qp_loop="while", qp_newton="structured"), None),
+    "dense_batched_lapack": (dict(qp_loop="while", qp_newton="dense"), None),
     "structured_eps1e-5": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-5,
                                 qp_eps_rel=1e-5), None),
     "structured_eps1e-4": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-4,
@@ -68,14 +76,15 @@ VARIANTS = {
 
 
 @contextlib.contextmanager
-def _unroll_max_n(n):
-    old = qp_jax.UNROLL_MAX_N
+def _unroll_max_n(n, sequential_lapack=True):
+    old = qp_jax.UNROLL_MAX_N, qp_jax.CPU_SEQUENTIAL_LAPACK
     if n is not None:
         qp_jax.UNROLL_MAX_N = n
+    qp_jax.CPU_SEQUENTIAL_LAPACK = sequential_lapack
     try:
         yield
     finally:
-        qp_jax.UNROLL_MAX_N = old
+        qp_jax.UNROLL_MAX_N, qp_jax.CPU_SEQUENTIAL_LAPACK = old
 
 
 def _first_call(fn, *args):
@@ -138,7 +147,7 @@ def bench(sizes, repeats, settle, variants, out_path, info):
         for name in variants:
             over, unroll = VARIANTS[name]
             wcfg = ctl.wbc_cfg.replace(**over)
-            with _unroll_max_n(unroll):
+            with _unroll_max_n(unroll, sequential_lapack=not name.endswith("_batched_lapack")):
                 f = jax.jit(jax.vmap(lambda dy, tg, wcfg=wcfg: W.solve_wbc(wcfg, dy, tg,
                                                                            ctl.tau_max)))
                 c, o = _first_call(f, dyn, tgt)
@@ -158,8 +167,9 @@ def bench(sizes, repeats, settle, variants, out_path, info):
         n = qp.H.shape[-1]
         X = jax.random.normal(jax.random.PRNGKey(0), (B, n, n), jnp.float32)
         K = X @ jnp.swapaxes(X, 1, 2) / n + jnp.eye(n, dtype=jnp.float32)
-        for name, unroll in (("cusolver_or_lapack", None), ("unrolled", 64)):
-            with _unroll_max_n(unroll):
+        for name, unroll, seq in (("cusolver_or_lapack", None, True),
+                                  ("lapack_batched", None, False), ("unrolled", 64, True)):
+            with _unroll_max_n(unroll, sequential_lapack=seq):
                 f = jax.jit(jax.vmap(lambda k: qp_jax._chol_inv(k, 1e-19)[0]))
                 c, _ = _first_call(f, K)
             record(B, f"chol_inv[{name}]", c, timeit(f, K, repeats=repeats), n=n)
@@ -192,6 +202,9 @@ def main(argv=None):
         ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
     if any(b < 1 for b in sizes):
         ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
+    msg = cpu_batch_error(sizes, load_model().nv, dev.platform)
+    if msg:
+        ap.error(msg)
     if a.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {a.repeats}")
     if a.settle < 0 or a.settle % 10:

@@ -31,7 +31,9 @@ from bench import timeit  # experiments/bench.py (the script's folder is on sys.
 from mujoco import mjx
 
 from kangaroo_mjx.controller import WalkingController
+from kangaroo_mjx.cpu_batch import cpu_batch_error
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
 from kangaroo_mjx.wbc_jax import NEWTON_MODES
 
@@ -114,6 +116,9 @@ def main(argv=None):
             ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
         if any(b < 1 for b in sizes):
             ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
+    msg = cpu_batch_error(sizes, load_model().nv, dev.platform)
+    if msg:
+        ap.error(msg)
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
     if a.qp_loops is None:

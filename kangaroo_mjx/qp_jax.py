@@ -258,6 +258,91 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
 UNROLL_MAX_N = 8
 
 
+# On the CPU, keep every batched LAPACK call small enough to run inline (see
+# ``_lapack_chol_inv``); module level so that experiments/bench_ctl_parts.py can time the plain
+# batched call against it
+CPU_SEQUENTIAL_LAPACK = True
+# jaxlib 0.10.2's CPU LAPACK kernels run a batch inline while batch * ceil(n^3 / 3) stays below
+# this (kangaroo_mjx/cpu_batch.py, read from the disassembled Cholesky kernel)
+_LAPACK_SPLIT_FLOPS = 200_000
+
+
+def _lapack_chol_inv_one(A):
+    """LAPACK / cuSOLVER branch of ``_chol_inv`` for one matrix [n, n] (or a batch under vmap)."""
+    n = A.shape[-1]
+    eye = jnp.eye(n, dtype=A.dtype)
+    L = jnp.linalg.cholesky(A)
+    ok = jnp.all(jnp.isfinite(L))
+    dL = jnp.diag(L)
+    minp = jnp.where(ok, jnp.min(dL) ** 2, -jnp.inf).astype(A.dtype)
+    L = jnp.where(ok & (jnp.min(dL) > 0), L, eye)
+    X = jax.scipy.linalg.solve_triangular(L, eye, lower=True)
+    return X, minp
+
+
+@jax.custom_batching.custom_vmap
+def _lapack_chol_inv_rows(A):
+    """``_lapack_chol_inv_one`` over an explicit batch A [b, n, n]: ([b, n, n], [b]).
+
+    Its own batching rule folds an outer vmap into the explicit batch, so that ``_lapack_split``
+    always sees the whole batch the LAPACK kernel would get, however many vmaps are nested.
+    """
+    return jax.vmap(_lapack_chol_inv_one)(A)
+
+
+@_lapack_chol_inv_rows.def_vmap
+def _lapack_chol_inv_rows_vmap(axis_size, in_batched, A):
+    if not in_batched[0]:
+        return _lapack_chol_inv_rows(A), (False, False)
+    o, b = A.shape[:2]
+    X, minp = _lapack_split(A.reshape((o * b,) + A.shape[2:]))
+    return (X.reshape(A.shape), minp.reshape((o, b))), (True, True)
+
+
+def _lapack_split(A):
+    """``_lapack_chol_inv_rows`` of A [b, n, n], in inline-sized chunks on the CPU."""
+    b, n = A.shape[0], A.shape[-1]
+    g = max(1, (_LAPACK_SPLIT_FLOPS - 1) // -(-n ** 3 // 3))
+    if not CPU_SEQUENTIAL_LAPACK or b <= g:
+        return _lapack_chol_inv_rows(A)
+    c = -(-b // g)
+
+    def chunked(A):
+        Ap = jnp.concatenate([A, jnp.repeat(A[:1], c * g - b, axis=0)], 0)
+        X, minp = jax.lax.map(_lapack_chol_inv_rows, Ap.reshape((c, g, n, n)))
+        return X.reshape((c * g, n, n))[:b], minp.reshape(c * g)[:b]
+
+    return jax.lax.platform_dependent(A, cpu=chunked, default=_lapack_chol_inv_rows)
+
+
+@jax.custom_batching.custom_vmap
+def _lapack_chol_inv(A):
+    """``_lapack_chol_inv_one`` whose batching rule keeps the CPU's LAPACK calls inline.
+
+    jaxlib 0.10's CPU LAPACK kernels split a batched call into chunks on XLA's intra-op thread
+    pool and wait for them from inside that pool, once ``batch * n^3 / 3 >= 200 000``. When two
+    such calls run at once (independent factorisations, e.g. the planner's and the WBC's in one
+    controller tick) and the pool has no more threads than calls, every worker waits and the
+    program hangs for good: reproduced on the 2-core CPU with three independent batched 50 x 50
+    Cholesky factorisations in a vmapped loop at B = 64 (tests/test_cpu_batch.py). jaxlib 0.11
+    runs the batch inline. Under vmap the CPU lowering therefore factorises the batch in chunks
+    below the split size, one chunk after another (``lax.map``); every other platform keeps the
+    single batched call (cuSOLVER on the GPU). Measured on the 2-core CPU, the WBC solve at B =
+    32 walking states (no chunking needed there) is as fast as with the plain batched call (see
+    docs/benchmarks.md). MJX's own factorisations are kept small by running batches in groups
+    (``cpu_batch.group_vmap``).
+    """
+    return _lapack_chol_inv_one(A)
+
+
+@_lapack_chol_inv.def_vmap
+def _lapack_chol_inv_vmap(axis_size, in_batched, A):
+    del axis_size
+    if not in_batched[0]:
+        return _lapack_chol_inv(A), (False, False)
+    return _lapack_split(A), (True, True)
+
+
 def _chol_inv(A, tiny):
     """Inverse Cholesky factor of a small SPD matrix: (Linv [n, n], smallest pivot []).
 
@@ -265,21 +350,16 @@ def _chol_inv(A, tiny):
     For ``n <= UNROLL_MAX_N`` a right-looking factorisation and a forward substitution are
     unrolled over the static n with whole-row/column array ops (2n fused steps, the same code in
     every lane under vmap); above it, ``jnp.linalg.cholesky`` and ``solve_triangular`` (LAPACK
-    on the CPU, batched cuSOLVER under vmap on the GPU). The smallest pivot ``L_kk^2`` is
-    returned; a pivot <= 0 (A not positive definite) shows in it (as -inf on the LAPACK path),
-    and the factor is then clamped (unrolled) or replaced by the identity (LAPACK), so the
-    result stays finite and the caller's status reports the failure.
+    on the CPU, in chunks small enough to run inline under vmap: see ``_lapack_chol_inv``;
+    batched cuSOLVER on the GPU). The smallest pivot ``L_kk^2`` is returned; a pivot <= 0 (A
+    not positive definite) shows in it (as -inf on the LAPACK path), and the factor is then
+    clamped (unrolled) or replaced by the identity (LAPACK), so the result stays finite and the
+    caller's status reports the failure.
     """
     n = A.shape[-1]
-    eye = jnp.eye(n, dtype=A.dtype)
     if n > UNROLL_MAX_N:
-        L = jnp.linalg.cholesky(A)
-        ok = jnp.all(jnp.isfinite(L))
-        dL = jnp.diag(L)
-        minp = jnp.where(ok, jnp.min(dL) ** 2, -jnp.inf).astype(A.dtype)
-        L = jnp.where(ok & (jnp.min(dL) > 0), L, eye)
-        X = jax.scipy.linalg.solve_triangular(L, eye, lower=True)
-        return X, minp
+        return _lapack_chol_inv(A)
+    eye = jnp.eye(n, dtype=A.dtype)
     L = jnp.zeros_like(A)
     minp = jnp.asarray(jnp.inf, A.dtype)
     rows = jnp.arange(n)

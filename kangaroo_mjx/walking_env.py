@@ -42,6 +42,7 @@ from flax import struct
 from mujoco import mjx
 
 from kangaroo_mjx.controller import MODES, ControllerState, StepParams, WalkingController
+from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.frames import heading_axes, push_direction_W
 from kangaroo_mjx.planner_jax import check_range
 from kangaroo_mjx.robot import SIDES, load_model
@@ -309,9 +310,12 @@ class WalkingSim:
                 raise ValueError(f"{name} must have shape (..., {n}), got {x.shape}")
             if not np.all(np.isfinite(x)):
                 raise ValueError(f"{name} must be finite")
-        fn = self._reset if qpos.ndim == 1 else jax.jit(jax.vmap(self._reset_impl,
-                                                                   in_axes=(0, 0, None)))
-        return fn(jnp.asarray(qpos, dtype), jnp.asarray(qvel, dtype), jnp.asarray(yaw_rad, dtype))
+        if qpos.ndim == 1:
+            return self._reset(jnp.asarray(qpos, dtype), jnp.asarray(qvel, dtype),
+                               jnp.asarray(yaw_rad, dtype))
+        yaw = jnp.asarray(yaw_rad, dtype)
+        fn = jax.jit(group_vmap(lambda q, v: self._reset_impl(q, v, yaw), self.m.nv))
+        return fn(jnp.asarray(qpos, dtype), jnp.asarray(qvel, dtype))
 
     def _reset_impl(self, qpos, qvel, yaw_rad) -> SimState:
         dtype = jnp.result_type(float)
@@ -428,7 +432,8 @@ class ChunkRunner:
         def chunk(s, v, p, a):
             return sim.rollout(s, self.n_ticks, v, p, a)
 
-        self._chunk = jax.jit(jax.vmap(chunk) if batched else chunk)
+        # batched: a vmap, in groups of lanes on the CPU (cpu_batch: jaxlib 0.10's LAPACK hang)
+        self._chunk = jax.jit(group_vmap(chunk, sim.m.nv) if batched else chunk)
 
     def run(self, s: SimState, seconds: float, v_ref_W, pushes: Pushes,
             params: StepParams | None = None, *, progress: bool = True, label: str = "sim",
