@@ -32,7 +32,7 @@ def test_group_vmap_equals_vmap(B, group):
     ref = jax.vmap(_f)(x, tree)
     out = jax.jit(group_vmap(_f, nv=18, group=group))(x, tree)
     assert jax.tree.structure(out) == jax.tree.structure(ref)
-    for o, r in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
+    for o, r in zip(jax.tree.leaves(out), jax.tree.leaves(ref), strict=True):
         assert o.shape == r.shape and o.dtype == r.dtype
         np.testing.assert_array_equal(np.asarray(o), np.asarray(r))
 
