@@ -84,6 +84,8 @@ import jax.numpy as jnp
 import jax.scipy.linalg
 from flax import struct
 
+from kangaroo_mjx.cpu_batch import lapack_inline_max
+
 LOOPS = ("while", "fixed")
 KKT_FORMS = ("factor", "map")
 
@@ -262,9 +264,6 @@ UNROLL_MAX_N = 8
 # ``_lapack_chol_inv``); module level so that experiments/bench_ctl_parts.py can time the plain
 # batched call against it
 CPU_SEQUENTIAL_LAPACK = True
-# jaxlib 0.10.2's CPU LAPACK kernels run a batch inline while batch * ceil(n^3 / 3) stays below
-# this (kangaroo_mjx/cpu_batch.py, read from the disassembled Cholesky kernel)
-_LAPACK_SPLIT_FLOPS = 200_000
 
 
 def _lapack_chol_inv_one(A):
@@ -302,7 +301,7 @@ def _lapack_chol_inv_rows_vmap(axis_size, in_batched, A):
 def _lapack_split(A):
     """``_lapack_chol_inv_rows`` of A [b, n, n], in inline-sized chunks on the CPU."""
     b, n = A.shape[0], A.shape[-1]
-    g = max(1, (_LAPACK_SPLIT_FLOPS - 1) // -(-n ** 3 // 3))
+    g = lapack_inline_max(n)
     if not CPU_SEQUENTIAL_LAPACK or b <= g:
         return _lapack_chol_inv_rows(A)
     c = -(-b // g)
