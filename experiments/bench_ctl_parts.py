@@ -51,7 +51,7 @@ from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.walking_env import Pushes, WalkingSim
 
 # WBC solver variants: name -> (WBCConfig overrides, qp_jax.UNROLL_MAX_N while tracing); the
-# "_batched_lapack" variants trace with qp_jax.CPU_SEQUENTIAL_LAPACK off (below the batch size
+# "_batched_lapack" variants trace with qp_jax.CPU_CHUNK_LAPACK off (below the batch size
 # where jaxlib 0.10 splits a factorisation, see kangaroo_mjx/cpu_batch.py)
 VARIANTS = {
     "structured": (dict(qp_loop="while", qp_newton="structured"), None),
@@ -76,15 +76,15 @@ VARIANTS = {
 
 
 @contextlib.contextmanager
-def _unroll_max_n(n, sequential_lapack=True):
-    old = qp_jax.UNROLL_MAX_N, qp_jax.CPU_SEQUENTIAL_LAPACK
+def _unroll_max_n(n, chunk_lapack=True):
+    old = qp_jax.UNROLL_MAX_N, qp_jax.CPU_CHUNK_LAPACK
     if n is not None:
         qp_jax.UNROLL_MAX_N = n
-    qp_jax.CPU_SEQUENTIAL_LAPACK = sequential_lapack
+    qp_jax.CPU_CHUNK_LAPACK = chunk_lapack
     try:
         yield
     finally:
-        qp_jax.UNROLL_MAX_N, qp_jax.CPU_SEQUENTIAL_LAPACK = old
+        qp_jax.UNROLL_MAX_N, qp_jax.CPU_CHUNK_LAPACK = old
 
 
 def _first_call(fn, *args):
@@ -147,7 +147,7 @@ def bench(sizes, repeats, settle, variants, out_path, info):
         for name in variants:
             over, unroll = VARIANTS[name]
             wcfg = ctl.wbc_cfg.replace(**over)
-            with _unroll_max_n(unroll, sequential_lapack=not name.endswith("_batched_lapack")):
+            with _unroll_max_n(unroll, chunk_lapack=not name.endswith("_batched_lapack")):
                 f = jax.jit(jax.vmap(lambda dy, tg, wcfg=wcfg: W.solve_wbc(wcfg, dy, tg,
                                                                            ctl.tau_max)))
                 c, o = _first_call(f, dyn, tgt)
@@ -169,7 +169,7 @@ def bench(sizes, repeats, settle, variants, out_path, info):
         K = X @ jnp.swapaxes(X, 1, 2) / n + jnp.eye(n, dtype=jnp.float32)
         for name, unroll, seq in (("cusolver_or_lapack", None, True),
                                   ("lapack_batched", None, False), ("unrolled", 64, True)):
-            with _unroll_max_n(unroll, sequential_lapack=seq):
+            with _unroll_max_n(unroll, chunk_lapack=seq):
                 f = jax.jit(jax.vmap(lambda k: qp_jax._chol_inv(k, 1e-19)[0]))
                 c, _ = _first_call(f, K)
             record(B, f"chol_inv[{name}]", c, timeit(f, K, repeats=repeats), n=n)

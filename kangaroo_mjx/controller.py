@@ -29,6 +29,7 @@ import mujoco
 from flax import struct
 
 from kangaroo_mjx import planner_jax as P
+from kangaroo_mjx import qp_jax
 from kangaroo_mjx import wbc_jax as W
 from kangaroo_mjx.frames import yaw_rotation_W
 from kangaroo_mjx.planner_jax import check_range
@@ -50,17 +51,26 @@ class ControllerConfig:
       gate_theta: parametrised mode only: apply the region angle theta only while the step
         strategy is active (the eta of the paper's f, r gating applied to theta too). Off by
         default, as in the paper, where the policy itself keeps theta at 0 when it is not needed.
+      matmul_precision: precision of the tick's float32 matrix products (dynamics quantities,
+        planner, DCM tracking), one of ``qp_jax.MATMUL_PRECISIONS``. ``"highest"`` (the
+        default) is full float32; ``"default"`` leaves it to the platform, which on recent
+        NVIDIA GPUs is TF32 (a 10-bit mantissa). The WBC's own products follow
+        ``WBCConfig.qp_matmul_precision``, the planner QP's are always ``"highest"``.
     """
 
     swing_apex_m: float = struct.field(pytree_node=False, default=0.06)
     com_height_ref_m: float = struct.field(pytree_node=False, default=0.829)
     touchdown_min_frac: float = struct.field(pytree_node=False, default=0.5)
     gate_theta: bool = struct.field(pytree_node=False, default=False)
+    matmul_precision: str = struct.field(pytree_node=False, default="highest")
 
     def __post_init__(self):
         check_range("swing_apex_m", self.swing_apex_m, 0.0, 0.5, unit="m")
         check_range("com_height_ref_m", self.com_height_ref_m, 0.3, 1.5, unit="m")
         check_range("touchdown_min_frac", self.touchdown_min_frac, 0.0, 1.0)
+        if self.matmul_precision not in qp_jax.MATMUL_PRECISIONS:
+            raise ValueError(f"matmul_precision must be one of {qp_jax.MATMUL_PRECISIONS}, "
+                             f"got {self.matmul_precision!r}")
 
 
 @struct.dataclass
@@ -163,7 +173,8 @@ class WalkingController:
         Returns:
           (wbc_jax.DynamicsQuantities, wbc_jax.WBCTargets).
         """
-        tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
+        with jax.default_matmul_precision(self.cfg.matmul_precision):
+            tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
         return tk["dyn"], tk["tgt"]
 
     def _tick_targets(self, state, qpos, qvel, v_ref_W, mode, params):
@@ -237,6 +248,10 @@ class WalkingController:
         Raises:
           ValueError: for an unknown mode, or parametrised mode without params.
         """
+        with jax.default_matmul_precision(self.cfg.matmul_precision):
+            return self._step(state, qpos, qvel, v_ref_W, foot_contact, mode, params)
+
+    def _step(self, state, qpos, qvel, v_ref_W, foot_contact, mode, params):
         pcfg = self.planner_cfg
         tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
         dyn, tgt, ps, ps_new, refs = tk["dyn"], tk["tgt"], state.planner, tk["ps_new"], tk["refs"]

@@ -72,6 +72,35 @@ def cpu_batch_error(sizes, nv: int, platform: str, arg: str = "--sizes") -> str 
             f"0.10's LAPACK kernels (see kangaroo_mjx/cpu_batch.py); got {big}")
 
 
+def map_in_groups(batched_fn, args, group: int):
+    """``batched_fn(*args)`` computed ``group`` lanes at a time, one group after another.
+
+    The leading axis of every leaf of ``args`` (one size B) is padded to whole groups with
+    copies of lane 0, split into ``ceil(B / group)`` groups that ``lax.map`` hands to
+    ``batched_fn`` one after another, and the padding is dropped from the result.
+
+    Args:
+      batched_fn: function of pytrees with a leading batch axis, returning such pytrees, whose
+        lanes are independent (e.g. a ``jax.vmap``).
+      args: tuple of pytrees whose leaves share a leading batch size B.
+      group: lanes per call, >= 1.
+
+    Returns:
+      ``batched_fn``'s outputs over all B lanes, leaves [B, ...].
+    """
+    (B,) = {x.shape[0] for x in jax.tree.leaves(args)}
+    n_groups = -(-B // group)
+    pad = n_groups * group - B
+
+    def to_groups(x):
+        if pad:
+            x = jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)], 0)
+        return x.reshape((n_groups, group) + x.shape[1:])
+
+    out = jax.lax.map(lambda a: batched_fn(*a), jax.tree.map(to_groups, args))
+    return jax.tree.map(lambda y: y.reshape((n_groups * group,) + y.shape[2:])[:B], out)
+
+
 def group_vmap(fn, nv: int, *, group: int | None = None):
     """``jax.vmap(fn)`` over the leading axis of every argument, in groups on the CPU.
 
@@ -102,15 +131,6 @@ def group_vmap(fn, nv: int, *, group: int | None = None):
         (B,) = sizes
         if jax.default_backend() != "cpu" or B <= g:
             return vfn(*args)
-        n_groups = -(-B // g)
-        pad = n_groups * g - B
-
-        def to_groups(x):
-            if pad:
-                x = jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)], 0)
-            return x.reshape((n_groups, g) + x.shape[1:])
-
-        out = jax.lax.map(lambda a: vfn(*a), jax.tree.map(to_groups, args))
-        return jax.tree.map(lambda y: y.reshape((n_groups * g,) + y.shape[2:])[:B], out)
+        return map_in_groups(vfn, args, g)
 
     return run

@@ -59,6 +59,12 @@ Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy ag
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
 hundreds to thousands of iterations (see ``../shared/docs/NOTES.md``).
 
+Matmul precision: XLA:GPU computes float32 matrix products in TF32 by default on Ampere and
+later cards (10-bit mantissa, ~5e-4 relative error), far above the float32 rounding floor the
+tolerances are set for. ``matmul_precision`` (default ``"highest"``: full float32) is applied to
+every product the solve traces (``jax.default_matmul_precision`` around the trace); on the CPU
+all three settings compute the same full-precision products.
+
 Precision: the caller chooses it by the dtype of the arrays. float64 is used for the
 cross-checks against PIQP (``jax_enable_x64`` is never flipped here); float32 is the GPU path and
 its accuracy is measured and tested at its own tolerance (tests/test_qp_jax.py).
@@ -84,10 +90,12 @@ import jax.numpy as jnp
 import jax.scipy.linalg
 from flax import struct
 
-from kangaroo_mjx.cpu_batch import lapack_inline_max
+from kangaroo_mjx.cpu_batch import lapack_inline_max, map_in_groups
 
 LOOPS = ("while", "fixed")
 KKT_FORMS = ("factor", "map")
+# jax.default_matmul_precision names accepted by ``matmul_precision``
+MATMUL_PRECISIONS = ("highest", "high", "default")
 
 SOLVED = 0
 MAX_ITER_REACHED = 1
@@ -147,7 +155,7 @@ def default_tolerances(dtype) -> tuple[float, float]:
 def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
                  eps_rel: float | None = None, reg: float | None = None,
                  loop: str = "while", dense_head: int | None = None,
-                 kkt_form: str = "factor") -> QPResult:
+                 kkt_form: str = "factor", matmul_precision: str = "highest") -> QPResult:
     """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
 
     Args:
@@ -159,6 +167,7 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
       reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
       loop: ``"while"`` or ``"fixed"`` (see ``solve_qp``).
       dense_head, kkt_form: structured Newton solve (see ``solve_qp``).
+      matmul_precision: see ``solve_qp``.
       (The Hessian is symmetrised as (H + H') / 2.)
 
     Returns:
@@ -170,13 +179,15 @@ def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = No
     e = jnp.zeros((0,), dtype)
     return solve_qp(H, g, lb, ub, A, e, e, A_eq=None, b_eq=None, max_iter=max_iter,
                     eps_abs=eps_abs, eps_rel=eps_rel, reg=reg, loop=loop,
-                    dense_head=dense_head, kkt_form=kkt_form)
+                    dense_head=dense_head, kkt_form=kkt_form,
+                    matmul_precision=matmul_precision)
 
 
 def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
              eps_abs: float | None = None, eps_rel: float | None = None,
              reg: float | None = None, loop: str = "while",
-             dense_head: int | None = None, kkt_form: str = "factor") -> QPResult:
+             dense_head: int | None = None, kkt_form: str = "factor",
+             matmul_precision: str = "highest") -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
     Args:
@@ -197,14 +208,17 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
       kkt_form: with ``dense_head``, how each iteration's four Newton solves are done:
         ``"factor"`` (through the factors, fewest flops) or ``"map"`` (the solution map formed
         as one matrix, then one mat-vec per solve: fewer, larger operations).
+      matmul_precision: one of ``MATMUL_PRECISIONS``, the precision of every float32 matrix
+        product in the solve (see the module docstring); ``"default"`` leaves it to the
+        platform (TF32 on recent NVIDIA GPUs).
 
     Returns:
       QPResult.
 
     Raises:
-      ValueError: on inconsistent static shapes, ``max_iter < 1``, an unknown ``loop`` or
-        ``kkt_form``, or a ``dense_head`` outside [0, n] (values themselves are checked by the
-        status, since they may be traced).
+      ValueError: on inconsistent static shapes, ``max_iter < 1``, an unknown ``loop``,
+        ``kkt_form`` or ``matmul_precision``, or a ``dense_head`` outside [0, n] (values
+        themselves are checked by the status, since they may be traced).
     """
     if not isinstance(max_iter, int) or max_iter < 1:
         raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
@@ -249,8 +263,12 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
         raise ValueError(f"dense_head must be None or an int in [0, {n}], got {dense_head!r}")
     if kkt_form not in KKT_FORMS:
         raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {kkt_form!r}")
-    return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, float(reg),
-                  loop, dense_head, kkt_form)
+    if matmul_precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision must be one of {MATMUL_PRECISIONS}, "
+                         f"got {matmul_precision!r}")
+    with jax.default_matmul_precision(matmul_precision):
+        return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel,
+                      float(reg), loop, dense_head, kkt_form)
 
 
 # largest n factorised by the unrolled Cholesky; larger systems use LAPACK / cuSOLVER (measured
@@ -263,7 +281,7 @@ UNROLL_MAX_N = 8
 # On the CPU, keep every batched LAPACK call small enough to run inline (see
 # ``_lapack_chol_inv``); module level so that experiments/bench_ctl_parts.py can time the plain
 # batched call against it
-CPU_SEQUENTIAL_LAPACK = True
+CPU_CHUNK_LAPACK = True
 
 
 def _lapack_chol_inv_one(A):
@@ -302,14 +320,11 @@ def _lapack_split(A):
     """``_lapack_chol_inv_rows`` of A [b, n, n], in inline-sized chunks on the CPU."""
     b, n = A.shape[0], A.shape[-1]
     g = lapack_inline_max(n)
-    if not CPU_SEQUENTIAL_LAPACK or b <= g:
+    if not CPU_CHUNK_LAPACK or b <= g:
         return _lapack_chol_inv_rows(A)
-    c = -(-b // g)
 
     def chunked(A):
-        Ap = jnp.concatenate([A, jnp.repeat(A[:1], c * g - b, axis=0)], 0)
-        X, minp = jax.lax.map(_lapack_chol_inv_rows, Ap.reshape((c, g, n, n)))
-        return X.reshape((c * g, n, n))[:b], minp.reshape(c * g)[:b]
+        return map_in_groups(_lapack_chol_inv_rows, (A,), g)
 
     return jax.lax.platform_dependent(A, cpu=chunked, default=_lapack_chol_inv_rows)
 

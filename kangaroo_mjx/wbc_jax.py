@@ -77,6 +77,9 @@ class WBCConfig:
     # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
     qp_eps_abs: float | None = struct.field(pytree_node=False, default=None)
     qp_eps_rel: float | None = struct.field(pytree_node=False, default=None)
+    # precision of the float32 matrix products in the QP's build and solve
+    # (qp_jax.MATMUL_PRECISIONS; "default" = the platform's: TF32 on recent NVIDIA GPUs)
+    qp_matmul_precision: str = struct.field(pytree_node=False, default="highest")
 
     def __post_init__(self):
         if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
@@ -85,6 +88,9 @@ class WBCConfig:
             raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
         if self.qp_newton not in NEWTON_MODES:
             raise ValueError(f"qp_newton must be one of {NEWTON_MODES}, got {self.qp_newton!r}")
+        if self.qp_matmul_precision not in qp_jax.MATMUL_PRECISIONS:
+            raise ValueError(f"qp_matmul_precision must be one of {qp_jax.MATMUL_PRECISIONS}, "
+                             f"got {self.qp_matmul_precision!r}")
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:
                 check_range(n, getattr(self, n), 0.0, 1.0, lo_open=True)
@@ -286,15 +292,22 @@ def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
                            b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
                            dense_head=None if cfg.qp_newton == "dense" else nv,
                            kkt_form="map" if cfg.qp_newton == "structured_map" else "factor",
-                           eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel)
+                           eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel,
+                           matmul_precision=cfg.qp_matmul_precision)
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:
     """Solve the whole-body QP and return torques (``tau = M_a qdd + h_a - G_a rho``).
 
     Where the QP does not report SOLVED, the torques are still finite (taken from the last
-    iterate, clipped to the limits) and ``status`` says so.
+    iterate, clipped to the limits) and ``status`` says so. The matrix products of the build,
+    the solve and the torques run at ``cfg.qp_matmul_precision``.
     """
+    with jax.default_matmul_precision(cfg.qp_matmul_precision):
+        return _solve_wbc(cfg, dyn, tgt, tau_max)
+
+
+def _solve_wbc(cfg, dyn, tgt, tau_max):
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
     nv = dyn.M.shape[0]
     res = solve_wbc_qp(cfg, qp)

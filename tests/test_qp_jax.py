@@ -193,3 +193,41 @@ def test_static_argument_errors():
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), loop="until")
     with pytest.raises(ValueError, match="H must have shape"):
         qp_jax.solve_box_qp(np.eye(3), np.zeros(2), -np.ones(2), np.ones(2))
+    with pytest.raises(ValueError, match="matmul_precision must be one of"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2),
+                            matmul_precision="tf32")
+
+
+def _dot_precisions(jaxpr):
+    """The precision parameter of every dot_general in a jaxpr, nested jaxprs included."""
+    out = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "dot_general":
+            out.append(eqn.params["precision"])
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, (tuple, list)) else (v,):
+                sub = getattr(sub, "jaxpr", sub)  # ClosedJaxpr -> Jaxpr
+                if hasattr(sub, "eqns"):
+                    out += _dot_precisions(sub)
+    return out
+
+
+@pytest.mark.parametrize("dense_head", [None, 2])
+def test_matmul_precision_reaches_every_product(dense_head):
+    """GPUs run float32 products in TF32 unless told otherwise (the WBC failed on an H100 with
+    it): the solve's products, inside its loop too, carry the requested precision."""
+    rng = np.random.default_rng(3)
+    n, m = 5, 3
+    H = np.diag(rng.uniform(1.0, 2.0, n)).astype(np.float32)
+    H[:2, :2] += 0.3
+    A = rng.standard_normal((m, n)).astype(np.float32)
+    lb = np.r_[-np.inf, -np.inf, -np.ones(n - 2)].astype(np.float32)
+    args = (H, np.ones(n, np.float32), lb, -lb, A, -np.ones(m, np.float32),
+            np.ones(m, np.float32))
+    for name, want in (("highest", jax.lax.Precision.HIGHEST),
+                       ("default", jax.lax.Precision.DEFAULT)):
+        jaxpr = jax.make_jaxpr(lambda *a, name=name: qp_jax.solve_qp(
+            *a, dense_head=dense_head, matmul_precision=name))(*args).jaxpr
+        precs = _dot_precisions(jaxpr)
+        assert len(precs) > 10
+        assert all(p == (want, want) for p in precs), (name, set(precs))

@@ -121,6 +121,8 @@ def test_config_errors_name_the_argument():
         W.WBCConfig(qp_loop="forever")
     with pytest.raises(ValueError, match="qp_newton must be one of"):
         W.WBCConfig(qp_newton="sparse")
+    with pytest.raises(ValueError, match="qp_matmul_precision must be one of"):
+        W.WBCConfig(qp_matmul_precision="fast")
 
 
 # float32 (the GPU path) on the captured states: worst relative errors against PIQP measured
