@@ -196,7 +196,9 @@ def main(argv=None):
               f"(window complete: {p['window_complete']})")
     print(f"largest deviation from the nominal path: {summary['max_lateral_dev_m']:.3f} m "
           f"(lateral, CoM; {summary['max_lateral_dev_after_push_m']:.3f} m after the push)")
-    print(f"mean forward speed: {summary['mean_speed_mps']:.3f} m/s; self-collision: "
+    speed = summary["mean_speed_mps"]
+    speed = "n/a (run too short)" if speed is None else f"{speed:.3f} m/s"
+    print(f"mean forward speed: {speed}; self-collision: "
           f"{'yes' if summary['self_collision'] else 'no'}")
     print(f"figure: {a.out / 'demo_walk.png'}")
     print(msg)

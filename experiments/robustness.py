@@ -87,7 +87,8 @@ def main(argv=None):
     per = [summarize(jax.tree.map(lambda x, i=i: x[i], log), [], sim.cfg,
                      v_ref_W=(a.vref, 0.0)) for i in range(B)]
     alive = [p for p in per if not p["fell"]]
-    speeds = np.array([p["mean_speed_mps"] for p in alive])
+    # speed is None for runs too short for its window (walking_env.summarize)
+    speeds = np.array([p["mean_speed_mps"] for p in alive if p["mean_speed_mps"] is not None])
     drift = np.array([abs(p["lateral_drift_m"]) for p in alive])
     maxdev = np.array([p["max_lateral_dev_m"] for p in alive])
     out = dict(
@@ -95,7 +96,7 @@ def main(argv=None):
         self_collisions=int(np.asarray(s.self_collision).sum()),
         fall_times_s=[p["fall_time_s"] for p in per if p["fell"]],
         speed_mps=dict(mean=float(speeds.mean()), min=float(speeds.min()),
-                       max=float(speeds.max())) if alive else None,
+                       max=float(speeds.max())) if speeds.size else None,
         lateral_drift_m=dict(mean_abs=float(drift.mean()), max_abs=float(drift.max()))
         if alive else None,
         max_lateral_dev_m=float(maxdev.max()) if alive else None,

@@ -11,7 +11,9 @@ the motion (``jax.jvp``), checked against finite differences in tests/test_robot
 
 from __future__ import annotations
 
+import contextlib
 import pathlib
+import sys
 from dataclasses import dataclass
 
 import jax
@@ -19,7 +21,12 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
+
+# mujoco-mjx 3.17 prints "Failed to import warp ..." to stdout when its optional Warp backend is
+# missing; that would corrupt machine-read stdout (the simulate CLI's --json), so it goes to
+# stderr. Imported here first: every package module that uses MJX imports this one.
+with contextlib.redirect_stdout(sys.stderr):
+    from mujoco import mjx
 
 ASSET_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "kangaroo"
 SCENE_XML = ASSET_DIR / "scene.xml"

@@ -123,10 +123,12 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
+        speed = ("n/a (run too short)" if out["mean_speed_mps"] is None
+                 else f"{out['mean_speed_mps']:.3f} m/s")
         print(f"mode {args.mode}, {args.seconds:g} s at v_ref {args.vref:g} m/s: "
               f"{'FELL at {:.2f} s'.format(out['fall_time_s']) if out['fell'] else 'no fall'}, "
               f"self-collision {'yes' if out['self_collision'] else 'no'}, "
-              f"mean speed {out['mean_speed_mps']:.3f} m/s, "
+              f"mean speed {speed}, "
               f"max lateral deviation {out['max_lateral_dev_m']:.3f} m")
         for p in out["pushes"]:
             rt = p["recovery_time_s"]

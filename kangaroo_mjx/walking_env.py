@@ -39,13 +39,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
 from kangaroo_mjx.controller import MODES, ControllerState, StepParams, WalkingController
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.frames import heading_axes, push_direction_W
 from kangaroo_mjx.planner_jax import check_range
-from kangaroo_mjx.robot import SIDES, load_model
+
+# mjx through robot, which keeps MJX's import notes off stdout
+from kangaroo_mjx.robot import SIDES, load_model, mjx
 
 
 @struct.dataclass
@@ -558,7 +559,8 @@ def summarize(log: TickLog, pushes_list, cfg: SimConfig, *, v_ref_W=(0.3, 0.0), 
 
     Returns:
       dict with ``fell``, ``fall_time_s``, ``self_collision``, ``collision_time_s``,
-      ``mean_speed_mps`` (CoM, along the heading), ``max_lateral_dev_m`` (largest CoM offset
+      ``mean_speed_mps`` (CoM, along the heading; None when fewer than two samples lie after
+      ``speed_from_s`` before any fall), ``max_lateral_dev_m`` (largest CoM offset
       from the nominal straight path through the start), ``lateral_drift_m`` (that offset,
       averaged over the last second), ``pushes`` (each with ``recovered`` and
       ``recovery_time_s``), ``planner_qp_failures``, ``wbc_qp_failures``.
@@ -579,7 +581,7 @@ def summarize(log: TickLog, pushes_list, cfg: SimConfig, *, v_ref_W=(0.3, 0.0), 
         tt, xx = t_a[sel], rel[sel] @ fwd
         speed = float((xx[-1] - xx[0]) / (tt[-1] - tt[0]))
     else:
-        speed = float("nan")
+        speed = None  # too short a run: no speed, and no NaN that strict JSON would reject
     last = t_a >= (t_a[-1] - 1.0) if t_a.size else alive
     xs = np.linalg.norm(np.asarray(log.xi_step_W), axis=-1)
     out_p = []

@@ -1,6 +1,8 @@
 """The simulate CLI: its JSON schema on a short run, and usage errors that name the argument."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -31,11 +33,12 @@ def test_json_schema(capsys):
     assert rc == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1, out
-    res = json.loads(out[0])
+    res = json.loads(out[0], parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
     assert set(simulate.RESULT_KEYS) <= set(res)
     assert isinstance(res["fell"], bool) and isinstance(res["self_collision"], bool)
     assert res["fell"] is False and res["fall_time_s"] is None
-    assert isinstance(res["mean_speed_mps"], float)
+    # the speed window starts at 1 s, after the start from rest: none in a 0.6 s run
+    assert res["mean_speed_mps"] is None
     assert isinstance(res["max_lateral_dev_m"], float) and res["max_lateral_dev_m"] >= 0
     assert len(res["pushes"]) == 2
     for p, (f, d, t) in zip(res["pushes"], [(100, 90, 0.2), (50, 0, 0.4)], strict=True):
@@ -45,3 +48,13 @@ def test_json_schema(capsys):
         assert p["window_complete"] is False and p["recovered"] is False
         assert p["recovery_time_s"] is None
     assert res["sim_time_s"] == pytest.approx(0.6, abs=2e-3)
+
+
+def test_importing_the_simulator_leaves_stdout_clean():
+    """mujoco-mjx prints notes about its optional Warp backend to stdout on import; the CLI's
+    --json stdout must stay one JSON object, so the package sends them to stderr. In a fresh
+    interpreter, since the notes come only at the first import."""
+    code = "import kangaroo_mjx.simulate, kangaroo_mjx.walking_env"
+    r = subprocess.run([sys.executable, "-c", code],
+                       capture_output=True, text=True, timeout=120, check=True)
+    assert r.stdout == "", r.stdout
