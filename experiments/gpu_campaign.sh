@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of issues 2 and 3, in device-tool calls (see docs/benchmarks.md).
-# Usage: OUT=/path bash experiments/gpu_campaign.sh [part]   (part: all | env | robust | parts | rest)
+# Usage: OUT=/path bash experiments/gpu_campaign.sh [part]
+#   (part: all | diag | env | robust | parts | rest; all = env robust parts rest)
 # Wheels the GPU image lacks are expected in .whl/: ../shared/tools/device_wheels.sh, plus
 # trimesh, which mujoco-mjx imports (`.venv/bin/pip download --no-deps -d .whl trimesh`).
 set -u
@@ -27,10 +28,25 @@ python3 -c "from mujoco import mjx" 2>&1 | tail -1 | tee -a "$OUT/campaign.log"
 #   env:    the section-5 benchmark, controlled vs bare step (QP loop while; the fixed loop was
 #           0.74x as fast at B = 1024), e.g. ENV_SIZES=1024 ENV_NEWTON=structured,structured_map,dense
 #           for the Newton solves side by side, then ENV_SIZES=4096,8192 for the default alone;
-#   robust: 1000 robots walking 20 s;
+#   diag:   the WBC QP's status per Newton solve and matmul precision on 8 states
+#           (experiments/gpu_wbc_status.py); writes $OUT/wbc_newton.txt, the first Newton solve
+#           that solved all 8 at full float32 precision (structured, then dense), for ROBUST_NEWTON;
+#   robust: 1000 robots walking 20 s (ROBUST_NEWTON: the WBC Newton solve, default structured);
 #   parts:  where the controlled step's time goes (experiments/bench_ctl_parts.py, B = 1024);
 #   rest:   the QP/planner tests on this jax, the full push table, the issue-2 QP benchmark and
 #           the cross-over runs.
+if [ "$PART" = diag ]; then
+  PYTHONPATH=$PYTHONPATH:experiments timeout ${DIAG_TIMEOUT:-150} python3 \
+    experiments/gpu_wbc_status.py structured dense 2>&1 | grep -v warp | tee -a "$OUT/campaign.log" \
+    | tee "$OUT/wbc_status.log"
+  for mode in structured dense; do
+    if grep -q "^highest  $mode .*status \[0, 0, 0, 0, 0, 0, 0, 0\]" "$OUT/wbc_status.log"; then
+      echo "$mode" > "$OUT/wbc_newton.txt"; break
+    fi
+  done
+  echo "diag: WBC Newton solve for the robust part: $(cat "$OUT/wbc_newton.txt" 2>/dev/null || echo none solved)" \
+    | tee -a "$OUT/campaign.log"
+fi
 if [ "$PART" = all ] || [ "$PART" = env ]; then
   timeout ${ENV_TIMEOUT:-540} python3 experiments/bench_env.py --qp-loops while \
     --sizes ${ENV_SIZES:-1024,4096,8192} --wbc-newton ${ENV_NEWTON:-structured} \
@@ -38,7 +54,7 @@ if [ "$PART" = all ] || [ "$PART" = env ]; then
 fi
 if [ "$PART" = all ] || [ "$PART" = robust ]; then
   timeout ${ROBUST_TIMEOUT:-540} python3 experiments/robustness.py --n-envs 1000 --seconds 20 \
-    --chunk-s 2 --out "$OUT/robustness_gpu.json" 2>&1 | grep -v "warp" | tail -40 | tee -a "$OUT/campaign.log"
+    --chunk-s 2 --wbc-newton ${ROBUST_NEWTON:-structured} --out "$OUT/robustness_gpu.json" 2>&1 | grep -v "warp" | tail -40 | tee -a "$OUT/campaign.log"
 fi
 if [ "$PART" = all ] || [ "$PART" = parts ]; then
   timeout ${PARTS_TIMEOUT:-300} python3 experiments/bench_ctl_parts.py --settle ${PARTS_SETTLE:-0} \

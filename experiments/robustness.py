@@ -23,7 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from kangaroo_mjx import qp_jax
+from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
 
 
@@ -49,6 +53,11 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk-s", type=float, default=2.0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/robustness.json"))
+    ap.add_argument("--wbc-newton", choices=W.NEWTON_MODES, default=W.WBCConfig.qp_newton,
+                    help="the WBC QP's Newton solve (WBCConfig.qp_newton)")
+    ap.add_argument("--matmul-precision", choices=qp_jax.MATMUL_PRECISIONS, default="highest",
+                    help="float32 matmul precision of the controller and its QPs "
+                         "(ControllerConfig.matmul_precision, WBCConfig.qp_matmul_precision)")
     a = ap.parse_args(argv)
     if a.n_envs < 1:
         ap.error(f"--n-envs must be >= 1, got {a.n_envs}")
@@ -57,7 +66,12 @@ def main(argv=None):
     for name in ("dq", "dv", "dqd"):
         if not 0.0 <= getattr(a, name) <= 1.0:
             ap.error(f"--{name} must be in [0, 1], got {getattr(a, name)}")
-    sim = WalkingSim(cfg=SimConfig(log_every=20))
+    m = load_model()
+    base = WalkingController(m)  # the default configs, with the two solver settings replaced
+    ctl = WalkingController(m, base.planner_cfg, base.wbc_cfg.replace(
+        qp_newton=a.wbc_newton, qp_matmul_precision=a.matmul_precision),
+        base.cfg.replace(matmul_precision=a.matmul_precision))
+    sim = WalkingSim(m, ctl, cfg=SimConfig(log_every=20))
     rng = np.random.default_rng(a.seed)
     qpos, qvel = perturbed_states(sim, a.n_envs, rng, a.dq, a.dv, a.dqd)
     s = sim.reset(qpos, qvel)
@@ -69,7 +83,8 @@ def main(argv=None):
     dev = jax.devices()[0]
     head = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                 platform=dev.platform, jax=jax.__version__, n_envs=B, seconds=a.seconds,
-                vref_mps=a.vref, seed=a.seed,
+                vref_mps=a.vref, seed=a.seed, wbc_newton=a.wbc_newton,
+                matmul_precision=a.matmul_precision,
                 noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd))
 
     def save_partial(i, n, s_i):
