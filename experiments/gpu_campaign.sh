@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU measurements of issues 2 and 3, in device-tool calls (see docs/benchmarks.md).
 # Usage: OUT=/path bash experiments/gpu_campaign.sh [part]
-#   (part: all | diag | env | robust | parts | rest; all = env robust parts rest)
+#   (part: all | setup | diag | env | robust | parts | rest; all = env robust parts rest;
+#    setup only installs the wheels and logs the versions)
 # Wheels the GPU image lacks are expected in .whl/: ../shared/tools/device_wheels.sh, plus
 # trimesh, which mujoco-mjx imports (`.venv/bin/pip download --no-deps -d .whl trimesh`).
 set -u
