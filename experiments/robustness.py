@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kangaroo_mjx import qp_jax
+from kangaroo_mjx import qp_jax, tf32_emulation
 from kangaroo_mjx import wbc_jax as W
 from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.results_io import write_json_atomic
@@ -43,6 +43,14 @@ def perturbed_states(sim: WalkingSim, n, rng, dq, dv, dqd):
 
 
 def main(argv=None):
+    a = _parse(argv)
+    if a.emulate_tf32 is None:
+        return _run(a)
+    with tf32_emulation.emulated_tf32(a.emulate_tf32):
+        return _run(a)
+
+
+def _parse(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-envs", type=int, default=1000)
     ap.add_argument("--seconds", type=float, default=20.0)
@@ -58,6 +66,9 @@ def main(argv=None):
     ap.add_argument("--matmul-precision", choices=qp_jax.MATMUL_PRECISIONS, default="highest",
                     help="float32 matmul precision of the controller and its QPs "
                          "(ControllerConfig.matmul_precision, WBCConfig.qp_matmul_precision)")
+    ap.add_argument("--emulate-tf32", choices=tf32_emulation.SCOPES, default=None,
+                    help="trace with XLA:GPU's TF32 products emulated (kangaroo_mjx."
+                         "tf32_emulation), to reproduce the GPU's arithmetic on the CPU")
     a = ap.parse_args(argv)
     if a.n_envs < 1:
         ap.error(f"--n-envs must be >= 1, got {a.n_envs}")
@@ -66,6 +77,10 @@ def main(argv=None):
     for name in ("dq", "dv", "dqd"):
         if not 0.0 <= getattr(a, name) <= 1.0:
             ap.error(f"--{name} must be in [0, 1], got {getattr(a, name)}")
+    return a
+
+
+def _run(a):
     m = load_model()
     base = WalkingController(m)  # the default configs, with the two solver settings replaced
     ctl = WalkingController(m, base.planner_cfg, base.wbc_cfg.replace(
@@ -84,7 +99,7 @@ def main(argv=None):
     head = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
                 platform=dev.platform, jax=jax.__version__, n_envs=B, seconds=a.seconds,
                 vref_mps=a.vref, seed=a.seed, wbc_newton=a.wbc_newton,
-                matmul_precision=a.matmul_precision,
+                matmul_precision=a.matmul_precision, emulate_tf32=a.emulate_tf32,
                 noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd))
 
     def save_partial(i, n, s_i):
