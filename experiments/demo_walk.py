@@ -94,7 +94,8 @@ def figure(log, push, path, summary, vref):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title("footsteps (top view)")
-    ax.legend(fontsize=7, loc="lower right")
+    # below the axes: the equal-aspect top view leaves room there, and the trace stays visible
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=2)
     ax1 = fig.add_subplot(gs[0, 1])
     ax1.plot(t, log.xi_ref_W[:, 1], "--", color="gray", label="DCM planned (reference)")
     ax1.plot(t, log.xi_W[:, 1], color="C1", label="DCM measured")
