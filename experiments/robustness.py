@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kangaroo_mjx import qp_jax, tf32_emulation
+from kangaroo_mjx import qp_jax
 from kangaroo_mjx import wbc_jax as W
 from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.results_io import write_json_atomic
@@ -46,7 +46,9 @@ def main(argv=None):
     a = _parse(argv)
     if a.emulate_tf32 is None:
         return _run(a)
-    with tf32_emulation.emulated_tf32(a.emulate_tf32):
+    # imported only here: it patches a private JAX name, which a future JAX may not have
+    from kangaroo_mjx.tf32_emulation import emulated_tf32
+    with emulated_tf32(a.emulate_tf32):
         return _run(a)
 
 
@@ -66,7 +68,7 @@ def _parse(argv):
     ap.add_argument("--matmul-precision", choices=qp_jax.MATMUL_PRECISIONS, default="highest",
                     help="float32 matmul precision of the controller and its QPs "
                          "(ControllerConfig.matmul_precision, WBCConfig.qp_matmul_precision)")
-    ap.add_argument("--emulate-tf32", choices=tf32_emulation.SCOPES, default=None,
+    ap.add_argument("--emulate-tf32", choices=("gemm", "all"), default=None,
                     help="trace with XLA:GPU's TF32 products emulated (kangaroo_mjx."
                          "tf32_emulation), to reproduce the GPU's arithmetic on the CPU")
     a = ap.parse_args(argv)
