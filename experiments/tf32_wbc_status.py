@@ -21,50 +21,28 @@ only).
 import contextlib
 import sys
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from robustness import perturbed_states
+from wbc_status_common import walking_wbc_inputs, wbc_status
 
-from kangaroo_mjx import wbc_jax as W
 from kangaroo_mjx.tf32_emulation import emulated_tf32, round_tf32
-from kangaroo_mjx.walking_env import WalkingSim
 
 
 def main(modes):
     x = jnp.asarray([1.0, 1.0 + 2.0**-12, 1.0 + 3 * 2.0**-12, 3.14159265], jnp.float32)
     print("TF32 rounding check:", np.asarray(round_tf32(x)).tolist(),
           "(expected 1.0, 1.0, 1.0009765625, 3.140625)")
-    sim = WalkingSim()
-    ctl = sim.ctl
-    B = 8
-    qpos, qvel = perturbed_states(sim, B, np.random.default_rng(0), 0.02, 0.05, 0.05)
-    s = sim.reset(qpos, qvel)
-    v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
-    dyn, tgt = jax.jit(jax.vmap(ctl.wbc_targets))(s.ctl, s.data.qpos, s.data.qvel, v)
+    ctl, dyn, tgt = walking_wbc_inputs()
     exact = {}
     for emulate in (False, "all", "gemm"):
+        what = f"TF32 ({emulate} products)" if emulate else "exact float32"
         with emulated_tf32(emulate) if emulate else contextlib.nullcontext():
             for prec in ("default", "highest") if emulate != "gemm" else ("default",):
                 for mode in modes:
-                    cfg = ctl.wbc_cfg.replace(qp_newton=mode, qp_matmul_precision=prec)
-
-                    def solve(d, t, cfg=cfg):
-                        with jax.default_matmul_precision(cfg.qp_matmul_precision):
-                            qp = W.build_wbc_qp(cfg, d, t, ctl.tau_max)
-                        return W.solve_wbc(cfg, d, t, ctl.tau_max), W.solve_wbc_qp(cfg, qp)
-                    o, r = jax.jit(jax.vmap(solve))(dyn, tgt)
-                    tau = np.asarray(o.tau)
-                    if not emulate:
-                        exact[prec, mode] = tau
-                    dtau = float(np.abs(tau - exact[prec, mode]).max())
-                    what = f"TF32 ({emulate} products)" if emulate else "exact float32"
-                    print(f"{what:21s} {prec:8s} "
-                          f"{mode:15s} status {np.asarray(o.status).tolist()} iters "
-                          f"{np.asarray(o.iterations).tolist()} primal "
-                          f"{float(r.primal_residual.max()):.2e} dual "
-                          f"{float(r.dual_residual.max()):.2e} gap {float(r.gap.max()):.2e} "
-                          f"max |tau - exact| {dtau:.3e} N m", flush=True)
+                    tau = wbc_status(ctl, dyn, tgt, mode, prec, label=f"{what:21s} ")
+                    exact.setdefault((prec, mode), tau)
+                    print(f"{'':21s} max |tau - exact float32| "
+                          f"{float(np.abs(tau - exact[prec, mode]).max()):.3e} N m")
     return 0
 
 
