@@ -26,12 +26,8 @@ def wbc_status(ctl, dyn, tgt, mode, precision, label=""):
     the status codes, iterations and largest residuals, and return the torques [n, 12]."""
     cfg = ctl.wbc_cfg.replace(qp_newton=mode, qp_matmul_precision=precision)
 
-    def solve(d, t):
-        with jax.default_matmul_precision(cfg.qp_matmul_precision):
-            qp = W.build_wbc_qp(cfg, d, t, ctl.tau_max)
-        return W.solve_wbc(cfg, d, t, ctl.tau_max), W.solve_wbc_qp(cfg, qp)
-
-    o, r = jax.jit(jax.vmap(solve))(dyn, tgt)
+    o, r = jax.jit(jax.vmap(lambda d, t: W.solve_wbc_with_result(cfg, d, t, ctl.tau_max)))(
+        dyn, tgt)
     print(f"{label}{precision:8s} {mode:15s} status {np.asarray(o.status).tolist()} iters "
           f"{np.asarray(o.iterations).tolist()} primal {float(r.primal_residual.max()):.2e} "
           f"dual {float(r.dual_residual.max()):.2e} gap {float(r.gap.max()):.2e}", flush=True)

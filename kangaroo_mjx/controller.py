@@ -68,9 +68,7 @@ class ControllerConfig:
         check_range("swing_apex_m", self.swing_apex_m, 0.0, 0.5, unit="m")
         check_range("com_height_ref_m", self.com_height_ref_m, 0.3, 1.5, unit="m")
         check_range("touchdown_min_frac", self.touchdown_min_frac, 0.0, 1.0)
-        if self.matmul_precision not in qp_jax.MATMUL_PRECISIONS:
-            raise ValueError(f"matmul_precision must be one of {qp_jax.MATMUL_PRECISIONS}, "
-                             f"got {self.matmul_precision!r}")
+        qp_jax.check_matmul_precision("matmul_precision", self.matmul_precision)
 
 
 @struct.dataclass

@@ -145,6 +145,12 @@ class QPResult:
     gap: jax.Array
 
 
+def check_matmul_precision(name: str, value) -> None:
+    """Raise ValueError naming ``name`` unless ``value`` is one of ``MATMUL_PRECISIONS``."""
+    if value not in MATMUL_PRECISIONS:
+        raise ValueError(f"{name} must be one of {MATMUL_PRECISIONS}, got {value!r}")
+
+
 def default_tolerances(dtype) -> tuple[float, float]:
     """(eps_abs, eps_rel) suited to a dtype: tight for float64, near the float32 plateau else."""
     if jnp.dtype(dtype) == jnp.float64:
@@ -263,9 +269,7 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
         raise ValueError(f"dense_head must be None or an int in [0, {n}], got {dense_head!r}")
     if kkt_form not in KKT_FORMS:
         raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {kkt_form!r}")
-    if matmul_precision not in MATMUL_PRECISIONS:
-        raise ValueError(f"matmul_precision must be one of {MATMUL_PRECISIONS}, "
-                         f"got {matmul_precision!r}")
+    check_matmul_precision("matmul_precision", matmul_precision)
     with jax.default_matmul_precision(matmul_precision):
         return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel,
                       float(reg), loop, dense_head, kkt_form)

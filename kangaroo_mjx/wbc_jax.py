@@ -88,9 +88,7 @@ class WBCConfig:
             raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
         if self.qp_newton not in NEWTON_MODES:
             raise ValueError(f"qp_newton must be one of {NEWTON_MODES}, got {self.qp_newton!r}")
-        if self.qp_matmul_precision not in qp_jax.MATMUL_PRECISIONS:
-            raise ValueError(f"qp_matmul_precision must be one of {qp_jax.MATMUL_PRECISIONS}, "
-                             f"got {self.qp_matmul_precision!r}")
+        qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:
                 check_range(n, getattr(self, n), 0.0, 1.0, lo_open=True)
@@ -303,6 +301,13 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     iterate, clipped to the limits) and ``status`` says so. The matrix products of the build,
     the solve and the torques run at ``cfg.qp_matmul_precision``.
     """
+    return solve_wbc_with_result(cfg, dyn, tgt, tau_max)[0]
+
+
+def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max
+                          ) -> tuple[WBCOutput, qp_jax.QPResult]:
+    """``solve_wbc``, also returning the QP's full result (residuals, multipliers), for
+    diagnostics (experiments/gpu_wbc_status.py)."""
     with jax.default_matmul_precision(cfg.qp_matmul_precision):
         return _solve_wbc(cfg, dyn, tgt, tau_max)
 
@@ -320,4 +325,4 @@ def _solve_wbc(cfg, dyn, tgt, tau_max):
     f_local = jnp.einsum("fck,kj->fj", rho_f, edges)
     f_W = jnp.einsum("fij,fj->fi", dyn.R_sole_W, f_local) * tgt.in_contact[:, None]
     return WBCOutput(tau=tau, qdd=qdd, rho=rho, f_sole_W=f_W, status=res.status,
-                     iterations=res.iterations)
+                     iterations=res.iterations), res
