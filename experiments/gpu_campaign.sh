@@ -3,8 +3,8 @@
 # Usage: OUT=/path bash experiments/gpu_campaign.sh [part]
 #   (part: all | setup | diag | env | robust | parts | rest; all = env robust parts rest;
 #    setup only installs the wheels and logs the versions)
-# Wheels the GPU image lacks are expected in .whl/: ../shared/tools/device_wheels.sh, plus
-# trimesh, which mujoco-mjx imports (`.venv/bin/pip download --no-deps -d .whl trimesh`).
+# Wheels the GPU image lacks are expected in .whl/ (../shared/tools/device_wheels.sh fetches
+# them, trimesh included, which mujoco-mjx imports).
 set -u
 OUT=${OUT:-results/gpu}
 PART=${1:-all}
