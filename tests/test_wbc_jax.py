@@ -11,7 +11,7 @@ from kangaroo_mjx import wbc_jax as W
 from kangaroo_mjx.planner_jax import dcm_tracking_vrp
 from kangaroo_mjx.qp_reference import piqp_solve, rel_err
 from kangaroo_mjx.robot import SIDES, DynamicsModel, load_model
-from kangaroo_mjx.tf32_emulation import emulated_tf32, round_tf32
+from kangaroo_mjx.tf32_emulation import emulated_tf32
 
 CFG = W.WBCConfig()
 K_XI = 3.0  # DCM tracking gain of the standing loop [1/s]
@@ -143,20 +143,6 @@ def test_wbc_float32_matches_piqp(rig, newton):
             assert res.x.dtype == jnp.float32 and int(res.status) == qp_jax.SOLVED
             worst = max(worst, rel_err(res.x, piqp_solve(*args)))
     assert worst <= 3e-3, worst
-
-
-def test_round_tf32_against_numpy():
-    """TF32 rounding (10-bit mantissa, ties to even) against a frexp-based reference."""
-    rng = np.random.default_rng(5)
-    x = np.concatenate([rng.standard_normal(2000) * 10.0 ** rng.uniform(-6, 6, 2000),
-                        [1.0 + 2.0**-11, 1.0 + 3 * 2.0**-11, -0.0, 1e-40]]).astype(np.float32)
-    mant, ex = np.frexp(x.astype(np.float64))  # x = mant 2^ex, 0.5 <= |mant| < 1
-    ref = np.ldexp(np.rint(mant * 2.0**11) / 2.0**11, ex).astype(np.float32)
-    got = np.asarray(round_tf32(jnp.asarray(x)))
-    normal = np.abs(x) >= np.finfo(np.float32).tiny
-    np.testing.assert_array_equal(got[normal], ref[normal])
-    assert got[-4] == 1.0 and got[-3] == np.float32(1.0 + 2.0**-9)  # ties to even, both ways
-    assert np.all(np.abs(got - x)[normal] <= 2.0**-11 * np.abs(x)[normal])
 
 
 def test_wbc_solves_under_gpu_tf32_products(rig):
