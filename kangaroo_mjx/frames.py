@@ -31,10 +31,18 @@ def rot2d(angle_rad):
 
 
 def yaw_rotation_W(yaw_rad):
-    """[3, 3] rotation about world z by ``yaw_rad`` [rad] (the heading frame's orientation)."""
+    """Rotation about world z (the heading frame's orientation in the world frame).
+
+    Args:
+      yaw_rad: [...] heading [rad].
+
+    Returns:
+      [..., 3, 3] matrix R_WH, with R_WH @ v_H = v_W.
+    """
     c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
     z, o = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
+    return jnp.stack([jnp.stack([c, -s, z], -1), jnp.stack([s, c, z], -1),
+                      jnp.stack([z, z, o], -1)], -2)
 
 
 def heading_axes(yaw_rad):
