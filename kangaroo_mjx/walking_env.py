@@ -139,9 +139,11 @@ class ContactSensor:
     """Contact flags from MJX data (static slot masks resolved once) or plain MuJoCo data."""
 
     def __init__(self, mx: mjx.Model, info):
-        # the contact slots (geom pairs) are fixed per model; collision fills them in
+        # The contact slots (geom pairs) are fixed per model; collision fills them in. MJX 3.17
+        # deprecates ``Data.contact`` and its own warning names ``data._impl.contact`` instead;
+        # ``Contact.geom1/geom2`` are deprecated for ``geom[:, 0/1]``.
         c = jax.jit(mjx.forward)(mx, mjx.make_data(mx))._impl.contact
-        g1, g2 = np.asarray(c.geom1), np.asarray(c.geom2)
+        g1, g2 = np.asarray(c.geom[:, 0]), np.asarray(c.geom[:, 1])
         if g1.size == 0:
             raise ValueError("the model has no contact slots (no floor-sole contact possible)")
         self.floor = info.floor_geom_id
