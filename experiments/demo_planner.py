@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import math
 import pathlib
 import sys
@@ -29,6 +28,7 @@ import numpy as np
 
 from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx.frames import push_direction_W
+from kangaroo_mjx.results_io import write_json_atomic
 
 MASS_KG = 40.0
 FALL_DCM_DIST_M = 0.6  # DCM this far from the stance foot: not capturable by a step
@@ -247,7 +247,7 @@ def main(argv=None):
               f"cross-over={s['cross_over_step']}  QP failures={s['qp_failures']}")
     png = args.out / "planner_demo.png"
     plot(runs, nominal, args, png)
-    (args.out / "planner_demo.json").write_text(json.dumps(summary, indent=2))
+    write_json_atomic(args.out / "planner_demo.json", summary, indent=2)
     print(f"[demo] wrote {png} and {args.out / 'planner_demo.json'}")
     return 0
 

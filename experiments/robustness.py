@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import pathlib
 import sys
 import time
@@ -26,7 +25,7 @@ import numpy as np
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx import wbc_jax as W
 from kangaroo_mjx.controller import WalkingController
-from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.results_io import json_text, write_json_atomic
 from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
 
@@ -136,7 +135,7 @@ def _run(a):
         wbc_qp_failure_samples=int(sum(p["wbc_qp_failures"] for p in per)),
         compile_s=timing["compile_s"], wall_s=wall,
         env_steps_per_s=B * timing["ticks"] / wall)
-    print(json.dumps(out, indent=1))
+    print(json_text(out, indent=1))
     write_json_atomic(a.out, out)
     return 0
 

@@ -16,10 +16,11 @@ step parameters (eta-gated as in the paper).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
+
+from kangaroo_mjx.results_io import json_text
 
 RESULT_KEYS = ("mode", "seconds", "vref_mps", "fell", "fall_time_s", "self_collision",
                "collision_time_s", "mean_speed_mps", "max_lateral_dev_m", "lateral_drift_m",
@@ -121,7 +122,7 @@ def main(argv=None) -> int:
                device=str(jax.devices()[0].platform))
     out = {k: out[k] for k in RESULT_KEYS}
     if args.json:
-        print(json.dumps(out))
+        print(json_text(out))
     else:
         speed = ("n/a (run too short)" if out["mean_speed_mps"] is None
                  else f"{out['mean_speed_mps']:.3f} m/s")
