@@ -13,24 +13,37 @@ too; both run the same code. Shapes: ``H [n, n]``, ``g [n]``, ``lb, ub [n]``, ``
 
 Method: Mehrotra predictor-corrector primal-dual interior point on the inequality form ``C x + s
 = d, s >= 0`` (the rows of C are +-I for the bounds and +-A for the general rows), after a
-Jacobi scaling of the variables (unit Hessian diagonal). A lane whose residuals meet the
-tolerances is frozen (it takes zero steps from then on), which keeps it away from the tiny
-slacks that would otherwise produce NaNs. ``loop`` chooses how the iterations run: ``"while"``
-(the default) is a ``lax.while_loop`` that stops once every lane is frozen or ``max_iter`` is
-reached, so under ``vmap`` it runs as long as the slowest lane; ``"fixed"`` always runs
-``max_iter`` iterations (``lax.fori_loop`` with a static trip count), which gives the same
-solution on every lane and spares the per-iteration stop test (XLA:GPU copies a while loop's
-condition to the host and waits for the stream every iteration unless the trip count is known).
-Measured on an H100 (docs/benchmarks.md), the walking controller at B = 1024 ran 1.35 times
-faster with ``"while"``: the iterations it saves outweigh the host round trips. Each iteration
-factorises the ``n x n`` Newton matrix (an unrolled Cholesky in whole-array ops for ``n <=
-UNROLL_MAX_N``, LAPACK / cuSOLVER above: see ``_chol_inv``), handles equality rows through a ``p
-x p`` Schur complement, and solves twice (predictor, corrector), each solve with one step of
-iterative refinement. ``reg`` adds a small primal regularisation to the Newton matrix only; the
-residuals, and hence the fixed point, are exact. The centring target never drops below ``eps_abs
-/ 100``, which keeps ``z / s`` bounded on degenerate problems. The primal and dual residuals are
-measured against the magnitudes of their summed terms (``|Cx|``, ``|s|``, ``|d|``; ``|H||x|``,
-``|C'||z|``, ``|g|``), so that float32 can meet them above its rounding floor.
+Jacobi scaling of the variables (unit Hessian diagonal). The pieces, in the order a solve runs
+them:
+
+1. ``_problem``: static checks (shapes, options) and dtype; ``_input_status``: the value checks
+   (finite data, consistent bounds, convexity, structure) as a status, since values may be
+   traced;
+2. ``_jacobi_scale``: ``x = D x~`` with a unit diagonal of the scaled Hessian, undone on output;
+3. ``_Inequalities``: the operators ``C x``, ``C' v`` and ``|C|' |v|`` over the live rows
+   (``C`` itself is never formed);
+4. ``_starting_point``: ``x`` inside the finite bounds, unit slacks and duals;
+5. ``_convergence``: residuals measured against the magnitudes of their summed terms (``|Cx|``,
+   ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet the
+   tolerances above its rounding floor;
+6. one KKT factory per Newton mode (``_dense_kkt``, ``_structured_kkt_factor``,
+   ``_structured_kkt_map``): each returns the Newton solve of one iteration and its residual for
+   one step of iterative refinement;
+7. ``_mehrotra_step``: predictor, centring, corrector and the step to the boundary.
+
+A lane whose residuals meet the tolerances is frozen (it takes zero steps from then on), which
+keeps it away from the tiny slacks that would otherwise produce NaNs. ``loop`` chooses how the
+iterations run: ``"while"`` (the default) is a ``lax.while_loop`` that stops once every lane is
+frozen or ``max_iter`` is reached, so under ``vmap`` it runs as long as the slowest lane;
+``"fixed"`` always runs ``max_iter`` iterations (``lax.fori_loop`` with a static trip count),
+which gives the same solution on every lane and spares the per-iteration stop test (XLA:GPU
+copies a while loop's condition to the host every iteration unless the trip count is known).
+Each iteration factorises the ``n x n`` Newton matrix (``qp_linalg.chol_inv``: unrolled for
+``n <= unroll_max_n``, LAPACK / cuSOLVER above), handles equality rows through a ``p x p``
+Schur complement, and solves twice (predictor, corrector). ``reg`` adds a small primal
+regularisation to the Newton matrix only; the residuals, and hence the fixed point, are exact.
+The centring target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on
+degenerate problems.
 
 Structured Newton solve (``dense_head=k``): where H is block diagonal, a dense ``k x k`` block
 on the first k variables, which carry no finite bounds, and a diagonal on the rest (the
@@ -57,7 +70,7 @@ in tests/test_wbc_jax.py).
 
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
-hundreds to thousands of iterations (see ``../shared/docs/NOTES.md``).
+hundreds to thousands of iterations.
 
 Matmul precision: XLA:GPU computes float32 matrix products in TF32 by default on Ampere and
 later cards (10-bit mantissa, ~5e-4 relative error), far above the float32 rounding floor the
@@ -67,7 +80,7 @@ all three settings compute the same full-precision products.
 
 Precision: the caller chooses it by the dtype of the arrays. float64 is used for the
 cross-checks against PIQP (``jax_enable_x64`` is never flipped here); float32 is the GPU path and
-its accuracy is measured and tested at its own tolerance (tests/test_qp_jax.py).
+its accuracy is tested at its own tolerance (tests/test_qp_jax.py).
 
 Status (``QPResult.status``): every result carries one, never a silent NaN.
 
@@ -85,12 +98,14 @@ For statuses 2-5, ``x`` is filled with NaN *and* flagged by the status, so a cal
 
 from __future__ import annotations
 
+import dataclasses
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg
 from flax import struct
 
-from kangaroo_mjx.cpu_batch import lapack_inline_max, map_in_groups
+from kangaroo_mjx import qp_linalg
 
 LOOPS = ("while", "fixed")
 KKT_FORMS = ("factor", "map")
@@ -158,42 +173,78 @@ def default_tolerances(dtype) -> tuple[float, float]:
     return 1e-7, 1e-6
 
 
-def solve_box_qp(H, g, lb, ub, *, max_iter: int = 30, eps_abs: float | None = None,
-                 eps_rel: float | None = None, reg: float | None = None,
-                 loop: str = "while", dense_head: int | None = None,
-                 kkt_form: str = "factor", matmul_precision: str = "highest") -> QPResult:
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static settings of one solve (see ``solve_qp`` for each; validated by ``resolve``).
+
+    Attributes:
+      max_iter: iteration bound, a Python int >= 1.
+      eps_abs, eps_rel: residual tolerances; None = ``default_tolerances`` of the dtype.
+      reg: Newton-matrix regularisation; None = 1e-12 (float64) or 1e-7 (float32).
+      loop: ``"while"`` or ``"fixed"``.
+      dense_head: None or the size k of H's dense head (structured Newton solve).
+      kkt_form: ``"factor"`` or ``"map"`` (structured solve only).
+      matmul_precision: one of ``MATMUL_PRECISIONS``.
+      unroll_max_n: factorisations of size <= this are unrolled (``qp_linalg.chol_inv``).
+      chunk_cpu_lapack: factorise vmapped batches in inline-sized chunks on the CPU.
+    """
+
+    max_iter: int = 30
+    eps_abs: float | None = None
+    eps_rel: float | None = None
+    reg: float | None = None
+    loop: str = "while"
+    dense_head: int | None = None
+    kkt_form: str = "factor"
+    matmul_precision: str = "highest"
+    unroll_max_n: int = qp_linalg.UNROLL_MAX_N
+    chunk_cpu_lapack: bool = True
+
+    def resolve(self, n: int, dtype) -> SolverOptions:
+        """These options with the dtype defaults filled in, checked for ``n`` variables.
+
+        Raises:
+          ValueError: naming the option that is out of range.
+        """
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) \
+                or self.max_iter < 1:
+            raise ValueError(f"max_iter must be a Python int >= 1, got {self.max_iter!r}")
+        if self.loop not in LOOPS:
+            raise ValueError(f"loop must be one of {LOOPS}, got {self.loop!r}")
+        k = self.dense_head
+        if k is not None and (isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= n):
+            raise ValueError(f"dense_head must be None or an int in [0, {n}], got {k!r}")
+        if self.kkt_form not in KKT_FORMS:
+            raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {self.kkt_form!r}")
+        check_matmul_precision("matmul_precision", self.matmul_precision)
+        if isinstance(self.unroll_max_n, bool) or not isinstance(self.unroll_max_n, int) \
+                or self.unroll_max_n < 0:
+            raise ValueError(f"unroll_max_n must be an int >= 0, got {self.unroll_max_n!r}")
+        d_abs, d_rel = default_tolerances(dtype)
+        reg = (1e-12 if dtype == jnp.float64 else 1e-7) if self.reg is None else self.reg
+        return dataclasses.replace(
+            self, eps_abs=d_abs if self.eps_abs is None else float(self.eps_abs),
+            eps_rel=d_rel if self.eps_rel is None else float(self.eps_rel), reg=float(reg),
+            chunk_cpu_lapack=bool(self.chunk_cpu_lapack))
+
+
+def solve_box_qp(H, g, lb, ub, **options) -> QPResult:
     """Minimise 1/2 x'Hx + g'x subject to lb <= x <= ub.
 
     Args:
-      H: [n, n] symmetric positive semi-definite Hessian.
+      H: [n, n] symmetric positive semi-definite Hessian (symmetrised as (H + H') / 2).
       g: [n] linear term.
       lb, ub: [n] bounds; -inf / +inf drop a side.
-      max_iter: iteration bound (static Python int, >= 1).
-      eps_abs, eps_rel: residual tolerances; default by dtype (``default_tolerances``).
-      reg: Newton-matrix regularisation; default 1e-12 (float64) or 1e-7 (float32).
-      loop: ``"while"`` or ``"fixed"`` (see ``solve_qp``).
-      dense_head, kkt_form: structured Newton solve (see ``solve_qp``).
-      matmul_precision: see ``solve_qp``.
-      (The Hessian is symmetrised as (H + H') / 2.)
+      **options: ``SolverOptions`` fields, as for ``solve_qp``.
 
     Returns:
       QPResult with ``x [n]``.
     """
-    n = jnp.shape(g)[-1]
-    dtype = jnp.result_type(H, g)
-    A = jnp.zeros((0, n), dtype)
-    e = jnp.zeros((0,), dtype)
-    return solve_qp(H, g, lb, ub, A, e, e, A_eq=None, b_eq=None, max_iter=max_iter,
-                    eps_abs=eps_abs, eps_rel=eps_rel, reg=reg, loop=loop,
-                    dense_head=dense_head, kkt_form=kkt_form,
-                    matmul_precision=matmul_precision)
+    return solve_qp(H, g, lb, ub, None, None, None, **options)
 
 
-def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_iter: int = 30,
-             eps_abs: float | None = None, eps_rel: float | None = None,
-             reg: float | None = None, loop: str = "while",
-             dense_head: int | None = None, kkt_form: str = "factor",
-             matmul_precision: str = "highest") -> QPResult:
+def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
+             **options) -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
     Args:
@@ -202,34 +253,56 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
       lb, ub: [n] bounds (+-inf drops a side).
       A, l, u: [m, n], [m], [m] general rows, or None for none.
       A_eq, b_eq: [p, n], [p] equality rows, or None for none.
-      max_iter: iteration bound (static Python int, >= 1).
-      eps_abs, eps_rel: tolerances; default by dtype.
-      reg: Newton-matrix regularisation; default by dtype.
-      loop: ``"while"`` (stop when every lane is done) or ``"fixed"`` (always ``max_iter``
-        iterations); see the module docstring.
-      dense_head: None (a dense n x n factorisation per iteration) or k in [0, n]: H is
-        ``blockdiag(H[:k, :k], diagonal)`` and the first k variables have no finite bounds; the
-        Newton systems are then solved through H's head and an m x m Woodbury correction (see
-        the module docstring). Checked at run time (status ``INVALID_STRUCTURE``).
-      kkt_form: with ``dense_head``, how each iteration's four Newton solves are done:
-        ``"factor"`` (through the factors, fewest flops) or ``"map"`` (the solution map formed
-        as one matrix, then one mat-vec per solve: fewer, larger operations).
-      matmul_precision: one of ``MATMUL_PRECISIONS``, the precision of every float32 matrix
-        product in the solve (see the module docstring); ``"default"`` leaves it to the
-        platform (TF32 on recent NVIDIA GPUs).
+      **options: the fields of ``SolverOptions``:
+        ``max_iter`` (static int >= 1, default 30);
+        ``eps_abs``, ``eps_rel`` (tolerances, default by dtype);
+        ``reg`` (Newton-matrix regularisation, default by dtype);
+        ``loop``: ``"while"`` (stop when every lane is done) or ``"fixed"`` (always
+        ``max_iter`` iterations);
+        ``dense_head``: None (a dense n x n factorisation per iteration) or k in [0, n]: H is
+        ``blockdiag(H[:k, :k], diagonal)`` and the first k variables have no finite bounds;
+        the Newton systems are then solved through H's head and an m x m Woodbury correction
+        (checked at run time: status ``INVALID_STRUCTURE``);
+        ``kkt_form``: with ``dense_head``, ``"factor"`` (through the factors, fewest flops) or
+        ``"map"`` (the solution map formed as one matrix, then one mat-vec per solve);
+        ``matmul_precision``: one of ``MATMUL_PRECISIONS``, the precision of every float32
+        matrix product in the solve; ``"default"`` leaves it to the platform (TF32 on recent
+        NVIDIA GPUs);
+        ``unroll_max_n``, ``chunk_cpu_lapack``: how factorisations run (``qp_linalg``).
 
     Returns:
       QPResult.
 
     Raises:
-      ValueError: on inconsistent static shapes, ``max_iter < 1``, an unknown ``loop``,
-        ``kkt_form`` or ``matmul_precision``, or a ``dense_head`` outside [0, n] (values
-        themselves are checked by the status, since they may be traced).
+      ValueError: on inconsistent static shapes or an option out of range (values themselves
+        are checked by the status, since they may be traced).
+      TypeError: for an unknown option.
     """
-    if not isinstance(max_iter, int) or max_iter < 1:
-        raise ValueError(f"max_iter must be a Python int >= 1, got {max_iter!r}")
-    if loop not in LOOPS:
-        raise ValueError(f"loop must be one of {LOOPS}, got {loop!r}")
+    opts = SolverOptions(**options)
+    prob, opts = _problem(H, g, lb, ub, A, l, u, A_eq, b_eq, opts)
+    with jax.default_matmul_precision(opts.matmul_precision):
+        return _solve(prob, opts)
+
+
+@struct.dataclass
+class QP:
+    """The arrays of one QP ``1/2 x'Hx + g'x``, ``lb <= x <= ub``, ``l <= A x <= u``,
+    ``A_eq x = b_eq``, in one dtype (shapes as in the module docstring)."""
+
+    H: jax.Array
+    g: jax.Array
+    lb: jax.Array
+    ub: jax.Array
+    A: jax.Array
+    l: jax.Array
+    u: jax.Array
+    A_eq: jax.Array
+    b_eq: jax.Array
+
+
+def _problem(H, g, lb, ub, A, l, u, A_eq, b_eq, opts: SolverOptions
+             ) -> tuple[QP, SolverOptions]:
+    """Arrays in a common floating dtype, checked for shape, and the resolved options."""
     H = jnp.asarray(H)
     g = jnp.asarray(g)
     dtype = jnp.result_type(H, g, lb, ub)
@@ -238,6 +311,7 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     H = H.astype(dtype)
     g = g.astype(dtype)
     n = g.shape[-1]
+    opts = opts.resolve(n, dtype)
     if H.shape != (n, n):
         raise ValueError(f"H must have shape ({n}, {n}) to match g [{n}], got {H.shape}")
     lb = jnp.broadcast_to(jnp.asarray(lb, dtype), (n,))
@@ -259,154 +333,20 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, max_
     if A_eq.shape != (p, n):
         raise ValueError(f"A_eq must have shape (p, {n}), got {A_eq.shape}")
     b_eq = jnp.broadcast_to(jnp.asarray(b_eq, dtype), (p,))
-    d_eps_abs, d_eps_rel = default_tolerances(dtype)
-    eps_abs = d_eps_abs if eps_abs is None else float(eps_abs)
-    eps_rel = d_eps_rel if eps_rel is None else float(eps_rel)
-    if reg is None:
-        reg = 1e-12 if dtype == jnp.float64 else 1e-7
-    if dense_head is not None and (isinstance(dense_head, bool) or not isinstance(
-            dense_head, int) or not 0 <= dense_head <= n):
-        raise ValueError(f"dense_head must be None or an int in [0, {n}], got {dense_head!r}")
-    if kkt_form not in KKT_FORMS:
-        raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {kkt_form!r}")
-    check_matmul_precision("matmul_precision", matmul_precision)
-    with jax.default_matmul_precision(matmul_precision):
-        return _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel,
-                      float(reg), loop, dense_head, kkt_form)
+    return QP(H, g, lb, ub, A, l, u, A_eq, b_eq), opts
 
 
-# largest n factorised by the unrolled Cholesky; larger systems use LAPACK / cuSOLVER (measured
-# on the 2-core CPU: at n = 50 the unrolled form took 1.30 ms against 0.056 ms for
-# jnp.linalg.cholesky + a triangular solve; at n = 7 it was 40 us against 22 us, single calls
-# with dispatch included)
-UNROLL_MAX_N = 8
+def _chol(opts: SolverOptions, A, tiny):
+    return qp_linalg.chol_inv(A, tiny, unroll_max_n=opts.unroll_max_n,
+                              chunk_cpu_lapack=opts.chunk_cpu_lapack)
 
 
-# On the CPU, keep every batched LAPACK call small enough to run inline (see
-# ``_lapack_chol_inv``); module level so that experiments/bench_ctl_parts.py can time the plain
-# batched call against it
-CPU_CHUNK_LAPACK = True
-
-
-def _lapack_chol_inv_one(A):
-    """LAPACK / cuSOLVER branch of ``_chol_inv`` for one matrix [n, n] (or a batch under vmap)."""
-    n = A.shape[-1]
-    eye = jnp.eye(n, dtype=A.dtype)
-    L = jnp.linalg.cholesky(A)
-    ok = jnp.all(jnp.isfinite(L))
-    dL = jnp.diag(L)
-    minp = jnp.where(ok, jnp.min(dL) ** 2, -jnp.inf).astype(A.dtype)
-    L = jnp.where(ok & (jnp.min(dL) > 0), L, eye)
-    X = jax.scipy.linalg.solve_triangular(L, eye, lower=True)
-    return X, minp
-
-
-@jax.custom_batching.custom_vmap
-def _lapack_chol_inv_rows(A):
-    """``_lapack_chol_inv_one`` over an explicit batch A [b, n, n]: ([b, n, n], [b]).
-
-    Its own batching rule folds an outer vmap into the explicit batch, so that ``_lapack_split``
-    always sees the whole batch the LAPACK kernel would get, however many vmaps are nested.
-    """
-    return jax.vmap(_lapack_chol_inv_one)(A)
-
-
-@_lapack_chol_inv_rows.def_vmap
-def _lapack_chol_inv_rows_vmap(axis_size, in_batched, A):
-    if not in_batched[0]:
-        return _lapack_chol_inv_rows(A), (False, False)
-    o, b = A.shape[:2]
-    X, minp = _lapack_split(A.reshape((o * b,) + A.shape[2:]))
-    return (X.reshape(A.shape), minp.reshape((o, b))), (True, True)
-
-
-def _lapack_split(A):
-    """``_lapack_chol_inv_rows`` of A [b, n, n], in inline-sized chunks on the CPU."""
-    b, n = A.shape[0], A.shape[-1]
-    g = lapack_inline_max(n)
-    if not CPU_CHUNK_LAPACK or b <= g:
-        return _lapack_chol_inv_rows(A)
-
-    def chunked(A):
-        return map_in_groups(_lapack_chol_inv_rows, (A,), g)
-
-    return jax.lax.platform_dependent(A, cpu=chunked, default=_lapack_chol_inv_rows)
-
-
-@jax.custom_batching.custom_vmap
-def _lapack_chol_inv(A):
-    """``_lapack_chol_inv_one`` whose batching rule keeps the CPU's LAPACK calls inline.
-
-    jaxlib 0.10's CPU LAPACK kernels split a batched call into chunks on XLA's intra-op thread
-    pool and wait for them from inside that pool, once ``batch * n^3 / 3 >= 200 000``. When two
-    such calls run at once (independent factorisations, e.g. the planner's and the WBC's in one
-    controller tick) and the pool has no more threads than calls, every worker waits and the
-    program hangs for good: reproduced on the 2-core CPU with three independent batched 50 x 50
-    Cholesky factorisations in a vmapped loop at B = 64 (tests/test_cpu_batch.py). jaxlib 0.11
-    runs the batch inline. Under vmap the CPU lowering therefore factorises the batch in chunks
-    below the split size, one chunk after another (``lax.map``); every other platform keeps the
-    single batched call (cuSOLVER on the GPU). Measured on the 2-core CPU, the WBC solve at B =
-    32 walking states (no chunking needed there) is as fast as with the plain batched call (see
-    docs/benchmarks.md). MJX's own factorisations are kept small by running batches in groups
-    (``cpu_batch.group_vmap``).
-    """
-    return _lapack_chol_inv_one(A)
-
-
-@_lapack_chol_inv.def_vmap
-def _lapack_chol_inv_vmap(axis_size, in_batched, A):
-    del axis_size
-    if not in_batched[0]:
-        return _lapack_chol_inv(A), (False, False)
-    return _lapack_split(A), (True, True)
-
-
-def _chol_inv(A, tiny):
-    """Inverse Cholesky factor of a small SPD matrix: (Linv [n, n], smallest pivot []).
-
-    ``A = L L'``, then ``Linv = L^-1``, so that ``A^-1 b = Linv' (Linv b)`` is two mat-vecs.
-    For ``n <= UNROLL_MAX_N`` a right-looking factorisation and a forward substitution are
-    unrolled over the static n with whole-row/column array ops (2n fused steps, the same code in
-    every lane under vmap); above it, ``jnp.linalg.cholesky`` and ``solve_triangular`` (LAPACK
-    on the CPU, in chunks small enough to run inline under vmap: see ``_lapack_chol_inv``;
-    batched cuSOLVER on the GPU). The smallest pivot ``L_kk^2`` is returned; a pivot <= 0 (A
-    not positive definite) shows in it (as -inf on the LAPACK path), and the factor is then
-    clamped (unrolled) or replaced by the identity (LAPACK), so the result stays finite and the
-    caller's status reports the failure.
-    """
-    n = A.shape[-1]
-    if n > UNROLL_MAX_N:
-        return _lapack_chol_inv(A)
-    eye = jnp.eye(n, dtype=A.dtype)
-    L = jnp.zeros_like(A)
-    minp = jnp.asarray(jnp.inf, A.dtype)
-    rows = jnp.arange(n)
-    for k in range(n):
-        piv = A[k, k]
-        minp = jnp.minimum(minp, piv)
-        d = jnp.sqrt(jnp.maximum(piv, tiny))
-        col = jnp.where(rows >= k, A[:, k] / d, 0.0)
-        L = L.at[:, k].set(col)
-        A = A - jnp.outer(col, col)
-    X = jnp.zeros_like(A)
-    for k in range(n):
-        X = X.at[k].set((eye[k] - L[k] @ X) / L[k, k])
-    return X, minp
-
-
-def _inv_apply(Linv, b):
-    """(L L')^-1 b for b [n] or [n, r]."""
-    return Linv.T @ (Linv @ b)
-
-
-def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, loop, k,
-           kkt_form):
-    dtype = g.dtype
-    n, m, p = g.shape[0], A.shape[0], A_eq.shape[0]
-    H = 0.5 * (H + H.T)
-    tiny = jnp.finfo(dtype).tiny ** 0.5
-
-    # ---- input checks -> status (values may be traced, so no Python branching) ----
+# ---------------------------------------------------------------------------- input status
+def _data_status(prob: QP, k: int | None):
+    """(finite data and no NaN bound, consistent bounds, H has the dense_head structure)."""
+    H, g, lb, ub, l, u = prob.H, prob.g, prob.lb, prob.ub, prob.l, prob.u
+    A, A_eq, b_eq = prob.A, prob.A_eq, prob.b_eq
+    n = g.shape[0]
     finite_data = (jnp.all(jnp.isfinite(H)) & jnp.all(jnp.isfinite(g)) & jnp.all(jnp.isfinite(A))
                    & jnp.all(jnp.isfinite(A_eq)) & jnp.all(jnp.isfinite(b_eq)))
     no_nan_bounds = ~(jnp.any(jnp.isnan(lb)) | jnp.any(jnp.isnan(ub)) | jnp.any(jnp.isnan(l))
@@ -421,269 +361,405 @@ def _solve(H, g, lb, ub, A, l, u, A_eq, b_eq, max_iter, eps_abs, eps_rel, reg, l
         off = jnp.ones((n, n), bool).at[:k, :k].set(False) & ~jnp.eye(n, dtype=bool)
         structured = (jnp.all(jnp.where(off, H, 0.0) == 0.0) & jnp.all(lb[:k] == -jnp.inf)
                       & jnp.all(ub[:k] == jnp.inf))
-    H = jnp.where(finite_data, H, jnp.eye(n, dtype=dtype))
+    return finite_data, finite_data & no_nan_bounds, consistent, structured
 
-    # ---- Jacobi scaling x = D x~ (unit Hessian diagonal), undone on output ----
-    dH = jnp.diag(H)
-    Dv = jnp.clip(1.0 / jnp.sqrt(jnp.maximum(dH, tiny)), 1e-4, 1e4)
-    Dv = jnp.where(dH > 0, Dv, 1.0)
-    H = Dv[:, None] * H * Dv[None, :]
-    g = Dv * g
-    lb, ub = lb / Dv, ub / Dv
-    A = A * Dv[None, :]
-    A_eq = A_eq * Dv[None, :]
 
-    # convexity: Cholesky of H + delta I must have positive pivots
-    scale_H = jnp.maximum(1.0, jnp.max(jnp.abs(H)))
-    delta = 1e-8 * scale_H
+def _input_status(prob_scaled: QP, checks, opts: SolverOptions, tiny):
+    """Status before iterating: ``SOLVED`` (0) where the input is valid, else 2-5.
+
+    ``checks`` are ``_data_status``'s flags; convexity is tested here on the scaled Hessian:
+    the Cholesky of ``H + 1e-8 max(1, |H|) I`` must have positive pivots.
+    """
+    _, finite, consistent, structured = checks
+    H = prob_scaled.H
+    n, k = H.shape[0], opts.dense_head
+    delta = 1e-8 * jnp.maximum(1.0, jnp.max(jnp.abs(H)))
     if k is None:
-        _, min_piv = _chol_inv(H + delta * jnp.eye(n, dtype=dtype), tiny)
+        _, min_piv = _chol(opts, H + delta * jnp.eye(n, dtype=H.dtype), tiny)
     else:  # block diagonal: the head's pivots and the diagonal tail
-        _, min_piv = _chol_inv(H[:k, :k] + delta * jnp.eye(k, dtype=dtype), tiny)
+        _, min_piv = _chol(opts, H[:k, :k] + delta * jnp.eye(k, dtype=H.dtype), tiny)
         min_piv = jnp.minimum(min_piv, jnp.min(jnp.diag(H)[k:] + delta, initial=jnp.inf))
-    convex = min_piv > 0.0
-    pre_status = jnp.where(
-        ~(finite_data & no_nan_bounds), NON_FINITE,
+    return jnp.where(
+        ~finite, NON_FINITE,
         jnp.where(~consistent, INVALID_BOUNDS,
                   jnp.where(~structured, INVALID_STRUCTURE,
-                            jnp.where(~convex, NOT_CONVEX, SOLVED))))
-    valid = pre_status == SOLVED
+                            jnp.where(~(min_piv > 0.0), NOT_CONVEX, SOLVED))))
 
-    # ---- inequality form C x <= d; masked rows (infinite sides) are inert ----
-    # C = [I; -I; A; -A] is never formed: the bound rows are applied as +-x and their Newton
-    # contribution is diagonal
-    d_raw = jnp.concatenate([ub, -lb, u, -l])
-    on = jnp.isfinite(d_raw) & valid
-    onf = on.astype(dtype)
-    d = jnp.where(on, d_raw, 0.0)
-    A = jnp.where(valid, A, 0.0)
 
-    def C_mul(x):
+def _jacobi_scale(prob: QP, tiny) -> tuple[QP, jax.Array]:
+    """``x = Dv x~`` with ``Dv = 1 / sqrt(diag H)`` (clipped to [1e-4, 1e4]; 1 where the
+    diagonal is not positive), so that the scaled Hessian has a unit diagonal."""
+    dH = jnp.diag(prob.H)
+    Dv = jnp.clip(1.0 / jnp.sqrt(jnp.maximum(dH, tiny)), 1e-4, 1e4)
+    Dv = jnp.where(dH > 0, Dv, 1.0)
+    scaled = prob.replace(H=Dv[:, None] * prob.H * Dv[None, :], g=Dv * prob.g,
+                          lb=prob.lb / Dv, ub=prob.ub / Dv, A=prob.A * Dv[None, :],
+                          A_eq=prob.A_eq * Dv[None, :])
+    return scaled, Dv
+
+
+def _masked(prob: QP, valid) -> QP:
+    """The problem an invalid lane iterates on instead (identity Hessian, zero data), so that
+    its arithmetic stays finite; its result is replaced by the status anyway."""
+    n = prob.g.shape[0]
+    return prob.replace(
+        H=jnp.where(valid, prob.H, jnp.eye(n, dtype=prob.H.dtype)),
+        g=jnp.where(valid, prob.g, 0.0), A=jnp.where(valid, prob.A, 0.0),
+        A_eq=jnp.where(valid, prob.A_eq, 0.0), b_eq=jnp.where(valid, prob.b_eq, 0.0))
+
+
+# ---------------------------------------------------------------------------- inequalities
+class _Inequalities(NamedTuple):
+    """The inequality form ``C x <= d`` with ``C = [I; -I; A; -A]`` and ``d = [ub; -lb; u;
+    -l]``; rows with an infinite side (or of an invalid lane) are masked (``on`` false) and
+    inert. Row blocks: ``[:n]`` upper bounds, ``[n:2n]`` lower bounds, ``[2n:2n+m]`` upper
+    rows, ``[2n+m:]`` lower rows."""
+
+    A: jax.Array  # [m, n]
+    d: jax.Array  # [2n + 2m], 0 on masked rows
+    on: jax.Array  # [2n + 2m] bool
+    onf: jax.Array  # [2n + 2m] the mask as floats
+
+    @classmethod
+    def build(cls, prob: QP, valid) -> _Inequalities:
+        d_raw = jnp.concatenate([prob.ub, -prob.lb, prob.u, -prob.l])
+        on = jnp.isfinite(d_raw) & valid
+        return cls(A=prob.A, d=jnp.where(on, d_raw, 0.0), on=on, onf=on.astype(d_raw.dtype))
+
+    def C_mul(self, x):
         """C x with masked rows zeroed: [2n + 2m]."""
-        Ax = A @ x
-        return jnp.concatenate([x, -x, Ax, -Ax]) * onf
+        Ax = self.A @ x
+        return jnp.concatenate([x, -x, Ax, -Ax]) * self.onf
 
-    def CT_mul(v):
+    def C_mul_given(self, x, Ax):
+        """C x from x and a given ``A x`` (see ``_structured_kkt_factor``)."""
+        return jnp.concatenate([x, -x, Ax, -Ax]) * self.onf
+
+    def CT_mul(self, v):
         """C' v over the live rows: [n]."""
-        v = v * onf
-        return v[:n] - v[n:2 * n] + A.T @ (v[2 * n:2 * n + m] - v[2 * n + m:])
+        n, m = self.A.shape[1], self.A.shape[0]
+        v = v * self.onf
+        return v[:n] - v[n:2 * n] + self.A.T @ (v[2 * n:2 * n + m] - v[2 * n + m:])
 
-    def CT_abs(v):
+    def CT_abs(self, v):
         """|C|' |v| over the live rows: [n]."""
-        v = jnp.abs(v) * onf
-        return v[:n] + v[n:2 * n] + jnp.abs(A.T) @ (v[2 * n:2 * n + m] + v[2 * n + m:])
-    g_s = jnp.where(valid, g, 0.0)
-    H_s = jnp.where(valid, H, jnp.eye(n, dtype=dtype))
-    b_s = jnp.where(valid, b_eq, 0.0)
-    A_eq_s = jnp.where(valid, A_eq, 0.0)
-    n_on = jnp.maximum(jnp.sum(onf), 1.0)
+        n, m = self.A.shape[1], self.A.shape[0]
+        v = jnp.abs(v) * self.onf
+        return v[:n] + v[n:2 * n] + jnp.abs(self.A.T) @ (v[2 * n:2 * n + m] + v[2 * n + m:])
 
-    # starting point: x inside the finite bounds, unit slacks/duals on live rows
-    lb_f = jnp.where(jnp.isfinite(lb) & valid, lb, -_BIG)
-    ub_f = jnp.where(jnp.isfinite(ub) & valid, ub, _BIG)
-    both = jnp.isfinite(lb) & jnp.isfinite(ub)
-    x0 = jnp.where(both, 0.5 * (lb_f + ub_f), jnp.clip(jnp.zeros(n, dtype), lb_f, ub_f))
-    x0 = jnp.where(valid, x0, 0.0)
-    s0 = jnp.where(on, jnp.maximum(d - C_mul(x0), 1.0), 1.0)
-    z0 = onf
-    y0 = jnp.zeros((p,), dtype)
+    def weights(self, s, z, reg):
+        """The Newton weights ``w = z / s`` on live rows, summed per variable (bounds, plus
+        ``reg``) and per general row: (w [2n + 2m], w_vars [n], w_rows [m])."""
+        n, m = self.A.shape[1], self.A.shape[0]
+        w = jnp.where(self.on, z / s, 0.0)
+        return w, w[:n] + w[n:2 * n] + reg, w[2 * n:2 * n + m] + w[2 * n + m:]
 
-    scale_g = jnp.maximum(1.0, jnp.max(jnp.abs(g_s), initial=0.0))
-    scale_d = jnp.maximum(1.0, jnp.max(jnp.abs(d), initial=0.0))
-    scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(b_s), initial=0.0))
-
-    mu_floor = 1e-2 * eps_abs  # centring target never below this: keeps z / s bounded
-
-    def residuals(x, s, z, y):
-        r_d = H_s @ x + g_s + CT_mul(z) + A_eq_s.T @ y
-        r_p = (C_mul(x) + s - d) * onf
-        r_e = A_eq_s @ x - b_s
-        mu = jnp.sum(s * z * onf) / n_on
-        return r_d, r_p, r_e, mu
-
-    def is_converged(x, s, z, y):
-        """(converged, primal residual, dual residual, gap, the residuals (r_d, r_p, r_e,
-        mu)), the residuals handed to the next iteration so that it does not recompute them."""
-        r_d, r_p, r_e, mu = res = residuals(x, s, z, y)
-        viol = jnp.max(jnp.maximum(C_mul(x) - d, 0.0) * onf, initial=0.0)
-        prim = jnp.maximum(jnp.max(jnp.abs(r_p), initial=0.0), viol)
-        eq = jnp.max(jnp.abs(r_e), initial=0.0)
-        dual = jnp.max(jnp.abs(r_d), initial=0.0)
-        # magnitudes of the summed terms, so that the test sits above their rounding error
-        scale_dual = jnp.maximum(
-            jnp.maximum(scale_g, jnp.max(jnp.abs(H_s) @ jnp.abs(x), initial=0.0)),
-            jnp.max(CT_abs(z), initial=0.0))
-        scale_p = jnp.maximum(scale_d, jnp.maximum(jnp.max(jnp.abs(C_mul(x)), initial=0.0),
-                                                   jnp.max(jnp.abs(s) * onf, initial=0.0)))
-        ok = ((prim <= eps_abs + eps_rel * scale_p) & (eq <= eps_abs + eps_rel * scale_b)
-              & (dual <= eps_abs + eps_rel * scale_dual) & (mu <= eps_abs))
-        return ok, jnp.maximum(viol, eq), dual, mu, res
-
-    def max_step(v, dv):
-        ratio = jnp.where((dv < 0) & on, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+    def max_step(self, v, dv):
+        """Largest step in (0, 1] that keeps ``v + step dv >= 0`` on the live rows."""
+        ratio = jnp.where((dv < 0) & self.on, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
         return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
 
-    if k is not None:
-        # structured path: the head of B = H + diag(w_vars) is H's head (+ reg), constant over
-        # the iterations; its factor and A B_head^-1 A' are computed once
-        A_h = A[:, :k]
-        L_head, _ = _chol_inv(H_s[:k, :k] + reg * jnp.eye(k, dtype=dtype), tiny)
-        P_head = A_h @ _inv_apply(L_head, A_h.T)  # [m, m]
-        h_tail = jnp.diag(H_s)[k:]
-        if kkt_form == "map":
-            Binv_head = L_head.T @ L_head  # [k, k]
-            G_head = A_h @ Binv_head  # A_head B_head^-1  [m, k]
 
-    def newton_system(w_vars, w_rows):
-        """Solver of the Newton system with K = H + diag(w_vars) + A' diag(w_rows) A and the
-        equality rows: ``kkt(rx, ry) -> (dx, dy, A dx)`` for ``[K E'; E -reg] [dx; dy] = [rx;
-        ry]``, and ``residual(rx, ry, dx, dy, Adx) -> (ex, ey)`` for iterative refinement.
+class _Iterate(NamedTuple):
+    """Primal x [n], slacks s and inequality duals z [2n + 2m], equality duals y [p]."""
 
-        Dense: K's Cholesky. Structured (``dense_head``): the augmented rows ``lam = W A dx``,
-        ``[B A'; A -W^-1] [dx; lam] = [rx; 0]``, solved through B (block diagonal) and the m x m
-        Schur complement ``A B^-1 A' + W^-1`` (Woodbury). There ``A dx`` is returned as
-        ``W^-1 lam``, not as the product ``A dx``: on an active row (large w) the product
-        carries a cancellation error that w would amplify into the row's multiplier step.
-        """
-        if k is None:
-            K = H_s + jnp.diag(w_vars) + A.T @ (w_rows[:, None] * A)
-            L, _ = _chol_inv(K, tiny)
-            if p:
-                Y = _inv_apply(L, A_eq_s.T)  # K^-1 E'  [n, p]
-                Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
+    x: jax.Array
+    s: jax.Array
+    z: jax.Array
+    y: jax.Array
 
-            def kkt(rx, ry):
-                kx = _inv_apply(L, rx)
-                if not p:
-                    return kx, jnp.zeros((0,), dtype), A @ kx
-                dy = _inv_apply(Ls, A_eq_s @ kx - ry)
-                dx = kx - Y @ dy
-                return dx, dy, A @ dx
 
-            def residual(rx, ry, dx, dy, Adx):
-                return (rx - (K @ dx + A_eq_s.T @ dy), ry - (A_eq_s @ dx - reg * dy))
-            return kkt, residual
+def _starting_point(prob: QP, ineq: _Inequalities, valid) -> _Iterate:
+    """x at the middle of two finite bounds (else the bound nearest 0), slacks at least 1 and
+    unit duals on the live rows."""
+    dtype = prob.g.dtype
+    n, p = prob.g.shape[0], prob.A_eq.shape[0]
+    lb_f = jnp.where(jnp.isfinite(prob.lb) & valid, prob.lb, -_BIG)
+    ub_f = jnp.where(jnp.isfinite(prob.ub) & valid, prob.ub, _BIG)
+    both = jnp.isfinite(prob.lb) & jnp.isfinite(prob.ub)
+    x0 = jnp.where(both, 0.5 * (lb_f + ub_f), jnp.clip(jnp.zeros(n, dtype), lb_f, ub_f))
+    x0 = jnp.where(valid, x0, 0.0)
+    s0 = jnp.where(ineq.on, jnp.maximum(ineq.d - ineq.C_mul(x0), 1.0), 1.0)
+    return _Iterate(x0, s0, ineq.onf, jnp.zeros((p,), dtype))
 
-        d_tail = h_tail + w_vars[k:]
-        A_t = A[:, k:]
-        w_safe = jnp.maximum(w_rows, tiny)
-        if kkt_form == "factor":
-            # B^-1 and S^-1 applied through their factors: several small mat-vecs per solve
-            Lw, _ = _chol_inv(P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
-                              tiny)
 
-            def B_inv(r):
-                tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
-                return jnp.concatenate([_inv_apply(L_head, r[:k]), tail], 0)
+# ---------------------------------------------------------------------------- convergence
+class _Residuals(NamedTuple):
+    """Dual r_d [n], primal r_p [2n + 2m], equality r_e [p] residuals and the mean
+    complementarity mu []."""
 
-            def aug(r):
-                """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
-                br = B_inv(r)
-                lam = _inv_apply(Lw, A @ br)
-                return br - B_inv(A.T @ lam), lam
+    r_d: jax.Array
+    r_p: jax.Array
+    r_e: jax.Array
+    mu: jax.Array
 
-            if p:
-                Y, lam_Y = aug(A_eq_s.T)  # [n, p], [m, p]
-                Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
 
-            def kkt(rx, ry):
-                kx, lam = aug(rx)
-                if p:
-                    dy = _inv_apply(Ls, A_eq_s @ kx - ry)
-                    kx, lam = kx - Y @ dy, lam - lam_Y @ dy
-                else:
-                    dy = jnp.zeros((0,), dtype)
-                return kx, dy, lam / w_safe
+def _residuals(prob: QP, ineq: _Inequalities, it: _Iterate) -> _Residuals:
+    n_on = jnp.maximum(jnp.sum(ineq.onf), 1.0)
+    r_d = prob.H @ it.x + prob.g + ineq.CT_mul(it.z) + prob.A_eq.T @ it.y
+    r_p = (ineq.C_mul(it.x) + it.s - ineq.d) * ineq.onf
+    r_e = prob.A_eq @ it.x - prob.b_eq
+    return _Residuals(r_d, r_p, r_e, jnp.sum(it.s * it.z * ineq.onf) / n_on)
+
+
+def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOptions):
+    """(converged, primal residual, dual residual, gap, the residuals), the residuals handed to
+    the next iteration so that it does not recompute them."""
+    res = _residuals(prob, ineq, it)
+    scale_g = jnp.maximum(1.0, jnp.max(jnp.abs(prob.g), initial=0.0))
+    scale_d = jnp.maximum(1.0, jnp.max(jnp.abs(ineq.d), initial=0.0))
+    scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(prob.b_eq), initial=0.0))
+    Cx = ineq.C_mul(it.x)
+    viol = jnp.max(jnp.maximum(Cx - ineq.d, 0.0) * ineq.onf, initial=0.0)
+    prim = jnp.maximum(jnp.max(jnp.abs(res.r_p), initial=0.0), viol)
+    eq = jnp.max(jnp.abs(res.r_e), initial=0.0)
+    dual = jnp.max(jnp.abs(res.r_d), initial=0.0)
+    # magnitudes of the summed terms, so that the test sits above their rounding error
+    scale_dual = jnp.maximum(
+        jnp.maximum(scale_g, jnp.max(jnp.abs(prob.H) @ jnp.abs(it.x), initial=0.0)),
+        jnp.max(ineq.CT_abs(it.z), initial=0.0))
+    scale_p = jnp.maximum(scale_d, jnp.maximum(jnp.max(jnp.abs(Cx), initial=0.0),
+                                               jnp.max(jnp.abs(it.s) * ineq.onf, initial=0.0)))
+    eps_abs, eps_rel = opts.eps_abs, opts.eps_rel
+    ok = ((prim <= eps_abs + eps_rel * scale_p) & (eq <= eps_abs + eps_rel * scale_b)
+          & (dual <= eps_abs + eps_rel * scale_dual) & (res.mu <= eps_abs))
+    return ok, jnp.maximum(viol, eq), dual, res.mu, res
+
+
+# ---------------------------------------------------------------------------- KKT factories
+# Each factory takes the iteration's weights and returns ``(kkt, residual)``:
+# ``kkt(rx, ry) -> (dx, dy, A dx)`` solves ``[K E'; E -reg] [dx; dy] = [rx; ry]`` with
+# ``K = H + diag(w_vars) + A' diag(w_rows) A`` and the equality rows E, and
+# ``residual(rx, ry, dx, dy, Adx) -> (ex, ey)`` is its residual for iterative refinement.
+
+def _eq_schur(opts, A_eq, Y, tiny):
+    """Inverse factor of the equality rows' Schur complement ``E K^-1 E' + reg I``."""
+    p = A_eq.shape[0]
+    return _chol(opts, A_eq @ Y + opts.reg * jnp.eye(p, dtype=A_eq.dtype), tiny)[0]
+
+
+def _dense_kkt(prob: QP, opts: SolverOptions, tiny, w_vars, w_rows):
+    """Dense Newton solve: the Cholesky factor of K, then the p x p equality Schur complement."""
+    H, A, A_eq = prob.H, prob.A, prob.A_eq
+    p = A_eq.shape[0]
+    K = H + jnp.diag(w_vars) + A.T @ (w_rows[:, None] * A)
+    L, _ = _chol(opts, K, tiny)
+    if p:
+        Y = qp_linalg.inv_apply(L, A_eq.T)  # K^-1 E'  [n, p]
+        Ls = _eq_schur(opts, A_eq, Y, tiny)
+
+    def kkt(rx, ry):
+        kx = qp_linalg.inv_apply(L, rx)
+        if not p:
+            return kx, jnp.zeros((0,), rx.dtype), A @ kx
+        dy = qp_linalg.inv_apply(Ls, A_eq @ kx - ry)
+        dx = kx - Y @ dy
+        return dx, dy, A @ dx
+
+    def residual(rx, ry, dx, dy, Adx):
+        return (rx - (K @ dx + A_eq.T @ dy), ry - (A_eq @ dx - opts.reg * dy))
+    return kkt, residual
+
+
+class _Head(NamedTuple):
+    """What the structured solves reuse over the iterations: the inverse factor of H's head
+    (+ reg) ``L_head [k, k]``, ``P_head = A_h B_head^-1 A_h' [m, m]``, the Hessian's diagonal
+    tail ``h_tail [n - k]`` and, for the map form, ``G_head = A_h B_head^-1 [m, k]``."""
+
+    L_head: jax.Array
+    P_head: jax.Array
+    h_tail: jax.Array
+    G_head: jax.Array | None
+
+
+def _structured_head(prob: QP, opts: SolverOptions, tiny) -> _Head:
+    k = opts.dense_head
+    A_h = prob.A[:, :k]
+    L_head, _ = _chol(opts, prob.H[:k, :k] + opts.reg * jnp.eye(k, dtype=prob.H.dtype), tiny)
+    P_head = A_h @ qp_linalg.inv_apply(L_head, A_h.T)
+    G_head = A_h @ (L_head.T @ L_head) if opts.kkt_form == "map" else None
+    return _Head(L_head, P_head, jnp.diag(prob.H)[k:], G_head)
+
+
+def _structured_residual(prob: QP, opts: SolverOptions, w_vars, w_rows):
+    """Residual of the structured solve: ``K dx = H dx + diag(w_vars) dx + A' W (A dx)``, where
+    ``W (A dx) = lam`` is what the solve returned."""
+    def residual(rx, ry, dx, dy, Adx):
+        Kdx = prob.H @ dx + w_vars * dx + prob.A.T @ (w_rows * Adx)
+        return rx - (Kdx + prob.A_eq.T @ dy), ry - (prob.A_eq @ dx - opts.reg * dy)
+    return residual
+
+
+def _structured_kkt_factor(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
+                           w_rows):
+    """Woodbury solve through the factors of B and of ``S = A B^-1 A' + W^-1`` [m x m].
+
+    ``A dx`` is returned as ``W^-1 lam``, not as the product ``A dx``: on an active row (large
+    w) the product carries a cancellation error that w would amplify into the row's multiplier
+    step.
+    """
+    k, A, A_eq = opts.dense_head, prob.A, prob.A_eq
+    p = A_eq.shape[0]
+    d_tail = head.h_tail + w_vars[k:]
+    A_t = A[:, k:]
+    w_safe = jnp.maximum(w_rows, tiny)
+    Lw, _ = _chol(opts, head.P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
+                  tiny)
+
+    def B_inv(r):
+        tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
+        return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), tail], 0)
+
+    def aug(r):
+        """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
+        br = B_inv(r)
+        lam = qp_linalg.inv_apply(Lw, A @ br)
+        return br - B_inv(A.T @ lam), lam
+
+    if p:
+        Y, lam_Y = aug(A_eq.T)  # [n, p], [m, p]
+        Ls = _eq_schur(opts, A_eq, Y, tiny)
+
+    def kkt(rx, ry):
+        kx, lam = aug(rx)
+        if p:
+            dy = qp_linalg.inv_apply(Ls, A_eq @ kx - ry)
+            kx, lam = kx - Y @ dy, lam - lam_Y @ dy
         else:
-            # the solution map [rx; ry] -> [dx; lam; dy] as one matrix, one mat-vec per solve
-            G_tail = A_t / d_tail[None, :]
-            G = jnp.concatenate([G_head, G_tail], 1)  # A B^-1  [m, n]
-            Lw, _ = _chol_inv(P_head + G_tail @ A_t.T + jnp.diag(1.0 / w_safe), tiny)
-            Lam = Lw.T @ (Lw @ G)  # S^-1 A B^-1: rx -> lam  [m, n]
-            Kinv = (jnp.zeros((n, n), dtype).at[:k, :k].set(Binv_head)
-                    + jnp.diag(jnp.concatenate([jnp.zeros(k, dtype), 1.0 / d_tail]))
-                    - G.T @ Lam)
-            if p:
-                Y = Kinv @ A_eq_s.T  # K^-1 E'  [n, p]
-                Ls, _ = _chol_inv(A_eq_s @ Y + reg * jnp.eye(p, dtype=dtype), tiny)
-                Se_inv = Ls.T @ Ls  # [p, p]
-                Dyx = Se_inv @ Y.T  # rx -> dy  [p, n]
-                LamE = Lam @ A_eq_s.T  # [m, p]
-                M = jnp.concatenate([
-                    jnp.concatenate([Kinv - Y @ Dyx, Y @ Se_inv], 1),
-                    jnp.concatenate([Lam - LamE @ Dyx, LamE @ Se_inv], 1),
-                    jnp.concatenate([Dyx, -Se_inv], 1)], 0)  # [n + m + p, n + p]
-            else:
-                M = jnp.concatenate([Kinv, Lam], 0)
+            dy = jnp.zeros((0,), rx.dtype)
+        return kx, dy, lam / w_safe
 
-            def kkt(rx, ry):
-                sol = M @ jnp.concatenate([rx, ry])
-                return sol[:n], sol[n + m:], sol[n:n + m] / w_safe
+    return kkt, _structured_residual(prob, opts, w_vars, w_rows)
 
-        def residual(rx, ry, dx, dy, Adx):
-            # K dx = H dx + diag(w_vars) dx + A' W (A dx), with W (A dx) = lam
-            Kdx = H_s @ dx + w_vars * dx + A.T @ (w_rows * Adx)
-            return rx - (Kdx + A_eq_s.T @ dy), ry - (A_eq_s @ dx - reg * dy)
-        return kkt, residual
+
+def _structured_kkt_map(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
+                        w_rows):
+    """Woodbury solve with the solution map ``[rx; ry] -> [dx; lam; dy]`` formed as one matrix,
+    so each solve is a single mat-vec (``A dx`` returned as ``W^-1 lam``, as in the factor
+    form)."""
+    k, A, A_eq = opts.dense_head, prob.A, prob.A_eq
+    n, m, p = prob.g.shape[0], A.shape[0], A_eq.shape[0]
+    dtype = prob.g.dtype
+    d_tail = head.h_tail + w_vars[k:]
+    A_t = A[:, k:]
+    w_safe = jnp.maximum(w_rows, tiny)
+    G_tail = A_t / d_tail[None, :]
+    G = jnp.concatenate([head.G_head, G_tail], 1)  # A B^-1  [m, n]
+    Lw, _ = _chol(opts, head.P_head + G_tail @ A_t.T + jnp.diag(1.0 / w_safe), tiny)
+    Lam = Lw.T @ (Lw @ G)  # S^-1 A B^-1: rx -> lam  [m, n]
+    Binv_head = head.L_head.T @ head.L_head
+    Kinv = (jnp.zeros((n, n), dtype).at[:k, :k].set(Binv_head)
+            + jnp.diag(jnp.concatenate([jnp.zeros(k, dtype), 1.0 / d_tail])) - G.T @ Lam)
+    if p:
+        Y = Kinv @ A_eq.T  # K^-1 E'  [n, p]
+        Ls = _eq_schur(opts, A_eq, Y, tiny)
+        Se_inv = Ls.T @ Ls  # [p, p]
+        Dyx = Se_inv @ Y.T  # rx -> dy  [p, n]
+        LamE = Lam @ A_eq.T  # [m, p]
+        M = jnp.concatenate([
+            jnp.concatenate([Kinv - Y @ Dyx, Y @ Se_inv], 1),
+            jnp.concatenate([Lam - LamE @ Dyx, LamE @ Se_inv], 1),
+            jnp.concatenate([Dyx, -Se_inv], 1)], 0)  # [n + m + p, n + p]
+    else:
+        M = jnp.concatenate([Kinv, Lam], 0)
+
+    def kkt(rx, ry):
+        sol = M @ jnp.concatenate([rx, ry])
+        return sol[:n], sol[n + m:], sol[n:n + m] / w_safe
+
+    return kkt, _structured_residual(prob, opts, w_vars, w_rows)
+
+
+def _kkt_factory(prob: QP, opts: SolverOptions, tiny):
+    """``factory(w_vars, w_rows) -> (kkt, residual)`` for the configured Newton mode; the
+    structured modes' per-solve work (the head's factor) is done here, once."""
+    if opts.dense_head is None:
+        return lambda w_vars, w_rows: _dense_kkt(prob, opts, tiny, w_vars, w_rows)
+    head = _structured_head(prob, opts, tiny)
+    form = _structured_kkt_factor if opts.kkt_form == "factor" else _structured_kkt_map
+    return lambda w_vars, w_rows: form(prob, opts, tiny, head, w_vars, w_rows)
+
+
+# ---------------------------------------------------------------------------- one iteration
+def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
+                   factory, opts: SolverOptions, tiny, frozen) -> _Iterate:
+    """One Mehrotra predictor-corrector step (zero for a ``frozen`` lane or a non-finite
+    direction); slacks and duals stay >= tiny on the live rows."""
+    x, s, z, y = it
+    r_d, r_p, r_e, mu = res
+    on, onf = ineq.on, ineq.onf
+    w, w_vars, w_rows = ineq.weights(s, z, opts.reg)
+    kkt, kkt_residual = factory(w_vars, w_rows)
+    s_inv = jnp.where(on, 1.0 / s, 0.0)
+    n_on = jnp.maximum(jnp.sum(onf), 1.0)
+
+    def newton(r_c):
+        rhs_x = -r_d - ineq.CT_mul(w * r_p - s_inv * r_c)
+        dx, dy, Adx = kkt(rhs_x, -r_e)
+        # one step of iterative refinement
+        ex, ey = kkt_residual(rhs_x, -r_e, dx, dy, Adx)
+        cx, cy, cA = kkt(ex, ey)
+        dx, dy, Adx = dx + cx, dy + cy, Adx + cA
+        Cdx = ineq.C_mul_given(dx, Adx)
+        dz = (w * (Cdx + r_p) - s_inv * r_c) * onf
+        ds = (-r_p - Cdx) * onf
+        return dx, ds, dz, dy
+
+    # predictor (affine scaling)
+    dx_a, ds_a, dz_a, _ = newton(s * z * onf)
+    a_aff = jnp.minimum(ineq.max_step(s, ds_a), ineq.max_step(z, dz_a))
+    mu_aff = jnp.sum((s + a_aff * ds_a) * (z + a_aff * dz_a) * onf) / n_on
+    sigma = jnp.clip((mu_aff / jnp.maximum(mu, tiny)) ** 3, 0.0, 1.0)
+    # corrector; the centring target never drops below eps_abs / 100 (keeps z / s bounded)
+    mu_floor = 1e-2 * opts.eps_abs
+    r_c = (s * z + ds_a * dz_a - jnp.maximum(sigma * mu, mu_floor)) * onf
+    dx, ds, dz, dy = newton(r_c)
+    alpha = 0.99 * jnp.minimum(ineq.max_step(s, ds), ineq.max_step(z, dz))
+    alpha = jnp.where(frozen, 0.0, alpha)
+    step_ok = jnp.all(jnp.isfinite(dx)) & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dy))
+    alpha = jnp.where(step_ok, alpha, 0.0)
+    return _Iterate(
+        x=x + alpha * jnp.where(step_ok, dx, 0.0),
+        s=jnp.where(on, jnp.maximum(s + alpha * jnp.where(step_ok, ds, 0.0), tiny), 1.0),
+        z=jnp.where(on, jnp.maximum(z + alpha * jnp.where(step_ok, dz, 0.0), tiny), 0.0),
+        y=y + alpha * jnp.where(step_ok, dy, 0.0))
+
+
+# ---------------------------------------------------------------------------- the solve
+def _solve(prob: QP, opts: SolverOptions) -> QPResult:
+    dtype = prob.g.dtype
+    n, m = prob.g.shape[0], prob.A.shape[0]
+    tiny = jnp.finfo(dtype).tiny ** 0.5
+    prob = prob.replace(H=0.5 * (prob.H + prob.H.T))
+    checks = _data_status(prob, opts.dense_head)
+    prob = prob.replace(H=jnp.where(checks[0], prob.H, jnp.eye(n, dtype=dtype)))
+    prob, Dv = _jacobi_scale(prob, tiny)
+    pre_status = _input_status(prob, checks, opts, tiny)
+    valid = pre_status == SOLVED
+    prob = _masked(prob, valid)
+    ineq = _Inequalities.build(prob, valid)
+    factory = _kkt_factory(prob, opts, tiny)
 
     def body(carry):
-        x, s, z, y, done, iters, (r_d, r_p, r_e, mu) = carry
-        w = jnp.where(on, z / s, 0.0)
-        w_rows = w[2 * n:2 * n + m] + w[2 * n + m:]
-        w_vars = w[:n] + w[n:2 * n] + reg
-        kkt, kkt_residual = newton_system(w_vars, w_rows)
-        s_inv = jnp.where(on, 1.0 / s, 0.0)
-
-        def newton(r_c):
-            rhs_x = -r_d - CT_mul(w * r_p - s_inv * r_c)
-            dx, dy, Adx = kkt(rhs_x, -r_e)
-            # one step of iterative refinement
-            ex, ey = kkt_residual(rhs_x, -r_e, dx, dy, Adx)
-            cx, cy, cA = kkt(ex, ey)
-            dx, dy, Adx = dx + cx, dy + cy, Adx + cA
-            Cdx = jnp.concatenate([dx, -dx, Adx, -Adx]) * onf
-            dz = (w * (Cdx + r_p) - s_inv * r_c) * onf
-            ds = (-r_p - Cdx) * onf
-            return dx, ds, dz, dy
-
-        # predictor (affine scaling)
-        dx_a, ds_a, dz_a, _ = newton(s * z * onf)
-        a_aff = jnp.minimum(max_step(s, ds_a), max_step(z, dz_a))
-        mu_aff = jnp.sum((s + a_aff * ds_a) * (z + a_aff * dz_a) * onf) / n_on
-        sigma = jnp.clip((mu_aff / jnp.maximum(mu, tiny)) ** 3, 0.0, 1.0)
-        # corrector
-        r_c = (s * z + ds_a * dz_a - jnp.maximum(sigma * mu, mu_floor)) * onf
-        dx, ds, dz, dy = newton(r_c)
-        alpha = 0.99 * jnp.minimum(max_step(s, ds), max_step(z, dz))
-        alpha = jnp.where(done, 0.0, alpha)
-        step_ok = jnp.all(jnp.isfinite(dx)) & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dy))
-        alpha = jnp.where(step_ok, alpha, 0.0)
-        x_n = x + alpha * jnp.where(step_ok, dx, 0.0)
-        s_n = jnp.where(on, jnp.maximum(s + alpha * jnp.where(step_ok, ds, 0.0), tiny), 1.0)
-        z_n = jnp.where(on, jnp.maximum(z + alpha * jnp.where(step_ok, dz, 0.0), tiny), 0.0)
-        y_n = y + alpha * jnp.where(step_ok, dy, 0.0)
-        conv_n, _, _, _, res_n = is_converged(x_n, s_n, z_n, y_n)
+        it, done, iters, res = carry
+        it_n = _mehrotra_step(prob, ineq, it, res, factory, opts, tiny, done)
+        conv_n, _, _, _, res_n = _convergence(prob, ineq, it_n, opts)
         iters_n = iters + jnp.where(done, 0, 1).astype(jnp.int32)
-        return x_n, s_n, z_n, y_n, done | conv_n | ~valid, iters_n, res_n
+        return it_n, done | conv_n | ~valid, iters_n, res_n
 
-    def cond(carry):
-        return ~carry[4] & (carry[5] < max_iter)
-
-    conv0, _, _, _, res0 = is_converged(x0, s0, z0, y0)
-    carry = (x0, s0, z0, y0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0)
-    if loop == "while":
-        x, s, z, y, _, iters, _res = jax.lax.while_loop(cond, body, carry)
+    it0 = _starting_point(prob, ineq, valid)
+    conv0, _, _, _, res0 = _convergence(prob, ineq, it0, opts)
+    carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0)
+    if opts.loop == "while":
+        it, _, iters, _ = jax.lax.while_loop(
+            lambda c: ~c[1] & (c[2] < opts.max_iter), body, carry)
     else:
-        x, s, z, y, _, iters, _res = jax.lax.fori_loop(0, max_iter, lambda _, c: body(c),
-                                                       carry)
-    conv, prim, dual, gap, _ = is_converged(x, s, z, y)
+        it, _, iters, _ = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c), carry)
+    conv, prim, dual, gap, _ = _convergence(prob, ineq, it, opts)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)
-    nan = jnp.full((n,), jnp.nan, dtype)
-    x_out = jnp.where(valid, Dv * x, nan)
-    z = z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
-    z_b = z[:n] - z[n:2 * n]
-    z_r = z[2 * n:2 * n + m] - z[2 * n + m:]
-    return QPResult(x=x_out, z_bounds=z_b, z_rows=z_r, y_eq=y, status=status,
-                    converged=status == SOLVED, iterations=iters, primal_residual=prim,
-                    dual_residual=dual, gap=gap)
+    x_out = jnp.where(valid, Dv * it.x, jnp.full((n,), jnp.nan, dtype))
+    z = it.z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
+    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n], z_rows=z[2 * n:2 * n + m] - z[2 * n + m:],
+                    y_eq=it.y, status=status, converged=status == SOLVED, iterations=iters,
+                    primal_residual=prim, dual_residual=dual, gap=gap)
