@@ -5,7 +5,7 @@ For each batch size B, on B walking-like states (the stance keyframe with the pe
 vmapped on its own and timed as a single call (median of ``--repeats`` after a warm-up; a call's
 dispatch is included, about 0.05-0.1 ms on a GPU):
 
-  - ``mjx_step``: the bare physics step (the reference the issue's ratio is taken against);
+  - ``mjx_step``: the bare physics step (the reference the controlled/bare ratio is taken against);
   - ``dynamics``: ``robot.DynamicsModel`` (kinematics, Jacobians and their Jdot qd by jvp, mass
     matrix, bias forces);
   - ``planner``: ``planner_jax.plan_tick`` (DCM recursion, box QP);
@@ -16,7 +16,7 @@ dispatch is included, about 0.05-0.1 ms on a GPU):
   - ``ctl_tick``: the whole controller tick (``WalkingController.step``);
   - ``chol_inv[cusolver_or_lapack]``, ``chol_inv[lapack_batched]``, ``chol_inv[unrolled]``,
     ``cholesky_only``, ``inv_lu``: the dense path's Newton-matrix factorisation alone
-    (``qp_jax._chol_inv`` as used, on the CPU in inline-sized chunks; with one batched LAPACK
+    (``qp_linalg.chol_inv`` as used, on the CPU in inline-sized chunks; with one batched LAPACK
     call; unrolled; the bare Cholesky; an LU inverse) on B random SPD matrices of the WBC's
     size.
 
@@ -29,68 +29,58 @@ rewritten atomically after every row, so a run cut off by a time limit keeps wha
 from __future__ import annotations
 
 import argparse
-import contextlib
-import datetime
 import pathlib
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from bench import timeit  # experiments/bench.py (the script's folder is on sys.path)
 from mujoco import mjx
-from robustness import perturbed_states
 
-from kangaroo_mjx import qp_jax
-from kangaroo_mjx import wbc_jax as W
-from kangaroo_mjx.cpu_batch import cpu_batch_error
+from experiments.common import (
+    choice_list,
+    cpu_batch_error,
+    first_call,
+    int_list,
+    perturbed_states,
+    run_info,
+    tile,
+    timeit,
+)
+from kangaroo_mjx import qp_linalg, wbc_jax
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.walking_sim import WalkingSim
 from kangaroo_mjx.planner_jax import plan_tick
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
-from kangaroo_mjx.walking_env import Pushes, WalkingSim
 
-# WBC solver variants: name -> (WBCConfig overrides, qp_jax.UNROLL_MAX_N while tracing); the
-# "_batched_lapack" variants trace with qp_jax.CPU_CHUNK_LAPACK off (below the batch size
-# where jaxlib 0.10 splits a factorisation, see kangaroo_mjx/cpu_batch.py)
+# WBC solver variants: name -> WBCConfig overrides. The "_batched_lapack" variants keep one
+# batched LAPACK call (qp_chunk_cpu_lapack off; below the batch size where jaxlib 0.10 splits a
+# factorisation, see kangaroo_mjx/cpu_batch.py); the "_unrolled_chol" ones factorise unrolled
+# up to the given size
 VARIANTS = {
-    "structured": (dict(qp_loop="while", qp_newton="structured"), None),
-    "structured_map": (dict(qp_loop="while", qp_newton="structured_map"), None),
-    "dense": (dict(qp_loop="while", qp_newton="dense"), None),
-    "structured_fixed": (dict(qp_loop="fixed", qp_newton="structured"), None),
-    "dense_fixed": (dict(qp_loop="fixed", qp_newton="dense"), None),
-    "dense_unrolled_chol": (dict(qp_loop="while", qp_newton="dense"), 64),
+    "structured": dict(qp_loop="while", qp_newton="structured"),
+    "structured_map": dict(qp_loop="while", qp_newton="structured_map"),
+    "dense": dict(qp_loop="while", qp_newton="dense"),
+    "structured_fixed": dict(qp_loop="fixed", qp_newton="structured"),
+    "dense_fixed": dict(qp_loop="fixed", qp_newton="dense"),
+    "dense_unrolled_chol": dict(qp_loop="while", qp_newton="dense", qp_unroll_max_n=64),
     # the structured solves' 12 x 12 Schur complement (and 6 x 6 head) factorised unrolled
-    "structured_unrolled_chol": (dict(qp_loop="while", qp_newton="structured"), 16),
-    "structured_map_unrolled_chol": (dict(qp_loop="while", qp_newton="structured_map"), 16),
+    "structured_unrolled_chol": dict(qp_loop="while", qp_newton="structured",
+                                     qp_unroll_max_n=16),
+    "structured_map_unrolled_chol": dict(qp_loop="while", qp_newton="structured_map",
+                                         qp_unroll_max_n=16),
     # a fixed trip count near the largest while-loop count seen (lanes not converged by then
     # count as unsolved in ``solved``)
-    "structured_fixed24": (dict(qp_loop="fixed", qp_newton="structured", qp_max_iter=24), None),
-    "structured_batched_lapack": (dict(qp_loop="while", qp_newton="structured"), None),
-    "dense_batched_lapack": (dict(qp_loop="while", qp_newton="dense"), None),
-    "structured_eps1e-5": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-5,
-                                qp_eps_rel=1e-5), None),
-    "structured_eps1e-4": (dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-4,
-                                qp_eps_rel=1e-4), None),
+    "structured_fixed24": dict(qp_loop="fixed", qp_newton="structured", qp_max_iter=24),
+    "structured_batched_lapack": dict(qp_loop="while", qp_newton="structured",
+                                      qp_chunk_cpu_lapack=False),
+    "dense_batched_lapack": dict(qp_loop="while", qp_newton="dense", qp_chunk_cpu_lapack=False),
+    "structured_eps1e-5": dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-5,
+                               qp_eps_rel=1e-5),
+    "structured_eps1e-4": dict(qp_loop="while", qp_newton="structured", qp_eps_abs=1e-4,
+                               qp_eps_rel=1e-4),
 }
-
-
-@contextlib.contextmanager
-def _unroll_max_n(n, chunk_lapack=True):
-    old = qp_jax.UNROLL_MAX_N, qp_jax.CPU_CHUNK_LAPACK
-    if n is not None:
-        qp_jax.UNROLL_MAX_N = n
-    qp_jax.CPU_CHUNK_LAPACK = chunk_lapack
-    try:
-        yield
-    finally:
-        qp_jax.UNROLL_MAX_N, qp_jax.CPU_CHUNK_LAPACK = old
-
-
-def _first_call(fn, *args):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    return time.perf_counter() - t0, out
 
 
 def bench(sizes, repeats, settle, variants, out_path, info):
@@ -110,22 +100,22 @@ def bench(sizes, repeats, settle, variants, out_path, info):
         rng = np.random.default_rng(0)
         qpos, qvel = perturbed_states(sim, B, rng, 0.02, 0.05, 0.05)
         s = sim.reset(qpos, qvel)
-        pushes = jax.tree.map(lambda a, B=B: jnp.tile(a, (B, 1)), Pushes.make([]))
-        v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
+        pushes = tile(Pushes.make([]), B)
+        v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)
         if settle:
             roll = jax.jit(jax.vmap(lambda s_, v_, p_: sim.rollout(s_, settle, v_, p_)[0]))
-            c, s = _first_call(roll, s, v, pushes)
+            c, s = first_call(roll, s, v, pushes)
             print(f"B={B:5d} settled {settle} ticks (compile+run {c:.1f} s), "
                   f"fallen {int(np.asarray(s.fell).sum())}", flush=True)
         d = s.data
         q, qd, fc = d.qpos, d.qvel, s.flags.foot
 
         f = jax.jit(jax.vmap(lambda x: mjx.step(mx, x)))
-        c, _ = _first_call(f, d)
+        c, _ = first_call(f, d)
         record(B, "mjx_step", c, timeit(f, d, repeats=repeats))
 
         f = jax.jit(jax.vmap(ctl.dyn_model))
-        c, dyn = _first_call(f, q, qd)
+        c, dyn = first_call(f, q, qd)
         record(B, "dynamics", c, timeit(f, q, qd, repeats=repeats))
 
         xi = dyn.com_W[:, :2] + ctl.planner_cfg.b_s * dyn.com_vel_W[:, :2]
@@ -134,23 +124,22 @@ def bench(sizes, repeats, settle, variants, out_path, info):
             return plan_tick(pc, ps, xi_, v_, f_hz=pc.f_nom_hz, r_ss=pc.r_ss_nom, theta_rad=0.0,
                              adapt_timing=True, advance=False)
         f = jax.jit(jax.vmap(plan))
-        c, _ = _first_call(f, s.ctl.planner, xi, v)
+        c, _ = first_call(f, s.ctl.planner, xi, v)
         record(B, "planner", c, timeit(f, s.ctl.planner, xi, v, repeats=repeats))
 
         f = jax.jit(jax.vmap(ctl.wbc_targets))
-        _, (dyn, tgt) = _first_call(f, s.ctl, q, qd, v)
-        f = jax.jit(jax.vmap(lambda dy, tg: W.build_wbc_qp(ctl.wbc_cfg, dy, tg, ctl.tau_max)))
-        c, qp = _first_call(f, dyn, tgt)
+        _, (dyn, tgt) = first_call(f, s.ctl, q, qd, v)
+        f = jax.jit(jax.vmap(lambda dy, tg: wbc_jax.build_wbc_qp(ctl.wbc_cfg, dy, tg,
+                                                                 ctl.tau_max)))
+        c, qp = first_call(f, dyn, tgt)
         record(B, "wbc_build", c, timeit(f, dyn, tgt, repeats=repeats))
 
         tau_ref = None
         for name in variants:
-            over, unroll = VARIANTS[name]
-            wcfg = ctl.wbc_cfg.replace(**over)
-            with _unroll_max_n(unroll, chunk_lapack=not name.endswith("_batched_lapack")):
-                f = jax.jit(jax.vmap(lambda dy, tg, wcfg=wcfg: W.solve_wbc(wcfg, dy, tg,
-                                                                           ctl.tau_max)))
-                c, o = _first_call(f, dyn, tgt)
+            wcfg = ctl.wbc_cfg.replace(**VARIANTS[name])
+            f = jax.jit(jax.vmap(lambda dy, tg, wcfg=wcfg: wbc_jax.solve_wbc(wcfg, dy, tg,
+                                                                             ctl.tau_max)))
+            c, o = first_call(f, dyn, tgt)
             it = np.asarray(o.iterations)
             tau = np.asarray(o.tau)
             tau_ref = tau if tau_ref is None else tau_ref
@@ -160,48 +149,44 @@ def bench(sizes, repeats, settle, variants, out_path, info):
                    dtau_max_Nm=float(np.max(np.abs(tau - tau_ref))))
 
         f = jax.jit(jax.vmap(lambda st, a, b, c_, e: ctl.step(st, a, b, c_, e)[1]))
-        c, _ = _first_call(f, s.ctl, q, qd, v, fc)
+        c, _ = first_call(f, s.ctl, q, qd, v, fc)
         record(B, "ctl_tick", c, timeit(f, s.ctl, q, qd, v, fc, repeats=repeats))
 
         # the Newton matrix's factorisation alone, at the WBC's size
         n = qp.H.shape[-1]
         X = jax.random.normal(jax.random.PRNGKey(0), (B, n, n), jnp.float32)
         K = X @ jnp.swapaxes(X, 1, 2) / n + jnp.eye(n, dtype=jnp.float32)
-        for name, unroll, seq in (("cusolver_or_lapack", None, True),
-                                  ("lapack_batched", None, False), ("unrolled", 64, True)):
-            with _unroll_max_n(unroll, chunk_lapack=seq):
-                f = jax.jit(jax.vmap(lambda k: qp_jax._chol_inv(k, 1e-19)[0]))
-                c, _ = _first_call(f, K)
+        for name, unroll, seq in (("cusolver_or_lapack", qp_linalg.UNROLL_MAX_N, True),
+                                  ("lapack_batched", qp_linalg.UNROLL_MAX_N, False),
+                                  ("unrolled", 64, True)):
+            f = jax.jit(jax.vmap(lambda k, u=unroll, c=seq: qp_linalg.chol_inv(
+                k, 1e-19, unroll_max_n=u, chunk_cpu_lapack=c)[0]))
+            c, _ = first_call(f, K)
             record(B, f"chol_inv[{name}]", c, timeit(f, K, repeats=repeats), n=n)
         f = jax.jit(jnp.linalg.cholesky)
-        c, _ = _first_call(f, K)
+        c, _ = first_call(f, K)
         record(B, "cholesky_only", c, timeit(f, K, repeats=repeats), n=n)
         f = jax.jit(jnp.linalg.inv)
-        c, _ = _first_call(f, K)
+        c, _ = first_call(f, K)
         record(B, "inv_lu", c, timeit(f, K, repeats=repeats), n=n)
     return rows
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default=None,
+    ap.add_argument("--sizes", type=int_list("--sizes", lo=1), default=None,
                     help="comma-separated batch sizes (default: 64 on CPU, 1024 on GPU)")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--settle", type=int, default=200,
                     help="controlled ticks before timing (walking states), multiple of 10")
-    ap.add_argument("--wbc-variants", default="structured,structured_map,dense",
+    ap.add_argument("--wbc-variants", type=choice_list("--wbc-variants", VARIANTS),
+                    default=["structured", "structured_map", "dense"],
                     help=f"comma list among {','.join(VARIANTS)}")
     ap.add_argument("--out", type=pathlib.Path,
                     default=pathlib.Path("results/bench_ctl_parts.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
-    try:
-        sizes = ([64] if dev.platform == "cpu" else [1024]) if a.sizes is None else \
-            [int(x) for x in a.sizes.split(",")]
-    except ValueError:
-        ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
-    if any(b < 1 for b in sizes):
-        ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
+    sizes = a.sizes or ([64] if dev.platform == "cpu" else [1024])
     msg = cpu_batch_error(sizes, load_model().nv, dev.platform)
     if msg:
         ap.error(msg)
@@ -209,14 +194,9 @@ def main(argv=None):
         ap.error(f"--repeats must be >= 1, got {a.repeats}")
     if a.settle < 0 or a.settle % 10:
         ap.error(f"--settle must be a non-negative multiple of 10, got {a.settle}")
-    variants = a.wbc_variants.split(",")
-    bad = [v for v in variants if v not in VARIANTS]
-    if bad:
-        ap.error(f"--wbc-variants: unknown {bad}; choose among {list(VARIANTS)}")
-    info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
-                platform=dev.platform, jax=jax.__version__)
+    info = run_info()
     print(info, flush=True)
-    bench(sizes, a.repeats, a.settle, variants, a.out, info)
+    bench(sizes, a.repeats, a.settle, a.wbc_variants, a.out, info)
     print(f"wrote {a.out}")
     return 0
 

@@ -7,9 +7,13 @@ Public API (the JAX planner library):
 - ``kangaroo_mjx.qp_jax``: the batched interior-point QP solver (``solve_box_qp``,
   ``solve_qp``).
 - ``kangaroo_mjx.frames``: frame, unit and push-direction conventions.
-- ``kangaroo_mjx.robot``: the Kangaroo model and its dynamics quantities (imports MuJoCo and
-  MJX; not imported here).
-- ``kangaroo_mjx.wbc_jax``: the whole-body controller (imports ``robot``; not imported here).
+- ``kangaroo_mjx.robot``: the Kangaroo model, its figures (``RobotInfo``) and its dynamics
+  quantities (imports MuJoCo and MJX; not imported here).
+- ``kangaroo_mjx.wbc_jax``: the whole-body controller; ``kangaroo_mjx.controller``: the walking
+  controller and the configs built from the model (both import ``robot``; not imported here).
+- ``kangaroo_mjx.envs``: the controlled robot simulated in MJX; ``kangaroo_mjx.evaluation``:
+  figures of merit; ``kangaroo_mjx.viz``: figures and videos; ``kangaroo_mjx.training``: the
+  pieces Brax's training needs (not imported here).
 
 Importing the package imports JAX but not MuJoCo, so the planner runs wherever JAX does.
 """

@@ -19,6 +19,12 @@ Per tick:
      time if the foot has not touched down; DS -> SS at the planned time. The stance foot is
      re-measured at touchdown and the lift-off point at lift-off, so the plan follows the
      physics.
+
+Configs: ``default_planner_config(info)`` and ``default_wbc_config(info)`` build the planner's
+and the WBC's configs from the robot model's figures (``robot.RobotInfo``: CoM height, gravity,
+timestep, sole size) and the project's walking gait; the controller uses them unless given
+others. ``_tick_targets`` hands its results on as a ``TickTargets``, ``step`` returns a
+``StepInfo``: typed pytrees, like every other stage.
 """
 
 from __future__ import annotations
@@ -29,13 +35,37 @@ import mujoco
 from flax import struct
 
 from kangaroo_mjx import planner_jax as P
-from kangaroo_mjx import qp_jax
-from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx import qp_jax, wbc_jax
 from kangaroo_mjx.frames import yaw_rotation_W
-from kangaroo_mjx.planner_jax import check_range
-from kangaroo_mjx.robot import DynamicsModel
+from kangaroo_mjx.robot import DynamicsModel, DynamicsQuantities, RobotInfo
+from kangaroo_mjx.validation import check_choice, check_range
 
 MODES = ("baseline", "parametrised")
+
+# the project's walking gait on top of the planner's defaults: each nominal step removes 30 % of
+# the stance foot's lateral offset from the walking line (PlannerConfig.lateral_line_gain)
+WALKING_GAIT = dict(lateral_line_gain=0.3)
+
+
+def default_planner_config(info: RobotInfo, **overrides) -> P.PlannerConfig:
+    """Planner config of the walking controller: the model's CoM height, gravity, timestep and
+    sole size, the project's gait (``WALKING_GAIT``), then ``overrides`` (field names of
+    ``planner_jax.PlannerConfig``)."""
+    kw = dict(com_height_m=info.com_height_m, gravity_mps2=info.gravity_mps2,
+              dt_s=info.timestep_s, foot_half_length_m=info.foot_half_length_m,
+              foot_half_width_m=info.foot_half_width_m, **WALKING_GAIT)
+    kw.update(overrides)
+    return P.PlannerConfig(**kw)
+
+
+def default_wbc_config(info: RobotInfo, **overrides) -> wbc_jax.WBCConfig:
+    """WBC config with the model's sole size, CoM height and gravity, then ``overrides``
+    (field names of ``wbc_jax.WBCConfig``)."""
+    kw = dict(foot_half_length_m=info.foot_half_length_m,
+              foot_half_width_m=info.foot_half_width_m, com_height_m=info.com_height_m,
+              gravity_mps2=info.gravity_mps2)
+    kw.update(overrides)
+    return wbc_jax.WBCConfig(**kw)
 
 
 @struct.dataclass
@@ -44,7 +74,7 @@ class ControllerConfig:
 
     Attributes:
       swing_apex_m: swing-foot apex height above the floor [m].
-      com_height_ref_m: CoM height held by the WBC [m].
+      com_height_ref_m: CoM height held by the WBC [m]; None = the planner's ``com_height_m``.
       touchdown_min_frac: in single support, a swing-foot contact counts as touchdown only once
         this fraction of the planned single support has passed (so the lift-off contact of the
         first milliseconds is not taken for a touchdown).
@@ -59,7 +89,7 @@ class ControllerConfig:
     """
 
     swing_apex_m: float = struct.field(pytree_node=False, default=0.06)
-    com_height_ref_m: float = struct.field(pytree_node=False, default=0.829)
+    com_height_ref_m: float | None = struct.field(pytree_node=False, default=None)
     touchdown_min_frac: float = struct.field(pytree_node=False, default=0.5)
     gate_theta: bool = struct.field(pytree_node=False, default=False)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
@@ -131,6 +161,57 @@ def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
             jnp.concatenate([dp * ddh, ddz[None]]))
 
 
+@struct.dataclass
+class TickTargets:
+    """What one tick computes before the WBC solve (``WalkingController._tick_targets``).
+
+    Attributes:
+      dyn: robot.DynamicsQuantities of the measured state.
+      tgt: wbc_jax.WBCTargets.
+      refs: planner_jax.PlanRefs of the planner tick.
+      planner: planner_jax.PlannerState after the tick, before the phase advances.
+      xi_W: [3] measured DCM [m].
+      f_hz, r_ss, theta_rad, eta: [] the applied step parameters [Hz, -, rad, -].
+    """
+
+    dyn: DynamicsQuantities
+    tgt: wbc_jax.WBCTargets
+    refs: P.PlanRefs
+    planner: P.PlannerState
+    xi_W: jax.Array
+    f_hz: jax.Array
+    r_ss: jax.Array
+    theta_rad: jax.Array
+    eta: jax.Array
+
+
+@struct.dataclass
+class StepInfo:
+    """What ``WalkingController.step`` reports of one tick.
+
+    Attributes:
+      refs: planner_jax.PlanRefs.
+      wbc: wbc_jax.WBCOutput.
+      xi_W: [3] measured DCM [m].
+      in_contact: [2] bool stance mask (left, right) the WBC used.
+      p_sole_W: [2, 3] measured soles [m].
+      f_hz, r_ss, theta_rad, eta: [] the applied step parameters [Hz, -, rad, -].
+      touchdown: [] bool an SS -> DS switch happened this tick; liftoff: [] a DS -> SS one.
+    """
+
+    refs: P.PlanRefs
+    wbc: wbc_jax.WBCOutput
+    xi_W: jax.Array
+    in_contact: jax.Array
+    p_sole_W: jax.Array
+    f_hz: jax.Array
+    r_ss: jax.Array
+    theta_rad: jax.Array
+    eta: jax.Array
+    touchdown: jax.Array
+    liftoff: jax.Array
+
+
 class WalkingController:
     """The model-based walking controller of the paper (its baseline, or parametrised).
 
@@ -139,15 +220,17 @@ class WalkingController:
     """
 
     def __init__(self, m: mujoco.MjModel, planner_cfg: P.PlannerConfig | None = None,
-                 wbc_cfg: W.WBCConfig | None = None, cfg: ControllerConfig | None = None):
+                 wbc_cfg: wbc_jax.WBCConfig | None = None, cfg: ControllerConfig | None = None):
         self.dyn_model = DynamicsModel(m)
         self.info = self.dyn_model.info
-        self.planner_cfg = planner_cfg or P.PlannerConfig(com_height_m=0.829,
-                                                          lateral_line_gain=0.3)
-        self.wbc_cfg = wbc_cfg or W.WBCConfig(com_height_m=self.planner_cfg.com_height_m)
+        self.planner_cfg = planner_cfg or default_planner_config(self.info)
+        self.wbc_cfg = wbc_cfg or default_wbc_config(
+            self.info, com_height_m=self.planner_cfg.com_height_m)
         self.cfg = cfg or ControllerConfig()
-        self.tau_max = jnp.asarray(m.actuator_ctrlrange[self.info.actuator_ids, 1])
-        self.q_posture = jnp.asarray(m.key_qpos[self.info.stance_key_id][self.info.qpos_adr])
+        self.com_height_ref_m = (self.planner_cfg.com_height_m if self.cfg.com_height_ref_m
+                                 is None else self.cfg.com_height_ref_m)
+        self.tau_max = jnp.asarray(self.info.tau_max)
+        self.q_posture = jnp.asarray(self.info.q_posture)
 
     def init(self, qpos, qvel, *, yaw_rad=0.0) -> ControllerState:
         """Start in double support on the measured feet; the right foot swings first."""
@@ -169,36 +252,39 @@ class WalkingController:
           state, qpos, qvel, v_ref_W, mode, params: as for ``step``.
 
         Returns:
-          (wbc_jax.DynamicsQuantities, wbc_jax.WBCTargets).
+          (robot.DynamicsQuantities, wbc_jax.WBCTargets).
         """
         with jax.default_matmul_precision(self.cfg.matmul_precision):
             tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
-        return tk["dyn"], tk["tgt"]
+        return tk.dyn, tk.tgt
 
-    def _tick_targets(self, state, qpos, qvel, v_ref_W, mode, params):
-        """Dynamics, step parameters, planner tick and WBC targets of one tick (a dict)."""
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    def _step_parameters(self, state: ControllerState, mode: str, params, dtype):
+        """(f_hz, r_ss, theta_rad, eta) of this tick: nominal and theta = 0 (baseline), or the
+        eta-gated ``params`` (parametrised)."""
+        check_choice("mode", mode, MODES)
+        pcfg = self.planner_cfg
+        if mode == "baseline":
+            return (jnp.asarray(pcfg.f_nom_hz, dtype), jnp.asarray(pcfg.r_ss_nom, dtype),
+                    jnp.zeros((), dtype), jnp.zeros((), dtype))
+        if params is None:
+            raise ValueError("mode='parametrised' needs params (StepParams)")
+        f, r, eta = P.gate_timing(pcfg, jnp.asarray(params.f_hz, dtype) - pcfg.f_nom_hz,
+                                  jnp.asarray(params.r_ss, dtype) - pcfg.r_ss_nom,
+                                  state.xi_step_W)
+        theta = jnp.asarray(params.theta_rad, dtype)
+        if self.cfg.gate_theta:
+            theta = eta * theta
+        return f, r, theta, eta
+
+    def _tick_targets(self, state, qpos, qvel, v_ref_W, mode, params) -> TickTargets:
+        """Dynamics, step parameters, planner tick and WBC targets of one tick."""
         pcfg = self.planner_cfg
         dtype = qvel.dtype
+        f, r, theta, eta = self._step_parameters(state, mode, params, dtype)
         dyn = self.dyn_model(qpos, qvel)
         b = pcfg.b_s
         xi = dyn.com_W + b * dyn.com_vel_W
         ps = state.planner
-        if mode == "baseline":
-            f = jnp.asarray(pcfg.f_nom_hz, dtype)
-            r = jnp.asarray(pcfg.r_ss_nom, dtype)
-            theta = jnp.zeros((), dtype)
-            eta = jnp.zeros((), dtype)
-        else:
-            if params is None:
-                raise ValueError("mode='parametrised' needs params (StepParams)")
-            f, r, eta = P.gate_timing(pcfg, jnp.asarray(params.f_hz, dtype) - pcfg.f_nom_hz,
-                                      jnp.asarray(params.r_ss, dtype) - pcfg.r_ss_nom,
-                                      state.xi_step_W)
-            theta = jnp.asarray(params.theta_rad, dtype)
-            if self.cfg.gate_theta:
-                theta = eta * theta
         ps_new, refs = P.plan_tick(pcfg, ps, xi[:2], v_ref_W, f_hz=f, r_ss=r, theta_rad=theta,
                                    adapt_timing=(mode == "baseline"), advance=False)
         v_cmd = P.dcm_tracking_vrp(xi, refs.xi_ref_W, refs.v_ref_W, b, pcfg.K_xi)
@@ -207,13 +293,13 @@ class WalkingController:
         p, v, a = swing_reference(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
                                   ps.t_phase_s + refs.T_rem_s, self.cfg.swing_apex_m)
         # the swing reference applies to whichever foot is out of contact
-        tgt = W.WBCTargets(
-            v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.cfg.com_height_ref_m, dtype),
+        tgt = wbc_jax.WBCTargets(
+            v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.com_height_ref_m, dtype),
             R_base_ref_W=yaw_rotation_W(ps.yaw_rad), in_contact=in_contact,
             p_swing_ref_W=jnp.stack([p, p]), v_swing_ref_W=jnp.stack([v, v]),
             a_swing_ref_W=jnp.stack([a, a]), q_posture=self.q_posture)
-        return dict(dyn=dyn, tgt=tgt, refs=refs, ps_new=ps_new, xi_W=xi, f_hz=f, r_ss=r,
-                    theta_rad=theta, eta=eta)
+        return TickTargets(dyn=dyn, tgt=tgt, refs=refs, planner=ps_new, xi_W=xi, f_hz=f,
+                           r_ss=r, theta_rad=theta, eta=eta)
 
     def step(self, state: ControllerState, qpos, qvel, v_ref_W, foot_contact=None, *,
              mode: str = "baseline", params: StepParams | None = None):
@@ -237,11 +323,7 @@ class WalkingController:
           params: StepParams, required in parametrised mode.
 
         Returns:
-          (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), info dict with
-          the planner references ``refs``, the WBC output ``wbc``, the measured DCM ``xi_W``
-          [3], the stance mask ``in_contact`` [2], the measured soles ``p_sole_W`` [2, 3], the
-          applied ``f_hz``, ``r_ss``, ``theta_rad`` and ``eta``, and the event flags
-          ``touchdown`` and ``liftoff``).
+          (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), StepInfo).
 
         Raises:
           ValueError: for an unknown mode, or parametrised mode without params.
@@ -252,30 +334,33 @@ class WalkingController:
     def _step(self, state, qpos, qvel, v_ref_W, foot_contact, mode, params):
         pcfg = self.planner_cfg
         tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
-        dyn, tgt, ps, ps_new, refs = tk["dyn"], tk["tgt"], state.planner, tk["ps_new"], tk["refs"]
-        f, r, theta, eta, xi = tk["f_hz"], tk["r_ss"], tk["theta_rad"], tk["eta"], tk["xi_W"]
-        in_contact = tgt.in_contact
-        out = W.solve_wbc(self.wbc_cfg, dyn, tgt, self.tau_max)
+        ps, refs = state.planner, tk.refs
+        out = wbc_jax.solve_wbc(self.wbc_cfg, tk.dyn, tk.tgt, self.tau_max)
 
         # ---- phase machine: switch at touchdown (measured) or at the planned time
-        p_sole = dyn.p_sole_W[:, :2]
+        p_sole = tk.dyn.p_sole_W[:, :2]
         p_swing = jnp.where(ps.swing_left, p_sole[0], p_sole[1])
-        if foot_contact is None:
-            touchdown = jnp.zeros((), bool)
-        else:
-            fc = jnp.asarray(foot_contact, bool)
-            swing_in_contact = jnp.where(ps.swing_left, fc[0], fc[1])
-            T_ss_planned = ps.t_phase_s + refs.T_rem_s
-            touchdown = (ps.in_ss & swing_in_contact
-                         & (ps.t_phase_s >= self.cfg.touchdown_min_frac * T_ss_planned))
-        ps_next, switch = P.advance_phase(pcfg, ps, ps_new, refs, v_ref_W, f, r, p_swing,
-                                          touchdown=touchdown, p_liftoff_W=p_swing)
+        touchdown = self._touchdown(ps, refs, foot_contact)
+        ps_next, switch = P.advance_phase(pcfg, ps, tk.planner, refs, v_ref_W, tk.f_hz, tk.r_ss,
+                                          p_swing, touchdown=touchdown, p_liftoff_W=p_swing)
         liftoff = switch & ~ps.in_ss
         land = switch & ps.in_ss
         new = ControllerState(
             planner=ps_next, t_s=state.t_s + pcfg.dt_s, xi_step_W=refs.xi_step_W,
             n_touchdowns=state.n_touchdowns + (land & touchdown).astype(jnp.int32),
             n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32))
-        info = dict(refs=refs, wbc=out, xi_W=xi, in_contact=in_contact, p_sole_W=dyn.p_sole_W,
-                    f_hz=f, r_ss=r, theta_rad=theta, eta=eta, touchdown=land, liftoff=liftoff)
+        info = StepInfo(refs=refs, wbc=out, xi_W=tk.xi_W, in_contact=tk.tgt.in_contact,
+                        p_sole_W=tk.dyn.p_sole_W, f_hz=tk.f_hz, r_ss=tk.r_ss,
+                        theta_rad=tk.theta_rad, eta=tk.eta, touchdown=land, liftoff=liftoff)
         return new, out.tau, info
+
+    def _touchdown(self, ps: P.PlannerState, refs: P.PlanRefs, foot_contact):
+        """[] bool: in single support, the swing foot in contact after ``touchdown_min_frac`` of
+        the planned single support (False without contact flags)."""
+        if foot_contact is None:
+            return jnp.zeros((), bool)
+        fc = jnp.asarray(foot_contact, bool)
+        swing_in_contact = jnp.where(ps.swing_left, fc[0], fc[1])
+        T_ss_planned = ps.t_phase_s + refs.T_rem_s
+        return (ps.in_ss & swing_in_contact
+                & (ps.t_phase_s >= self.cfg.touchdown_min_frac * T_ss_planned))

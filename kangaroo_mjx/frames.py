@@ -70,3 +70,46 @@ def push_direction_W(push_dir_deg, yaw_rad=0.0):
     """
     a = jnp.deg2rad(push_dir_deg) + yaw_rad
     return jnp.stack([jnp.cos(a), jnp.sin(a), jnp.zeros_like(a)], -1)
+
+
+def skew(r):
+    """Cross-product matrix: ``skew(r) @ v = r x v``.
+
+    Args:
+      r: [..., 3] vector.
+
+    Returns:
+      [..., 3, 3] skew-symmetric matrix.
+    """
+    x, y, z = r[..., 0], r[..., 1], r[..., 2]
+    o = jnp.zeros_like(x)
+    return jnp.stack([jnp.stack([o, -z, y], -1), jnp.stack([z, o, -x], -1),
+                      jnp.stack([-y, x, o], -1)], -2)
+
+
+def so3_log_vec(R):
+    """Rotation vector (axis * angle, angle in [0, pi]) of a rotation matrix.
+
+    ``R = exp(skew(w))`` for the returned ``w``. Away from pi the axis comes from the
+    antisymmetric part, ``R - R' = 2 sin(angle) skew(n)``; near pi (where that part vanishes)
+    from the symmetric part, ``R + R' = 2 cos(angle) I + 2 (1 - cos(angle)) n n'``, with the
+    sign taken from the antisymmetric part. Both are masks, so the function is jit/vmap-able.
+
+    Args:
+      R: [3, 3] rotation matrix.
+
+    Returns:
+      [3] rotation vector [rad].
+    """
+    c = jnp.clip((jnp.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = jnp.arccos(c)
+    v = jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = jnp.sin(angle)
+    scale = jnp.where(s > 1e-6, angle / (2.0 * jnp.where(s > 1e-6, s, 1.0)), 0.5)
+    w_general = scale * v
+    # near pi: the axis from n n' = (R + R' - 2c I) / (2 (1 - c))
+    nn = (0.5 * (R + R.T) - c * jnp.eye(3, dtype=R.dtype)) / jnp.maximum(1.0 - c, 1e-6)
+    i = jnp.argmax(jnp.diag(nn))
+    n = nn[:, i] / jnp.sqrt(jnp.maximum(nn[i, i], 1e-12))
+    n = jnp.where(jnp.dot(n, v) < 0.0, -n, n)
+    return jnp.where(c < -0.9, angle * n, w_general)

@@ -67,38 +67,9 @@ from flax import struct
 
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx.frames import heading_axes, rot2d
+from kangaroo_mjx.validation import check_range
 
 GRAVITY_MPS2 = 9.81
-
-
-# ----------------------------------------------------------------------------------------------
-# validation helpers (values known at trace time are checked; traced values are clipped)
-# ----------------------------------------------------------------------------------------------
-def _concrete(x):
-    """``x`` as a float numpy array, or None when it is traced (unknown until run time)."""
-    try:
-        return np.asarray(x, dtype=float)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
-def check_range(name: str, value, lo: float, hi: float, *, lo_open: bool = False,
-                hi_open: bool = False, unit: str = "") -> None:
-    """Raise ``ValueError`` naming ``name`` if a static ``value`` lies outside its range.
-
-    Traced values are not checked (they cannot be inspected under jit); callers clip them.
-    """
-    arr = None if value is None else _concrete(value)
-    if arr is None:
-        return
-    bad = ~np.isfinite(arr)
-    bad |= (arr <= lo) if lo_open else (arr < lo)
-    bad |= (arr >= hi) if hi_open else (arr > hi)
-    if np.any(bad):
-        lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
-        shown = arr if arr.ndim == 0 else arr[bad]
-        raise ValueError(f"{name} must lie in {lb}{lo}, {hi}{rb}{(' ' + unit) if unit else ''}, "
-                         f"got {shown}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -108,7 +79,11 @@ def check_range(name: str, value, lo: float, hi: float, *, lo_open: bool = False
 class PlannerConfig:
     """Static planner configuration (hashable; pass it as a static argument).
 
-    Defaults are the project's nominal gait for the Kangaroo model (assets/kangaroo).
+    Defaults are the project's nominal gait for a Kangaroo-class robot, so that the planner runs
+    without a robot model. The walking controller builds its config from the model instead
+    (``controller.default_planner_config``: CoM height, gravity, timestep and sole size from
+    ``robot.RobotInfo``); tests/test_controller.py checks that these defaults agree with the
+    model's figures.
     """
 
     com_height_m: float = struct.field(pytree_node=False, default=0.83)
@@ -650,6 +625,142 @@ def terminal_weight_scale(cfg: PlannerConfig) -> float:
     return math.exp(-2.0 * cfg.n_preview_steps / (cfg.f_nom_hz * cfg.b_s))
 
 
+def footstep_map(yaw_rad, theta_rad, p_stance_W, K: int, dtype):
+    """Footsteps as an affine map of the region-frame offsets: ``u = u0 + M d``.
+
+    ``p_k = p_{k-1} + R_k d_k`` with ``R_1 = R(yaw + theta)`` (footstep 1's region rotated by
+    theta about the stance foot) and ``R_k = R(yaw)`` for ``k >= 2``, from ``p_0 = p_stance``.
+
+    Args:
+      yaw_rad: [] heading [rad].
+      theta_rad: [] region rotation [rad].
+      p_stance_W: [2] stance foot [m].
+      K: number of previewed footsteps.
+      dtype: floating dtype.
+
+    Returns:
+      (u0_W [2K] the stance foot repeated [m], M [2K, 2K] block lower-triangular, blocks [K, 2, 2]
+      the rotations R_k).
+    """
+    R_h = rot2d(yaw_rad).astype(dtype)
+    blocks = [rot2d(yaw_rad + theta_rad).astype(dtype)] + [R_h] * (K - 1)
+    M = jnp.zeros((2 * K, 2 * K), dtype)
+    for k in range(K):
+        for j in range(k + 1):
+            M = M.at[2 * k:2 * k + 2, 2 * j:2 * j + 2].set(blocks[j])
+    return jnp.tile(p_stance_W, K), M, jnp.stack(blocks)
+
+
+def first_phase_dcm(in_ss, c0_W, c1_W, xi1_W, T_lin_s, b):
+    """End DCM of the first (current) phase as an affine function of its timing variable tau:
+    ``xi_2 = e_const + e_lin tau``.
+
+    Single support (paper eq. DCM1SS, exact): ``tau = gamma``, ``xi_2 = (1 - gamma) p + gamma
+    xi_1`` with ``p = c1`` the stance foot. Double support (paper eq. DCMLinConst): ``tau = T``,
+    ``xi_2 ~ (alpha_l v_1 + beta_l p_{j+1} + gamma_l xi_1) T + (alpha_c v_1 + ...)``, the
+    coefficients linearised about ``T_lin`` (``ds_coefficients_linear``).
+
+    Args:
+      in_ss: [] bool.
+      c0_W, c1_W: [2] the first phase's VRP start (current VRP in DS) and the stance foot [m].
+      xi1_W: [2] DCM start xi_1 [m].
+      T_lin_s: [] DS linearisation point [s].
+      b: time constant [s].
+
+    Returns:
+      (e_const [2], e_lin [2]).
+    """
+    (ac, bc, gc), (al, bl, gl) = ds_coefficients_linear(T_lin_s, b)
+    e_lin_ds = al * c0_W + bl * c1_W + gl * xi1_W
+    e_const_ds = ac * c0_W + bc * c1_W + gc * xi1_W - e_lin_ds * T_lin_s
+    e_lin = jnp.where(in_ss, xi1_W - c1_W, e_lin_ds)
+    e_const = jnp.where(in_ss, c1_W, e_const_ds)
+    return e_const, e_lin
+
+
+def terminal_dcm_map(cfg: PlannerConfig, nom: NominalPlan, e_const, e_lin, u0_W, M):
+    """The terminal DCM ``xi_n = J x + r0`` of the decision ``x = [tau, d]`` (condensed QP).
+
+    The remaining phases (fixed durations) map ``xi_2`` and the VRP waypoints ``v_2..`` to
+    ``xi_n`` (``recursion_weights``); the waypoints select from ``(c0, c1, u_1..u_K)``.
+
+    Args:
+      cfg: planner configuration.
+      nom: nominal plan of this tick.
+      e_const, e_lin: [2] the first phase's ``xi_2 = e_const + e_lin tau`` (``first_phase_dcm``).
+      u0_W: [2K], M: [2K, 2K] the footstep map (``footstep_map``).
+
+    Returns:
+      (J [2, n], r0 [2]) with n = 2K + 1.
+    """
+    dtype = u0_W.dtype
+    phi_r, psi_r = recursion_weights(nom.T_phases_s[1:], cfg.b_s)
+    w_slots = psi_r @ nom.selection[1:]  # [K + 2]
+    B_u = jnp.kron(w_slots[2:][None, :], jnp.eye(2, dtype=dtype))  # [2, 2K]
+    r0 = phi_r * e_const + w_slots[0] * nom.slots_W[0] + w_slots[1] * nom.slots_W[1] + B_u @ u0_W
+    J = jnp.concatenate([(phi_r * e_lin)[:, None], B_u @ M], axis=1)
+    return J, r0
+
+
+def timing_bounds(cfg: PlannerConfig, in_ss, T_lo_s, T_hi_s, T_nom_s, T_lin_s, b):
+    """Target and bounds of the timing variable: ``tau = gamma = exp(T / b)`` in SS (the paper's
+    ``e^{T_min/b} <= gamma <= e^{T_max/b}``) or ``tau = T`` in DS, where the window is also held
+    within ``ds_lin_max_dev_s`` of the linearisation point.
+
+    Returns:
+      (tau_d [], tau_lo [], tau_hi []).
+    """
+    tau_d = jnp.where(in_ss, jnp.exp(T_nom_s / b), T_nom_s)
+    ds_lo = jnp.maximum(T_lo_s, T_lin_s - cfg.ds_lin_max_dev_s)
+    ds_hi = jnp.minimum(T_hi_s, T_lin_s + cfg.ds_lin_max_dev_s)
+    tau_lo = jnp.where(in_ss, jnp.exp(T_lo_s / b), ds_lo)
+    tau_hi = jnp.where(in_ss, jnp.exp(T_hi_s / b), ds_hi)
+    return tau_d, tau_lo, jnp.maximum(tau_hi, tau_lo * (1 + 1e-6) + 1e-6)
+
+
+def step_cost(cfg: PlannerConfig, in_ss, tau_d, M, du0_W, J, r0, xi_end_des_W):
+    """Hessian and gradient of the paper's cost (eqs. qpSS / qpDS) in ``x = [tau, d]``:
+    ``w_tau (tau - tau_d)^2 + w_step ||u - u_d||^2 + w_xi ||xi_n - xi_n,d||^2``.
+
+    ``w_tau`` is ``w_gamma`` (SS) or ``w_T`` (DS); ``w_xi`` is scaled by
+    ``terminal_weight_scale`` with ``normalize_terminal_weight``.
+
+    Args:
+      cfg: planner configuration.
+      in_ss: [] bool.
+      tau_d: [] timing target.
+      M: [2K, 2K] footstep map; du0_W: [2K] ``u0 - u_d`` [m].
+      J: [2, n], r0: [2] terminal DCM map; xi_end_des_W: [2] its target [m].
+
+    Returns:
+      (H [n, n], g [n]) of ``1/2 x'Hx + g'x``.
+    """
+    n = J.shape[1]
+    dtype = J.dtype
+    w_xi = cfg.w_xi * (terminal_weight_scale(cfg) if cfg.normalize_terminal_weight else 1.0)
+    w_tau = jnp.where(in_ss, cfg.w_gamma, cfg.w_T)
+    e_tau = jnp.zeros((n,), dtype).at[0].set(1.0)
+    P_d = jnp.zeros((n, n - 1), dtype).at[1:].set(jnp.eye(n - 1, dtype=dtype))  # x -> d
+    H = 2.0 * (w_tau * jnp.outer(e_tau, e_tau) + cfg.w_step * P_d @ M.T @ M @ P_d.T
+               + w_xi * J.T @ J)
+    g = 2.0 * (-w_tau * tau_d * e_tau + cfg.w_step * P_d @ (M.T @ du0_W)
+               + w_xi * J.T @ (r0 - xi_end_des_W))
+    return H, g
+
+
+def pin_timing(H, g, lb, ub, tau_fix):
+    """The QP with tau fixed at ``tau_fix`` (RL mode): its coupling moves into g, and an
+    identity row with a box around ``tau_fix`` keeps the problem's shape (exact for the other
+    variables).
+
+    Returns:
+      (H, g, lb, ub).
+    """
+    g = g + H[:, 0] * tau_fix
+    H = H.at[0, :].set(0.0).at[:, 0].set(0.0).at[0, 0].set(1.0)
+    return H, g.at[0].set(-tau_fix), lb.at[0].set(tau_fix - 1.0), ub.at[0].set(tau_fix + 1.0)
+
+
 def build_step_qp(cfg: PlannerConfig, state: PlannerState, nom: NominalPlan, xi1_W, theta_rad,
                   *, T_lo_s, T_hi_s, T_nom_s, T_lin_s, adapt_timing: bool = True,
                   T_fixed_s=None) -> StepQP:
@@ -673,76 +784,62 @@ def build_step_qp(cfg: PlannerConfig, state: PlannerState, nom: NominalPlan, xi1
     K = cfg.n_preview_steps
     b = cfg.b_s
     dtype = xi1_W.dtype
-    yaw = state.yaw_rad
-    p_st = state.p_stance_W
-    c0, c1 = nom.slots_W[0], nom.slots_W[1]
-
-    # footsteps u = u0 + M d, p_k = p_{k-1} + R_k d_k
-    R_h = rot2d(yaw).astype(dtype)
-    R_1 = rot2d(yaw + theta_rad).astype(dtype)
-    blocks = [R_1] + [R_h] * (K - 1)
-    M = jnp.zeros((2 * K, 2 * K), dtype)
-    for k in range(K):
-        for j in range(k + 1):
-            M = M.at[2 * k:2 * k + 2, 2 * j:2 * j + 2].set(blocks[j])
-    u0 = jnp.tile(p_st, K)
-    u_d = nom.footsteps_W.reshape(-1)
-
-    # terminal DCM after the first phase: xi_2 = e_const + e_lin * tau
-    e1 = xi1_W - p_st
-    (ac, bc, gc), (al, bl, gl) = ds_coefficients_linear(T_lin_s, b)
-    e_lin_ds = al * c0 + bl * c1 + gl * xi1_W
-    e_const_ds = ac * c0 + bc * c1 + gc * xi1_W - e_lin_ds * T_lin_s
-    e_lin = jnp.where(state.in_ss, e1, e_lin_ds)
-    e_const = jnp.where(state.in_ss, p_st, e_const_ds)
-
-    # the remaining phases (fixed durations) map xi_2 and the waypoints v_2.. to xi_n
-    phi_r, psi_r = recursion_weights(nom.T_phases_s[1:], b)
-    w_slots = psi_r @ nom.selection[1:]  # [K + 2]
-    B_u = jnp.kron(w_slots[2:][None, :], jnp.eye(2, dtype=dtype))  # [2, 2K]
-    r0 = phi_r * e_const + w_slots[0] * c0 + w_slots[1] * c1 + B_u @ u0
-    J = jnp.concatenate([(phi_r * e_lin)[:, None], B_u @ M], axis=1)  # [2, n]
-
-    # weights
-    n = 2 * K + 1
-    w_xi = cfg.w_xi * (terminal_weight_scale(cfg) if cfg.normalize_terminal_weight else 1.0)
-    w_tau = jnp.where(state.in_ss, cfg.w_gamma, cfg.w_T)
-    tau_d = jnp.where(state.in_ss, jnp.exp(T_nom_s / b), T_nom_s)
-    ds_lo = jnp.maximum(T_lo_s, T_lin_s - cfg.ds_lin_max_dev_s)
-    ds_hi = jnp.minimum(T_hi_s, T_lin_s + cfg.ds_lin_max_dev_s)
-    tau_lo = jnp.where(state.in_ss, jnp.exp(T_lo_s / b), ds_lo)
-    tau_hi = jnp.where(state.in_ss, jnp.exp(T_hi_s / b), ds_hi)
-    tau_hi = jnp.maximum(tau_hi, tau_lo * (1 + 1e-6) + 1e-6)
-
-    e_tau = jnp.zeros((n,), dtype).at[0].set(1.0)
-    P_d = jnp.zeros((n, 2 * K), dtype).at[1:].set(jnp.eye(2 * K, dtype=dtype))  # x -> d
-    du0 = u0 - u_d
-    H = 2.0 * (w_tau * jnp.outer(e_tau, e_tau) + cfg.w_step * P_d @ M.T @ M @ P_d.T
-               + w_xi * J.T @ J)
-    g = 2.0 * (-w_tau * tau_d * e_tau + cfg.w_step * P_d @ (M.T @ du0)
-               + w_xi * J.T @ (r0 - nom.xi_end_W))
-
+    u0, M, blocks = footstep_map(state.yaw_rad, theta_rad, state.p_stance_W, K, dtype)
+    e_const, e_lin = first_phase_dcm(state.in_ss, nom.slots_W[0], nom.slots_W[1], xi1_W,
+                                     T_lin_s, b)
+    J, r0 = terminal_dcm_map(cfg, nom, e_const, e_lin, u0, M)
+    tau_d, tau_lo, tau_hi = timing_bounds(cfg, state.in_ss, T_lo_s, T_hi_s, T_nom_s, T_lin_s, b)
+    H, g = step_cost(cfg, state.in_ss, tau_d, M, u0 - nom.footsteps_W.reshape(-1), J, r0,
+                     nom.xi_end_W)
     d_lb, d_ub = region_bounds(cfg, state.swing_left, dtype)
     lb = jnp.concatenate([jnp.reshape(tau_lo, (1,)), d_lb.reshape(-1)])
     ub = jnp.concatenate([jnp.reshape(tau_hi, (1,)), d_ub.reshape(-1)])
-
     if not adapt_timing:
-        # pin tau: remove its coupling, keep an identity row (exact for the other variables)
-        tau_fix = jnp.where(state.in_ss, jnp.exp(T_fixed_s / b), T_fixed_s)
-        g = g + H[:, 0] * tau_fix
-        H = H.at[0, :].set(0.0).at[:, 0].set(0.0).at[0, 0].set(1.0)
-        g = g.at[0].set(-tau_fix)
-        lb = lb.at[0].set(tau_fix - 1.0)
-        ub = ub.at[0].set(tau_fix + 1.0)
-        tau_d = tau_fix
+        tau_d = jnp.where(state.in_ss, jnp.exp(T_fixed_s / b), T_fixed_s)
+        H, g, lb, ub = pin_timing(H, g, lb, ub, tau_d)
 
     # nominal offsets d_k = R_k' (u_k,d - u_k-1,d): M is block lower-triangular, no solve needed
-    prev = jnp.concatenate([p_st[None], nom.footsteps_W[:-1]], 0)
-    d_nom = jnp.einsum("kji,kj->ki", jnp.stack(blocks), nom.footsteps_W - prev).reshape(-1)
+    prev = jnp.concatenate([state.p_stance_W[None], nom.footsteps_W[:-1]], 0)
+    d_nom = jnp.einsum("kji,kj->ki", blocks, nom.footsteps_W - prev).reshape(-1)
     x_nom = jnp.concatenate([jnp.reshape(tau_d, (1,)), jnp.clip(d_nom, d_lb.reshape(-1),
                                                                 d_ub.reshape(-1))])
     x_nom = x_nom.at[0].set(jnp.clip(x_nom[0], lb[0], ub[0]))
     return StepQP(*(a.astype(dtype) for a in (H, g, lb, ub, x_nom, u0, M, J, r0)))
+
+
+def step_time_from_gamma(gamma, b):
+    """Step time of the exact single-support timing: ``T* = b ln(gamma)`` (section III-B.2).
+
+    Args:
+      gamma: [...] the QP's ``gamma = exp(T / b)`` (values below 1 + 1e-12 are raised to it).
+      b: time constant [s].
+
+    Returns:
+      [...] T* [s].
+    """
+    return b * jnp.log(jnp.maximum(gamma, 1.0 + 1e-12))
+
+
+def next_sample_references(v1_W, v2_W, xi1_W, T_rem_s, t_s, b):
+    """VRP and DCM references ``t_s`` into the current phase (paper eqs. currVRP and xiref):
+
+    ``v(t_s) = (1 - t_s / T_rem) v_1 + (t_s / T_rem) v_2`` and
+    ``xi(t_s) = alpha(t_s) v_1 + beta(t_s) v_2 + gamma(t_s) xi_1`` with the coefficients of
+    ``phase_coefficients(t_s, T_rem, b)``.
+
+    Args:
+      v1_W, v2_W: [D] the phase's VRP start and end waypoints [m].
+      xi1_W: [D] DCM start of the phase [m].
+      T_rem_s: [] phase (remaining) duration [s].
+      t_s: [] sample time [s].
+      b: time constant [s].
+
+    Returns:
+      (v_ref_W [D], xi_ref_W [D]) [m].
+    """
+    v_next = (1.0 - t_s / T_rem_s) * v1_W + (t_s / T_rem_s) * v2_W
+    al, be, ga = phase_coefficients(t_s, T_rem_s, b)
+    return v_next, al * v1_W + be * v2_W + ga * xi1_W
 
 
 # ----------------------------------------------------------------------------------------------
@@ -898,7 +995,7 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
                               loop=cfg.qp_loop)
     x = jnp.where(res.converged, res.x, qp.x_nom)
     tau = x[0]
-    T_star = jnp.where(state.in_ss, b * jnp.log(jnp.maximum(tau, 1.0 + 1e-12)), tau)
+    T_star = jnp.where(state.in_ss, step_time_from_gamma(tau, b), tau)
     T_star = jnp.clip(T_star, T_lo, T_hi) if adapt_timing else T_cur
     footsteps = (qp.u0_W + qp.M @ x[1:]).reshape(-1, 2)
 
@@ -908,12 +1005,8 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
     T_phases = nom.T_phases_s.at[0].set(T_star)
     xi_wp = forward_recursion(v_W, T_phases, xi1, b)
 
-    # references for the next sample (paper eqs. currVRP, xiref)
     t_s = jnp.minimum(jnp.asarray(cfg.dt_s, dtype), T_star)
-    v1, v2 = v_W[0], v_W[1]
-    v_next = (1.0 - t_s / T_star) * v1 + (t_s / T_star) * v2
-    al, be, ga = phase_coefficients(t_s, T_star, b)
-    xi_next = al * v1 + be * v2 + ga * xi1
+    v_next, xi_next = next_sample_references(v_W[0], v_W[1], xi1, T_star, t_s, b)
     dz = jnp.asarray([cfg.com_height_m], dtype)
     refs = PlanRefs(
         v_ref_W=jnp.concatenate([v_next, dz]), xi_ref_W=jnp.concatenate([xi_next, dz]),

@@ -1,7 +1,7 @@
 """PIQP reference solves and random test problems, for cross-checking ``qp_jax``.
 
 PIQP 0.7 is called with keyword arguments only: since 0.6 its inequality rows are two-sided and
-the old positional order is accepted silently and mis-assigned (see ../shared/docs/NOTES.md).
+the old positional order is accepted silently and mis-assigned (MAX_ITER_REACHED, x = NaN).
 Shapes as in ``qp_jax``: ``H [n, n]``, ``g [n]``, ``lb, ub [n]``, ``A [m, n]``, ``A_eq [p, n]``.
 """
 

@@ -2,11 +2,17 @@
 
 ``load_model()`` compiles ``assets/kangaroo/scene.xml``; ``RobotInfo`` holds every id the rest
 of the package needs (joints, actuators, sole sites, collision geoms), looked up by name once,
-so no module uses magic indices. ``DynamicsModel`` computes ``DynamicsQuantities`` (mass
-matrix, bias forces, sole/CoM/base Jacobians and their Jdot qd) with MJX from (qpos, qvel);
-plain MuJoCo data goes through the same code, so the whole-body controller sees the same
-quantities on both engines. Jdot qd is the exact directional derivative of ``J(q) qd`` along
-the motion (``jax.jvp``), checked against finite differences in tests/test_robot.py.
+so no module uses magic indices, and the model's figures that the planner and the WBC are built
+from (sole half-sizes, the CoM height of the stance keyframe, gravity, the timestep, effort
+limits, the posture), read from the model once: they are written nowhere else
+(``controller.default_planner_config`` and ``default_wbc_config`` build the configs from
+them).
+
+``DynamicsModel`` computes ``DynamicsQuantities`` (mass matrix, bias forces, sole/CoM/base
+Jacobians and their Jdot qd) with MJX from (qpos, qvel); plain MuJoCo data goes through the
+same code, so the whole-body controller sees the same quantities on both engines. Jdot qd is
+the exact directional derivative of ``J(q) qd`` along the motion (``jax.jvp``), checked against
+finite differences in tests/test_robot.py.
 """
 
 from __future__ import annotations
@@ -25,7 +31,9 @@ from flax import struct
 # mujoco-mjx 3.17 prints "Failed to import warp ..." to stdout when its optional Warp backend is
 # missing; that would corrupt machine-read stdout (the simulate CLI's --json), so it goes to
 # stderr. Imported here first: every package module that uses MJX imports this one.
+# (brax imports MJX too, so it comes inside the redirect.)
 with contextlib.redirect_stdout(sys.stderr):
+    from brax.math import quat_mul
     from mujoco import mjx
 
 ASSET_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "kangaroo"
@@ -64,6 +72,12 @@ class RobotInfo:
       imu_site_id: id of the base/IMU site.
       total_mass_kg: total mass [kg].
       stance_key_id: id of the nominal stance keyframe.
+      foot_half_length_m, foot_half_width_m: half-sizes of the sole boxes (x, y) [m].
+      com_height_m: CoM height above the soles in the stance keyframe [m].
+      gravity_mps2: magnitude of the model's gravity (along -z) [m/s^2].
+      timestep_s: the model's physics timestep [s].
+      tau_max: [12] effort limits of the actuators, in actuator order [Nm, N].
+      q_posture: [12] actuated joint positions of the stance keyframe [rad, m].
     """
 
     joint_ids: dict
@@ -78,6 +92,13 @@ class RobotInfo:
     imu_site_id: int
     total_mass_kg: float
     stance_key_id: int
+    foot_half_length_m: float
+    foot_half_width_m: float
+    com_height_m: float
+    gravity_mps2: float
+    timestep_s: float
+    tau_max: np.ndarray
+    q_posture: np.ndarray
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel) -> RobotInfo:
@@ -94,20 +115,44 @@ class RobotInfo:
                 for j in LEG_JOINTS]
         G = mujoco.mjtObj.mjOBJ_GEOM
         base = oid(mujoco.mjtObj.mjOBJ_BODY, "base")
+        feet = {s: oid(G, f"leg_{s}_foot_col") for s in SIDES}
+        soles = {s: oid(mujoco.mjtObj.mjOBJ_SITE, f"leg_{s}_sole") for s in SIDES}
+        key = oid(mujoco.mjtObj.mjOBJ_KEY, "stance")
+        half = {tuple(np.round(m.geom_size[feet[s], :2], 12)) for s in SIDES}
+        if len(half) != 1 or any(m.geom_type[feet[s]] != mujoco.mjtGeom.mjGEOM_BOX
+                                 for s in SIDES):
+            raise ValueError(f"the sole geoms must be boxes of one size, got half-sizes {half}")
+        (half_l, half_w), = half
+        # the stance keyframe: CoM height above the soles
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, key)
+        mujoco.mj_forward(m, d)
+        sole_z = np.mean([d.site_xpos[soles[s], 2] for s in SIDES])
+        gravity = np.asarray(m.opt.gravity, float)
+        if not (gravity[2] < 0.0 and np.allclose(gravity[:2], 0.0)):
+            raise ValueError(f"the model's gravity must point along -z, got {gravity}")
+        qpos_adr = np.array([m.jnt_qposadr[j] for j in order])
         return cls(
             joint_ids=joint_ids,
-            qpos_adr=np.array([m.jnt_qposadr[j] for j in order]),
+            qpos_adr=qpos_adr,
             dof_adr=np.array([m.jnt_dofadr[j] for j in order]),
             actuator_ids=np.array(acts),
-            sole_site_ids={s: oid(mujoco.mjtObj.mjOBJ_SITE, f"leg_{s}_sole") for s in SIDES},
-            foot_geom_ids={s: oid(G, f"leg_{s}_foot_col") for s in SIDES},
+            sole_site_ids=soles,
+            foot_geom_ids=feet,
             leg_geom_ids={s: tuple(oid(G, f"leg_{s}_{g}") for g in
                                    ("thigh_col", "shank_col", "foot_cap")) for s in SIDES},
             floor_geom_id=oid(G, "floor") if mujoco.mj_name2id(m, G, "floor") >= 0 else -1,
             base_body_id=base,
             imu_site_id=oid(mujoco.mjtObj.mjOBJ_SITE, "imu"),
             total_mass_kg=float(m.body_subtreemass[base]),
-            stance_key_id=oid(mujoco.mjtObj.mjOBJ_KEY, "stance"),
+            stance_key_id=key,
+            foot_half_length_m=float(half_l),
+            foot_half_width_m=float(half_w),
+            com_height_m=float(d.subtree_com[base, 2] - sole_z),
+            gravity_mps2=float(-gravity[2]),
+            timestep_s=float(m.opt.timestep),
+            tau_max=np.asarray(m.actuator_ctrlrange[np.array(acts), 1], float),
+            q_posture=np.asarray(m.key_qpos[key][qpos_adr], float),
         )
 
 
@@ -155,13 +200,6 @@ class DynamicsQuantities:
     dJqd_base_ang: jax.Array
 
 
-def _quat_mul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
 def _integrate_first_order(qpos, qvel, t):
     """q(t) with the right first derivative at t = 0 (free joint first, then scalar joints).
 
@@ -170,7 +208,7 @@ def _integrate_first_order(qpos, qvel, t):
     """
     pos = qpos[:3] + t * qvel[:3]
     quat = qpos[3:7]
-    dq = 0.5 * _quat_mul(quat, jnp.concatenate([jnp.zeros(1, qvel.dtype), qvel[3:6]]))
+    dq = 0.5 * quat_mul(quat, jnp.concatenate([jnp.zeros(1, qvel.dtype), qvel[3:6]]))
     quat = quat + t * dq
     quat = quat / jnp.linalg.norm(quat)
     return jnp.concatenate([pos, quat, qpos[7:] + t * qvel[6:]])

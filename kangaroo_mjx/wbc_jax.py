@@ -13,10 +13,14 @@ Constraints:
     (mask), so its coefficients carry no force; a unit linear cost holds them at zero.
 
 Tasks (weighted least squares on ``J qdd + Jdot qd = a_des``, weights and gains in
-``WBCConfig``): CoM acceleration from the commanded VRP, ``a_com = (x - v) / b^2`` (the paper's
-force relation ``F = m / b^2 (x - v)``) plus a PD on the CoM height; base orientation; swing
-sole pose along its trajectory; stance soles held (``a = -Kd v``); joint posture; and a small
-regularisation of ``qdd`` and ``rho``.
+``WBCConfig``), one function each returning a ``Task`` ``(J, Jdot qd, a_des, weight)``:
+``com_task`` (CoM acceleration from the commanded VRP, ``com_acceleration_from_vrp``, plus a PD
+on the CoM height), ``base_task`` (base orientation), ``sole_task`` (swing sole pose along its
+trajectory, or the stance sole held, ``a = -Kd v``) and ``posture_task`` (actuated joints); and
+a small regularisation of ``qdd`` and ``rho``.
+
+The model's figures (sole half-sizes, CoM height, gravity) have no defaults here: they come
+from the robot model through ``controller.default_wbc_config``.
 
 The controller takes a ``robot.DynamicsQuantities`` pytree, which ``robot.DynamicsModel``
 computes from MJX data or, through the same code, from plain MuJoCo data, so it runs unchanged
@@ -34,25 +38,31 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from kangaroo_mjx import qp_jax
-from kangaroo_mjx.planner_jax import check_range
+from kangaroo_mjx import qp_jax, qp_linalg
+from kangaroo_mjx.frames import skew, so3_log_vec
 from kangaroo_mjx.robot import DynamicsQuantities
+from kangaroo_mjx.validation import check_choice, check_int, check_range
 
 N_CORNERS = 4
 N_EDGES = 4
 NEWTON_MODES = ("structured", "structured_map", "dense")
+MODEL_FIELDS = ("foot_half_length_m", "foot_half_width_m", "com_height_m", "gravity_mps2")
 
 
 @struct.dataclass
 class WBCConfig:
-    """Static whole-body controller configuration (weights, gains, limits)."""
+    """Static whole-body controller configuration (weights, gains, limits).
+
+    ``MODEL_FIELDS`` (sole half-sizes [m], CoM height [m], gravity [m/s^2]) must be given: they
+    are the robot model's (``controller.default_wbc_config(info)`` fills them in).
+    """
 
     mu: float = struct.field(pytree_node=False, default=0.7)
-    foot_half_length_m: float = struct.field(pytree_node=False, default=0.105)
-    foot_half_width_m: float = struct.field(pytree_node=False, default=0.045)
+    foot_half_length_m: float | None = struct.field(pytree_node=False, default=None)
+    foot_half_width_m: float | None = struct.field(pytree_node=False, default=None)
     rho_max_N: float = struct.field(pytree_node=False, default=1000.0)
-    com_height_m: float = struct.field(pytree_node=False, default=0.83)
-    gravity_mps2: float = struct.field(pytree_node=False, default=9.81)
+    com_height_m: float | None = struct.field(pytree_node=False, default=None)
+    gravity_mps2: float | None = struct.field(pytree_node=False, default=None)
     w_com: float = struct.field(pytree_node=False, default=100.0)
     w_base: float = struct.field(pytree_node=False, default=50.0)
     w_stance: float = struct.field(pytree_node=False, default=1000.0)
@@ -80,14 +90,20 @@ class WBCConfig:
     # precision of the float32 matrix products in the QP's build and solve
     # (qp_jax.MATMUL_PRECISIONS; "default" = the platform's: TF32 on recent NVIDIA GPUs)
     qp_matmul_precision: str = struct.field(pytree_node=False, default="highest")
+    # factorisations of the QP (qp_linalg.chol_inv): unrolled up to this size, LAPACK /
+    # cuSOLVER above; on the CPU vmapped batches factorised in inline-sized chunks
+    qp_unroll_max_n: int = struct.field(pytree_node=False, default=qp_linalg.UNROLL_MAX_N)
+    qp_chunk_cpu_lapack: bool = struct.field(pytree_node=False, default=True)
 
     def __post_init__(self):
-        if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
-            raise ValueError(f"qp_max_iter must be an int in [1, 1000], got {self.qp_max_iter!r}")
-        if self.qp_loop not in qp_jax.LOOPS:
-            raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
-        if self.qp_newton not in NEWTON_MODES:
-            raise ValueError(f"qp_newton must be one of {NEWTON_MODES}, got {self.qp_newton!r}")
+        missing = [n for n in MODEL_FIELDS if getattr(self, n) is None]
+        if missing:
+            raise ValueError(f"WBCConfig needs the robot model's {', '.join(missing)}: build it "
+                             f"with controller.default_wbc_config(robot_info)")
+        check_int("qp_max_iter", self.qp_max_iter, 1, 1000)
+        check_int("qp_unroll_max_n", self.qp_unroll_max_n, 0, 256)
+        check_choice("qp_loop", self.qp_loop, qp_jax.LOOPS)
+        check_choice("qp_newton", self.qp_newton, NEWTON_MODES)
         qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:
@@ -95,6 +111,7 @@ class WBCConfig:
         check_range("mu", self.mu, 0.0, 5.0, lo_open=True)
         for n in ("foot_half_length_m", "foot_half_width_m", "com_height_m"):
             check_range(n, getattr(self, n), 0.0, 5.0, lo_open=True, unit="m")
+        check_range("gravity_mps2", self.gravity_mps2, 0.0, 100.0, lo_open=True, unit="m/s^2")
         check_range("rho_max_N", self.rho_max_N, 0.0, math.inf, lo_open=True, unit="N")
         for n in ("w_com", "w_base", "w_stance", "w_swing", "w_posture", "kp_com_z", "kp_base",
                   "kp_swing", "kd_stance", "kp_posture"):
@@ -104,6 +121,7 @@ class WBCConfig:
 
     @property
     def b_s(self) -> float:
+        """Time constant b = sqrt(dz / g) [s]."""
         return math.sqrt(self.com_height_m / self.gravity_mps2)
 
 
@@ -131,19 +149,12 @@ class WBCTargets:
     q_posture: jax.Array
 
 
-class WBCQP(NamedTuple):
-    """The WBC's QP: 1/2 x'Hx + g'x, lb <= x <= ub, l <= A x <= u, A_eq x = b_eq."""
+@struct.dataclass
+class WBCQP(qp_jax.QP):
+    """The WBC's QP (``qp_jax.QP``: 1/2 x'Hx + g'x, lb <= x <= ub, l <= A x <= u, A_eq x =
+    b_eq) and G [nv, 32], the generalised force of the contact generators."""
 
-    H: jax.Array
-    g: jax.Array
-    lb: jax.Array
-    ub: jax.Array
-    A: jax.Array
-    l: jax.Array
-    u: jax.Array
-    A_eq: jax.Array
-    b_eq: jax.Array
-    G: jax.Array  # [nv, 32] generalised force of the generators
+    G: jax.Array
 
 
 @struct.dataclass
@@ -160,23 +171,6 @@ class WBCOutput:
     iterations: jax.Array
 
 
-def _skew(r):
-    x, y, z = r[..., 0], r[..., 1], r[..., 2]
-    o = jnp.zeros_like(x)
-    return jnp.stack([jnp.stack([o, -z, y], -1), jnp.stack([z, o, -x], -1),
-                      jnp.stack([-y, x, o], -1)], -2)
-
-
-def _so3_log_vec(R):
-    """Rotation vector of R (axis * angle), valid away from angle = pi."""
-    c = jnp.clip((jnp.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = jnp.arccos(c)
-    v = jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = jnp.sin(angle)
-    scale = jnp.where(s > 1e-6, angle / (2.0 * jnp.where(s > 1e-6, s, 1.0)), 0.5)
-    return scale * v
-
-
 def generator_directions(cfg: WBCConfig, dtype=jnp.float64):
     """[4 corners, 2] corner offsets in the sole frame [m] and [4 edges, 3] unit edge
     directions of the friction pyramid in the sole frame."""
@@ -185,6 +179,93 @@ def generator_directions(cfg: WBCConfig, dtype=jnp.float64):
     mu = cfg.mu
     e = np.array([[mu, 0, 1], [-mu, 0, 1], [0, mu, 1], [0, -mu, 1]]) / math.sqrt(1 + mu * mu)
     return corners, jnp.asarray(e, dtype)
+
+
+class Task(NamedTuple):
+    """One least-squares task ``weight * ||J qdd + dJqd - a_des||^2`` on the joint
+    accelerations: J [k, nv], dJqd [k] (``Jdot qd``), a_des [k], weight [k]."""
+
+    J: jax.Array
+    dJqd: jax.Array
+    a_des: jax.Array
+    weight: jax.Array
+
+
+def _pd(kp, e, v):
+    """``kp e - 2 sqrt(kp) v``: a critically damped PD (kp [1/s^2])."""
+    return kp * e - 2.0 * math.sqrt(kp) * v
+
+
+def com_acceleration_from_vrp(com_W, v_cmd_W, b):
+    """CoM acceleration that the commanded VRP asks for: ``x_dd = (x - v) / b^2`` (the paper's
+    ``F = m / b^2 (x - v)``, the VRP including the CoM height, so gravity is inside).
+
+    Args:
+      com_W: [3] CoM [m]; v_cmd_W: [3] commanded VRP [m]; b: time constant [s].
+
+    Returns:
+      [3] CoM acceleration [m/s^2].
+    """
+    return (com_W - v_cmd_W) / b**2
+
+
+def com_task(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets) -> Task:
+    """Horizontal CoM acceleration from the VRP, the CoM height held by a PD on ``com_z_ref``."""
+    a_com = com_acceleration_from_vrp(dyn.com_W, tgt.v_cmd_W, cfg.b_s)
+    a_com = a_com.at[2].set(_pd(cfg.kp_com_z, tgt.com_z_ref_m - dyn.com_W[2], dyn.com_vel_W[2]))
+    return Task(dyn.J_com, dyn.dJqd_com, a_com, jnp.full((3,), cfg.w_com, dyn.M.dtype))
+
+
+def base_task(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets) -> Task:
+    """Base orientation to ``R_base_ref_W``."""
+    e_R = so3_log_vec(tgt.R_base_ref_W @ dyn.R_base_W.T)
+    a = _pd(cfg.kp_base, e_R, dyn.w_base_W)
+    return Task(dyn.J_base_ang, dyn.dJqd_base_ang, a, jnp.full((3,), cfg.w_base, dyn.M.dtype))
+
+
+def sole_task(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, foot: int) -> Task:
+    """Sole ``foot`` (0 left, 1 right): held (``a = -kd_stance v``, weight ``w_stance``) while in
+    contact, else tracking the swing reference (position; orientation level and aligned with
+    the base heading), weight ``w_swing``."""
+    kd_sw = 2.0 * math.sqrt(cfg.kp_swing)
+    v = dyn.v_sole_W[foot]
+    e_p = tgt.p_swing_ref_W[foot] - dyn.p_sole_W[foot]
+    a_lin = tgt.a_swing_ref_W[foot] + kd_sw * (tgt.v_swing_ref_W[foot] - v[:3]) \
+        + cfg.kp_swing * e_p
+    e_o = so3_log_vec(tgt.R_base_ref_W @ dyn.R_sole_W[foot].T)
+    a_sw = jnp.concatenate([a_lin, _pd(cfg.kp_swing, e_o, v[3:])])
+    stance = tgt.in_contact[foot]
+    a = jnp.where(stance, -cfg.kd_stance * v, a_sw)
+    w = jnp.where(stance, cfg.w_stance, cfg.w_swing)
+    return Task(dyn.J_sole[foot], dyn.dJqd_sole[foot], a,
+                jnp.broadcast_to(jnp.asarray(w, dyn.M.dtype), (6,)))
+
+
+def posture_task(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets) -> Task:
+    """Actuated joints to ``q_posture`` (the joint rows of the identity: the free joint's 6
+    dofs come first)."""
+    dtype = dyn.M.dtype
+    n_act, nv = dyn.q_act.shape[0], dyn.M.shape[0]
+    S = jnp.zeros((n_act, nv), dtype).at[jnp.arange(n_act), nv - n_act + jnp.arange(n_act)].set(1.0)
+    a = _pd(cfg.kp_posture, tgt.q_posture - dyn.q_act, dyn.qd_act)
+    return Task(S, jnp.zeros(n_act, dtype), a, jnp.full((n_act,), cfg.w_posture, dtype))
+
+
+def contact_generators(cfg: WBCConfig, dyn: DynamicsQuantities, in_contact):
+    """[nv, 32] generalised force of each friction-pyramid generator (foot, corner, edge):
+    ``J_corner' R e_k``, zeroed for a foot out of contact."""
+    dtype = dyn.M.dtype
+    corners, edges = generator_directions(cfg, dtype)
+    cols = []
+    for f in range(2):
+        R = dyn.R_sole_W[f]
+        Jl, Ja = dyn.J_sole[f, :3], dyn.J_sole[f, 3:]
+        for c in range(N_CORNERS):
+            r_W = R @ jnp.concatenate([corners[c], jnp.zeros(1, dtype)])
+            Jc = Jl - skew(r_W) @ Ja  # point Jacobian of the corner
+            for k in range(N_EDGES):
+                cols.append(Jc.T @ (R @ edges[k]) * in_contact[f].astype(dtype))
+    return jnp.stack(cols, 1)
 
 
 def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCQP:
@@ -201,61 +282,14 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
     """
     dtype = dyn.M.dtype
     nv = dyn.M.shape[0]
-    corners, edges = generator_directions(cfg, dtype)
-    cols = []
-    for f in range(2):
-        R = dyn.R_sole_W[f]
-        Jl, Ja = dyn.J_sole[f, :3], dyn.J_sole[f, 3:]
-        for c in range(N_CORNERS):
-            r_W = R @ jnp.concatenate([corners[c], jnp.zeros(1, dtype)])
-            Jc = Jl - _skew(r_W) @ Ja  # point Jacobian of the corner
-            for k in range(N_EDGES):
-                cols.append(Jc.T @ (R @ edges[k]) * tgt.in_contact[f].astype(dtype))
-    G = jnp.stack(cols, 1)  # [nv, 32]
+    G = contact_generators(cfg, dyn, tgt.in_contact)
     n_rho = G.shape[1]
-
-    rows, targets, weights = [], [], []
-
-    def task(J, dJqd, a, w):
-        rows.append(jnp.concatenate([J, jnp.zeros((J.shape[0], n_rho), dtype)], 1))
-        targets.append(a - dJqd)
-        weights.append(jnp.broadcast_to(jnp.asarray(w, dtype), (J.shape[0],)))
-
-    # CoM from the VRP (paper: F = m / b^2 (x - v)), height held by a PD
-    b = cfg.b_s
-    a_com = (dyn.com_W - tgt.v_cmd_W) / b**2
-    a_com_z = (cfg.kp_com_z * (tgt.com_z_ref_m - dyn.com_W[2])
-               - 2.0 * math.sqrt(cfg.kp_com_z) * dyn.com_vel_W[2])
-    a_com = a_com.at[2].set(a_com_z)
-    task(dyn.J_com, dyn.dJqd_com, a_com, cfg.w_com)
-    # base orientation
-    e_R = _so3_log_vec(tgt.R_base_ref_W @ dyn.R_base_W.T)
-    a_base = cfg.kp_base * e_R - 2.0 * math.sqrt(cfg.kp_base) * dyn.w_base_W
-    task(dyn.J_base_ang, dyn.dJqd_base_ang, a_base, cfg.w_base)
-    # soles: stance held, swing tracked (position; orientation kept flat and level)
-    kd_sw = 2.0 * math.sqrt(cfg.kp_swing)
-    for f in range(2):
-        stance = tgt.in_contact[f]
-        a_st = -cfg.kd_stance * dyn.v_sole_W[f]
-        e_p = tgt.p_swing_ref_W[f] - dyn.p_sole_W[f]
-        a_lin = tgt.a_swing_ref_W[f] + kd_sw * (tgt.v_swing_ref_W[f] - dyn.v_sole_W[f, :3]) \
-            + cfg.kp_swing * e_p
-        R_ref = tgt.R_base_ref_W  # soles level, aligned with the base heading
-        e_o = _so3_log_vec(R_ref @ dyn.R_sole_W[f].T)
-        a_ang = cfg.kp_swing * e_o - kd_sw * dyn.v_sole_W[f, 3:]
-        a_sw = jnp.concatenate([a_lin, a_ang])
-        a = jnp.where(stance, a_st, a_sw)
-        w = jnp.where(stance, cfg.w_stance, cfg.w_swing)
-        task(dyn.J_sole[f], dyn.dJqd_sole[f], a, w)
-    # posture of the actuated joints
-    S = jnp.zeros((12, nv), dtype).at[jnp.arange(12), 6 + jnp.arange(12)].set(1.0)
-    a_post = cfg.kp_posture * (tgt.q_posture - dyn.q_act) \
-        - 2.0 * math.sqrt(cfg.kp_posture) * dyn.qd_act
-    task(S, jnp.zeros(12, dtype), a_post, cfg.w_posture)
-
-    Jt = jnp.concatenate(rows, 0)
-    at = jnp.concatenate(targets, 0)
-    wt = jnp.concatenate(weights, 0)
+    tasks = [com_task(cfg, dyn, tgt), base_task(cfg, dyn, tgt), sole_task(cfg, dyn, tgt, 0),
+             sole_task(cfg, dyn, tgt, 1), posture_task(cfg, dyn, tgt)]
+    Jt = jnp.concatenate([jnp.concatenate([t.J, jnp.zeros((t.J.shape[0], n_rho), dtype)], 1)
+                          for t in tasks], 0)
+    at = jnp.concatenate([t.a_des - t.dJqd for t in tasks], 0)
+    wt = jnp.concatenate([t.weight for t in tasks], 0)
     reg = jnp.concatenate([jnp.full((nv,), cfg.w_qdd, dtype), jnp.full((n_rho,), cfg.w_rho,
                                                                         dtype)])
     H = 2.0 * (Jt.T @ (wt[:, None] * Jt) + jnp.diag(reg))
@@ -272,9 +306,7 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
     b_eq = -dyn.h[:6]
     A = jnp.concatenate([dyn.M[6:], -G[6:]], 1)
     tau_max = jnp.asarray(tau_max, dtype)
-    l = -tau_max - dyn.h[6:]
-    u = tau_max - dyn.h[6:]
-    return WBCQP(H, g, lb, ub, A, l, u, A_eq, b_eq, G)
+    return WBCQP(H, g, lb, ub, A, -tau_max - dyn.h[6:], tau_max - dyn.h[6:], A_eq, b_eq, G)
 
 
 def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
@@ -291,7 +323,9 @@ def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
                            dense_head=None if cfg.qp_newton == "dense" else nv,
                            kkt_form="map" if cfg.qp_newton == "structured_map" else "factor",
                            eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel,
-                           matmul_precision=cfg.qp_matmul_precision)
+                           matmul_precision=cfg.qp_matmul_precision,
+                           unroll_max_n=cfg.qp_unroll_max_n,
+                           chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack)
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:
@@ -307,7 +341,7 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
 def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max
                           ) -> tuple[WBCOutput, qp_jax.QPResult]:
     """``solve_wbc``, also returning the QP's full result (residuals, multipliers), for
-    diagnostics (experiments/gpu_wbc_status.py)."""
+    diagnostics."""
     with jax.default_matmul_precision(cfg.qp_matmul_precision):
         return _solve_wbc(cfg, dyn, tgt, tau_max)
 

@@ -6,8 +6,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from kangaroo_mjx.controller import WalkingController, swing_reference
-from kangaroo_mjx.robot import load_model
+from kangaroo_mjx import planner_jax
+from kangaroo_mjx.controller import (
+    WALKING_GAIT,
+    WalkingController,
+    default_planner_config,
+    default_wbc_config,
+    swing_reference,
+)
+from kangaroo_mjx.robot import RobotInfo, load_model
 
 
 def test_swing_reference_endpoints_and_derivatives():
@@ -34,7 +41,7 @@ def test_walks_forward_in_plain_mujoco():
     base advances at the reference speed (within 20 %) over the last 1.25 s (two steps).
     At the end, ``wbc_targets`` gives the WBC exactly the inputs of ``step``: solving them
     reproduces step's torques."""
-    from kangaroo_mjx import wbc_jax as W
+    from kangaroo_mjx import wbc_jax
 
     m = load_model()
     ctl = WalkingController(m)
@@ -57,7 +64,7 @@ def test_walks_forward_in_plain_mujoco():
 
     q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
     _, tau_step = step(state, q, qd)
-    solve = jax.jit(lambda s, q, v: W.solve_wbc(ctl.wbc_cfg, *ctl.wbc_targets(s, q, v, v_ref),
+    solve = jax.jit(lambda s, q, v: wbc_jax.solve_wbc(ctl.wbc_cfg, *ctl.wbc_targets(s, q, v, v_ref),
                                                 ctl.tau_max))
     out = solve(state, q, qd)
     assert int(out.status) == 0
@@ -65,3 +72,28 @@ def test_walks_forward_in_plain_mujoco():
     with pytest.raises(ValueError, match="params"):
         ctl.wbc_targets(state, q, qd, v_ref, mode="parametrised")
 
+
+
+def test_configs_take_the_models_figures():
+    """The planner and the WBC are built from the model's figures (robot.RobotInfo), and the
+    planner library's own defaults agree with them (within 1 mm, 0.1 %), so they cannot
+    drift apart."""
+    m = load_model()
+    info = RobotInfo.from_model(m)
+    pc, wc = default_planner_config(info), default_wbc_config(info)
+    assert pc.com_height_m == info.com_height_m == wc.com_height_m
+    assert pc.gravity_mps2 == info.gravity_mps2 == wc.gravity_mps2 == -m.opt.gravity[2]
+    assert pc.dt_s == info.timestep_s == m.opt.timestep
+    for cfg in (pc, wc):
+        assert (cfg.foot_half_length_m, cfg.foot_half_width_m) == (
+            info.foot_half_length_m, info.foot_half_width_m)
+    assert pc.lateral_line_gain == WALKING_GAIT["lateral_line_gain"]
+    assert default_planner_config(info, K_xi=2.0).K_xi == 2.0
+    bare = planner_jax.PlannerConfig()
+    assert abs(bare.com_height_m - info.com_height_m) <= 1e-3
+    assert bare.gravity_mps2 == pytest.approx(info.gravity_mps2, rel=1e-3)
+    assert abs(bare.foot_half_length_m - info.foot_half_length_m) <= 1e-3
+    assert abs(bare.foot_half_width_m - info.foot_half_width_m) <= 1e-3
+    ctl = WalkingController(m)
+    assert ctl.planner_cfg == pc and ctl.wbc_cfg == wc
+    assert ctl.com_height_ref_m == info.com_height_m

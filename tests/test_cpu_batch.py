@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kangaroo_mjx.cpu_batch import cpu_batch_error, cpu_group_size, group_vmap, lapack_inline_max
+from experiments.common import cpu_batch_error
+from kangaroo_mjx.cpu_batch import cpu_group_size, group_vmap, lapack_inline_max
 
 
 def _f(x, tree):
@@ -71,7 +72,7 @@ def _run(code, timeout_s):
 def test_qp_factorisations_under_vmap_do_not_hang():
     out = _run("""
         import jax, jax.numpy as jnp, numpy as np
-        from kangaroo_mjx import qp_jax
+        from kangaroo_mjx import qp_jax, qp_linalg
         B, n = 64, 50
         rng = np.random.default_rng(0)
         X = rng.standard_normal((3, B, n, n)).astype(np.float32)
@@ -80,7 +81,7 @@ def test_qp_factorisations_under_vmap_do_not_hang():
 
         def lane(A0, A1, A2):
             def body(i, acc):  # three independent factorisations per iteration
-                return acc + sum(qp_jax._chol_inv(A * (1.0 + 1e-3 * i), tiny)[0].sum()
+                return acc + sum(qp_linalg.chol_inv(A * (1.0 + 1e-3 * i), tiny)[0].sum()
                                  for A in (A0, A1, A2))
             return jax.lax.fori_loop(0, 50, body, 0.0)
 
@@ -106,7 +107,7 @@ _MJX_SCRIPT = """
         import jax, jax.numpy as jnp, numpy as np
         from mujoco import mjx
         from kangaroo_mjx.cpu_batch import group_vmap
-        from kangaroo_mjx.walking_env import WalkingSim
+        from kangaroo_mjx.envs.walking_sim import WalkingSim
         sim = WalkingSim()
         q0, v0 = sim.keyframe_state()
         B = 256
@@ -127,13 +128,13 @@ def test_nested_vmap_factorisations_match_numpy():
     """vmap(vmap(_chol_inv)) over 3 x 40 matrices of 50 x 50 (the CPU splits batches above 4 of
     them, so this runs in chunks folded across both vmaps): the inverse factors and pivots match
     numpy's, in float64 arithmetic on float32 inputs."""
-    from kangaroo_mjx import qp_jax
+    from kangaroo_mjx import qp_linalg
 
     rng = np.random.default_rng(3)
     n = 50
     X = rng.standard_normal((3, 40, n, n)).astype(np.float32)
     A = X @ np.swapaxes(X, -1, -2) + n * np.eye(n, dtype=np.float32)
-    Linv, minp = jax.jit(jax.vmap(jax.vmap(lambda a: qp_jax._chol_inv(a, 1e-19))))(A)
+    Linv, minp = jax.jit(jax.vmap(jax.vmap(lambda a: qp_linalg.chol_inv(a, 1e-19))))(A)
     L_ref = np.linalg.cholesky(A.astype(np.float64))
     Linv_ref = np.linalg.inv(L_ref)
     rel = np.linalg.norm(np.asarray(Linv) - Linv_ref) / np.linalg.norm(Linv_ref)

@@ -1,9 +1,17 @@
 """Frame helpers (kangaroo_mjx/frames.py) against scipy's rotations."""
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
-from kangaroo_mjx.frames import heading_axes, push_direction_W, rot2d, yaw_rotation_W
+from kangaroo_mjx.frames import (
+    heading_axes,
+    push_direction_W,
+    rot2d,
+    skew,
+    so3_log_vec,
+    yaw_rotation_W,
+)
 
 YAWS_RAD = np.array([-3.0, -1.2, 0.0, 0.4, np.pi / 2, 2.9])
 
@@ -39,3 +47,28 @@ def test_push_direction_convention():
                     [np.sqrt(0.5), np.sqrt(0.5), 0]])
     np.testing.assert_allclose(u_W, R.apply(u_H), atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(u_W, axis=-1), 1.0, atol=1e-6)
+
+
+def test_skew_is_the_cross_product():
+    rng = np.random.default_rng(1)
+    r, v = rng.standard_normal((2, 5, 3))
+    np.testing.assert_allclose(np.einsum("bij,bj->bi", np.asarray(skew(r)), v), np.cross(r, v),
+                               atol=1e-12)
+
+
+def test_so3_log_against_scipy_including_near_pi():
+    """Rotation vectors of random rotations, of small ones and of ones within 1e-7 rad of pi,
+    against scipy's (the sign of an axis at exactly pi is free: compare the rotations)."""
+    rng = np.random.default_rng(2)
+    axes = rng.standard_normal((40, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, np.pi, 10), rng.uniform(0, 1e-4, 10),
+                             np.pi - rng.uniform(0, 1e-3, 10), np.pi - rng.uniform(0, 1e-7, 10)])
+    for n, a in zip(axes, angles, strict=True):
+        R = Rotation.from_rotvec(a * n).as_matrix()
+        w = np.array(so3_log_vec(R))
+        np.testing.assert_allclose(Rotation.from_rotvec(w).as_matrix(), R, atol=1e-6)
+        assert np.linalg.norm(w) == pytest.approx(a, abs=1e-6)
+        if a < np.pi - 1e-3:
+            np.testing.assert_allclose(w, a * n, atol=1e-6)
+    assert np.all(np.asarray(so3_log_vec(np.eye(3))) == 0.0)

@@ -47,6 +47,26 @@ def test_mass_and_size(model, info):
     assert model.opt.timestep == pytest.approx(0.001)
 
 
+def test_robot_info_figures(model, info):
+    """RobotInfo's figures against the paper's feet (21 cm x 9 cm), the CoM of the keyframe
+    computed here from the bodies' masses and CoMs, the model's gravity, and the effort limits
+    and posture read by joint name."""
+    assert 2 * info.foot_half_length_m == pytest.approx(0.21)
+    assert 2 * info.foot_half_width_m == pytest.approx(0.09)
+    d = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, d, info.stance_key_id)
+    mujoco.mj_forward(model, d)
+    com = (model.body_mass[1:, None] * d.xipos[1:]).sum(0) / model.body_mass[1:].sum()
+    sole_z = np.mean([d.site_xpos[info.sole_site_ids[s], 2] for s in SIDES])
+    assert info.com_height_m == pytest.approx(com[2] - sole_z, abs=1e-9)
+    assert 0.8 <= info.com_height_m <= 0.86
+    assert info.gravity_mps2 == pytest.approx(9.81) and info.timestep_s == pytest.approx(0.001)
+    for k, (s, j) in enumerate((s, j) for s in SIDES for j in LEG_JOINTS):
+        assert info.tau_max[k] == pytest.approx(EFFORT[j])
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"leg_{s}_{j}")
+        assert info.q_posture[k] == model.key_qpos[info.stance_key_id][model.jnt_qposadr[jid]]
+
+
 def _half_height(model, g):
     t = model.geom_type[g]
     if t == mujoco.mjtGeom.mjGEOM_BOX:

@@ -214,8 +214,9 @@ def _dot_precisions(jaxpr):
 
 @pytest.mark.parametrize("dense_head", [None, 2])
 def test_matmul_precision_reaches_every_product(dense_head):
-    """GPUs run float32 products in TF32 unless told otherwise (the WBC failed on an H100 with
-    it): the solve's products, inside its loop too, carry the requested precision."""
+    """GPUs run float32 products in TF32 unless told otherwise (the WBC QP does not converge
+    with it: docs/benchmarks.md): the solve's products, inside its loop too, carry the
+    requested precision."""
     rng = np.random.default_rng(3)
     n, m = 5, 3
     H = np.diag(rng.uniform(1.0, 2.0, n)).astype(np.float32)

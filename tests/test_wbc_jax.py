@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 
 from kangaroo_mjx import qp_jax
-from kangaroo_mjx import wbc_jax as W
+from kangaroo_mjx import wbc_jax as wbc
+from kangaroo_mjx.controller import default_wbc_config
 from kangaroo_mjx.planner_jax import dcm_tracking_vrp
 from kangaroo_mjx.qp_reference import piqp_solve, rel_err
-from kangaroo_mjx.robot import SIDES, DynamicsModel, load_model
-from kangaroo_mjx.tf32_emulation import emulated_tf32
+from kangaroo_mjx.robot import SIDES, DynamicsModel, RobotInfo, load_model
+from tools.tf32_emulation import emulated_tf32
 
-CFG = W.WBCConfig()
+INFO = RobotInfo.from_model(load_model())
+CFG = default_wbc_config(INFO)
 K_XI = 3.0  # DCM tracking gain of the standing loop [1/s]
 
 
@@ -21,8 +23,8 @@ K_XI = 3.0  # DCM tracking gain of the standing loop [1/s]
 def rig():
     m = load_model()
     dm = DynamicsModel(m)
-    tau_max = jnp.asarray(m.actuator_ctrlrange[dm.info.actuator_ids, 1])
-    q_post = jnp.asarray(m.key_qpos[dm.info.stance_key_id][dm.info.qpos_adr])
+    tau_max = jnp.asarray(dm.info.tau_max)
+    q_post = jnp.asarray(dm.info.q_posture)
 
     @jax.jit
     def control(qpos, qvel, p_feet_W, in_contact):
@@ -31,12 +33,12 @@ def rig():
         xi = dyn.com_W + b * dyn.com_vel_W
         xi_ref = jnp.concatenate([jnp.mean(p_feet_W[:, :2], 0), jnp.array([CFG.com_height_m])])
         v_cmd = dcm_tracking_vrp(xi, xi_ref, xi_ref, b, K_XI)  # VRP ref = DCM ref at rest
-        tgt = W.WBCTargets(v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(0.829),
+        tgt = wbc.WBCTargets(v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(CFG.com_height_m),
                            R_base_ref_W=jnp.eye(3), in_contact=in_contact,
                            p_swing_ref_W=p_feet_W + jnp.array([0.0, 0.0, 0.05]),
                            v_swing_ref_W=jnp.zeros((2, 3)), a_swing_ref_W=jnp.zeros((2, 3)),
                            q_posture=q_post)
-        return W.solve_wbc(CFG, dyn, tgt, tau_max), W.build_wbc_qp(CFG, dyn, tgt, tau_max), dyn
+        return wbc.solve_wbc(CFG, dyn, tgt, tau_max), wbc.build_wbc_qp(CFG, dyn, tgt, tau_max), dyn
 
     return m, dm, control, np.asarray(tau_max)
 
@@ -115,23 +117,28 @@ def test_standing_with_a_push_in_plain_mujoco(rig):
 
 def test_config_errors_name_the_argument():
     with pytest.raises(ValueError, match="mu"):
-        W.WBCConfig(mu=0.0)
+        CFG.replace(mu=0.0)
     with pytest.raises(ValueError, match="w_rho"):
-        W.WBCConfig(w_rho=0.0)
+        CFG.replace(w_rho=0.0)
     with pytest.raises(ValueError, match="qp_loop"):
-        W.WBCConfig(qp_loop="forever")
+        CFG.replace(qp_loop="forever")
     with pytest.raises(ValueError, match="qp_newton must be one of"):
-        W.WBCConfig(qp_newton="sparse")
+        CFG.replace(qp_newton="sparse")
     with pytest.raises(ValueError, match="qp_matmul_precision must be one of"):
-        W.WBCConfig(qp_matmul_precision="fast")
+        CFG.replace(qp_matmul_precision="fast")
+    with pytest.raises(ValueError, match="qp_unroll_max_n"):
+        CFG.replace(qp_unroll_max_n=-1)
+    # the model's figures have no defaults: a config without them names them
+    with pytest.raises(ValueError, match="foot_half_length_m.*default_wbc_config"):
+        wbc.WBCConfig()
 
 
-# float32 (the GPU path) on the captured states: worst relative errors against PIQP measured
-# 5.3e-4 (structured) and 2.9e-4 (dense) over 12 states (CPU, jax 0.10.2, 2026-12-15)
-@pytest.mark.parametrize("newton", W.NEWTON_MODES)
+# float32 (the GPU path) on the captured states against PIQP (measured errors in
+# docs/benchmarks.md, section "Whole-body controller accuracy")
+@pytest.mark.parametrize("newton", wbc.NEWTON_MODES)
 def test_wbc_float32_matches_piqp(rig, newton):
     m, dm, control, _ = rig
-    solve = jax.jit(lambda q: W.solve_wbc_qp(CFG.replace(qp_newton=newton), q))
+    solve = jax.jit(lambda q: wbc.solve_wbc_qp(CFG.replace(qp_newton=newton), q))
     worst = 0.0
     for contact in [(True, True), (True, False)]:
         for d in captured_states(m, n=3, seed=1):
@@ -146,21 +153,21 @@ def test_wbc_float32_matches_piqp(rig, newton):
 
 
 def test_wbc_solves_under_gpu_tf32_products(rig):
-    """The H100 failure of 2026-12-15 (every WBC QP unsolved) reproduced on the CPU: with
-    matrix-matrix products in TF32, as XLA:GPU runs them at DEFAULT precision, the structured
-    solve fails; at the config's default ``qp_matmul_precision="highest"`` it solves, with the
-    torques of the exact float32 solve."""
+    """The GPU failure without full-precision products (every WBC QP unsolved) reproduced on
+    the CPU: with matrix-matrix products in TF32, as XLA:GPU runs them at DEFAULT precision, the
+    structured solve fails; at the config's default ``qp_matmul_precision="highest"`` it
+    solves, with the torques of the exact float32 solve."""
     m, dm, control, _ = rig
     d = captured_states(m, n=1, seed=2)[0]
     _, qp, _ = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), feet(m, dm, d),
                        jnp.asarray((True, False)))
     qp = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), qp)
-    exact = jax.jit(lambda q: W.solve_wbc_qp(CFG, q))(qp)
+    exact = jax.jit(lambda q: wbc.solve_wbc_qp(CFG, q))(qp)
     assert int(exact.status) == qp_jax.SOLVED
     with emulated_tf32("gemm"):
-        tf32 = jax.jit(lambda q: W.solve_wbc_qp(CFG.replace(qp_matmul_precision="default"),
+        tf32 = jax.jit(lambda q: wbc.solve_wbc_qp(CFG.replace(qp_matmul_precision="default"),
                                                  q))(qp)
-        fixed = jax.jit(lambda q: W.solve_wbc_qp(CFG, q))(qp)
+        fixed = jax.jit(lambda q: wbc.solve_wbc_qp(CFG, q))(qp)
     assert int(tf32.status) != qp_jax.SOLVED  # the emulation reproduces the failure
     assert int(fixed.status) == qp_jax.SOLVED
     np.testing.assert_array_equal(np.asarray(fixed.x), np.asarray(exact.x))
