@@ -15,10 +15,9 @@ for the Kangaroo (nv = 18) the split starts at 103 lanes, and on the 2-core CPU 
 groups of at most ``cpu_group_size(nv)`` lanes, one group after another (``lax.map`` over the
 groups, ``vmap`` within each), padding the batch to whole groups with copies of its first lane
 and dropping them from the result. The lanes are independent, so the result is that of the
-plain vmap. On the 2-core CPU, 256 lanes stepped in groups of 64 ran at 6 001 physics
-steps/s against 5 895 for 64 lanes in one group (50-step scans, same machine): the CPU
-gains little from wider vmaps, so the grouping costs nothing measurable there. The QP solver's
-own factorisations avoid the split in their own way (``qp_jax._lapack_chol_inv``).
+plain vmap. The CPU gains little from wider vmaps, so the grouping costs nothing measurable
+there (docs/benchmarks.md). The QP solver's own factorisations avoid the split in their own way
+(``qp_linalg``).
 """
 
 from __future__ import annotations
@@ -51,25 +50,6 @@ def cpu_group_size(nv: int) -> int:
     """Lanes per group of ``group_vmap`` on the CPU: ``lapack_inline_max(nv)``, at most
     ``MAX_CPU_GROUP``."""
     return min(MAX_CPU_GROUP, lapack_inline_max(nv))
-
-
-def cpu_batch_error(sizes, nv: int, platform: str, arg: str = "--sizes") -> str | None:
-    """Message for a benchmark's plain-vmap batch sizes that can hang on the CPU, else None.
-
-    Benchmarks time one vmapped call as it is, so instead of grouping they refuse such sizes.
-
-    Args:
-      sizes: batch sizes asked for.
-      nv: the model's degrees of freedom.
-      platform: ``jax.devices()[0].platform``.
-      arg: the command-line argument the sizes came from, named in the message.
-    """
-    g = lapack_inline_max(nv)
-    big = [b for b in sizes if b > g]
-    if platform != "cpu" or not big:
-        return None
-    return (f"{arg}: on the CPU a vmap of more than {g} lanes (nv = {nv}) can hang in jaxlib "
-            f"0.10's LAPACK kernels (see kangaroo_mjx/cpu_batch.py); got {big}")
 
 
 def map_in_groups(batched_fn, args, group: int):

@@ -9,13 +9,15 @@ Example::
 direction the force points in the robot's heading frame (0 = forward, 90 = left) [deg], T_S the
 onset [s]; every push lasts ``--push-duration`` (0.1 s). ``--json`` prints one JSON object
 (schema in ``RESULT_KEYS`` and ``PUSH_KEYS``); without it a short text summary is printed.
-Progress lines go to stderr. In parametrised mode, ``--f``, ``--r`` and ``--theta`` give the
-step parameters (eta-gated as in the paper).
+Progress lines go to stderr (``--quiet`` drops them). ``first_chunk_s`` is the wall time of
+the first simulated chunk, the compile included. In parametrised mode, ``--f``, ``--r`` and
+``--theta`` give the step parameters (eta-gated as in the paper).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 import time
@@ -25,7 +27,7 @@ from kangaroo_mjx.results_io import json_text
 RESULT_KEYS = ("mode", "seconds", "vref_mps", "fell", "fall_time_s", "self_collision",
                "collision_time_s", "mean_speed_mps", "max_lateral_dev_m", "lateral_drift_m",
                "pushes", "planner_qp_failures", "wbc_qp_failures", "sim_time_s", "wall_s",
-               "compile_s", "device")
+               "first_chunk_s", "device")
 PUSH_KEYS = ("force_N", "dir_deg", "t_s", "recovered", "recovery_time_s", "window_complete")
 
 
@@ -92,13 +94,18 @@ def main(argv=None) -> int:
     if len(args.push) > 64:
         parser.error(f"--push: at most 64 pushes, got {len(args.push)}")
 
-    import contextlib
+    # progress lines (the runner's logger) go to stderr, so stdout holds only the result
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        format="%(message)s", stream=sys.stderr)
 
     import jax
     import jax.numpy as jnp
 
     from kangaroo_mjx.controller import StepParams
-    from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.envs.runners import ChunkRunner
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.evaluation.metrics import summarize
 
     cfg = SimConfig(mode=args.mode, push_duration_s=args.push_duration, max_pushes=max_pushes)
     sim = WalkingSim(cfg=cfg)
@@ -113,12 +120,11 @@ def main(argv=None) -> int:
     v_ref = jnp.asarray([args.vref, 0.0], jnp.float32)
     runner = ChunkRunner(sim, chunk_s=min(1.0, args.seconds))
     t0 = time.perf_counter()
-    with contextlib.redirect_stdout(sys.stderr):
-        s, log, timing = runner.run(sim.reset(), args.seconds, v_ref, pushes, params,
-                                    progress=not args.quiet, label="simulate")
+    s, log, timing = runner.run(sim.reset(), args.seconds, v_ref, pushes, params,
+                                label="simulate")
     out = summarize(log, args.push, cfg, v_ref_W=(args.vref, 0.0))
     out.update(mode=args.mode, seconds=args.seconds, vref_mps=args.vref,
-               wall_s=time.perf_counter() - t0, compile_s=timing["compile_s"],
+               wall_s=time.perf_counter() - t0, first_chunk_s=timing["first_chunk_s"],
                device=str(jax.devices()[0].platform))
     out = {k: out[k] for k in RESULT_KEYS}
     if args.json:

@@ -54,7 +54,7 @@ def test_importing_the_simulator_leaves_stdout_clean():
     """mujoco-mjx prints notes about its optional Warp backend to stdout on import; the CLI's
     --json stdout must stay one JSON object, so the package sends them to stderr. In a fresh
     interpreter, since the notes come only at the first import."""
-    code = "import kangaroo_mjx.simulate, kangaroo_mjx.walking_env"
+    code = "import kangaroo_mjx.simulate, kangaroo_mjx.envs.walking_sim"
     r = subprocess.run([sys.executable, "-c", code],
                        capture_output=True, text=True, timeout=120, check=True)
     assert r.stdout == "", r.stdout

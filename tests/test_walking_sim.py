@@ -1,8 +1,11 @@
-"""walking_env: contact flags against MuJoCo, the push impulse, walking in MJX, and MJX against
-plain MuJoCo driving the same controller.
+"""envs (walking_sim, contacts, pushes, runners): contact flags against MuJoCo, the push
+impulse, walking in MJX, progress and chunk callbacks, and MJX against plain MuJoCo driving the
+same controller.
 
 One ChunkRunner (module fixture) is shared, so the controlled MJX step compiles once.
 """
+
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -11,15 +14,10 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from kangaroo_mjx.walking_env import (
-    ChunkRunner,
-    Pushes,
-    SimConfig,
-    WalkingSim,
-    phase_quarter_onsets,
-    run_mujoco,
-    summarize,
-)
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+from kangaroo_mjx.evaluation.metrics import summarize
 
 V_REF = (0.3, 0.0)
 
@@ -35,14 +33,27 @@ def runner(sim):
 
 
 _CHUNK_CALLS = []  # (chunk, n_chunks, t_s) seen by ChunkRunner's on_chunk in walk_2s
+_PROGRESS = []  # the runner's progress lines in walk_2s
+
+
+class _ListHandler(logging.Handler):
+    def emit(self, record):
+        _PROGRESS.append(record.getMessage())
 
 
 @pytest.fixture(scope="module")
 def walk_2s(sim, runner):
-    s, log, _ = runner.run(sim.reset(), 2.0, jnp.asarray(V_REF), Pushes.make([]),
-                           progress=False,
-                           on_chunk=lambda i, n, st: _CHUNK_CALLS.append(
-                               (i, n, float(st.ctl.t_s))))
+    logger = logging.getLogger("kangaroo_mjx.envs.runners")
+    handler, level = _ListHandler(), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        s, log, _ = runner.run(sim.reset(), 2.0, jnp.asarray(V_REF), Pushes.make([]),
+                               label="walk", on_chunk=lambda i, n, st: _CHUNK_CALLS.append(
+                                   (i, n, float(st.ctl.t_s))))
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
     return s, log
 
 
@@ -130,10 +141,13 @@ def test_walks_in_mjx(sim, walk_2s):
     assert np.mean(np.asarray(log.wbc_ok)) >= 0.98
 
 
-def test_chunk_callback_sees_every_chunk(walk_2s):
-    """on_chunk is called once per 0.5 s chunk with the state at the chunk's end."""
+def test_chunk_callback_and_progress_see_every_chunk(walk_2s):
+    """on_chunk is called once per 0.5 s chunk with the state at the chunk's end, and one
+    progress line per chunk goes to the runner's logger (nothing to stdout)."""
     s, _ = walk_2s
     assert [(i, n) for i, n, _ in _CHUNK_CALLS] == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert len(_PROGRESS) == 4 and all(p.startswith("[walk] t =") for p in _PROGRESS)
+    assert "chunk 4/4" in _PROGRESS[-1] and "fallen 0/1" in _PROGRESS[-1]
     np.testing.assert_allclose([t for *_, t in _CHUNK_CALLS], [0.5, 1.0, 1.5, 2.0], atol=2e-3)
     assert _CHUNK_CALLS[-1][2] == pytest.approx(float(s.ctl.t_s))
 
@@ -151,20 +165,3 @@ def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
     same_phase = np.mean(np.asarray(log.in_ss)[:n] == ref["in_ss"])
     assert same_phase >= 0.97, same_phase
     assert not ref["fell"]
-
-
-def test_phase_quarter_onsets_on_a_hand_made_log():
-    """Onsets in the middle of each half of the first DS after t_after and of the next SS."""
-    from types import SimpleNamespace
-
-    t = np.round(np.arange(0.0, 2.0, 0.01), 3)
-    # SS until 1.00 s, DS 1.00-1.12 s, SS 1.12-1.62 s, DS 1.62-1.74 s, SS after
-    in_ss = ~(((t >= 1.0) & (t < 1.12)) | ((t >= 1.62) & (t < 1.74)))
-    log = SimpleNamespace(t_s=t, in_ss=in_ss)
-    onsets, timing = phase_quarter_onsets(log, 0.9)
-    np.testing.assert_allclose(onsets, [1.03, 1.09, 1.245, 1.495], atol=1e-9)
-    assert timing["T_ds_s"] == pytest.approx(0.12) and timing["T_ss_s"] == pytest.approx(0.5)
-    with pytest.raises(ValueError, match="t_after_s"):
-        phase_quarter_onsets(log, 1.9)
-    with pytest.raises(ValueError, match="before the single support"):
-        phase_quarter_onsets(SimpleNamespace(t_s=t[:150], in_ss=in_ss[:150]), 0.9)
