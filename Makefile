@@ -20,15 +20,15 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) experiments/demo_walk.py --out results
-	$(PY) experiments/demo_planner.py --out results
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m experiments.demo_walk --out results
+	$(PY) -m experiments.demo_planner --out results
 
 bench: $(STAMP)
-	$(PY) experiments/bench.py --out results/bench.json
-	$(PY) experiments/bench_env.py --out results/bench_env.json
+	$(PY) -m experiments.bench --out results/bench.json
+	$(PY) -m experiments.bench_env --out results/bench_env.json
 
 lint: $(STAMP)
-	$(PY) -m ruff check kangaroo_mjx tests experiments
+	$(PY) -m ruff check kangaroo_mjx tests experiments tools
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

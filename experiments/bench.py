@@ -15,10 +15,8 @@ Results are printed and written as JSON (``--out``), with the device name and da
 from __future__ import annotations
 
 import argparse
-import datetime
 import functools
 import pathlib
-import platform
 import sys
 import time
 
@@ -26,22 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.common import choice_list, int_list, run_info, timeit
 from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx.qp_reference import piqp_solve, random_qp
 from kangaroo_mjx.results_io import write_json_atomic
-
-
-def timeit(fn, *args, repeats=5):
-    """Median wall time [s] of fn(*args), blocking on the output, after two warm-ups."""
-    for _ in range(2):
-        jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def walking_states(cfg, n_states, dtype):
@@ -126,28 +113,18 @@ def bench_planner(sizes, dtype, repeats, rng, cfg, states, xis):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="1,1024,8192", help="comma-separated batch sizes")
-    ap.add_argument("--dtypes", default="float32,float64")
+    ap.add_argument("--sizes", type=int_list("--sizes", lo=1), default=[1, 1024, 8192],
+                    help="comma-separated batch sizes")
+    ap.add_argument("--dtypes", type=choice_list("--dtypes", ("float32", "float64")),
+                    default=["float32", "float64"])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench.json"))
     a = ap.parse_args(argv)
-    try:
-        sizes = [int(x) for x in a.sizes.split(",")]
-    except ValueError:
-        ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
-    if any(b < 1 for b in sizes):
-        ap.error(f"--sizes must all be >= 1, got {sizes}")
-    dtypes = a.dtypes.split(",")
-    for d in dtypes:
-        if d not in ("float32", "float64"):
-            ap.error(f"--dtypes entries must be float32 or float64, got {d!r}")
+    sizes, dtypes = a.sizes, a.dtypes
     if "float64" in dtypes:
         jax.config.update("jax_enable_x64", True)
-    dev = jax.devices()[0]
-    info = dict(date=datetime.date.today().isoformat(), backend=jax.default_backend(),
-                device=getattr(dev, "device_kind", str(dev)), jax=jax.__version__,
-                python=platform.python_version(), host_cpu=platform.processor() or "unknown")
+    info = run_info()
     print(f"[bench] {info}", flush=True)
     cfg = P.PlannerConfig()
     rng = np.random.default_rng(a.seed)

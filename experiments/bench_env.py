@@ -12,29 +12,36 @@ entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``lo
 ``structured``, the default, ``structured_map`` or ``dense``; ``wbc_jax.WBCConfig.qp_newton``).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 one warm-up), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput
-(the issue's goal: >= 0.5 on the GPU).
+(the goal in docs/benchmarks.md: >= 0.5).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
+import os
 import pathlib
-import platform
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from bench import timeit  # experiments/bench.py (the script's folder is on sys.path)
 from mujoco import mjx
 
+from experiments.common import (
+    choice_list,
+    cpu_batch_error,
+    first_call,
+    int_list,
+    run_info,
+    tile,
+    timeit,
+)
 from kangaroo_mjx.controller import WalkingController
-from kangaroo_mjx.cpu_batch import cpu_batch_error
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.walking_sim import WalkingSim
+from kangaroo_mjx.qp_jax import LOOPS
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
-from kangaroo_mjx.walking_env import Pushes, WalkingSim
 from kangaroo_mjx.wbc_jax import NEWTON_MODES
 
 
@@ -50,9 +57,7 @@ def sim_with_qp(base: WalkingSim, loop: str, newton: str) -> WalkingSim:
 
 def _time_calls(fn, args, repeats):
     """(first call incl. compile [s], steady median [s]) of fn(*args)."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    return time.perf_counter() - t0, timeit(fn, *args, repeats=repeats)
+    return first_call(fn, *args)[0], timeit(fn, *args, repeats=repeats)
 
 
 def bench(sizes, ticks, repeats, loops, newtons=None):
@@ -62,15 +67,15 @@ def bench(sizes, ticks, repeats, loops, newtons=None):
     mx = base.mx
     rows = []
     for B in sizes:
-        s0 = base.reset(np.tile(base.keyframe_state()[0], (B, 1)), np.zeros((B, base.m.nv)))
+        s0 = base.reset(np.asarray(tile(base.keyframe_state()[0], B)), np.zeros((B, base.m.nv)))
         d0 = s0.data
 
         def bare(d):
             return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), d, None, length=ticks)[0]
 
         bare_fn = jax.jit(jax.vmap(bare))
-        pushes = jax.tree.map(lambda a, B=B: jnp.tile(a, (B, 1)), Pushes.make([]))
-        v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
+        pushes = tile(Pushes.make([]), B)
+        v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)
         c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
         for (lp, nt), sim in sims.items():
 
@@ -94,48 +99,28 @@ def bench(sizes, ticks, repeats, loops, newtons=None):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default=None,
+    ap.add_argument("--sizes", type=int_list("--sizes", lo=1), default=None,
                     help="comma-separated batch sizes (default: 1,64 on CPU, "
                          "1024,4096,8192 on GPU)")
     ap.add_argument("--ticks", type=int, default=100, help="ticks per timed call")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--qp-loops", default=None,
+    ap.add_argument("--qp-loops", type=choice_list("--qp-loops", LOOPS), default=["while"],
                     help="comma-separated QP loops among while,fixed (default: while)")
-    ap.add_argument("--wbc-newton", default="structured",
-                    help="comma-separated WBC Newton solves among "
-                         f"{','.join(NEWTON_MODES)}")
+    ap.add_argument("--wbc-newton", type=choice_list("--wbc-newton", NEWTON_MODES),
+                    default=["structured"],
+                    help=f"comma-separated WBC Newton solves among {','.join(NEWTON_MODES)}")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
-    if a.sizes is None:
-        sizes = [1, 64] if dev.platform == "cpu" else [1024, 4096, 8192]
-    else:
-        try:
-            sizes = [int(x) for x in a.sizes.split(",")]
-        except ValueError:
-            ap.error(f"--sizes must be comma-separated integers, got {a.sizes!r}")
-        if any(b < 1 for b in sizes):
-            ap.error(f"--sizes must be >= 1, got {a.sizes!r}")
+    sizes = a.sizes or ([1, 64] if dev.platform == "cpu" else [1024, 4096, 8192])
     msg = cpu_batch_error(sizes, load_model().nv, dev.platform)
     if msg:
         ap.error(msg)
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
-    if a.qp_loops is None:
-        loops = ["while"]
-    else:
-        loops = a.qp_loops.split(",")
-        if not loops or any(lp not in ("while", "fixed") for lp in loops):
-            ap.error(f"--qp-loops must be a comma list of while, fixed; got {a.qp_loops!r}")
-    newtons = a.wbc_newton.split(",")
-    if not newtons or any(nt not in NEWTON_MODES for nt in newtons):
-        ap.error(f"--wbc-newton must be a comma list of {', '.join(NEWTON_MODES)}; "
-                 f"got {a.wbc_newton!r}")
-    info = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
-                platform=dev.platform, jax=jax.__version__, python=platform.python_version(),
-                cpu_count=__import__("os").cpu_count())
+    info = run_info(cpu_count=os.cpu_count())
     print(info, flush=True)
-    rows = bench(sizes, a.ticks, a.repeats, loops, newtons)
+    rows = bench(sizes, a.ticks, a.repeats, a.qp_loops, a.wbc_newton)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")
     return 0

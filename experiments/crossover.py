@@ -6,19 +6,18 @@ pushed toward ``--dir`` (default 90 deg, to the left) while the right foot swing
 default times). From the push on, the parametrised robots switch to parametrised mode: nominal
 f and r, no QP timing adaptation, and theta = ``--theta-deg`` (toward the push: positive for a
 push to the left), applied only while the step strategy is active
-(``ControllerConfig.gate_theta``), so the swing foot may land across the stance foot. (Run in
-parametrised mode from rest, with theta = 0, the robot fell at 1.38 s, before any push: the
-start from rest needs the baseline's timing adaptation.)
+(``ControllerConfig.gate_theta``), so the swing foot may land across the stance foot. Both
+modes walk the baseline gait until the push: the start from rest needs the baseline's timing
+adaptation (docs/benchmarks.md).
 Reported per force: fell, recovery time, whether a cross-over step happened (a right foot
 landing left of the left foot, or the reverse, in the heading frame), and whether the legs
-collided (any leg-vs-leg contact, ``walking_env``).
+collided (any leg-vs-leg contact, ``envs.contacts``).
 Writes ``--out``/crossover.json and crossover.png (footsteps of the largest force).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
 import math
 import pathlib
 import sys
@@ -27,17 +26,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.common import float_list, robot_log, run_info, setup_logging, tile
 from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.runners import ChunkRunner
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+from kangaroo_mjx.evaluation.metrics import summarize, touchdowns
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
-from kangaroo_mjx.walking_env import (
-    ChunkRunner,
-    Pushes,
-    SimConfig,
-    WalkingSim,
-    summarize,
-    touchdowns,
-)
 
 
 def crossings(log):
@@ -56,26 +52,23 @@ def crossings(log):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--forces", default="150,200,250,300,350", help="comma list [N]")
+    ap.add_argument("--forces", type=float_list("--forces", lo=1e-6),
+                    default=[150.0, 200.0, 250.0, 300.0, 350.0], help="comma list [N]")
     ap.add_argument("--dir", type=float, default=90.0, help="push direction [deg]")
     ap.add_argument("--t-push", type=float, default=2.5, help="push onset [s]")
     ap.add_argument("--theta-deg", type=float, default=60.0)
     ap.add_argument("--seconds", type=float, default=5.5)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/crossover"))
     a = ap.parse_args(argv)
-    try:
-        forces = [float(x) for x in a.forces.split(",")]
-    except ValueError:
-        ap.error(f"--forces must be a comma list of numbers, got {a.forces!r}")
-    if not forces or min(forces) <= 0:
-        ap.error("--forces must be > 0")
+    setup_logging()
+    forces = a.forces
     if not -90 <= a.theta_deg <= 90:
         ap.error(f"--theta-deg must be in [-90, 90], got {a.theta_deg}")
     m = load_model()
     B = len(forces)
     pushes = jax.tree.map(lambda *x: jnp.stack(x),
                           *[Pushes.make([(f, a.dir, a.t_push)]) for f in forces])
-    v = jnp.tile(jnp.asarray([0.3, 0.0], jnp.float32), (B, 1))
+    v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)
     results = {}
     logs = {}
     pre = None  # (state at the push, log up to it): the baseline's, shared by both modes
@@ -99,7 +92,7 @@ def main(argv=None):
         log = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), pre[1], log1)
         rows = []
         for i, f in enumerate(forces):
-            one = jax.tree.map(lambda x, i=i: x[i], log)
+            one = robot_log(log, i)
             sm = summarize(one, [(f, a.dir, a.t_push)], sim.cfg)
             lands, crossed = crossings(one)
             rows.append(dict(force_N=f, fell=sm["fell"], fall_time_s=sm["fall_time_s"],
@@ -114,16 +107,15 @@ def main(argv=None):
             print(f"{mode:12s} {r['force_N']:5.0f} N: fell {r['fell']!s:5s} recovered "
                   f"{r['recovered']!s:5s} cross-over {r['cross_over']!s:5s} "
                   f"legs collided {r['self_collision']}", flush=True)
-    dev = jax.devices()[0]
-    out = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
-               platform=dev.platform, dir_deg=a.dir, t_push_s=a.t_push,
-               theta_deg=a.theta_deg, results=results)
+    out = run_info(dir_deg=a.dir, t_push_s=a.t_push, theta_deg=a.theta_deg, results=results)
     write_json_atomic(a.out / "crossover.json", out)
-    _figure(a.out / "crossover.png", logs, forces, results, a)
+    info = sim.info
+    _figure(a.out / "crossover.png", logs, forces, results, a,
+            (info.foot_half_length_m, info.foot_half_width_m))
     return 0
 
 
-def _figure(path, logs, forces, results, a):
+def _figure(path, logs, forces, results, a, foot_half_size_m):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -132,14 +124,15 @@ def _figure(path, logs, forces, results, a):
     # the largest force the parametrised mode recovered, else the largest force
     rec = [i for i, r in enumerate(results["parametrised"]) if r["recovered"]]
     i = max(rec) if rec else len(forces) - 1
+    hl, hw = foot_half_size_m
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
     for ax, mode in zip(axs, ("baseline", "parametrised"), strict=True):
-        log = jax.tree.map(lambda x: np.asarray(x[i]), logs[mode])
+        log = robot_log(logs[mode], i)
         t = log.t_s
         sel = t < a.t_push + 2.5
         for tk, left, p, _ in touchdowns(log):
             if tk < a.t_push + 2.5:
-                ax.add_patch(Rectangle((p[0] - 0.105, p[1] - 0.045), 0.21, 0.09,
+                ax.add_patch(Rectangle((p[0] - hl, p[1] - hw), 2 * hl, 2 * hw,
                                        fill=False, color="C0" if left else "C3",
                                        lw=2 if tk > a.t_push else 0.8))
         ax.plot(log.com_W[sel, 0], log.com_W[sel, 1], color="C2", lw=1)

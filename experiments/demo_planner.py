@@ -2,8 +2,8 @@
 
 The robot is reduced here to its DCM: ``xi_dot = (xi - v) / b + b F_push / m``, driven by the
 planner's VRP reference through the DCM tracking law, with the VRP offset limited to the foot
-rectangle (what the ankle can do). This is the planner-only closed loop; the MJX simulation
-of the whole robot comes with the whole-body controller.
+rectangle (what the ankle can do). This is the planner-only closed loop; the whole robot in
+MJX is ``experiments/demo_walk.py``. The mass is the robot model's (``robot.RobotInfo``).
 
 Three runs share one jitted ``lax.scan``: no push (the nominal footsteps), a lateral push with
 the baseline (``theta = 0``, model-based timing), and the same push with the step region
@@ -29,8 +29,9 @@ import numpy as np
 from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx.frames import push_direction_W
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.robot import RobotInfo, load_model
 
-MASS_KG = 40.0
+MASS_KG = RobotInfo.from_model(load_model()).total_mass_kg
 FALL_DCM_DIST_M = 0.6  # DCM this far from the stance foot: not capturable by a step
 
 
@@ -145,15 +146,16 @@ def plot(runs, nominal, args, path):
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
+    hl, hw = args.foot_half_size_m
     fig, axes = plt.subplots(2, 2, figsize=(13, 8.5))
     nom_steps, _ = footsteps_of(nominal)
     for ax, (name, log) in zip(axes[0], runs.items(), strict=True):
         for (x, y) in nom_steps:
-            ax.add_patch(Rectangle((x - 0.105, y - 0.045), 0.21, 0.09, fill=False, ls="--",
+            ax.add_patch(Rectangle((x - hl, y - hw), 2 * hl, 2 * hw, fill=False, ls="--",
                                    ec="0.55", lw=1))
         steps, t_steps = footsteps_of(log)
         for i, (x, y) in enumerate(steps):
-            ax.add_patch(Rectangle((x - 0.105, y - 0.045), 0.21, 0.09, alpha=0.55,
+            ax.add_patch(Rectangle((x - hl, y - hw), 2 * hl, 2 * hw, alpha=0.55,
                                    fc="tab:red" if t_steps[i] >= args.push_at else "tab:blue"))
             ax.annotate(str(i + 1), (x, y), ha="center", va="center", fontsize=7)
         xi = np.asarray(log["xi"])
@@ -246,6 +248,7 @@ def main(argv=None):
               f"min adjusted T_rem={s['min_T_rem_adjusted_s']:.3f} s  "
               f"cross-over={s['cross_over_step']}  QP failures={s['qp_failures']}")
     png = args.out / "planner_demo.png"
+    args.foot_half_size_m = (cfg.foot_half_length_m, cfg.foot_half_width_m)
     plot(runs, nominal, args, png)
     write_json_atomic(args.out / "planner_demo.json", summary, indent=2)
     print(f"[demo] wrote {png} and {args.out / 'planner_demo.json'}")

@@ -1,7 +1,7 @@
 """Baseline push recovery table (MJX, batched): the largest force recovered per direction and
 phase quarter, and a plot of the step-timing adaptation for one push.
 
-Protocol (issue 3, section 3):
+Protocol:
   - every robot walks at 0.3 m/s under the baseline controller (model-based timing, theta = 0);
   - all robots run the same unpushed pre-roll to ``--t-pre`` seconds; a reference robot then
     walks on, and its phase log gives the first double support (DS) and the following single
@@ -11,7 +11,7 @@ Protocol (issue 3, section 3):
   - directions every 360 / ``--n-dirs`` degrees in the heading frame (0 forward, 90 left), forces
     ``--forces`` (default 50 to 800 N in steps of 50 N);
   - recovered = no fall within 3 s of the onset and the step part of the DCM error settled
-    (``walking_env.SimConfig``: below 5 mm for 0.5 s) within that window.
+    (``envs.walking_sim.SimConfig``: below 5 mm for 0.5 s) within that window.
 The table reports, per quarter and direction, the largest force F such that every force up to F
 was recovered (``max_recovered_N``; marked ">=" where no tested force failed), and the largest
 recovered force at all. ``--search grid`` (default) runs every (condition, force) robot in one
@@ -25,7 +25,6 @@ forces it tried. Outputs go to
 from __future__ import annotations
 
 import argparse
-import datetime
 import pathlib
 import sys
 import time
@@ -34,23 +33,40 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.common import int_list, robot_log, run_info, setup_logging, tile
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.runners import ChunkRunner
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+from kangaroo_mjx.evaluation.metrics import PHASE_QUARTERS, phase_quarter_onsets, summarize
 from kangaroo_mjx.results_io import write_json_atomic
-from kangaroo_mjx.walking_env import (
-    PHASE_QUARTERS,
-    ChunkRunner,
-    Pushes,
-    SimConfig,
-    WalkingSim,
-    phase_quarter_onsets,
-    summarize,
-)
+
+
+def force_levels(text: str) -> list[float]:
+    """argparse type: ``LO:HI:STEP`` or a comma list of forces in (0, 5000] N."""
+    try:
+        if ":" in text:
+            lo, hi, st = (float(x) for x in text.split(":"))
+            if st <= 0:
+                raise ValueError
+            forces = [float(x) for x in np.arange(lo, hi + 1e-9, st)]
+        else:
+            forces = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--forces must be LO:HI:STEP (STEP > 0) or a comma list of numbers, got {text!r}"
+        ) from None
+    if not forces or min(forces) <= 0 or max(forces) > 5000:
+        raise argparse.ArgumentTypeError(f"--forces must lie in (0, 5000] N, got {text!r}")
+    return forces
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--forces", default="50:800:50", help="LO:HI:STEP or a comma list [N]")
+    ap.add_argument("--forces", type=force_levels, default=force_levels("50:800:50"),
+                    help="LO:HI:STEP or a comma list [N]")
     ap.add_argument("--n-dirs", type=int, default=8)
-    ap.add_argument("--quarters", default="0,1,2,3", help="which quarters (0-3)")
+    ap.add_argument("--quarters", type=int_list("--quarters", 0, 3), default=[0, 1, 2, 3],
+                    help="which quarters (0-3)")
     ap.add_argument("--t-pre", type=float, default=2.5, help="unpushed pre-roll [s]")
     ap.add_argument("--vref", type=float, default=0.3)
     ap.add_argument("--chunk-s", type=float, default=0.5)
@@ -59,19 +75,8 @@ def main(argv=None):
                          "stopping once every condition has failed (CPU)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/push_table"))
     a = ap.parse_args(argv)
-    try:
-        if ":" in a.forces:
-            lo, hi, st = (float(x) for x in a.forces.split(":"))
-            forces = [float(x) for x in np.arange(lo, hi + 1e-9, st)]
-        else:
-            forces = [float(x) for x in a.forces.split(",")]
-        quarters = [int(x) for x in a.quarters.split(",")]
-    except ValueError:
-        ap.error("--forces must be LO:HI:STEP or a comma list; --quarters a comma list of ints")
-    if not forces or min(forces) <= 0 or max(forces) > 5000:
-        ap.error(f"--forces must lie in (0, 5000] N, got {a.forces!r}")
-    if any(q not in range(4) for q in quarters):
-        ap.error(f"--quarters must be in 0..3, got {a.quarters!r}")
+    setup_logging()
+    forces, quarters = a.forces, a.quarters
     if not 1 <= a.n_dirs <= 72:
         ap.error(f"--n-dirs must be in [1, 72], got {a.n_dirs}")
     dirs = [360.0 * k / a.n_dirs for k in range(a.n_dirs)]
@@ -86,13 +91,13 @@ def main(argv=None):
           f"{B - 1} pushed robots + 1 reference on {jax.devices()[0].device_kind}", flush=True)
     q0, v0 = sim.keyframe_state()
     s = sim.reset(np.tile(q0, (B, 1)), np.tile(v0, (B, 1)))
-    v = jnp.tile(jnp.asarray([a.vref, 0.0], jnp.float32), (B, 1))
-    none = jax.tree.map(lambda x: jnp.tile(x, (B, 1)), Pushes.make([]))
+    v = tile(jnp.asarray([a.vref, 0.0], jnp.float32), B)
+    none = tile(Pushes.make([]), B)
     runner = ChunkRunner(sim, chunk_s=a.chunk_s, batched=True)
     t0 = time.perf_counter()
     s_pre, log_pre, tm = runner.run(s, a.t_pre, v, none, label="pre-roll")
     _, log_ref, _ = runner.run(s_pre, 1.5, v, none, label="phase timing")
-    ref0 = jax.tree.map(lambda x: x[0], log_ref)
+    ref0 = robot_log(log_ref, 0)
     onsets, timing = phase_quarter_onsets(ref0, a.t_pre + 0.1)
     print(f"phase timing after the pre-roll: {timing}; onsets {np.round(onsets, 3)}",
           flush=True)
@@ -108,7 +113,7 @@ def main(argv=None):
         full = jax.tree.map(lambda x, y: np.concatenate([x, y], axis=1), log_pre, log)
         level_logs.append(full)
         for i, (q, d, f) in enumerate(cases, start=1):
-            one = jax.tree.map(lambda x, i=i: x[i], full)
+            one = robot_log(full, i)
             sm = summarize(one, plist[i], cfg, v_ref_W=(a.vref, 0.0))
             p = sm["pushes"][0]
             res.append(dict(quarter=q, dir_deg=d, force_N=f, recovered=p["recovered"],
@@ -137,12 +142,10 @@ def main(argv=None):
             anyrec = max([r["force_N"] for r in rs if r["recovered"]], default=0.0)
             table[f"{q}/{d:g}"] = dict(max_recovered_N=mono, max_any_recovered_N=anyrec,
                                        never_failed=all(r["recovered"] for r in rs))
-    dev = jax.devices()[0]
-    out = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
-               platform=dev.platform, jax=jax.__version__, vref_mps=a.vref, forces_N=forces,
-               dirs_deg=dirs, quarters=[PHASE_QUARTERS[q] for q in quarters], onsets_s=onsets,
-               phase_timing=timing, search=a.search, reference_fell=ref_fell,
-               compile_s=tm["compile_s"], wall_s=wall, table=table, cases=res)
+    out = run_info(vref_mps=a.vref, forces_N=forces, dirs_deg=dirs,
+                   quarters=[PHASE_QUARTERS[q] for q in quarters], onsets_s=onsets,
+                   phase_timing=timing, search=a.search, reference_fell=ref_fell,
+                   first_chunk_s=tm["first_chunk_s"], wall_s=wall, table=table, cases=res)
     write_json_atomic(a.out / "push_table.json", out)
     lines = ["| quarter | " + " | ".join(f"{d:g} deg" for d in dirs) + " |",
              "| --- |" + " --- |" * len(dirs)]
@@ -151,7 +154,7 @@ def main(argv=None):
             _cell(table[f"{q}/{d:g}"]) for d in dirs) + " |")
     (a.out / "push_table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    print(f"wall {wall:.1f} s (first chunk with compile {tm['compile_s']:.1f} s)")
+    print(f"wall {wall:.1f} s (first chunk with compile {tm['first_chunk_s']:.1f} s)")
     _figures(a.out, level_logs, where, res, quarters, dirs, table, onsets)
     return 0
 
@@ -188,7 +191,7 @@ def _figures(out_dir, level_logs, where, res, quarters, dirs, table, onsets):
 
     def robot(k):
         lv, i = where[k]
-        return jax.tree.map(lambda x: x[i], level_logs[lv])
+        return robot_log(level_logs[lv], i)
 
     def shortening(k):
         one = robot(k)
@@ -200,7 +203,7 @@ def _figures(out_dir, level_logs, where, res, quarters, dirs, table, onsets):
 
     k = max(pref, key=shortening)
     one = robot(k)
-    ref = jax.tree.map(lambda x: x[0], level_logs[where[k][0]])
+    ref = robot_log(level_logs[where[k][0]], 0)
     c = res[k]
     t0 = onsets[c["quarter"]]
     t = np.asarray(one.t_s)

@@ -4,7 +4,8 @@ Every robot starts from the stance keyframe with, drawn uniformly from a seeded 
 actuated joint angles +-``--dq`` [rad], base horizontal velocity +-``--dv`` [m/s] and joint
 velocities +-``--dqd`` [rad/s]. All robots run ``--seconds`` under the baseline controller in
 one vmapped, chunked rollout. Reported: the fraction that survives (no fall), self-collisions,
-forward speed and lateral drift statistics of the survivors, compile and wall time. Results go
+forward speed and lateral drift statistics of the survivors, the first chunk's time (the
+compile included) and the wall time. Results go
 to ``--out`` (JSON, written atomically); after every chunk a partial result (``"partial":
 true``, survival up to the time reached) is written there, so a run cut off by a time limit
 still leaves one.
@@ -13,40 +14,31 @@ still leaves one.
 from __future__ import annotations
 
 import argparse
-import datetime
 import pathlib
 import sys
 import time
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kangaroo_mjx import qp_jax
-from kangaroo_mjx import wbc_jax as W
+from experiments.common import perturbed_states, robot_log, run_info, setup_logging, tile
+from kangaroo_mjx import qp_jax, wbc_jax
 from kangaroo_mjx.controller import WalkingController
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.runners import ChunkRunner
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+from kangaroo_mjx.evaluation.metrics import summarize
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 from kangaroo_mjx.robot import load_model
-from kangaroo_mjx.walking_env import ChunkRunner, Pushes, SimConfig, WalkingSim, summarize
-
-
-def perturbed_states(sim: WalkingSim, n, rng, dq, dv, dqd):
-    """(qpos [n, nq], qvel [n, nv]) around the stance keyframe."""
-    q0, _ = sim.keyframe_state()
-    qpos = np.tile(q0, (n, 1))
-    qvel = np.zeros((n, sim.m.nv))
-    qpos[:, sim.info.qpos_adr] += rng.uniform(-dq, dq, (n, len(sim.info.qpos_adr)))
-    qvel[:, :2] = rng.uniform(-dv, dv, (n, 2))
-    qvel[:, sim.info.dof_adr] = rng.uniform(-dqd, dqd, (n, len(sim.info.dof_adr)))
-    return qpos, qvel
 
 
 def main(argv=None):
     a = _parse(argv)
+    setup_logging()
     if a.emulate_tf32 is None:
         return _run(a)
     # imported only here: it patches a private JAX name, which a future JAX may not have
-    from kangaroo_mjx.tf32_emulation import emulated_tf32
+    from tools.tf32_emulation import emulated_tf32
     with emulated_tf32(a.emulate_tf32):
         return _run(a)
 
@@ -62,13 +54,13 @@ def _parse(argv):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk-s", type=float, default=2.0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/robustness.json"))
-    ap.add_argument("--wbc-newton", choices=W.NEWTON_MODES, default=W.WBCConfig.qp_newton,
+    ap.add_argument("--wbc-newton", choices=wbc_jax.NEWTON_MODES, default="structured",
                     help="the WBC QP's Newton solve (WBCConfig.qp_newton)")
     ap.add_argument("--matmul-precision", choices=qp_jax.MATMUL_PRECISIONS, default="highest",
                     help="float32 matmul precision of the controller and its QPs "
                          "(ControllerConfig.matmul_precision, WBCConfig.qp_matmul_precision)")
     ap.add_argument("--emulate-tf32", choices=("gemm", "all"), default=None,
-                    help="trace with XLA:GPU's TF32 products emulated (kangaroo_mjx."
+                    help="trace with XLA:GPU's TF32 products emulated (tools."
                          "tf32_emulation), to reproduce the GPU's arithmetic on the CPU")
     a = ap.parse_args(argv)
     if a.n_envs < 1:
@@ -92,13 +84,11 @@ def _run(a):
     qpos, qvel = perturbed_states(sim, a.n_envs, rng, a.dq, a.dv, a.dqd)
     s = sim.reset(qpos, qvel)
     B = a.n_envs
-    pushes = jax.tree.map(lambda x: jnp.tile(x, (B, 1)), Pushes.make([]))
-    v = jnp.tile(jnp.asarray([a.vref, 0.0], jnp.float32), (B, 1))
+    pushes = tile(Pushes.make([]), B)
+    v = tile(jnp.asarray([a.vref, 0.0], jnp.float32), B)
     runner = ChunkRunner(sim, chunk_s=a.chunk_s, batched=True)
     t0 = time.perf_counter()
-    dev = jax.devices()[0]
-    head = dict(date=datetime.date.today().isoformat(), device=str(dev.device_kind),
-                platform=dev.platform, jax=jax.__version__, n_envs=B, seconds=a.seconds,
+    head = run_info(n_envs=B, seconds=a.seconds,
                 vref_mps=a.vref, seed=a.seed, wbc_newton=a.wbc_newton,
                 matmul_precision=a.matmul_precision, emulate_tf32=a.emulate_tf32,
                 noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd))
@@ -115,10 +105,9 @@ def _run(a):
                                 on_chunk=save_partial)
     wall = time.perf_counter() - t0
     fell = np.asarray(s.fell)
-    per = [summarize(jax.tree.map(lambda x, i=i: x[i], log), [], sim.cfg,
-                     v_ref_W=(a.vref, 0.0)) for i in range(B)]
+    per = [summarize(robot_log(log, i), [], sim.cfg, v_ref_W=(a.vref, 0.0)) for i in range(B)]
     alive = [p for p in per if not p["fell"]]
-    # speed is None for runs too short for its window (walking_env.summarize)
+    # speed is None for runs too short for its window (evaluation.metrics.summarize)
     speeds = np.array([p["mean_speed_mps"] for p in alive if p["mean_speed_mps"] is not None])
     drift = np.array([abs(p["lateral_drift_m"]) for p in alive])
     maxdev = np.array([p["max_lateral_dev_m"] for p in alive])
@@ -133,7 +122,7 @@ def _run(a):
         max_lateral_dev_m=float(maxdev.max()) if alive else None,
         planner_qp_failure_ticks=int(sum(p["planner_qp_failures"] for p in per)),
         wbc_qp_failure_samples=int(sum(p["wbc_qp_failures"] for p in per)),
-        compile_s=timing["compile_s"], wall_s=wall,
+        first_chunk_s=timing["first_chunk_s"], wall_s=wall,
         env_steps_per_s=B * timing["ticks"] / wall)
     print(json_text(out, indent=1))
     write_json_atomic(a.out, out)

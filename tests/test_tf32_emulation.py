@@ -1,11 +1,11 @@
-"""kangaroo_mjx.tf32_emulation: TF32 rounding against a numpy reference, and which products the
+"""tools.tf32_emulation: TF32 rounding against a numpy reference, and which products the
 emulation context rounds (DEFAULT-precision float32 products, matrix-matrix only for "gemm")."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kangaroo_mjx.tf32_emulation import emulated_tf32, round_tf32
+from tools.tf32_emulation import emulated_tf32, round_tf32
 
 
 def _tf32_ref(x):

@@ -4,7 +4,8 @@ XLA:GPU computes float32 matrix products in TF32 on Ampere and later NVIDIA card
 product's precision is raised (``jax.default_matmul_precision``, ``precision=`` of the op): the
 operands are rounded to a 10-bit mantissa (relative error up to 2^-11, about 4.9e-4) and the
 sums are kept in float32. The CPU always multiplies in full float32, so code that is accurate
-on the CPU can fail on a GPU: the WBC QP did, on an H100 (docs/benchmarks.md, section GPU).
+on the CPU can fail on a GPU: the WBC QP does without full-precision products
+(docs/benchmarks.md, section GPU).
 
 ``emulated_tf32(scope)`` is a context manager under which ``jax.lax.dot_general`` (which
 ``@``, ``jnp.matmul``, ``jnp.dot`` and ``jnp.einsum`` all reach) rounds its float32 operands to

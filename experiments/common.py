@@ -1,0 +1,143 @@
+"""What the experiment scripts share: run headers, batch tiling, timing, argument parsing.
+
+Scripts are run from the repository root as ``python -m experiments.NAME`` (``make demo`` and
+``make bench`` do so), which puts the root on the import path for ``experiments.common``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import logging
+import platform
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from kangaroo_mjx.cpu_batch import lapack_inline_max
+
+
+def run_info(**extra) -> dict:
+    """The header of a result file: date, device, platform, versions, commit, and ``extra``."""
+    dev = jax.devices()[0]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    info = dict(date=datetime.date.today().isoformat(),
+                device=str(getattr(dev, "device_kind", dev)), platform=dev.platform,
+                jax=jax.__version__, python=platform.python_version(),
+                host_cpu=platform.processor() or platform.machine() or "unknown", commit=commit)
+    info.update(extra)
+    return info
+
+
+def setup_logging(quiet: bool = False) -> None:
+    """Progress lines of the package's loggers (e.g. ``envs.runners``) on stderr."""
+    logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, format="%(message)s",
+                        stream=sys.stderr)
+
+
+def tile(tree, B: int):
+    """Every leaf of ``tree`` repeated along a new leading batch axis of size B."""
+    return jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a)), tree)
+
+
+def robot_log(log, i: int):
+    """Robot ``i``'s log from a batched log (leaves [B, T, ...]) as numpy arrays [T, ...]."""
+    return jax.tree.map(lambda a: np.asarray(a[i]), log)
+
+
+def timeit(fn, *args, repeats: int = 5) -> float:
+    """Median wall time [s] of ``fn(*args)``, blocking on the output, after two warm-ups (the
+    outputs of a first call can retrace once)."""
+    for _ in range(2):
+        jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def first_call(fn, *args):
+    """(wall time [s] of the first call, compile included, its output)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return time.perf_counter() - t0, out
+
+
+def perturbed_states(sim, n: int, rng, dq: float, dv: float, dqd: float):
+    """(qpos [n, nq], qvel [n, nv]) around the stance keyframe of ``sim`` (a WalkingSim), drawn
+    uniformly: actuated joint angles +-dq [rad], base horizontal velocity +-dv [m/s], joint
+    velocities +-dqd [rad/s]."""
+    q0, _ = sim.keyframe_state()
+    qpos = np.tile(q0, (n, 1))
+    qvel = np.zeros((n, sim.m.nv))
+    qpos[:, sim.info.qpos_adr] += rng.uniform(-dq, dq, (n, len(sim.info.qpos_adr)))
+    qvel[:, :2] = rng.uniform(-dv, dv, (n, 2))
+    qvel[:, sim.info.dof_adr] = rng.uniform(-dqd, dqd, (n, len(sim.info.dof_adr)))
+    return qpos, qvel
+
+
+def _list_of(kind, name: str, lo=None, hi=None):
+    def parse(text):
+        try:
+            vals = [kind(x) for x in text.split(",") if x.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{name} must be comma-separated {kind.__name__}s, got {text!r}") from None
+        if not vals:
+            raise argparse.ArgumentTypeError(f"{name} needs at least one value, got {text!r}")
+        bad = [v for v in vals if (lo is not None and v < lo) or (hi is not None and v > hi)]
+        if bad:
+            raise argparse.ArgumentTypeError(f"{name} values must lie in [{lo}, {hi}], got {bad}")
+        return vals
+    return parse
+
+
+def int_list(name: str, lo: int | None = None, hi: int | None = None):
+    """argparse type: comma-separated ints in [lo, hi]; errors name the argument."""
+    return _list_of(int, name, lo, hi)
+
+
+def float_list(name: str, lo: float | None = None, hi: float | None = None):
+    """argparse type: comma-separated floats in [lo, hi]; errors name the argument."""
+    return _list_of(float, name, lo, hi)
+
+
+def choice_list(name: str, choices):
+    """argparse type: comma-separated names, each one of ``choices``."""
+    def parse(text):
+        vals = [x for x in text.split(",") if x]
+        bad = [v for v in vals if v not in choices]
+        if bad or not vals:
+            raise argparse.ArgumentTypeError(f"{name} entries must be among {tuple(choices)}, "
+                                             f"got {text!r}")
+        return vals
+    return parse
+
+
+def cpu_batch_error(sizes, nv: int, platform_name: str, arg: str = "--sizes") -> str | None:
+    """Message for plain-vmap batch sizes that can hang jaxlib 0.10's CPU LAPACK kernels, else
+    None. Benchmarks time one vmapped call as it is, so instead of grouping the lanes
+    (``cpu_batch.group_vmap``) they refuse such sizes.
+
+    Args:
+      sizes: batch sizes asked for.
+      nv: the model's degrees of freedom.
+      platform_name: ``jax.devices()[0].platform``.
+      arg: the command-line argument the sizes came from, named in the message.
+    """
+    g = lapack_inline_max(nv)
+    big = [b for b in sizes if b > g]
+    if platform_name != "cpu" or not big:
+        return None
+    return (f"{arg}: on the CPU a vmap of more than {g} lanes (nv = {nv}) can hang in jaxlib "
+            f"0.10's LAPACK kernels (see kangaroo_mjx/cpu_batch.py); got {big}")

@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# The GPU measurements of docs/benchmarks.md, in parts that each end within 10 minutes.
+#
+# Usage: bash tools/gpu_campaign.sh OUT_DIR PART [WHEEL_DIR]
+#   OUT_DIR    folder for the results and campaign.log (created)
+#   PART       setup | diag | env | robust | parts | rest | all (= env robust parts rest)
+#   WHEEL_DIR  optional folder of wheels to install first (pip --target, for a machine whose
+#              Python lacks mujoco, mujoco-mjx, brax, ...); installed into $TMPDIR/site
+#
+# Run from the repository root. Environment variables set the parts' options:
+#   env:    the controlled vs bare step benchmark (experiments.bench_env); ENV_SIZES (batch
+#           sizes, default 1024,4096,8192), ENV_NEWTON (WBC Newton solves, default structured),
+#           ENV_TAG (suffix of the output name), ENV_TIMEOUT (s, default 540);
+#   diag:   the WBC QP's status per Newton solve and matmul precision on 8 walking states
+#           (tools.wbc_status); DIAG_TIMEOUT (default 150);
+#   robust: 1000 robots walking 20 s (experiments.robustness); ROBUST_NEWTON (default
+#           structured), ROBUST_TIMEOUT (default 540);
+#   parts:  where the controlled step's time goes (experiments.bench_ctl_parts, B = 1024);
+#           PARTS_VARIANTS (names of its VARIANTS), PARTS_SETTLE, PARTS_TIMEOUT (default 300);
+#   rest:   the QP and planner tests on this machine's jax, the push table, the QP benchmark
+#           and the cross-over runs.
+set -u
+if [ $# -lt 2 ]; then
+  echo "usage: bash tools/gpu_campaign.sh OUT_DIR PART [WHEEL_DIR]" >&2
+  exit 2
+fi
+OUT=$1
+PART=$2
+WHEELS=${3:-}
+case "$PART" in setup|diag|env|robust|parts|rest|all) ;; *)
+  echo "PART must be one of setup diag env robust parts rest all, got '$PART'" >&2; exit 2;;
+esac
+mkdir -p "$OUT"
+export PYTHONPATH=$PWD
+if [ -n "$WHEELS" ]; then
+  SITE=${TMPDIR:-/tmp}/site
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
+    --target "$SITE" "$WHEELS"/*.whl || exit 1
+  export PYTHONPATH=$SITE:$PWD
+fi
+export PYTHONUNBUFFERED=1
+LOG=$OUT/campaign.log
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>&1 | tee -a "$LOG"
+python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" 2>&1 | tee -a "$LOG"
+git rev-parse HEAD 2>/dev/null | sed 's/^/commit /' | tee -a "$LOG"
+run() {  # run TIMEOUT_S ARGS...: one measurement, its output appended to the log
+  local t=$1; shift
+  timeout "$t" python3 "$@" 2>&1 | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"
+}
+if [ "$PART" = diag ]; then
+  run "${DIAG_TIMEOUT:-150}" -m tools.wbc_status --modes structured,dense
+fi
+if [ "$PART" = all ] || [ "$PART" = env ]; then
+  run "${ENV_TIMEOUT:-540}" -m experiments.bench_env --qp-loops while \
+    --sizes "${ENV_SIZES:-1024,4096,8192}" --wbc-newton "${ENV_NEWTON:-structured}" \
+    --out "$OUT/bench_env_gpu${ENV_TAG:-}.json"
+fi
+if [ "$PART" = all ] || [ "$PART" = robust ]; then
+  run "${ROBUST_TIMEOUT:-540}" -m experiments.robustness --n-envs 1000 --seconds 20 \
+    --chunk-s 2 --wbc-newton "${ROBUST_NEWTON:-structured}" --out "$OUT/robustness_gpu.json"
+fi
+if [ "$PART" = all ] || [ "$PART" = parts ]; then
+  run "${PARTS_TIMEOUT:-300}" -m experiments.bench_ctl_parts --settle "${PARTS_SETTLE:-0}" \
+    --wbc-variants "${PARTS_VARIANTS:-structured,structured_map,dense}" \
+    --out "$OUT/bench_ctl_parts_gpu.json"
+fi
+if [ "$PART" = all ] || [ "$PART" = rest ]; then
+  run 100 -m pytest -q -x -p no:cacheprovider tests/test_qp_jax.py tests/test_planner_jax.py
+  run 220 -m experiments.push_table --out "$OUT/push_table"
+  run 120 -m experiments.bench --out "$OUT/bench_gpu.json"
+  run 120 -m experiments.crossover --out "$OUT/crossover"
+fi
