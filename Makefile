@@ -5,7 +5,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: install test demo bench lint clean
+# make train [PRESET=auto|cpu|gpu] [RUN=DIR] [ITERATIONS=N] | make train RESUME=DIR [ITERATIONS=N]
+PRESET     ?= auto
+RUN        ?=
+RESUME     ?=
+ITERATIONS ?=
+
+.PHONY: install test demo bench train lint clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python >= 3.11 is needed, found " + sys.version' 
@@ -26,6 +32,11 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m experiments.bench --out results/bench.json
 	$(PY) -m experiments.bench_env --out results/bench_env.json
+
+train: $(STAMP)
+	$(PY) -m kangaroo_mjx.training.train \
+	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) $(if $(RUN),--out $(RUN))) \
+	  $(if $(ITERATIONS),--iterations $(ITERATIONS))
 
 lint: $(STAMP)
 	$(PY) -m ruff check kangaroo_mjx tests experiments tools

@@ -5,7 +5,8 @@
 - ``pushes``: push schedules on the torso;
 - ``contacts``: contact flags (soles on the floor, other floor contacts, leg against leg);
 - ``runners``: long runs in compiled chunks with progress lines, and the same controller driven
-  by plain MuJoCo.
-
-The reinforcement-learning environment builds on ``WalkingSim``.
+  by plain MuJoCo;
+- ``state_bank``: walking states recorded once from the baseline controller, to start episodes
+  from;
+- ``push_recovery``: the paper's RL environment (a Brax ``Env``) on ``WalkingSim``.
 """

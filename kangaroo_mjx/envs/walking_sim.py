@@ -116,6 +116,8 @@ class TickLog:
       base_W: [3] base position [m]; com_W: [3] CoM [m].
       xi_W: [2] measured DCM; xi_ref_W: [2] DCM reference; xi1_des_W: [2] nominal DCM start;
       xi_step_W: [2] step part of the DCM error [m].
+      xi_end_W: [2] terminal DCM of the adapted plan, xi_n; xi_end_des_W: [2] the nominal
+        one, xi_n,d [m].
       T_rem_s: [] adapted remaining phase time; T_rem_nom_s: [] nominal one [s].
       footstep_W: [2] next planned footstep; footstep_nom_W: [2] its nominal value [m].
       p_stance_W: [2] stance (SS) / leading (DS) foot [m]; in_ss: [] bool; swing_left: [] bool.
@@ -133,6 +135,8 @@ class TickLog:
     xi_ref_W: jax.Array
     xi1_des_W: jax.Array
     xi_step_W: jax.Array
+    xi_end_W: jax.Array
+    xi_end_des_W: jax.Array
     T_rem_s: jax.Array
     T_rem_nom_s: jax.Array
     footstep_W: jax.Array
@@ -277,7 +281,8 @@ class WalkingSim:
         return TickLog(
             t_s=t_new, qpos=d.qpos, base_W=d.qpos[:3], com_W=d.subtree_com[self.base_body],
             xi_W=info.xi_W[:2], xi_ref_W=refs.xi_ref_W[:2], xi1_des_W=refs.xi1_des_W,
-            xi_step_W=refs.xi_step_W, T_rem_s=refs.T_rem_s, T_rem_nom_s=refs.T_rem_nom_s,
+            xi_step_W=refs.xi_step_W, xi_end_W=refs.xi_end_W, xi_end_des_W=refs.xi_end_des_W,
+            T_rem_s=refs.T_rem_s, T_rem_nom_s=refs.T_rem_nom_s,
             footstep_W=refs.footsteps_W[0], footstep_nom_W=refs.footsteps_nom_W[0],
             p_stance_W=s.ctl.planner.p_stance_W, in_ss=s.ctl.planner.in_ss,
             swing_left=s.ctl.planner.swing_left, foot_contact=new.flags.foot, fell=new.fell,
@@ -297,6 +302,21 @@ class WalkingSim:
         new = self._events(s, d_new, self.sensor(d_new), ctl_new, t_new)
         return new, self._log(s, new, info, f_push, t_new)
 
+    def advance(self, s: SimState, n_ticks: int, v_ref_W, pushes: Pushes,
+                params: StepParams | None = None) -> tuple[SimState, TickLog]:
+        """``n_ticks`` ticks in one scan, keeping only the last tick's log sample (no per-tick
+        outputs are stored). ``n_ticks`` is static (>= 1)."""
+        if not isinstance(n_ticks, int) or n_ticks < 1:
+            raise ValueError(f"n_ticks must be an int >= 1, got {n_ticks!r}")
+        log0 = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype),
+                            jax.eval_shape(self.step, s, v_ref_W, pushes, params)[1])
+
+        def tick(carry, _):
+            return self.step(carry[0], v_ref_W, pushes, params), None
+
+        (s, log), _ = jax.lax.scan(tick, (s, log0), None, length=n_ticks)
+        return s, log
+
     def rollout(self, s: SimState, n_ticks: int, v_ref_W, pushes: Pushes,
                 params: StepParams | None = None) -> tuple[SimState, TickLog]:
         """``n_ticks`` ticks in one scan; returns the final state and ``n_ticks // log_every``
@@ -306,9 +326,6 @@ class WalkingSim:
             raise ValueError(f"n_ticks must be a multiple of log_every={k}, got {n_ticks}")
 
         def group(st, _):
-            def tick(st_, _):
-                return self.step(st_, v_ref_W, pushes, params)
-            st, logs = jax.lax.scan(tick, st, None, length=k)
-            return st, jax.tree.map(lambda a: a[-1], logs)
+            return self.advance(st, k, v_ref_W, pushes, params)
 
         return jax.lax.scan(group, s, None, length=n_ticks // k)

@@ -1,0 +1,313 @@
+"""The push-recovery RL environment (paper section III-C): a policy at 50 Hz sets the step
+frequency, the single-support ratio and the region angle of the model-based planner.
+
+``PushRecoveryEnv`` is a ``brax.envs.base.Env`` (``reset(rng)``, ``step(state, action)``,
+``observation_size``, ``action_size``), so Brax's wrappers and training code take it as it is;
+the simulation rides in ``State.pipeline_state`` (a ``PushRecoveryState``).
+
+One policy step is ``PushRecoveryConfig.ticks_per_step`` (20) controller ticks of 1 ms in one
+``lax.scan`` (``WalkingSim.advance``: no per-tick outputs kept), the controller in parametrised
+mode (``controller.WalkingController``, the paper's eta gating of f and r).
+
+Action ``a`` in [-1, 1]^3 (clipped), 0 = nominal, mapped piecewise linearly so that -1 and +1
+reach the planner's bounds:
+
+    f_hat = a_0 (f_max - f_nom) for a_0 >= 0, a_0 (f_nom - f_min) else      [Hz]  (+1.4 / -0.8)
+    r_hat = a_1 (r_max - r_nom) for a_1 >= 0, a_1 (r_nom - r_min) else      [-]   (+0.15 / -0.3)
+    theta = a_2 theta_max, theta_max = 90 deg (the paper's range)          [rad]
+
+and applied as ``f = f_nom + eta f_hat``, ``r = r_nom + eta r_hat`` (eta = 1 only while the step
+strategy is active, paper eq. timing), theta as given.
+
+Observation (``OBS_NAMES``, 25 values, heading frame ``_H`` of the walking direction, relative
+to the stance foot of the planner where a position is given): swing foot (+1 left, -1 right)
+and phase (+1 single support, -1 double support), the paper's inputs; the DCM error to the
+nominal DCM start ``xi - xi_1,d`` [m] and its step part ``xi_step`` [m]; the remaining time
+``T_rem`` [s]; the planned next footstep, the swing sole and the CoM relative to the stance
+foot [m]; the base linear velocity [m/s] and angular velocity (base frame) [rad/s]; the
+terminal DCM error of the adapted plan ``xi_n - xi_n,d`` [m]; the previous action.
+
+Rewards (the paper's table, ``omega exp(-lambda d)``, one function each, logged as
+``reward/<term>`` in ``State.metrics``): ``freq`` 2 exp(-|f_hat|) with f_hat in Hz, ``ss``
+exp(-5 |r_hat|) with r_hat a ratio, ``reg`` 0.1 exp(-2 |theta|) with theta in rad, ``dcm`` 10
+exp(-||xi_n - xi_n,d||) in m, ``fall`` -200 and ``colli`` -200 on the step where the robot
+falls or its legs first touch. The units are SI (Hz, -, rad, m): the paper does not state them,
+and with them each lambda normalises its distance to order one over the action range (f_hat up
+to 1.4 Hz, r_hat up to 0.3, theta up to 1.57 rad; the terminal DCM error is centimetres in
+walking, decimetres after a strong push). Signs and weights are in the config.
+
+Episodes: a fall or a self-collision terminates (``done``); the 20 s limit is truncation, left
+to Brax's ``EpisodeWrapper`` (``episode_length`` 1000 steps), so PPO bootstraps on timeouts. A
+non-finite state counts as a fall (``WalkingSim`` freezes it) and its observation is zeroed, so
+no NaN reaches the observation normaliser.
+
+Pushes (paper section IV-A): one every ``push_period_s`` (1.5 s), for ``push_duration_s``
+(0.1 s), of ``U(push_force_min_N, push_force_max_N)`` (200-400 N) in a uniformly random
+direction; the first push ``U(first_push_min_s, first_push_min_s + push_period_s)`` after the
+episode starts, so pushes land in every phase. Force and direction are drawn at each push from
+``State.info["push_key"]``, which Brax's auto-reset keeps, so episodes differ.
+
+Resets cost nothing: ``reset`` draws an entry of a ``state_bank.StateBank`` (walking states
+recorded once from the baseline controller) and the first push time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+from flax import struct
+
+from kangaroo_mjx.controller import StepParams
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.state_bank import StateBank
+from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
+from kangaroo_mjx.frames import rot2d
+from kangaroo_mjx.validation import check_int, check_range
+
+OBS_NAMES = (
+    "swing_left", "in_ss", "xi_err_x_H", "xi_err_y_H", "xi_step_x_H", "xi_step_y_H", "T_rem_s",
+    "footstep_x_H", "footstep_y_H", "swing_x_H", "swing_y_H", "com_x_H", "com_y_H", "com_z",
+    "v_base_x_H", "v_base_y_H", "v_base_z", "w_base_x_B", "w_base_y_B", "w_base_z_B",
+    "xi_end_err_x_H", "xi_end_err_y_H", "prev_f", "prev_r", "prev_theta")
+REWARD_TERMS = ("freq", "ss", "reg", "dcm", "fall", "colli")
+
+
+@struct.dataclass
+class PushRecoveryConfig:
+    """Static settings of the push-recovery environment (see the module docstring).
+
+    Attributes:
+      ticks_per_step: controller ticks (1 ms) per policy step (20: a 50 Hz policy).
+      episode_length: policy steps per episode (1000: 20 s), for Brax's EpisodeWrapper.
+      v_ref_mps: forward reference speed [m/s].
+      push_force_min_N, push_force_max_N: push force range [N].
+      push_duration_s: duration of each push [s].
+      push_period_s: time between push onsets [s].
+      first_push_min_s: earliest first push after the episode start [s].
+      theta_max_rad: |theta| at |a_2| = 1 [rad].
+      w_freq, lam_freq, w_ss, lam_ss, w_reg, lam_reg, w_dcm, lam_dcm: omega and lambda of the
+        exponential rewards.
+      fall_penalty, colli_penalty: the fall and self-collision penalties (subtracted).
+    """
+
+    ticks_per_step: int = struct.field(pytree_node=False, default=20)
+    episode_length: int = struct.field(pytree_node=False, default=1000)
+    v_ref_mps: float = struct.field(pytree_node=False, default=0.3)
+    push_force_min_N: float = struct.field(pytree_node=False, default=200.0)
+    push_force_max_N: float = struct.field(pytree_node=False, default=400.0)
+    push_duration_s: float = struct.field(pytree_node=False, default=0.1)
+    push_period_s: float = struct.field(pytree_node=False, default=1.5)
+    first_push_min_s: float = struct.field(pytree_node=False, default=0.5)
+    theta_max_rad: float = struct.field(pytree_node=False, default=math.pi / 2)
+    w_freq: float = struct.field(pytree_node=False, default=2.0)
+    lam_freq: float = struct.field(pytree_node=False, default=1.0)
+    w_ss: float = struct.field(pytree_node=False, default=1.0)
+    lam_ss: float = struct.field(pytree_node=False, default=5.0)
+    w_reg: float = struct.field(pytree_node=False, default=0.1)
+    lam_reg: float = struct.field(pytree_node=False, default=2.0)
+    w_dcm: float = struct.field(pytree_node=False, default=10.0)
+    lam_dcm: float = struct.field(pytree_node=False, default=1.0)
+    fall_penalty: float = struct.field(pytree_node=False, default=200.0)
+    colli_penalty: float = struct.field(pytree_node=False, default=200.0)
+
+    def __post_init__(self):
+        check_int("ticks_per_step", self.ticks_per_step, 1, 1000)
+        check_int("episode_length", self.episode_length, 1, 10**7)
+        check_range("v_ref_mps", self.v_ref_mps, -1.0, 1.0, unit="m/s")
+        check_range("push_force_min_N", self.push_force_min_N, 0.0, 5000.0, unit="N")
+        check_range("push_force_max_N", self.push_force_max_N, self.push_force_min_N, 5000.0,
+                    unit="N")
+        check_range("push_duration_s", self.push_duration_s, 0.0, 1.0, lo_open=True, unit="s")
+        check_range("push_period_s", self.push_period_s, self.push_duration_s, 60.0, unit="s")
+        check_range("first_push_min_s", self.first_push_min_s, 0.0, 60.0, unit="s")
+        check_range("theta_max_rad", self.theta_max_rad, 0.0, math.pi / 2, unit="rad")
+        for n in ("w_freq", "lam_freq", "w_ss", "lam_ss", "w_reg", "lam_reg", "w_dcm", "lam_dcm",
+                  "fall_penalty", "colli_penalty"):
+            check_range(n, getattr(self, n), 0.0, math.inf)
+
+
+@struct.dataclass
+class PushRecoveryState:
+    """The simulation an episode runs (``State.pipeline_state``).
+
+    Attributes:
+      sim: SimState of the controlled robot.
+      log: TickLog sample of the last tick (what the observation is made of).
+      push: Pushes with one slot: the current (or last) push.
+      t_next_push_s: [] onset of the next push, on the simulation clock [s].
+      prev_action: [3] the previous action.
+    """
+
+    sim: SimState
+    log: TickLog
+    push: Pushes
+    t_next_push_s: jax.Array
+    prev_action: jax.Array
+
+
+# ---------------------------------------------------------------------------- reward terms
+def reward_freq(cfg: PushRecoveryConfig, f_hat_hz):
+    """R_freq = w exp(-lambda |f_hat|), f_hat [Hz]."""
+    return cfg.w_freq * jnp.exp(-cfg.lam_freq * jnp.abs(f_hat_hz))
+
+
+def reward_ss(cfg: PushRecoveryConfig, r_hat):
+    """R_ss = w exp(-lambda |r_hat|), r_hat a ratio."""
+    return cfg.w_ss * jnp.exp(-cfg.lam_ss * jnp.abs(r_hat))
+
+
+def reward_reg(cfg: PushRecoveryConfig, theta_rad):
+    """R_reg = w exp(-lambda |theta|), theta [rad]."""
+    return cfg.w_reg * jnp.exp(-cfg.lam_reg * jnp.abs(theta_rad))
+
+
+def reward_dcm(cfg: PushRecoveryConfig, xi_end_W, xi_end_des_W):
+    """R_dcm = w exp(-lambda ||xi_n - xi_n,d||) [m]."""
+    return cfg.w_dcm * jnp.exp(-cfg.lam_dcm * jnp.linalg.norm(xi_end_W - xi_end_des_W, axis=-1))
+
+
+def cost_fall(fell_now):
+    """1 on the step where the robot falls (the penalty's weight is in the config)."""
+    return fell_now.astype(jnp.result_type(float))
+
+
+def cost_colli(collided_now):
+    """1 on the step where the legs first touch."""
+    return collided_now.astype(jnp.result_type(float))
+
+
+# ---------------------------------------------------------------------------- the environment
+class PushRecoveryEnv(Env):
+    """Brax environment of push recovery with learned step timing and region.
+
+    Args:
+      sim: a parametrised-mode ``WalkingSim`` (``SimConfig(mode="parametrised")``).
+      bank: walking states to start episodes from (``state_bank.record_bank`` with a baseline
+        simulation of the same model).
+      cfg: PushRecoveryConfig.
+    """
+
+    def __init__(self, sim: WalkingSim, bank: StateBank, cfg: PushRecoveryConfig | None = None):
+        if sim.cfg.mode != "parametrised":
+            raise ValueError(f"PushRecoveryEnv needs a parametrised simulation, got mode "
+                             f"{sim.cfg.mode!r}")
+        self.sim = sim
+        self.bank = bank
+        self.cfg = cfg or PushRecoveryConfig()
+        pc = sim.ctl.planner_cfg
+        self._f = (pc.f_nom_hz, pc.f_min_hz, pc.f_max_hz)
+        self._r = (pc.r_ss_nom, pc.r_ss_min, pc.r_ss_max)
+        self._soles = jnp.asarray([sim.info.sole_site_ids[s] for s in ("left", "right")])
+
+    # ------------------------------------------------------------------ brax interface
+    @property
+    def observation_size(self) -> int:
+        return len(OBS_NAMES)
+
+    @property
+    def action_size(self) -> int:
+        return 3
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng) -> State:
+        """An episode from a bank entry, the first push at a random time after it."""
+        k_bank, k_first, k_push = jax.random.split(rng, 3)
+        sim_state, log = self.bank.sample(k_bank)
+        dtype = log.t_s.dtype
+        t0 = sim_state.ctl.t_s
+        t_first = t0 + self.cfg.first_push_min_s + self.cfg.push_period_s * jax.random.uniform(
+            k_first, (), dtype)
+        ps = PushRecoveryState(
+            sim=sim_state, log=log, push=Pushes(*(jnp.zeros((1,), dtype) for _ in range(3))),
+            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype))
+        zero = jnp.zeros((), dtype)
+        metrics = {f"reward/{k}": zero for k in REWARD_TERMS}
+        metrics.update(fell=zero, self_collision=zero, pushes=zero)
+        return State(pipeline_state=ps, obs=self.observation(ps), reward=zero, done=zero,
+                     metrics=metrics, info={"push_key": k_push})
+
+    def step(self, state: State, action) -> State:
+        """One policy step: the action's step parameters for ``ticks_per_step`` ticks."""
+        cfg = self.cfg
+        ps = state.pipeline_state
+        dtype = ps.log.t_s.dtype
+        a = jnp.clip(jnp.asarray(action, dtype), -1.0, 1.0)
+        f_hat, r_hat, theta = self.action_to_step(a)
+        key, k_push = jax.random.split(state.info["push_key"])
+        push, t_next, new_push = self._next_push(ps, k_push)
+        params = StepParams(f_hz=self._f[0] + f_hat, r_ss=self._r[0] + r_hat, theta_rad=theta)
+        v_ref = jnp.asarray([cfg.v_ref_mps, 0.0], dtype)
+        sim_new, log = self.sim.advance(ps.sim, cfg.ticks_per_step, v_ref, push, params)
+        fell_now = sim_new.fell & ~ps.sim.fell
+        coll_now = sim_new.self_collision & ~ps.sim.self_collision
+        terms = dict(freq=reward_freq(cfg, f_hat), ss=reward_ss(cfg, r_hat),
+                     reg=reward_reg(cfg, theta),
+                     dcm=reward_dcm(cfg, log.xi_end_W, log.xi_end_des_W),
+                     fall=-cfg.fall_penalty * cost_fall(fell_now),
+                     colli=-cfg.colli_penalty * cost_colli(coll_now))
+        ps_new = PushRecoveryState(sim=sim_new, log=log, push=push, t_next_push_s=t_next,
+                                   prev_action=a)
+        obs = self.observation(ps_new)
+        done = sim_new.fell | sim_new.self_collision | ~jnp.all(jnp.isfinite(obs))
+        metrics = dict(state.metrics)  # keep reset's keys (Brax's wrappers add their own)
+        metrics.update({f"reward/{k}": v.astype(dtype) for k, v in terms.items()})
+        metrics.update(fell=sim_new.fell.astype(dtype),
+                       self_collision=sim_new.self_collision.astype(dtype),
+                       pushes=new_push.astype(dtype))
+        info = dict(state.info)
+        info["push_key"] = key
+        return state.replace(pipeline_state=ps_new, obs=jnp.where(jnp.isfinite(obs), obs, 0.0),
+                             reward=sum(terms.values()).astype(dtype), done=done.astype(dtype),
+                             metrics=metrics, info=info)
+
+    # ------------------------------------------------------------------ pieces
+    def action_to_step(self, a):
+        """(f_hat [Hz], r_hat [-], theta [rad]) of an action in [-1, 1]^3 (module docstring)."""
+        (f_nom, f_min, f_max), (r_nom, r_min, r_max) = self._f, self._r
+        f_hat = jnp.where(a[0] >= 0, a[0] * (f_max - f_nom), a[0] * (f_nom - f_min))
+        r_hat = jnp.where(a[1] >= 0, a[1] * (r_max - r_nom), a[1] * (r_nom - r_min))
+        return f_hat, r_hat, a[2] * self.cfg.theta_max_rad
+
+    def _next_push(self, ps: PushRecoveryState, key):
+        """(the push in effect during this step, the next onset, a new push starts []): a push
+        whose onset falls before this step's end is drawn now (force and direction)."""
+        cfg = self.cfg
+        dtype = ps.log.t_s.dtype
+        t = ps.sim.ctl.t_s
+        starts = ps.t_next_push_s < t + cfg.ticks_per_step * self.sim.dt_s - 1e-9
+        k_f, k_d = jax.random.split(key)
+        force = jax.random.uniform(k_f, (), dtype, cfg.push_force_min_N, cfg.push_force_max_N)
+        direction = jax.random.uniform(k_d, (), dtype, 0.0, 360.0)
+        new = Pushes(force_N=force[None], dir_deg=direction[None],
+                     t_onset_s=ps.t_next_push_s[None].astype(dtype))
+        push = jax.tree.map(lambda n, o: jnp.where(starts, n, o), new, ps.push)
+        t_next = jnp.where(starts, ps.t_next_push_s + cfg.push_period_s, ps.t_next_push_s)
+        return push, t_next, starts
+
+    def observation(self, ps: PushRecoveryState):
+        """[25] observation (``OBS_NAMES``) of a state."""
+        log, d, planner = ps.log, ps.sim.data, ps.sim.ctl.planner
+        dtype = log.t_s.dtype
+        R = rot2d(planner.yaw_rad).astype(dtype)
+
+        def h(v_W):  # horizontal world vector -> heading frame
+            return R.T @ v_W
+
+        p_st = planner.p_stance_W
+        soles = d.site_xpos[self._soles]
+        p_swing = jnp.where(planner.swing_left, soles[0, :2], soles[1, :2])
+        v_base = d.qvel[:3]
+        sign = jnp.where(planner.swing_left, 1.0, -1.0).astype(dtype)
+        phase = jnp.where(planner.in_ss, 1.0, -1.0).astype(dtype)
+        obs = jnp.concatenate([
+            jnp.stack([sign, phase]), h(log.xi_W - log.xi1_des_W), h(log.xi_step_W),
+            jnp.reshape(log.T_rem_s, (1,)), h(log.footstep_W - p_st), h(p_swing - p_st),
+            h(log.com_W[:2] - p_st), log.com_W[2:3], h(v_base[:2]), v_base[2:3], d.qvel[3:6],
+            h(log.xi_end_W - log.xi_end_des_W), ps.prev_action])
+        return obs.astype(dtype)

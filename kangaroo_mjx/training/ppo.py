@@ -1,0 +1,294 @@
+"""PPO for the push-recovery policy, built from Brax's public pieces, with full resume.
+
+Why not ``brax.training.agents.ppo.train``: its checkpoints hold the parameters and the
+normaliser only (no optimiser state, step counter or random keys; google/brax#655), a restore
+restarts the optimiser and the step count, and its ``load_policy`` fails on ``train()``'s own
+checkpoints. A run that must go on across machines and interruptions needs all of it. So the
+loop is written here from Brax's pieces, unchanged: ``ppo_networks.make_ppo_networks`` (actor and
+critic MLPs, 2 x 256 as in the paper), ``ppo_losses.compute_ppo_loss`` (clipped surrogate,
+value loss, entropy, GAE with bootstrapping on truncation), ``gradients.loss_and_pgrad``,
+``running_statistics`` (the observation normaliser), ``acting.generate_unroll`` and Brax's
+``EpisodeWrapper``. One iteration (``PPOTrainer.iteration``, one jitted call) is Brax's
+``training_step``: ``batch_size * num_minibatches / num_envs`` unrolls of ``unroll_length``
+steps from every environment, the normaliser updated on them, then ``num_updates_per_batch``
+passes of SGD over ``num_minibatches`` shuffled minibatches.
+
+Differences from Brax's loop, on purpose:
+  - environments are vmapped through ``cpu_batch.group_vmap`` (groups of lanes on the CPU, so
+    large batches do not hit jaxlib 0.10's LAPACK hang);
+  - the auto-reset draws a fresh episode (``env.reset`` with a key from the state) where an
+    episode ended, instead of restoring each lane's first state: every episode starts from a new
+    bank entry and first-push time;
+  - ``TrainState`` holds everything a resume needs: parameters, normaliser, optimiser state,
+    environment states, the random key, the iteration and step counters.
+
+Checkpoints (``checkpoint.py``) write the ``TrainState`` atomically with the wall time and a
+fingerprint of the configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import optax
+from brax.envs.wrappers.training import EpisodeWrapper
+from brax.training import acting, gradients, types
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+from flax import struct
+
+from kangaroo_mjx.cpu_batch import group_vmap
+from kangaroo_mjx.training import jax_compat
+from kangaroo_mjx.validation import check_int, check_range
+
+jax_compat.install()  # Brax 0.14 calls jax.device_put_replicated, which jax >= 0.10 lacks
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (Brax's names; see ``brax.training.agents.ppo.train``).
+
+    Environment steps per iteration: ``batch_size * num_minibatches * unroll_length``;
+    ``batch_size * num_minibatches`` must be a multiple of ``num_envs``.
+    """
+
+    num_envs: int = 64
+    unroll_length: int = 20
+    batch_size: int = 64
+    num_minibatches: int = 4
+    num_updates_per_batch: int = 4
+    learning_rate: float = 3e-4
+    entropy_cost: float = 1e-3
+    discounting: float = 0.97
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    reward_scaling: float = 0.1
+    max_grad_norm: float = 1.0
+    normalize_observations: bool = True
+    policy_hidden_layer_sizes: tuple = (256, 256)
+    value_hidden_layer_sizes: tuple = (256, 256)
+    seed: int = 0
+
+    def __post_init__(self):
+        for n, hi in (("num_envs", 1 << 20), ("unroll_length", 10000), ("batch_size", 1 << 20),
+                      ("num_minibatches", 4096), ("num_updates_per_batch", 1000)):
+            check_int(n, getattr(self, n), 1, hi)
+        if (self.batch_size * self.num_minibatches) % self.num_envs:
+            raise ValueError(f"batch_size * num_minibatches = "
+                             f"{self.batch_size * self.num_minibatches} must be a multiple of "
+                             f"num_envs = {self.num_envs}")
+        check_range("learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
+        check_range("entropy_cost", self.entropy_cost, 0.0, 1.0)
+        check_range("discounting", self.discounting, 0.0, 1.0, lo_open=True)
+        check_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
+        check_range("clipping_epsilon", self.clipping_epsilon, 0.0, 1.0, lo_open=True)
+        check_range("reward_scaling", self.reward_scaling, 0.0, 1e3, lo_open=True)
+        check_range("max_grad_norm", self.max_grad_norm, 0.0, 1e6, lo_open=True)
+
+    @property
+    def steps_per_iteration(self) -> int:
+        """Environment (policy) steps collected per iteration."""
+        return self.batch_size * self.num_minibatches * self.unroll_length
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a resumed run needs (a pytree; counters are int32/int64 arrays).
+
+    Attributes:
+      params: ``ppo_losses.PPONetworkParams`` (policy and value parameters).
+      normalizer: running statistics of the observations.
+      opt_state: optax state of the optimiser.
+      env_state: the batched environment state (``brax.envs.base.State``, leaves [num_envs,
+        ...]).
+      key: PRNG key of the next iteration.
+      iteration: [] iterations done.
+      env_steps: [] environment steps collected.
+    """
+
+    params: ppo_losses.PPONetworkParams
+    normalizer: running_statistics.RunningStatisticsState
+    opt_state: optax.OptState
+    env_state: object
+    key: jax.Array
+    iteration: jax.Array
+    env_steps: jax.Array
+
+
+class _TrainingEnv:
+    """The environment as the loop runs it: episode counters and truncation (Brax's
+    ``EpisodeWrapper``), a grouped vmap, and an auto-reset that starts a fresh episode."""
+
+    def __init__(self, env, episode_length: int, nv: int):
+        self.env = env
+        self._episode = EpisodeWrapper(env, episode_length, 1)
+        self._reset = group_vmap(self._episode.reset, nv)
+        self._step = group_vmap(self._step_one, nv)
+
+    @property
+    def observation_size(self):
+        return self.env.observation_size
+
+    @property
+    def action_size(self):
+        return self.env.action_size
+
+    def reset(self, keys):
+        st = self._reset(keys)
+        st.info["reset_key"] = keys
+        return st
+
+    def _step_one(self, state, action):
+        key, k_new = jax.random.split(state.info["reset_key"])
+        nstate = self._episode.step(state, action)
+        fresh = self._episode.reset(k_new)
+        done = nstate.done > 0
+
+        def pick(a, b):
+            return jnp.where(done, a, b)
+
+        # where an episode ended, the next step starts from a fresh one; the reward, done and
+        # truncation of the step that ended it are kept for the learner
+        info = dict(nstate.info)
+        info["reset_key"] = key
+        info["steps"] = jnp.where(done, 0.0, nstate.info["steps"])
+        return nstate.replace(pipeline_state=jax.tree.map(pick, fresh.pipeline_state,
+                                                          nstate.pipeline_state),
+                              obs=pick(fresh.obs, nstate.obs), info=info)
+
+    def step(self, state, action):
+        return self._step(state, action)
+
+
+class PPOTrainer:
+    """Brax PPO on a push-recovery environment; ``iteration`` is pure and jitted.
+
+    Args:
+      env: ``envs.push_recovery.PushRecoveryEnv`` (unwrapped), or any Brax env.
+      cfg: PPOConfig.
+      episode_length: policy steps per episode (truncation).
+      nv: size of the matrices MJX factorises, for the CPU's lane groups (``cpu_batch``);
+        None = ``env.sim.m.nv``.
+    """
+
+    def __init__(self, env, cfg: PPOConfig, episode_length: int, nv: int | None = None):
+        self.cfg = cfg
+        self.env = _TrainingEnv(env, episode_length, env.sim.m.nv if nv is None else nv)
+        normalize = (running_statistics.normalize if cfg.normalize_observations
+                     else (lambda x, y: x))
+        self.networks = ppo_networks.make_ppo_networks(
+            env.observation_size, env.action_size, preprocess_observations_fn=normalize,
+            policy_hidden_layer_sizes=tuple(cfg.policy_hidden_layer_sizes),
+            value_hidden_layer_sizes=tuple(cfg.value_hidden_layer_sizes))
+        self.make_policy = ppo_networks.make_inference_fn(self.networks)
+        self.optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+                                     optax.adam(cfg.learning_rate))
+        loss_fn = functools.partial(
+            ppo_losses.compute_ppo_loss, ppo_network=self.networks,
+            entropy_cost=cfg.entropy_cost, discounting=cfg.discounting,
+            reward_scaling=cfg.reward_scaling, gae_lambda=cfg.gae_lambda,
+            clipping_epsilon=cfg.clipping_epsilon, normalize_advantage=True)
+        self._loss_and_grad = gradients.loss_and_pgrad(loss_fn, pmap_axis_name=None,
+                                                       has_aux=True)
+        self.iteration = jax.jit(self._iteration)
+
+    # ------------------------------------------------------------------ state
+    def init(self, key=None) -> TrainState:
+        """A fresh run: initial parameters, normaliser, optimiser, environments."""
+        key = jax.random.PRNGKey(self.cfg.seed) if key is None else key
+        k_pol, k_val, k_env, k_next = jax.random.split(key, 4)
+        obs_size = self.env.observation_size
+        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
+        params = ppo_losses.PPONetworkParams(
+            policy=self.networks.policy_network.init(k_pol),
+            value=self.networks.value_network.init(k_val))
+        env_state = jax.jit(self.env.reset)(jax.random.split(k_env, self.cfg.num_envs))
+        return TrainState(params=params, normalizer=normalizer,
+                          opt_state=self.optimizer.init(params), env_state=env_state,
+                          key=k_next, iteration=jnp.zeros((), jnp.int32),
+                          env_steps=jnp.zeros((), jnp.int32))
+
+    def policy(self, ts: TrainState, deterministic: bool = True):
+        """The policy ``obs -> (action, extras)`` of a train state."""
+        return self.make_policy((ts.normalizer, ts.params.policy), deterministic=deterministic)
+
+    # ------------------------------------------------------------------ one iteration
+    def _minibatch(self, carry, data, normalizer):
+        opt_state, params, key = carry
+        key, k_loss = jax.random.split(key)
+        (_, metrics), grads = self._loss_and_grad(params, normalizer, data, k_loss)
+        updates, opt_state = self.optimizer.update(grads, opt_state)
+        return (opt_state, optax.apply_updates(params, updates), key), metrics
+
+    def _sgd_pass(self, carry, _, data, normalizer):
+        opt_state, params, key = carry
+        key, k_perm, k_grad = jax.random.split(key, 3)
+        n_mb = self.cfg.num_minibatches
+
+        def shuffle(x):
+            x = jax.random.permutation(k_perm, x)
+            return jnp.reshape(x, (n_mb, -1) + x.shape[1:])
+
+        (opt_state, params, _), metrics = jax.lax.scan(
+            functools.partial(self._minibatch, normalizer=normalizer),
+            (opt_state, params, k_grad), jax.tree.map(shuffle, data), length=n_mb)
+        return (opt_state, params, key), metrics
+
+    def _iteration(self, ts: TrainState):
+        """One PPO iteration: (new TrainState, metrics of its unrolls and losses)."""
+        cfg = self.cfg
+        k_sgd, k_unroll, k_next = jax.random.split(ts.key, 3)
+        policy = self.make_policy((ts.normalizer, ts.params.policy))
+
+        def unroll(carry, _):
+            state, key = carry
+            key, k = jax.random.split(key)
+            state, data = acting.generate_unroll(
+                self.env, state, policy, k, cfg.unroll_length,
+                extra_fields=("truncation", "episode_metrics", "episode_done"))
+            return (state, key), data
+
+        n_unrolls = cfg.batch_size * cfg.num_minibatches // cfg.num_envs
+        (env_state, _), data = jax.lax.scan(unroll, (ts.env_state, k_unroll), None,
+                                            length=n_unrolls)
+        # [n_unrolls, T, num_envs, ...] -> [n_unrolls * num_envs, T, ...]
+        data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
+        data = jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), data)
+        normalizer = running_statistics.update(ts.normalizer, data.observation)
+        (opt_state, params, _), losses = jax.lax.scan(
+            functools.partial(self._sgd_pass, data=data, normalizer=normalizer),
+            (ts.opt_state, ts.params, k_sgd), None, length=cfg.num_updates_per_batch)
+        metrics = {k: jnp.mean(v) for k, v in losses.items()}
+        metrics.update(_unroll_metrics(data))
+        new = TrainState(params=params, normalizer=normalizer, opt_state=opt_state,
+                         env_state=env_state, key=k_next, iteration=ts.iteration + 1,
+                         env_steps=ts.env_steps + cfg.steps_per_iteration)
+        return new, metrics
+
+
+def _unroll_metrics(data: types.Transition) -> dict:
+    """Per-step means of the unrolls' rewards and terms, and the rates of episode ends."""
+    se = data.extras["state_extras"]
+    done = se["episode_done"]
+    ended = jnp.maximum(jnp.sum(done), 1.0)
+    em = se["episode_metrics"]
+    out = {"step_reward": jnp.mean(data.reward),
+           "episodes_ended": jnp.sum(done),
+           "episode_return": jnp.sum(em["sum_reward"] * done) / ended,
+           "episode_length": jnp.sum(em["length"] * done) / ended,
+           "truncation_rate": jnp.sum(se["truncation"]) / ended}
+    for k, v in em.items():
+        if k.startswith("reward/"):
+            out[k] = jnp.sum(v * done) / jnp.maximum(jnp.sum(em["length"] * done), 1.0)
+    # fall and self-collision flags end an episode, so an episode sums them to 0 or 1; the
+    # pushes metric is 1 on each step where a push starts
+    for k in ("fell", "self_collision"):
+        if k in em:
+            out[f"{k}_rate"] = jnp.sum(jnp.minimum(em[k], 1.0) * done) / ended
+    if "pushes" in em:
+        out["pushes_per_episode"] = jnp.sum(em["pushes"] * done) / ended
+    return out

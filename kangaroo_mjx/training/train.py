@@ -1,0 +1,337 @@
+"""Command line (``make train``): train the push-recovery policy with PPO, resumable.
+
+Usage::
+
+    python -m kangaroo_mjx.training.train [--preset {auto,cpu,gpu}] [--out DIR]
+        [--iterations N] [--resume DIR] [--set SECTION.KEY=VALUE ...]
+
+``--preset auto`` (the default) takes ``gpu`` when JAX's default backend is a GPU, else
+``cpu``. A preset is one ``RunConfig``: the PPO settings (``ppo.PPOConfig``), the environment's
+(``envs.push_recovery.PushRecoveryConfig``), the state bank's (``BankConfig``) and the run's
+length and checkpoint period. ``--set ppo.learning_rate=1e-4`` overrides one setting (sections
+``ppo``, ``env``, ``bank``, ``run``).
+
+Every ``run.checkpoint_every`` iterations, and on SIGINT or SIGTERM (after the iteration in
+progress), the whole training state is written atomically to ``DIR/checkpoint.msgpack``
+(``checkpoint.py``), with the resolved configuration in ``DIR/config.json``. ``--resume DIR``
+continues that run where it stopped (same parameters, normaliser, optimiser state, environment
+states, random key and counters) and refuses a changed configuration, naming what changed;
+``--iterations`` is then the run's new total. Progress: one line per iteration (stderr), a CSV
+(``DIR/progress.csv``), TensorBoard events (``DIR/tb``) and the training curve
+(``DIR/training_curve.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import datetime
+import json
+import logging
+import math
+import pathlib
+import signal
+import sys
+import time
+
+log = logging.getLogger("kangaroo_mjx.training")
+
+
+@dataclasses.dataclass(frozen=True)
+class BankConfig:
+    """How the state bank is recorded (``envs.state_bank.record_bank``)."""
+
+    n_robots: int = 8
+    seconds: float = 6.0
+    t_from_s: float = 2.5
+    every_s: float = 0.05
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class RunLength:
+    """Length of a run and how often it is checkpointed."""
+
+    iterations: int = 100
+    checkpoint_every: int = 5
+
+
+PRESETS = {
+    # the 2-core CPU: 64 environments (one CPU group, see cpu_batch), 5 120 steps per iteration
+    "cpu": dict(ppo=dict(num_envs=64, unroll_length=20, batch_size=64, num_minibatches=4,
+                         num_updates_per_batch=4),
+                run=dict(iterations=100, checkpoint_every=2)),
+    # one GPU: 4096 environments, 163 840 steps per iteration
+    "gpu": dict(ppo=dict(num_envs=4096, unroll_length=20, batch_size=1024, num_minibatches=8,
+                         num_updates_per_batch=4),
+                bank=dict(n_robots=64),
+                run=dict(iterations=60, checkpoint_every=5)),
+}
+
+
+def resolve_config(preset: str, overrides: list[str]) -> dict:
+    """The resolved configuration (a JSON-able dict with sections ppo, env, bank, run).
+
+    Raises:
+      ValueError: for an unknown preset, section or key, or a value of the wrong type.
+    """
+    from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig
+    from kangaroo_mjx.training.ppo import PPOConfig
+
+    if preset not in PRESETS:
+        raise ValueError(f"--preset must be one of {tuple(PRESETS)} or auto, got {preset!r}")
+    classes = dict(ppo=PPOConfig, env=PushRecoveryConfig, bank=BankConfig, run=RunLength)
+    cfg = {}
+    for sec, cls in classes.items():
+        base = {f.name: f.default for f in dataclasses.fields(cls)}
+        base.update(PRESETS[preset].get(sec, {}))
+        cfg[sec] = base
+    for text in overrides:
+        key, sep, val = text.partition("=")
+        sec, _, name = key.partition(".")
+        if not sep or sec not in cfg or name not in cfg[sec]:
+            raise ValueError(f"--set {text!r}: expected SECTION.KEY=VALUE with SECTION in "
+                             f"{tuple(cfg)} and KEY a field of it")
+        old = cfg[sec][name]
+        try:
+            new = json.loads(val)
+        except json.JSONDecodeError:
+            new = val
+        if isinstance(old, bool) != isinstance(new, bool) or (
+                isinstance(old, (int, float)) and not isinstance(new, (int, float))):
+            raise ValueError(f"--set {text!r}: {key} takes a value like {old!r}")
+        cfg[sec][name] = type(old)(new) if isinstance(old, float) else new
+    for sec, cls in classes.items():
+        vals = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg[sec].items()}
+        cls(**vals)  # validates, raising ValueError that names the field
+    cfg["preset"] = preset
+    return cfg
+
+
+def build(cfg: dict):
+    """(env, trainer) of a resolved configuration (records the state bank)."""
+    from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig, PushRecoveryEnv
+    from kangaroo_mjx.envs.state_bank import record_bank
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+
+    env_cfg = PushRecoveryConfig(**cfg["env"])
+    base = WalkingSim(cfg=SimConfig(mode="baseline"))
+    t0 = time.perf_counter()
+    bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
+    log.info("state bank: %d walking states in %.1f s", bank.size, time.perf_counter() - t0)
+    sim = WalkingSim(base.m, cfg=SimConfig(mode="parametrised"))
+    env = PushRecoveryEnv(sim, bank, env_cfg)
+    ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
+                           for k, v in cfg["ppo"].items()})
+    return env, PPOTrainer(env, ppo_cfg, env_cfg.episode_length)
+
+
+class _Stop:
+    """SIGINT / SIGTERM set a flag; the loop checkpoints and stops after the iteration."""
+
+    def __init__(self):
+        self.signal = None
+        self._old = {}
+
+    def __enter__(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def _handle(self, signum, _frame):
+        self.signal = signum
+        log.warning("signal %d: stopping after this iteration (a checkpoint follows)", signum)
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+CSV_KEYS = ("iteration", "env_steps", "wall_s", "steps_per_s", "episode_return",
+            "episode_length", "episodes_ended", "fell_rate", "self_collision_rate",
+            "pushes_per_episode", "step_reward", "reward/freq", "reward/ss", "reward/reg",
+            "reward/dcm", "reward/fall", "reward/colli", "total_loss", "policy_loss", "v_loss",
+            "entropy_loss")
+
+
+def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None,
+          build_fn=None) -> dict:
+    """Run (or continue) the training of ``cfg`` in ``run_dir``; returns the last row.
+
+    ``build_fn(cfg) -> (env, trainer)`` replaces ``build`` (tests train a small environment
+    through the same loop).
+
+    Raises:
+      FileExistsError: if ``run_dir`` already holds a checkpoint and ``resume`` is False.
+      ValueError: if ``resume`` and the checkpoint's configuration differs from ``cfg``.
+    """
+    import jax
+
+    from kangaroo_mjx.results_io import write_json_atomic
+    from kangaroo_mjx.training import checkpoint
+
+    run_dir = pathlib.Path(run_dir)
+    if checkpoint.exists(run_dir) and not resume:
+        raise FileExistsError(f"{run_dir} already holds a run: continue it with --resume "
+                              f"{run_dir}, or choose another --out")
+    train_cfg = {k: v for k, v in cfg.items() if k != "run"}  # the run length may change
+    if resume:
+        checkpoint.check_config(run_dir, train_cfg)  # before the (long) build
+    env, trainer = (build_fn or build)(cfg)
+    ts = trainer.init()
+    wall_before = 0.0
+    if resume:
+        ts, meta = checkpoint.load(run_dir, ts, train_cfg)
+        wall_before = float(meta["wall_s"])
+        log.info("resumed %s at iteration %d (%d env steps, %.0f s of training before)",
+                 run_dir, int(ts.iteration), int(ts.env_steps), wall_before)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(run_dir / "config.json", cfg)
+    device = str(jax.devices()[0].device_kind)
+    n_iter = int(cfg["run"]["iterations"])
+    every = int(cfg["run"]["checkpoint_every"])
+    csv_path = run_dir / "progress.csv"
+    rows = _read_rows(csv_path)
+    rows = [r for r in rows if int(float(r["iteration"])) <= int(ts.iteration)]
+    tb = _tensorboard(run_dir)
+    t_start = time.perf_counter()
+    row = rows[-1] if rows else {}
+
+    def meta():
+        return dict(config=train_cfg, run=cfg["run"], iteration=int(ts.iteration),
+                    env_steps=int(ts.env_steps),
+                    wall_s=wall_before + time.perf_counter() - t_start, device=device,
+                    commit=commit, date=datetime.datetime.now(datetime.UTC).isoformat())
+
+    with _Stop() as stop:
+        while int(ts.iteration) < n_iter:
+            t0 = time.perf_counter()
+            ts, m = trainer.iteration(ts)
+            m = {k: float(v) for k, v in jax.device_get(m).items()}
+            dt = time.perf_counter() - t0
+            it = int(ts.iteration)
+            row = dict(m, iteration=it, env_steps=int(ts.env_steps),
+                       wall_s=wall_before + time.perf_counter() - t_start,
+                       steps_per_s=trainer.cfg.steps_per_iteration / dt)
+            rows.append(row)
+            _log_line(row, n_iter, dt)
+            _write_rows(csv_path, rows)
+            if tb is not None:
+                for k in CSV_KEYS[3:]:
+                    if k in row and math.isfinite(row[k]):
+                        tb.add_scalar(k, row[k], row["env_steps"])
+                tb.flush()
+            if it % every == 0 or it == n_iter or stop.signal is not None:
+                checkpoint.save(run_dir, ts, meta())
+                _curve(run_dir / "training_curve.png", rows)
+            if stop.signal is not None:
+                log.warning("stopped at iteration %d; continue with --resume %s", it, run_dir)
+                break
+    return row
+
+
+def _log_line(row, n_iter, dt):
+    eta = (n_iter - row["iteration"]) * dt
+    terms = " ".join(f"{k[7:]} {row.get(k, float('nan')):.3f}" for k in CSV_KEYS[11:17])
+    log.info("it %d/%d  steps %d  %.0f steps/s  ETA %s  return %.1f (len %.0f, %d ended)  "
+             "fall %.2f  colli %.2f  per-step %s", row["iteration"], n_iter, row["env_steps"],
+             row["steps_per_s"], _hms(eta), row.get("episode_return", float("nan")),
+             row.get("episode_length", float("nan")), row.get("episodes_ended", 0),
+             row.get("fell_rate", float("nan")), row.get("self_collision_rate", float("nan")),
+             terms)
+
+
+def _hms(s):
+    s = int(max(s, 0))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def _read_rows(path):
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: float(v) for k, v in r.items() if v not in ("", None)}
+                for r in csv.DictReader(f)]
+
+
+def _write_rows(path, rows):
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_KEYS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in CSV_KEYS})
+    tmp.replace(path)
+
+
+def _tensorboard(run_dir):
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        log.warning("tensorboardX is not installed: no TensorBoard log")
+        return None
+    return SummaryWriter(str(run_dir / "tb"))
+
+
+def _curve(path, rows):
+    """Training curve: episode return, fall / collision rates and reward terms over steps."""
+    from kangaroo_mjx.viz.training_curve import training_curve
+    training_curve(path, rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m kangaroo_mjx.training.train",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", default="auto", help="auto, cpu or gpu")
+    ap.add_argument("--out", type=pathlib.Path, default=None,
+                    help="run folder (default: runs/<preset>-<date>)")
+    ap.add_argument("--resume", type=pathlib.Path, default=None, help="continue this run")
+    ap.add_argument("--iterations", type=int, default=None, help="total iterations of the run")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if a.quiet else logging.INFO,
+                        format="%(message)s", stream=sys.stderr)
+    if a.iterations is not None and a.iterations < 1:
+        ap.error(f"--iterations must be >= 1, got {a.iterations}")
+    if a.resume is not None:
+        cfg_path = a.resume / "config.json"
+        if not cfg_path.is_file():
+            ap.error(f"--resume {a.resume}: no config.json there (not a run folder)")
+        cfg = json.loads(cfg_path.read_text())
+        if a.set:
+            ap.error("--set cannot change a resumed run's configuration")
+        run_dir = a.resume
+    else:
+        import jax
+        preset = a.preset
+        if preset == "auto":
+            preset = "gpu" if jax.default_backend() == "gpu" else "cpu"
+        try:
+            cfg = resolve_config(preset, a.set)
+        except ValueError as e:
+            ap.error(str(e))
+        run_dir = a.out or pathlib.Path("runs") / f"{preset}-{datetime.date.today()}"
+    if a.iterations is not None:
+        cfg["run"]["iterations"] = a.iterations
+    try:
+        row = train(cfg, run_dir, resume=a.resume is not None, commit=_commit())
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        ap.error(str(e))
+    log.info("run folder: %s (last iteration %s)", run_dir, row.get("iteration"))
+    return 0
+
+
+def _commit():
+    import subprocess
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+if __name__ == "__main__":
+    sys.exit(main())

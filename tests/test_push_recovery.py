@@ -1,0 +1,224 @@
+"""envs.push_recovery and envs.state_bank: the RL environment's contract with Brax, its reward
+terms against the paper's formulas, the action map, eta gating, the push schedule, and the
+state bank's round trip.
+
+One bank, one environment and one jitted reset/step (module fixtures) are shared, so the
+controlled step compiles once.
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from kangaroo_mjx.envs.push_recovery import (
+    OBS_NAMES,
+    REWARD_TERMS,
+    PushRecoveryConfig,
+    PushRecoveryEnv,
+    reward_dcm,
+    reward_freq,
+    reward_reg,
+    reward_ss,
+)
+from kangaroo_mjx.envs.state_bank import StateBank, record_bank
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+
+CFG = PushRecoveryConfig()
+
+
+@pytest.fixture(scope="module")
+def base_sim():
+    return WalkingSim(cfg=SimConfig(mode="baseline"))
+
+
+@pytest.fixture(scope="module")
+def bank(base_sim):
+    return record_bank(base_sim, n_robots=2, seconds=3.0, t_from_s=2.6, every_s=0.1, seed=1)
+
+
+@pytest.fixture(scope="module")
+def env(bank):
+    sim = WalkingSim(cfg=SimConfig(mode="parametrised"))
+    return PushRecoveryEnv(sim, bank, CFG)
+
+
+@pytest.fixture(scope="module")
+def fns(env):
+    return jax.jit(env.reset), jax.jit(env.step)
+
+
+@pytest.fixture(scope="module")
+def rollout(env, fns):
+    """40 policy steps (0.8 s) from one reset with random actions: the states and actions."""
+    reset, step = fns
+    st = reset(jax.random.PRNGKey(3))
+    rng = np.random.default_rng(0)
+    states, actions = [st], []
+    for _ in range(40):
+        a = jnp.asarray(rng.uniform(-1, 1, 3) * np.array([0.3, 0.3, 0.2]))
+        st = step(st, a)
+        states.append(st)
+        actions.append(np.asarray(a))
+    return states, actions
+
+
+def test_bank_holds_walking_states(bank):
+    # 4 snapshots (2.7-3.0 s, every 0.1 s) x 2 robots, snapshot-major, none fallen
+    assert bank.size == 8
+    assert not np.asarray(bank.state.fell).any()
+    t = np.asarray(bank.state.ctl.t_s).reshape(4, 2)
+    np.testing.assert_allclose(t, np.array([[2.7] * 2, [2.8] * 2, [2.9] * 2, [3.0] * 2]),
+                               atol=1e-9)
+    np.testing.assert_allclose(np.asarray(bank.log.t_s).reshape(4, 2), t, atol=1e-9)
+
+
+def test_bank_save_load_round_trip(bank, tmp_path):
+    path = bank.save(tmp_path / "bank.npz")
+    back = StateBank.load(path, bank)
+    for a, b in zip(jax.tree.leaves(bank), jax.tree.leaves(back), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    wrong = jax.tree.map(lambda a: a[:, None] if a.ndim == 2 else a, bank)
+    with pytest.raises(ValueError, match="array"):
+        StateBank.load(path, wrong)
+
+
+def test_shapes_dtypes_and_no_nan(env, rollout):
+    states, _ = rollout
+    first = states[0]
+    assert first.obs.shape == (env.observation_size,) == (len(OBS_NAMES),)
+    assert env.action_size == 3
+    ref = jax.tree.map(lambda a: (a.shape, a.dtype), first)
+    for st in states[1:]:
+        assert jax.tree.map(lambda a: (a.shape, a.dtype), st) == ref
+        assert bool(jnp.all(jnp.isfinite(st.obs))) and bool(jnp.isfinite(st.reward))
+    assert set(first.metrics) == {f"reward/{k}" for k in REWARD_TERMS} | {
+        "fell", "self_collision", "pushes"}
+
+
+def test_reward_terms_are_the_papers_formulas(env, rollout):
+    cfg = CFG
+    assert float(reward_freq(cfg, 0.7)) == pytest.approx(2.0 * math.exp(-0.7))
+    assert float(reward_ss(cfg, -0.2)) == pytest.approx(1.0 * math.exp(-5 * 0.2))
+    assert float(reward_reg(cfg, 1.2)) == pytest.approx(0.1 * math.exp(-2 * 1.2))
+    assert float(reward_dcm(cfg, jnp.array([0.3, 0.4]), jnp.zeros(2))) == pytest.approx(
+        10.0 * math.exp(-0.5))
+    # in the rollout, the step's reward is the sum of its terms, each as the formula gives it
+    states, actions = rollout
+    for st, a in zip(states[1:], actions, strict=True):
+        f_hat, r_hat, theta = (float(x) for x in env.action_to_step(jnp.asarray(a)))
+        m = {k: float(v) for k, v in st.metrics.items()}
+        assert m["reward/freq"] == pytest.approx(2.0 * math.exp(-abs(f_hat)), rel=1e-6)
+        assert m["reward/ss"] == pytest.approx(math.exp(-5 * abs(r_hat)), rel=1e-6)
+        assert m["reward/reg"] == pytest.approx(0.1 * math.exp(-2 * abs(theta)), rel=1e-6)
+        log = st.pipeline_state.log
+        d = float(np.linalg.norm(np.asarray(log.xi_end_W) - np.asarray(log.xi_end_des_W)))
+        assert m["reward/dcm"] == pytest.approx(10.0 * math.exp(-d), rel=1e-6)
+        assert float(st.reward) == pytest.approx(sum(m[f"reward/{k}"] for k in REWARD_TERMS),
+                                                 rel=1e-6, abs=1e-9)
+
+
+def test_action_map_reaches_the_planner_bounds(env):
+    pc = env.sim.ctl.planner_cfg
+    f, r, th = (float(x) for x in env.action_to_step(jnp.array([1.0, -1.0, 0.5])))
+    assert pc.f_nom_hz + f == pytest.approx(pc.f_max_hz)
+    assert pc.r_ss_nom + r == pytest.approx(pc.r_ss_min)
+    assert th == pytest.approx(math.pi / 4)
+    f, r, th = (float(x) for x in env.action_to_step(jnp.array([-1.0, 1.0, -1.0])))
+    assert pc.f_nom_hz + f == pytest.approx(pc.f_min_hz)
+    assert pc.r_ss_nom + r == pytest.approx(pc.r_ss_max)
+    assert th == pytest.approx(-math.pi / 2)
+    assert [float(x) for x in env.action_to_step(jnp.zeros(3))] == [0.0, 0.0, 0.0]
+
+
+def test_eta_gating_of_the_timing(env, rollout):
+    """The applied f, r are nominal while the ankle strategy suffices (eta = 0) and
+    f_nom + f_hat, r_nom + r_hat otherwise (paper eq. timing)."""
+    pc = env.sim.ctl.planner_cfg
+    states, actions = rollout
+    for st, a in zip(states[1:], actions, strict=True):
+        f_hat, r_hat, _ = (float(x) for x in env.action_to_step(jnp.asarray(a)))
+        log = st.pipeline_state.log
+        eta = float(log.eta)
+        assert eta in (0.0, 1.0)
+        assert float(log.f_hz) == pytest.approx(pc.f_nom_hz + eta * f_hat, abs=1e-9)
+        assert float(log.r_ss) == pytest.approx(pc.r_ss_nom + eta * r_hat, abs=1e-9)
+
+
+def test_push_schedule(env, fns):
+    """Onsets every 1.5 s from a first push 0.5-2.0 s after the reset, forces in 200-400 N,
+    directions in [0, 360) deg, each drawn when its onset falls inside a policy step."""
+    reset, _ = fns
+    nxt = jax.jit(env._next_push)
+    for seed in range(4):
+        st = reset(jax.random.PRNGKey(seed))
+        ps = st.pipeline_state
+        t0 = float(ps.sim.ctl.t_s)
+        assert CFG.first_push_min_s <= float(ps.t_next_push_s) - t0 <= (
+            CFG.first_push_min_s + CFG.push_period_s)
+        key = jax.random.PRNGKey(100 + seed)
+        onsets = []
+        for _ in range(300):  # 6 s of policy steps, the clock advanced by hand
+            key, sub = jax.random.split(key)
+            push, t_next, new = nxt(ps, sub)
+            if bool(new):
+                onsets.append(float(push.t_onset_s[0]))
+                assert 200.0 <= float(push.force_N[0]) <= 400.0
+                assert 0.0 <= float(push.dir_deg[0]) < 360.0
+                # the onset falls in this step
+                t = float(ps.sim.ctl.t_s)
+                assert t - 1e-9 <= onsets[-1] < t + 0.02
+            ps = ps.replace(push=push, t_next_push_s=t_next,
+                            sim=ps.sim.replace(ctl=ps.sim.ctl.replace(
+                                t_s=ps.sim.ctl.t_s + 0.02)))
+        assert len(onsets) == 4 or len(onsets) == 3
+        np.testing.assert_allclose(np.diff(onsets), CFG.push_period_s, atol=1e-9)
+
+
+def test_brax_wrappers_take_the_env(env):
+    """Brax's training wrappers (episode limit, auto-reset, vmap) take the env as it is: the
+    wrapped reset and step trace, with the state's structure kept (shapes only, no compile)."""
+    from brax.envs.wrappers import training as wrappers
+
+    w = wrappers.wrap(env, episode_length=CFG.episode_length, action_repeat=1)
+    st = jax.eval_shape(w.reset, jax.random.split(jax.random.PRNGKey(0), 2))
+    st2 = jax.eval_shape(w.step, st, jax.ShapeDtypeStruct((2, 3), jnp.float32))
+    assert st2.obs.shape == (2, env.observation_size)
+    assert st2.info["truncation"].shape == (2,)
+    assert "push_key" in st2.info
+    assert jax.tree.structure(st2) == jax.tree.structure(st)
+
+
+def test_training_state_checkpoint_round_trip(env, tmp_path):
+    """A PPO training state holding this env's states (MJX data included) is written and read
+    back leaf for leaf, and a differing configuration is refused."""
+    from kangaroo_mjx.training import checkpoint
+    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+
+    tr = PPOTrainer(env, PPOConfig(num_envs=2, batch_size=2, num_minibatches=1,
+                                   policy_hidden_layer_sizes=(8,), value_hidden_layer_sizes=(8,)),
+                    CFG.episode_length)
+    ts = tr.init(jax.random.PRNGKey(5))
+    cfg = {"ppo": {"num_envs": 2}}
+    checkpoint.save(tmp_path, ts, {"config": cfg, "wall_s": 1.0})
+    back, meta = checkpoint.load(tmp_path, tr.init(jax.random.PRNGKey(6)), cfg)
+    assert meta["wall_s"] == 1.0
+    for a, b in zip(jax.tree.leaves(ts), jax.tree.leaves(back), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="ppo.num_envs: 2 -> 4"):
+        checkpoint.load(tmp_path, ts, {"ppo": {"num_envs": 4}})
+
+
+def test_config_errors_name_the_argument(base_sim, bank, env):
+    with pytest.raises(ValueError, match="ticks_per_step"):
+        PushRecoveryConfig(ticks_per_step=0)
+    with pytest.raises(ValueError, match="push_force_max_N"):
+        PushRecoveryConfig(push_force_min_N=300.0, push_force_max_N=200.0)
+    with pytest.raises(ValueError, match="parametrised"):
+        PushRecoveryEnv(base_sim, bank)
+    with pytest.raises(ValueError, match="baseline"):
+        record_bank(env.sim)
+    with pytest.raises(ValueError, match="every_s"):
+        record_bank(base_sim, every_s=0.0005)

@@ -1,0 +1,115 @@
+"""training (ppo, checkpoint, train): PPO from Brax's pieces learns a small task, a run resumed
+in a fresh process equals the same run made straight, a changed configuration is refused, and
+the command line trains the push-recovery environment.
+
+The runs go in subprocesses: a fresh interpreter for the resume, and JAX's float32 default
+(the test conftest turns float64 on), as in a real run.
+"""
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+TOY = dict(num_envs=8, unroll_length=10, batch_size=8, num_minibatches=4,
+           num_updates_per_batch=4, learning_rate=3e-3, entropy_cost=1e-3, reward_scaling=1.0,
+           policy_hidden_layer_sizes=[32, 32], value_hidden_layer_sizes=[32, 32])
+
+
+def _python(code, timeout_s=600):
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                       text=True, timeout=timeout_s)
+    assert r.returncode == 0, r.stderr[-4000:]
+    return r
+
+
+def _toy_run(run_dir, iterations, resume=False):
+    sets = [f"ppo.{k}={json.dumps(v)}" for k, v in TOY.items()]
+    return _python(f"""
+        import logging, sys
+        sys.path.insert(0, "tests")
+        import toy_envs
+        from kangaroo_mjx.training import train
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+        cfg = train.resolve_config("cpu", {sets!r})
+        cfg["run"]["iterations"] = {iterations}
+        cfg["run"]["checkpoint_every"] = 2
+        row = train.train(cfg, {str(run_dir)!r}, resume={resume}, build_fn=toy_envs.build)
+        print(row["step_reward"])
+    """)
+
+
+def _leaves(run_dir):
+    import flax.serialization
+    blob = flax.serialization.msgpack_restore((run_dir / "checkpoint.msgpack").read_bytes())
+    return [np.asarray(blob["leaves"][k]) for k in sorted(blob["leaves"])], json.loads(
+        blob["meta"])
+
+
+def test_tiny_ppo_improves_its_return(tmp_path):
+    _toy_run(tmp_path / "learn", 30)
+    rows = [line.split(",") for line in (tmp_path / "learn" / "progress.csv").read_text()
+            .splitlines()]
+    head, body = rows[0], rows[1:]
+    r = np.array([float(x[head.index("step_reward")]) for x in body])
+    assert len(r) == 30
+    assert r[-5:].mean() > r[:3].mean() + 0.1, r
+    assert r[-5:].mean() > 0.9, r
+
+
+def test_resume_in_a_fresh_process_equals_the_straight_run(tmp_path):
+    _toy_run(tmp_path / "straight", 4)
+    _toy_run(tmp_path / "halves", 2)
+    _toy_run(tmp_path / "halves", 4, resume=True)
+    a, meta_a = _leaves(tmp_path / "straight")
+    b, meta_b = _leaves(tmp_path / "halves")
+    assert meta_a["iteration"] == meta_b["iteration"] == 4
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    # the progress log of the resumed run holds each iteration once
+    lines = (tmp_path / "halves" / "progress.csv").read_text().splitlines()
+    assert len(lines) == 1 + 4
+
+
+def test_changed_configuration_is_refused(tmp_path):
+    _toy_run(tmp_path / "run", 2)
+    cfg_path = tmp_path / "run" / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    cfg["ppo"]["learning_rate"] = 1e-4
+    cfg_path.write_text(json.dumps(cfg))
+    r = subprocess.run([sys.executable, "-m", "kangaroo_mjx.training.train", "--resume",
+                        str(tmp_path / "run")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2
+    assert "ppo.learning_rate: 0.003 -> 0.0001" in r.stderr
+
+
+@pytest.mark.slow
+def test_command_line_trains_the_push_recovery_env(tmp_path):
+    """``make train``'s command on the push-recovery environment, made small: one iteration,
+    its checkpoint, progress and curve; a fresh start in the same folder is refused. (Resuming
+    is checked above on a small task, and the environment state's checkpoint round trip in
+    tests/test_push_recovery.py.)"""
+    import os
+
+    env = dict(os.environ)
+    run = tmp_path / "rl"
+    small = ["--set", "ppo.num_envs=2", "--set", "ppo.batch_size=2", "--set",
+             "ppo.num_minibatches=2", "--set", "ppo.unroll_length=3", "--set",
+             "ppo.num_updates_per_batch=1", "--set", "bank.n_robots=1", "--set",
+             "bank.seconds=2.6", "--set", "bank.every_s=0.05"]
+    base = [sys.executable, "-m", "kangaroo_mjx.training.train", "--quiet"]
+    r = subprocess.run(base + ["--preset", "cpu", "--out", str(run), "--iterations", "1"]
+                       + small, capture_output=True, text=True, timeout=900, env=env)
+    assert r.returncode == 0, r.stderr[-4000:]
+    _, meta = _leaves(run)
+    assert meta["iteration"] == 1 and meta["env_steps"] == 2 * 2 * 3
+    assert (run / "training_curve.png").is_file() and (run / "config.json").is_file()
+    assert len((run / "progress.csv").read_text().splitlines()) == 2
+    # a second fresh start in the same folder is refused
+    r = subprocess.run(base + ["--preset", "cpu", "--out", str(run)] + small,
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 2 and "--resume" in r.stderr
