@@ -38,9 +38,10 @@ def run_info(**extra) -> dict:
 
 
 def setup_logging(quiet: bool = False) -> None:
-    """Progress lines of the package's loggers (e.g. ``envs.runners``) on stderr."""
-    logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, format="%(message)s",
-                        stream=sys.stderr)
+    """Progress lines of the package's loggers (e.g. ``envs.runners``) on stderr; other
+    libraries' (MJX's and JAX's device notes) only from WARNING up."""
+    logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
+    logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if quiet else logging.INFO)
 
 
 def tile(tree, B: int):

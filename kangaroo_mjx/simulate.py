@@ -95,8 +95,9 @@ def main(argv=None) -> int:
         parser.error(f"--push: at most 64 pushes, got {len(args.push)}")
 
     # progress lines (the runner's logger) go to stderr, so stdout holds only the result
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
-                        format="%(message)s", stream=sys.stderr)
+    # (only the package's own INFO lines: MJX and JAX log device notes at INFO)
+    logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
+    logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if args.quiet else logging.INFO)
 
     import jax
     import jax.numpy as jnp

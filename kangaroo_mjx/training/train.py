@@ -292,8 +292,9 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if a.quiet else logging.INFO,
-                        format="%(message)s", stream=sys.stderr)
+    # (only the package's own INFO lines: MJX and JAX log device notes at INFO)
+    logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
+    logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if a.quiet else logging.INFO)
     if a.iterations is not None and a.iterations < 1:
         ap.error(f"--iterations must be >= 1, got {a.iterations}")
     if a.resume is not None:
