@@ -42,7 +42,6 @@ from experiments.common import (
     cpu_batch_error,
     first_call,
     int_list,
-    perturbed_states,
     run_info,
     tile,
     timeit,
@@ -98,7 +97,7 @@ def bench(sizes, repeats, settle, variants, out_path, info):
 
     for B in sizes:
         rng = np.random.default_rng(0)
-        qpos, qvel = perturbed_states(sim, B, rng, 0.02, 0.05, 0.05)
+        qpos, qvel = sim.perturbed_states(B, rng, 0.02, 0.05, 0.05)
         s = sim.reset(qpos, qvel)
         pushes = tile(Pushes.make([]), B)
         v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)

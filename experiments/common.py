@@ -74,19 +74,6 @@ def first_call(fn, *args):
     return time.perf_counter() - t0, out
 
 
-def perturbed_states(sim, n: int, rng, dq: float, dv: float, dqd: float):
-    """(qpos [n, nq], qvel [n, nv]) around the stance keyframe of ``sim`` (a WalkingSim), drawn
-    uniformly: actuated joint angles +-dq [rad], base horizontal velocity +-dv [m/s], joint
-    velocities +-dqd [rad/s]."""
-    q0, _ = sim.keyframe_state()
-    qpos = np.tile(q0, (n, 1))
-    qvel = np.zeros((n, sim.m.nv))
-    qpos[:, sim.info.qpos_adr] += rng.uniform(-dq, dq, (n, len(sim.info.qpos_adr)))
-    qvel[:, :2] = rng.uniform(-dv, dv, (n, 2))
-    qvel[:, sim.info.dof_adr] = rng.uniform(-dqd, dqd, (n, len(sim.info.dof_adr)))
-    return qpos, qvel
-
-
 def _list_of(kind, name: str, lo=None, hi=None):
     def parse(text):
         try:

@@ -21,7 +21,7 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import perturbed_states, robot_log, run_info, setup_logging, tile
+from experiments.common import robot_log, run_info, setup_logging, tile
 from kangaroo_mjx import qp_jax, wbc_jax
 from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.envs.pushes import Pushes
@@ -81,7 +81,7 @@ def _run(a):
         base.cfg.replace(matmul_precision=a.matmul_precision))
     sim = WalkingSim(m, ctl, cfg=SimConfig(log_every=20))
     rng = np.random.default_rng(a.seed)
-    qpos, qvel = perturbed_states(sim, a.n_envs, rng, a.dq, a.dv, a.dqd)
+    qpos, qvel = sim.perturbed_states(a.n_envs, rng, a.dq, a.dv, a.dqd)
     s = sim.reset(qpos, qvel)
     B = a.n_envs
     pushes = tile(Pushes.make([]), B)

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import choice_list, perturbed_states, tile
+from experiments.common import choice_list, tile
 from kangaroo_mjx import qp_jax, wbc_jax
 from kangaroo_mjx.envs.walking_sim import WalkingSim
 
@@ -36,7 +36,7 @@ def walking_wbc_inputs(n: int = 8, seed: int = 0):
     batched [n, ...]."""
     sim = WalkingSim()
     ctl = sim.ctl
-    qpos, qvel = perturbed_states(sim, n, np.random.default_rng(seed), 0.02, 0.05, 0.05)
+    qpos, qvel = sim.perturbed_states(n, np.random.default_rng(seed), 0.02, 0.05, 0.05)
     s = sim.reset(qpos, qvel)
     v = tile(jnp.asarray([0.3, 0.0], jnp.float32), n)
     dyn, tgt = jax.jit(jax.vmap(ctl.wbc_targets))(s.ctl, s.data.qpos, s.data.qvel, v)

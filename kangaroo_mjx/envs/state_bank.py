@@ -122,13 +122,8 @@ def record_bank(sim: WalkingSim, *, n_robots: int = 8, seconds: float = 6.0,
     if n_every < 1 or abs(n_every * sim.dt_s - every_s) > 1e-9:
         raise ValueError(f"every_s must be a positive multiple of the timestep {sim.dt_s} s, "
                          f"got {every_s}")
-    rng = np.random.default_rng(seed)
-    q0, _ = sim.keyframe_state()
-    qpos = np.tile(q0, (n_robots, 1))
-    qvel = np.zeros((n_robots, sim.m.nv))
-    qpos[:, sim.info.qpos_adr] += rng.uniform(-dq_rad, dq_rad, (n_robots, 12))
-    qvel[:, :2] = rng.uniform(-dv_mps, dv_mps, (n_robots, 2))
-    qvel[:, sim.info.dof_adr] += rng.uniform(-dqd_radps, dqd_radps, (n_robots, 12))
+    qpos, qvel = sim.perturbed_states(n_robots, np.random.default_rng(seed), dq_rad, dv_mps,
+                                      dqd_radps)
     s = sim.reset(qpos, qvel)
     dtype = jnp.result_type(float)
     v = jnp.broadcast_to(jnp.asarray([v_ref_mps, 0.0], dtype), (n_robots, 2))

@@ -191,6 +191,19 @@ class WalkingSim:
         k = self.info.stance_key_id
         return self.m.key_qpos[k].copy(), np.zeros(self.m.nv)
 
+    def perturbed_states(self, n: int, rng, dq_rad: float, dv_mps: float, dqd_radps: float):
+        """(qpos [n, nq], qvel [n, nv]) around the stance keyframe, drawn uniformly from the
+        numpy Generator ``rng``: actuated joint angles +-dq_rad [rad], base horizontal velocity
+        +-dv_mps [m/s], joint velocities +-dqd_radps [rad/s]."""
+        q0, _ = self.keyframe_state()
+        qpos = np.tile(q0, (n, 1))
+        qvel = np.zeros((n, self.m.nv))
+        n_act = len(self.info.qpos_adr)
+        qpos[:, self.info.qpos_adr] += rng.uniform(-dq_rad, dq_rad, (n, n_act))
+        qvel[:, :2] = rng.uniform(-dv_mps, dv_mps, (n, 2))
+        qvel[:, self.info.dof_adr] = rng.uniform(-dqd_radps, dqd_radps, (n, n_act))
+        return qpos, qvel
+
     def reset(self, qpos=None, qvel=None, *, yaw_rad=0.0) -> SimState:
         """State at (qpos, qvel) (default: the stance keyframe at rest), built by a jitted
         function (so its arrays are like a rollout's and no chunk recompiles); vmap-able
