@@ -3,7 +3,7 @@
 #
 # Usage: bash tools/gpu_campaign.sh OUT_DIR PART [WHEEL_DIR]
 #   OUT_DIR    folder for the results and campaign.log (created)
-#   PART       setup | diag | env | robust | parts | rest | all (= env robust parts rest)
+#   PART       setup | diag | env | robust | parts | rest | train | all (= env robust parts rest)
 #   WHEEL_DIR  optional folder of wheels to install first (pip --target, for a machine whose
 #              Python lacks mujoco, mujoco-mjx, brax, ...); installed into $TMPDIR/site
 #
@@ -17,6 +17,9 @@
 #           structured), ROBUST_TIMEOUT (default 540);
 #   parts:  where the controlled step's time goes (experiments.bench_ctl_parts, B = 1024);
 #           PARTS_VARIANTS (names of its VARIANTS), PARTS_SETTLE, PARTS_TIMEOUT (default 300);
+#   train:  PPO with the gpu preset into OUT_DIR/ppo-gpu, stopped by SIGTERM after TRAIN_S
+#           seconds (default 500; it checkpoints and ends after the iteration in progress);
+#           TRAIN_RESUME=DIR continues that run instead (a chain of runs under 10 minutes each);
 #   rest:   the QP and planner tests on this machine's jax, the push table, the QP benchmark
 #           and the cross-over runs.
 set -u
@@ -27,8 +30,8 @@ fi
 OUT=$1
 PART=$2
 WHEELS=${3:-}
-case "$PART" in setup|diag|env|robust|parts|rest|all) ;; *)
-  echo "PART must be one of setup diag env robust parts rest all, got '$PART'" >&2; exit 2;;
+case "$PART" in setup|diag|env|robust|parts|rest|train|all) ;; *)
+  echo "PART must be one of setup diag env robust parts rest train all, got '$PART'" >&2; exit 2;;
 esac
 mkdir -p "$OUT"
 export PYTHONPATH=$PWD
@@ -63,6 +66,15 @@ if [ "$PART" = all ] || [ "$PART" = parts ]; then
   run "${PARTS_TIMEOUT:-300}" -m experiments.bench_ctl_parts --settle "${PARTS_SETTLE:-0}" \
     --wbc-variants "${PARTS_VARIANTS:-structured,structured_map,dense}" \
     --out "$OUT/bench_ctl_parts_gpu.json"
+fi
+if [ "$PART" = train ]; then
+  if [ -n "${TRAIN_RESUME:-}" ]; then
+    targs=(--resume "$TRAIN_RESUME")
+  else
+    targs=(--preset gpu --out "$OUT/ppo-gpu")
+  fi
+  timeout -s TERM "${TRAIN_S:-500}" python3 -m kangaroo_mjx.training.train "${targs[@]}" 2>&1 \
+    | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then
   run 100 -m pytest -q -x -p no:cacheprovider tests/test_qp_jax.py tests/test_planner_jax.py
