@@ -157,11 +157,11 @@ def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
     5 mm and the same stance phases (see docs/benchmarks.md for the measured difference)."""
     _, log = walk_2s
     ref = run_mujoco(sim, 1.0, jnp.asarray(V_REF), Pushes.make([]))
-    n = ref["t_s"].size
-    np.testing.assert_allclose(np.asarray(log.t_s)[:n], ref["t_s"], atol=1e-6)
-    err = np.abs(np.asarray(log.base_W)[:n] - ref["qpos"][:, :3]).max()
+    n = ref.t_s.size
+    np.testing.assert_allclose(np.asarray(log.t_s)[:n], ref.t_s, atol=1e-6)
+    err = np.abs(np.asarray(log.base_W)[:n] - ref.qpos[:, :3]).max()
     print(f"max base position difference MJX vs MuJoCo over 1 s: {err * 1e3:.3f} mm")
     assert err < 5e-3, err
-    same_phase = np.mean(np.asarray(log.in_ss)[:n] == ref["in_ss"])
+    same_phase = np.mean(np.asarray(log.in_ss)[:n] == ref.in_ss)
     assert same_phase >= 0.97, same_phase
-    assert not ref["fell"]
+    assert not ref.fell[-1]

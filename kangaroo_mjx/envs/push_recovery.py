@@ -186,11 +186,13 @@ class PushRecoveryEnv(Env):
     Args:
       sim: a parametrised-mode ``WalkingSim`` (``SimConfig(mode="parametrised")``).
       bank: walking states to start episodes from (``state_bank.record_bank`` with a baseline
-        simulation of the same model).
+        simulation of the same model); None for an environment used only for its observation
+        and action map (``policy.PolicyDriver``), whose ``reset`` then raises.
       cfg: PushRecoveryConfig.
     """
 
-    def __init__(self, sim: WalkingSim, bank: StateBank, cfg: PushRecoveryConfig | None = None):
+    def __init__(self, sim: WalkingSim, bank: StateBank | None,
+                 cfg: PushRecoveryConfig | None = None):
         if sim.cfg.mode != "parametrised":
             raise ValueError(f"PushRecoveryEnv needs a parametrised simulation, got mode "
                              f"{sim.cfg.mode!r}")
@@ -200,7 +202,8 @@ class PushRecoveryEnv(Env):
         pc = sim.ctl.planner_cfg
         self._f = (pc.f_nom_hz, pc.f_min_hz, pc.f_max_hz)
         self._r = (pc.r_ss_nom, pc.r_ss_min, pc.r_ss_max)
-        self._soles = jnp.asarray([sim.info.sole_site_ids[s] for s in ("left", "right")])
+        self.sole_site_ids = tuple(int(sim.info.sole_site_ids[s]) for s in ("left", "right"))
+        self._soles = jnp.asarray(self.sole_site_ids)
 
     # ------------------------------------------------------------------ brax interface
     @property
@@ -217,6 +220,8 @@ class PushRecoveryEnv(Env):
 
     def reset(self, rng) -> State:
         """An episode from a bank entry, the first push at a random time after it."""
+        if self.bank is None:
+            raise ValueError("PushRecoveryEnv.reset needs a state bank (bank=None was given)")
         k_bank, k_first, k_push = jax.random.split(rng, 3)
         sim_state, log = self.bank.sample(k_bank)
         dtype = log.t_s.dtype
@@ -241,7 +246,7 @@ class PushRecoveryEnv(Env):
         f_hat, r_hat, theta = self.action_to_step(a)
         key, k_push = jax.random.split(state.info["push_key"])
         push, t_next, new_push = self._next_push(ps, k_push)
-        params = StepParams(f_hz=self._f[0] + f_hat, r_ss=self._r[0] + r_hat, theta_rad=theta)
+        params = self.step_params(a)
         v_ref = jnp.asarray([cfg.v_ref_mps, 0.0], dtype)
         sim_new, log = self.sim.advance(ps.sim, cfg.ticks_per_step, v_ref, push, params)
         fell_now = sim_new.fell & ~ps.sim.fell
@@ -274,6 +279,12 @@ class PushRecoveryEnv(Env):
         r_hat = jnp.where(a[1] >= 0, a[1] * (r_max - r_nom), a[1] * (r_nom - r_min))
         return f_hat, r_hat, a[2] * self.cfg.theta_max_rad
 
+    def step_params(self, a) -> StepParams:
+        """The planner's step parameters of an action in [-1, 1]^3: f = f_nom + f_hat [Hz],
+        r = r_nom + r_hat, theta [rad] (the controller applies the eta gating to f and r)."""
+        f_hat, r_hat, theta = self.action_to_step(a)
+        return StepParams(f_hz=self._f[0] + f_hat, r_ss=self._r[0] + r_hat, theta_rad=theta)
+
     def _next_push(self, ps: PushRecoveryState, key):
         """(the push in effect during this step, the next onset, a new push starts []): a push
         whose onset falls before this step's end is drawn now (force and direction)."""
@@ -292,7 +303,18 @@ class PushRecoveryEnv(Env):
 
     def observation(self, ps: PushRecoveryState):
         """[25] observation (``OBS_NAMES``) of a state."""
-        log, d, planner = ps.log, ps.sim.data, ps.sim.ctl.planner
+        return self.observe(ps.sim, ps.log, ps.prev_action)
+
+    def observe(self, sim: SimState, log: TickLog, prev_action):
+        """[25] observation (``OBS_NAMES``) of a simulation state, the log sample of its last
+        tick and the previous action [3]."""
+        return self.observe_arrays(sim.ctl.planner, sim.data.site_xpos[self._soles],
+                                   sim.data.qvel, log, prev_action)
+
+    def observe_arrays(self, planner, soles_W, qvel, log: TickLog, prev_action):
+        """[25] observation from the planner state, the world positions of the left and right
+        sole sites [2, 3] [m], the generalised velocity [nv], the last tick's log sample and
+        the previous action [3] (the plain-MuJoCo loop calls this with MuJoCo's arrays)."""
         dtype = log.t_s.dtype
         R = rot2d(planner.yaw_rad).astype(dtype)
 
@@ -300,14 +322,15 @@ class PushRecoveryEnv(Env):
             return R.T @ v_W
 
         p_st = planner.p_stance_W
-        soles = d.site_xpos[self._soles]
+        soles = jnp.asarray(soles_W, dtype)
+        qvel = jnp.asarray(qvel, dtype)
         p_swing = jnp.where(planner.swing_left, soles[0, :2], soles[1, :2])
-        v_base = d.qvel[:3]
+        v_base = qvel[:3]
         sign = jnp.where(planner.swing_left, 1.0, -1.0).astype(dtype)
         phase = jnp.where(planner.in_ss, 1.0, -1.0).astype(dtype)
         obs = jnp.concatenate([
             jnp.stack([sign, phase]), h(log.xi_W - log.xi1_des_W), h(log.xi_step_W),
             jnp.reshape(log.T_rem_s, (1,)), h(log.footstep_W - p_st), h(p_swing - p_st),
-            h(log.com_W[:2] - p_st), log.com_W[2:3], h(v_base[:2]), v_base[2:3], d.qvel[3:6],
-            h(log.xi_end_W - log.xi_end_des_W), ps.prev_action])
+            h(log.com_W[:2] - p_st), log.com_W[2:3], h(v_base[:2]), v_base[2:3], qvel[3:6],
+            h(log.xi_end_W - log.xi_end_des_W), prev_action])
         return obs.astype(dtype)

@@ -22,7 +22,7 @@ import numpy as np
 from kangaroo_mjx.controller import StepParams
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.envs.pushes import Pushes, push_force_W
-from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
+from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim, tick_log
 from kangaroo_mjx.validation import check_range
 
 log = logging.getLogger(__name__)
@@ -35,16 +35,22 @@ class ChunkRunner:
       sim: WalkingSim.
       chunk_s: seconds of simulated time per compiled call (one compile for all chunks).
       batched: vmap over a leading batch axis of state, v_ref, pushes and params.
+      driver: None for the controller alone, or a ``policy.PolicyDriver`` (a policy sets the
+        step parameters; the state is then its ``PolicyCarry``, whose ``sim`` is the
+        SimState). Chunks are whole policy steps.
     """
 
-    def __init__(self, sim: WalkingSim, chunk_s: float = 1.0, batched: bool = False):
+    def __init__(self, sim: WalkingSim, chunk_s: float = 1.0, batched: bool = False,
+                 driver=None):
+        step = sim.cfg.log_every if driver is None else driver.ticks
         n = int(round(chunk_s / sim.dt_s))
-        self.n_ticks = max(sim.cfg.log_every, n - n % sim.cfg.log_every)
+        self.n_ticks = max(step, n - n % step)
         self.sim = sim
         self.batched = batched
+        rollout = sim.rollout if driver is None else driver.rollout
 
         def chunk(s, v, p, a):
-            return sim.rollout(s, self.n_ticks, v, p, a)
+            return rollout(s, self.n_ticks, v, p, a)
 
         # batched: a vmap, in groups of lanes on the CPU (cpu_batch: jaxlib 0.10's LAPACK hang)
         self._chunk = jax.jit(group_vmap(chunk, sim.m.nv) if batched else chunk)
@@ -53,6 +59,8 @@ class ChunkRunner:
             params: StepParams | None = None, *, label: str = "sim",
             on_chunk=None) -> tuple[SimState, TickLog, dict]:
         """Simulate ``seconds`` (rounded up to whole chunks); returns (state, log, timing).
+
+        ``s`` is a SimState, or a ``PolicyCarry`` when the runner has a driver.
 
         The log's time axis is the last (batched) or first axis. ``timing`` holds
         ``first_chunk_s`` (the first chunk's wall time, its compile included), ``wall_s`` and
@@ -67,16 +75,17 @@ class ChunkRunner:
         for i in range(n_chunks):
             tc = time.perf_counter()
             s, lg = self._chunk(s, v_ref_W, pushes, params)
-            jax.block_until_ready(s.fell)
+            sim_s = getattr(s, "sim", s)  # a PolicyCarry holds the SimState
+            jax.block_until_ready(sim_s.fell)
             logs.append(jax.tree.map(np.asarray, lg))
             if first is None:
                 first = time.perf_counter() - tc
             if on_chunk is not None:
                 on_chunk(i + 1, n_chunks, s)
             if log.isEnabledFor(logging.INFO):
-                fell = np.asarray(s.fell)
+                fell = np.asarray(sim_s.fell)
                 log.info("[%s] t = %6.2f s  chunk %d/%d  fallen %d/%d  wall %7.1f s", label,
-                         float(np.max(np.asarray(s.ctl.t_s))), i + 1, n_chunks,
+                         float(np.max(np.asarray(sim_s.ctl.t_s))), i + 1, n_chunks,
                          int(fell.sum()), fell.size, time.perf_counter() - t0)
         axis = 1 if self.batched else 0
         out = jax.tree.map(lambda *a: np.concatenate(a, axis=axis), *logs)
@@ -85,12 +94,18 @@ class ChunkRunner:
 
 
 def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=None, qvel=None,
-               params: StepParams | None = None):
+               params: StepParams | None = None, driver=None) -> TickLog:
     """Plain-MuJoCo rollout of the same controller (one robot, a Python loop; slow).
 
+    The engine check of the MJX simulation: the controller (and, with ``driver``, a
+    ``policy.PolicyDriver``'s policy every ``driver.ticks`` ticks, from the same observation)
+    is the same jitted code, the physics is MuJoCo's C engine (``mj_step``), and falls and
+    self-collisions are detected as ``WalkingSim`` detects them. The run stops at the first log
+    sample after a fall (as the MJX simulation freezes a fallen robot).
+
     Returns:
-      dict of numpy arrays sampled every ``log_every`` ticks: ``t_s``, ``qpos``, ``com_W``,
-      ``foot_contact``, ``in_ss`` and the final ``fell``.
+      TickLog of numpy arrays with a leading time axis, one sample every ``log_every`` ticks
+      (``evaluation.metrics.summarize`` reads it as it reads an MJX log).
     """
     m = sim.m
     d = mujoco.MjData(m)
@@ -101,35 +116,65 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
     ctl = sim.ctl
     cfg = sim.cfg
     state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+    dtype = state.t_s.dtype
+    v_ref = jnp.asarray(v_ref_W, dtype)
 
     @jax.jit
-    def tick(st, q, v, fc, t):
-        st2, tau, _ = ctl.step(st, q, v, v_ref_W, fc, mode=cfg.mode, params=params)
-        return st2, tau, push_force_W(pushes, t, st.planner.yaw_rad, cfg.push_duration_s)
+    def tick(st, q, v, fc, t, prm):
+        st2, tau, info = ctl.step(st, q, v, v_ref, fc, mode=cfg.mode, params=prm)
+        return st2, tau, info, push_force_W(pushes, t, st.planner.yaw_rad, cfg.push_duration_s)
+
+    sample = jax.jit(tick_log)
+    if driver is not None:
+        if params is not None:
+            raise ValueError("run_mujoco: with a driver the policy chooses the step parameters; "
+                             "params must be None")
+        sole_ids = list(driver.env.sole_site_ids)
+
+        @jax.jit
+        def act(planner, soles, qv, lg, prev):
+            a = driver.act_on(driver.env.observe_arrays(planner, soles, qv, lg, prev))
+            return a, driver.env.step_params(a)
+
+        nominal = jax.jit(driver.env.step_params)
 
     flags = sim.sensor.from_mujoco(d)
-    rec = dict(t_s=[], qpos=[], com_W=[], foot_contact=[], in_ss=[])
-    fell = False
+    logs, last = [], None
+    fell = coll = False
+    prev_a = jnp.zeros(3, dtype)
+    every = cfg.log_every
     n = int(round(seconds / sim.dt_s))
     for i in range(n):
         t = i * sim.dt_s
-        in_ss = bool(state.planner.in_ss)
-        state, tau, f_push = tick(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel), flags.foot,
-                                  jnp.asarray(t))
+        if driver is not None and i % driver.ticks == 0:
+            if last is None:  # the first policy step applies action 0, as PolicyDriver's does
+                params = nominal(prev_a)
+            else:
+                prev_a, params = act(state.planner, jnp.asarray(d.site_xpos[sole_ids], dtype),
+                                     jnp.asarray(d.qvel, dtype), last, prev_a)
+        planner_before = state.planner
+        state, tau, info, f_push = tick(state, jnp.asarray(d.qpos, dtype),
+                                        jnp.asarray(d.qvel, dtype), jnp.asarray(flags.foot),
+                                        jnp.asarray(t, dtype), params)
         d.ctrl[:] = 0.0
         d.ctrl[sim.info.actuator_ids] = np.asarray(tau)
         d.xfrc_applied[:] = 0.0
         d.xfrc_applied[sim.base_body, :3] = np.asarray(f_push)
         mujoco.mj_step(m, d)
         flags = sim.sensor.from_mujoco(d)
-        fell |= bool(d.subtree_com[sim.base_body, 2] < cfg.fall_com_height_m
+        finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+        fell |= bool(not finite or d.subtree_com[sim.base_body, 2] < cfg.fall_com_height_m
                      or flags.floor_nonfoot)
-        if (i + 1) % cfg.log_every == 0:
-            rec["t_s"].append((i + 1) * sim.dt_s)
-            rec["qpos"].append(d.qpos.copy())
-            rec["com_W"].append(d.subtree_com[sim.base_body].copy())
-            rec["foot_contact"].append(np.asarray(flags.foot))
-            rec["in_ss"].append(in_ss)
-    out = {k: np.asarray(v) for k, v in rec.items()}
-    out["fell"] = fell
-    return out
+        coll |= bool(flags.self_collision)
+        at_sample = (i + 1) % every == 0
+        if at_sample or (driver is not None and (i + 1) % driver.ticks == 0):
+            last = sample(jnp.asarray((i + 1) * sim.dt_s, dtype), jnp.asarray(d.qpos, dtype),
+                          jnp.asarray(d.subtree_com[sim.base_body], dtype), info,
+                          planner_before, jnp.asarray(flags.foot), jnp.asarray(fell),
+                          jnp.asarray(coll), f_push)
+        if at_sample:
+            logs.append(jax.tree.map(np.asarray, last))
+            if fell:
+                break
+    return jax.tree.map(lambda *a: np.stack(a), *logs)
+

@@ -157,6 +157,26 @@ class TickLog:
     push_W: jax.Array
 
 
+def tick_log(t_s, qpos, com_W, info: StepInfo, planner_before, foot_contact, fell,
+             self_collision, push_W) -> TickLog:
+    """One tick's ``TickLog`` sample from the state after the tick (``qpos``, ``com_W`` [3],
+    the contact and event flags), the controller's ``StepInfo`` of the tick and its planner
+    state before the tick (stance foot, phase, swing side). Shared by the MJX simulation and
+    the plain-MuJoCo loop (``runners.run_mujoco``)."""
+    refs = info.refs
+    return TickLog(
+        t_s=t_s, qpos=qpos, base_W=qpos[:3], com_W=com_W,
+        xi_W=info.xi_W[:2], xi_ref_W=refs.xi_ref_W[:2], xi1_des_W=refs.xi1_des_W,
+        xi_step_W=refs.xi_step_W, xi_end_W=refs.xi_end_W, xi_end_des_W=refs.xi_end_des_W,
+        T_rem_s=refs.T_rem_s, T_rem_nom_s=refs.T_rem_nom_s,
+        footstep_W=refs.footsteps_W[0], footstep_nom_W=refs.footsteps_nom_W[0],
+        p_stance_W=planner_before.p_stance_W, in_ss=planner_before.in_ss,
+        swing_left=planner_before.swing_left, foot_contact=foot_contact, fell=fell,
+        self_collision=self_collision, qp_ok=refs.qp_status == 0,
+        wbc_ok=info.wbc.status == 0, wbc_iters=info.wbc.iterations, f_hz=info.f_hz,
+        r_ss=info.r_ss, theta_rad=info.theta_rad, eta=info.eta, push_W=push_W)
+
+
 class WalkingSim:
     """MJX simulation of the controlled Kangaroo (one robot; ``jax.vmap`` for a batch).
 
@@ -290,18 +310,9 @@ class WalkingSim:
 
     def _log(self, s: SimState, new: SimState, info: StepInfo, f_push, t_new) -> TickLog:
         """The tick's log sample (``s``: the state the tick started from)."""
-        refs, d = info.refs, new.data
-        return TickLog(
-            t_s=t_new, qpos=d.qpos, base_W=d.qpos[:3], com_W=d.subtree_com[self.base_body],
-            xi_W=info.xi_W[:2], xi_ref_W=refs.xi_ref_W[:2], xi1_des_W=refs.xi1_des_W,
-            xi_step_W=refs.xi_step_W, xi_end_W=refs.xi_end_W, xi_end_des_W=refs.xi_end_des_W,
-            T_rem_s=refs.T_rem_s, T_rem_nom_s=refs.T_rem_nom_s,
-            footstep_W=refs.footsteps_W[0], footstep_nom_W=refs.footsteps_nom_W[0],
-            p_stance_W=s.ctl.planner.p_stance_W, in_ss=s.ctl.planner.in_ss,
-            swing_left=s.ctl.planner.swing_left, foot_contact=new.flags.foot, fell=new.fell,
-            self_collision=new.self_collision, qp_ok=refs.qp_status == 0,
-            wbc_ok=info.wbc.status == 0, wbc_iters=info.wbc.iterations, f_hz=info.f_hz,
-            r_ss=info.r_ss, theta_rad=info.theta_rad, eta=info.eta, push_W=f_push)
+        d = new.data
+        return tick_log(t_new, d.qpos, d.subtree_com[self.base_body], info, s.ctl.planner,
+                        new.flags.foot, new.fell, new.self_collision, f_push)
 
     def step(self, s: SimState, v_ref_W, pushes: Pushes, params: StepParams | None = None
              ) -> tuple[SimState, TickLog]:

@@ -1,0 +1,290 @@
+"""Command line: batched push trials, the measurement the baseline and the RL policy are judged by.
+
+Usage::
+
+    python -m kangaroo_mjx.evaluate --mode {baseline,rl} [--policy DIR]
+        [--engine {mjx,mujoco}] --trials FILE.csv [--vref 0.3] [--batch N] [--json]
+
+``FILE.csv`` has the header ``force_N,direction_deg,onset_s`` and one pushed robot per row:
+the force magnitude [N] (0 = no push), its direction in the robot's heading frame [deg]
+(0 = forward, 90 = left, as in ``simulate``) and its onset [s]. Every robot starts as
+``simulate`` starts (the stance keyframe at rest), walks at ``--vref`` [m/s], is pushed once
+for 0.1 s at ``onset_s`` and runs until ``onset_s + 3 s`` (``SimConfig.recovery_window_s``).
+With ``--engine mjx`` (default) the rows run batched, ``--batch`` robots at a time, sorted by
+onset so a batch runs no longer than its last row needs; ``--engine mujoco`` runs each row with
+plain MuJoCo (the C engine), the same controller and policy (``runners.run_mujoco``; slow).
+
+``--mode rl`` runs the policy (``--policy DIR``, default the committed
+``assets/policies/ppo-push-recovery``) through ``policy.PolicyDriver``; ``--mode baseline`` the
+model-based step timing with theta = 0.
+
+stdout (with ``--json``) is one JSON object: ``mode``, ``engine``, ``policy`` (the folder, or
+null), ``vref_mps``, ``device``, ``wall_s``, ``trials`` (per row, in the file's order:
+``force_N``, ``direction_deg``, ``onset_s``, ``quarter`` (``DS1``, ``DS2``, ``SS1`` or ``SS2``:
+the half of the double or single support the onset falls in, from the phase's start and its
+nominal duration), ``recovered``, ``fell``, ``fall_time_s``, ``self_collision``,
+``recovery_time_s``) and ``summary`` (``n``, ``recovered``, ``fell``, ``self_collision``, and
+the same counts per quarter). ``fell`` and ``self_collision`` count only up to the end of the
+row's window; ``recovered`` means what it means in ``simulate`` (no fall and the step part of
+the DCM error settled within the window). Without ``--json`` a short table is printed. A bad
+file is a usage error that names the row and the column.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import logging
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from kangaroo_mjx.results_io import json_text
+
+COLUMNS = ("force_N", "direction_deg", "onset_s")
+TRIAL_KEYS = ("force_N", "direction_deg", "onset_s", "quarter", "recovered", "fell",
+              "fall_time_s", "self_collision", "recovery_time_s")
+QUARTERS = ("DS1", "DS2", "SS1", "SS2")
+RANGES = dict(force_N=(0.0, 5000.0, "N"), direction_deg=(-360.0, 360.0, "deg"),
+              onset_s=(0.0, 120.0, "s"))
+
+log = logging.getLogger("kangaroo_mjx.evaluate")
+
+
+class TrialFileError(ValueError):
+    """A trials file that cannot be read (the message names the row and the column)."""
+
+
+def read_trials(path) -> np.ndarray:
+    """[N, 3] rows (force_N, direction_deg, onset_s) of a trials CSV file.
+
+    Raises:
+      TrialFileError: for a missing file, a wrong header, a row with a missing, extra,
+        non-numeric or out-of-range value (naming the row, counted from 1 after the header,
+        and the column), or no rows.
+    """
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise TrialFileError(f"--trials {path}: no such file")
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or [h.strip() for h in header] != list(COLUMNS):
+            raise TrialFileError(f"--trials {path}: the header must be {','.join(COLUMNS)}, "
+                                 f"got {','.join(header or [])!r}")
+        rows = []
+        for i, row in enumerate(reader, start=1):
+            if not row or all(not c.strip() for c in row):
+                continue
+            if len(row) != len(COLUMNS):
+                raise TrialFileError(f"--trials {path}: row {i} has {len(row)} values, "
+                                     f"expected {len(COLUMNS)} ({','.join(COLUMNS)})")
+            vals = []
+            for col, text in zip(COLUMNS, row, strict=True):
+                try:
+                    v = float(text)
+                except ValueError:
+                    raise TrialFileError(f"--trials {path}: row {i}, column {col}: "
+                                         f"{text.strip()!r} is not a number") from None
+                lo, hi, unit = RANGES[col]
+                if not (math.isfinite(v) and lo <= v <= hi):
+                    raise TrialFileError(f"--trials {path}: row {i}, column {col}: {v:g} is "
+                                         f"outside [{lo:g}, {hi:g}] {unit}")
+                vals.append(v)
+            rows.append(vals)
+    if not rows:
+        raise TrialFileError(f"--trials {path}: no trials after the header")
+    return np.asarray(rows, float)
+
+
+def quarter_at(log_one, onset_s: float) -> str:
+    """The phase quarter (``QUARTERS``) of one robot's log at ``onset_s``: DS or SS from the
+    phase at the last sample before the onset, 1 or 2 from whether the onset is before or after
+    the middle of that phase (its start and its nominal duration: the time elapsed plus the
+    nominal remaining time ``T_rem_nom_s`` at that sample)."""
+    t = np.asarray(log_one.t_s)
+    ss = np.asarray(log_one.in_ss).astype(bool)
+    k = max(int(np.searchsorted(t, onset_s + 1e-9)) - 1, 0)
+    change = np.nonzero(ss[1:k + 1] != ss[:k])[0]
+    t_start = float(t[change[-1] + 1]) if change.size else 0.0
+    elapsed = float(t[k]) - t_start
+    duration = elapsed + float(np.asarray(log_one.T_rem_nom_s)[k])
+    half = 1 if (onset_s - t_start) < 0.5 * duration else 2
+    return f"{'SS' if ss[k] else 'DS'}{half}"
+
+
+def trial_result(log_one, row, sim_cfg, vref_mps: float) -> dict:
+    """One trial's record from its robot's log (cut at the end of its window)."""
+    import jax
+
+    from kangaroo_mjx.evaluation.metrics import summarize
+
+    force, direction, onset = (float(x) for x in row)
+    t_end = onset + sim_cfg.recovery_window_s
+    t = np.asarray(log_one.t_s)
+    keep = t <= t_end + 1e-6
+    cut = jax.tree.map(lambda x: np.asarray(x)[keep], log_one)
+    pushes = [(force, direction, onset)] if force > 0 else []
+    s = summarize(cut, pushes, sim_cfg, v_ref_W=(vref_mps, 0.0))
+    if force > 0:
+        p = s["pushes"][0]
+        recovered, rec_t = p["recovered"], p["recovery_time_s"]
+    else:
+        recovered, rec_t = (not s["fell"]) and float(t[keep][-1]) >= t_end - 2e-3, None
+    return dict(force_N=force, direction_deg=direction, onset_s=onset,
+                quarter=quarter_at(log_one, onset), recovered=bool(recovered),
+                fell=s["fell"], fall_time_s=s["fall_time_s"], self_collision=s["self_collision"],
+                recovery_time_s=rec_t)
+
+
+def summary(trials: list[dict]) -> dict:
+    """Counts over the trials, overall and per quarter."""
+    def counts(ts):
+        return dict(n=len(ts), recovered=sum(t["recovered"] for t in ts),
+                    fell=sum(t["fell"] for t in ts),
+                    self_collision=sum(t["self_collision"] for t in ts))
+
+    out = counts(trials)
+    out["per_quarter"] = {q: counts([t for t in trials if t["quarter"] == q]) for q in QUARTERS}
+    return out
+
+
+def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
+               vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5) -> list:
+    """The trial records of ``rows`` ([N, 3] force_N, direction_deg, onset_s), in their order.
+
+    Args:
+      mode: ``"baseline"`` or ``"rl"``.
+      policy: a ``policy.Policy`` (``rl`` only).
+      engine: ``"mjx"`` (batched) or ``"mujoco"`` (one robot at a time, plain MuJoCo).
+      vref_mps: forward walking speed [m/s].
+      batch: robots per batched run (mjx; default 64 on the CPU, 1024 on a GPU).
+      chunk_s: simulated seconds per compiled chunk (mjx).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.policy import PolicyDriver
+
+    if mode not in ("baseline", "rl"):
+        raise ValueError(f"mode must be 'baseline' or 'rl', got {mode!r}")
+    if (mode == "rl") != (policy is not None):
+        raise ValueError("a policy is given with mode 'rl' and only then")
+    cfg = SimConfig(mode="parametrised" if mode == "rl" else "baseline", max_pushes=1)
+    sim = WalkingSim(cfg=cfg)
+    driver = PolicyDriver(sim, policy) if policy is not None else None
+    window = cfg.recovery_window_s
+    v_ref = jnp.asarray([vref_mps, 0.0], jnp.result_type(float))
+    out = [None] * len(rows)
+    t0 = time.perf_counter()
+    if engine == "mujoco":
+        for i, row in enumerate(rows):
+            pushes = Pushes.make([tuple(row)] if row[0] > 0 else [], max_pushes=1)
+            lg = run_mujoco(sim, float(row[2]) + window, v_ref, pushes, driver=driver)
+            out[i] = trial_result(lg, row, cfg, vref_mps)
+            log.info("[evaluate mujoco] trial %d/%d  wall %.0f s  ETA %.0f s", i + 1, len(rows),
+                     time.perf_counter() - t0,
+                     (time.perf_counter() - t0) / (i + 1) * (len(rows) - i - 1))
+        return out
+    if engine != "mjx":
+        raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")
+    if batch is None:
+        batch = 1024 if jax.default_backend() == "gpu" else 64
+    order = np.argsort(rows[:, 2], kind="stable")
+    runner = ChunkRunner(sim, chunk_s=chunk_s, batched=True, driver=driver)
+    done = 0
+    for b0 in range(0, len(rows), batch):
+        idx = order[b0:b0 + batch]
+        n_real = idx.size
+        idx_pad = np.concatenate([idx, np.repeat(idx[-1:], batch - n_real)])  # one compile
+        sub = rows[idx_pad]
+        pushes = Pushes(force_N=jnp.asarray(sub[:, :1], v_ref.dtype),
+                        dir_deg=jnp.asarray(sub[:, 1:2], v_ref.dtype),
+                        t_onset_s=jnp.asarray(sub[:, 2:3], v_ref.dtype))
+        s = sim.reset(np.tile(sim.keyframe_state()[0], (batch, 1)),
+                      np.zeros((batch, sim.m.nv)))
+        if driver is not None:
+            s = jax.vmap(driver.init)(s)
+        seconds = float(sub[:, 2].max()) + window
+        _, lg, _ = runner.run(s, seconds, jnp.tile(v_ref, (batch, 1)), pushes, None,
+                              label=f"evaluate {mode} {b0 + n_real}/{len(rows)}")
+        for j in range(n_real):
+            one = jax.tree.map(lambda x, j=j: x[j], lg)
+            out[idx[j]] = trial_result(one, rows[idx[j]], cfg, vref_mps)
+        done += n_real
+        el = time.perf_counter() - t0
+        log.info("[evaluate %s] %d/%d trials  wall %.0f s  ETA %.0f s", mode, done, len(rows),
+                 el, el / done * (len(rows) - done))
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m kangaroo_mjx.evaluate",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--mode", choices=("baseline", "rl"), required=True)
+    p.add_argument("--policy", type=pathlib.Path, default=None,
+                   help="policy folder (--mode rl; default: the committed policy)")
+    p.add_argument("--engine", choices=("mjx", "mujoco"), default="mjx")
+    p.add_argument("--trials", type=pathlib.Path, required=True,
+                   help="CSV with the header force_N,direction_deg,onset_s")
+    p.add_argument("--vref", type=float, default=0.3, help="forward walking speed [m/s]")
+    p.add_argument("--batch", type=int, default=None,
+                   help="robots per batched run (mjx; default 64 on the CPU, 1024 on a GPU)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    if not (math.isfinite(a.vref) and -1.0 <= a.vref <= 1.0):
+        parser.error(f"--vref must be in [-1, 1] m/s, got {a.vref:g}")
+    if a.batch is not None and not 1 <= a.batch <= 65536:
+        parser.error(f"--batch must be in [1, 65536], got {a.batch}")
+    if a.mode == "baseline" and a.policy is not None:
+        parser.error("--policy applies only with --mode rl")
+    try:
+        rows = read_trials(a.trials)
+    except TrialFileError as e:
+        parser.error(str(e))
+    logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
+    logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if a.quiet else logging.INFO)
+
+    import jax
+
+    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+
+    pol = None
+    if a.mode == "rl":
+        try:
+            pol = Policy.load(a.policy or DEFAULT_POLICY)
+        except (FileNotFoundError, ValueError) as e:
+            parser.error(str(e))
+    t0 = time.perf_counter()
+    trials = run_trials(rows, mode=a.mode, policy=pol, engine=a.engine, vref_mps=a.vref,
+                        batch=a.batch)
+    res = dict(mode=a.mode, engine=a.engine, policy=str(pol.path) if pol else None,
+               vref_mps=a.vref, device=str(jax.devices()[0].platform),
+               wall_s=time.perf_counter() - t0, trials=[{k: t[k] for k in TRIAL_KEYS}
+                                                       for t in trials],
+               summary=summary(trials))
+    if a.json:
+        print(json_text(res))
+    else:
+        s = res["summary"]
+        print(f"{a.mode} ({a.engine}): {s['n']} trials, recovered {s['recovered']}, "
+              f"fell {s['fell']}, self-collision {s['self_collision']}")
+        for q, c in s["per_quarter"].items():
+            print(f"  {q}: {c['n']:4d} trials, recovered {c['recovered']:4d}, fell {c['fell']:4d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
