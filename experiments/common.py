@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import logging
+import os
 import platform
 import subprocess
 import sys
@@ -24,9 +25,11 @@ from kangaroo_mjx.cpu_batch import lapack_inline_max
 def run_info(**extra) -> dict:
     """The header of a result file: date, device, platform, versions, commit, and ``extra``."""
     dev = jax.devices()[0]
+    commit = os.environ.get("KANGAROO_COMMIT")  # where the tree's copy has no git history
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, timeout=10).stdout.strip() or None
+        commit = commit or subprocess.run(["git", "rev-parse", "--short", "HEAD"],
+                                          capture_output=True, text=True,
+                                          timeout=10).stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         commit = None
     info = dict(date=datetime.date.today().isoformat(),

@@ -75,7 +75,7 @@ def test_bank_holds_walking_states(bank):
     np.testing.assert_allclose(np.asarray(bank.log.t_s).reshape(4, 2), t, atol=1e-9)
 
 
-def test_bank_save_load_round_trip(bank, tmp_path):
+def test_bank_save_load_round_trip(base_sim, bank, tmp_path):
     path = bank.save(tmp_path / "bank.npz")
     back = StateBank.load(path, bank)
     for a, b in zip(jax.tree.leaves(bank), jax.tree.leaves(back), strict=True):
@@ -83,6 +83,13 @@ def test_bank_save_load_round_trip(bank, tmp_path):
     wrong = jax.tree.map(lambda a: a[:, None] if a.ndim == 2 else a, bank)
     with pytest.raises(ValueError, match="array"):
         StateBank.load(path, wrong)
+    # the structure a resumed training run checks its cached bank against, built without
+    # simulating, takes the recorded bank as it is
+    from kangaroo_mjx.training.train import _bank_like
+
+    again = StateBank.load(path, _bank_like(base_sim))
+    for a, b in zip(jax.tree.leaves(bank), jax.tree.leaves(again), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_shapes_dtypes_and_no_nan(env, rollout):

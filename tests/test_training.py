@@ -26,7 +26,7 @@ def _python(code, timeout_s=600):
     return r
 
 
-def _toy_run(run_dir, iterations, resume=False):
+def _toy_run(run_dir, iterations, resume=False, env_state=True):
     sets = [f"ppo.{k}={json.dumps(v)}" for k, v in TOY.items()]
     return _python(f"""
         import logging, sys
@@ -37,6 +37,7 @@ def _toy_run(run_dir, iterations, resume=False):
         cfg = train.resolve_config("cpu", {sets!r})
         cfg["run"]["iterations"] = {iterations}
         cfg["run"]["checkpoint_every"] = 2
+        cfg["run"]["checkpoint_env_state"] = {env_state}
         row = train.train(cfg, {str(run_dir)!r}, resume={resume}, build_fn=toy_envs.build)
         print(row["step_reward"])
     """)
@@ -73,6 +74,24 @@ def test_resume_in_a_fresh_process_equals_the_straight_run(tmp_path):
     # the progress log of the resumed run holds each iteration once
     lines = (tmp_path / "halves" / "progress.csv").read_text().splitlines()
     assert len(lines) == 1 + 4
+
+
+def test_compact_checkpoint_resumes_with_fresh_episodes(tmp_path):
+    """Without the environment states the checkpoint is smaller, and a resume goes on from the
+    same parameters and counters (the episodes start afresh, so it is not the straight run)."""
+    _toy_run(tmp_path / "full", 2)
+    _toy_run(tmp_path / "compact", 2, env_state=False)
+    full, _ = _leaves(tmp_path / "full")
+    compact, meta = _leaves(tmp_path / "compact")
+    assert meta["env_state"] is False and len(compact) < len(full)
+    # TrainState's leaves: parameters, normaliser, optimiser state, [environments], key, counters
+    n = len(compact) - 3
+    for x, y in zip(full[:n] + full[-3:], compact, strict=True):
+        np.testing.assert_array_equal(x, y)
+    r = _toy_run(tmp_path / "compact", 4, resume=True, env_state=False)
+    assert "fresh episode" in r.stderr
+    after, meta = _leaves(tmp_path / "compact")
+    assert meta["iteration"] == 4 and len(after) == len(compact)
 
 
 def test_changed_configuration_is_refused(tmp_path):

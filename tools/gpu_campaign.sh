@@ -17,9 +17,13 @@
 #           structured), ROBUST_TIMEOUT (default 540);
 #   parts:  where the controlled step's time goes (experiments.bench_ctl_parts, B = 1024);
 #           PARTS_VARIANTS (names of its VARIANTS), PARTS_SETTLE, PARTS_TIMEOUT (default 300);
-#   train:  PPO with the gpu preset into OUT_DIR/ppo-gpu, stopped by SIGTERM after TRAIN_S
-#           seconds (default 500; it checkpoints and ends after the iteration in progress);
-#           TRAIN_RESUME=DIR continues that run instead (a chain of runs under 10 minutes each);
+#   train:  PPO with the gpu preset in TRAIN_RUN (default /tmp/ppo-gpu, which lives as long as
+#           the machine stays warm: a second call resumes it and loads its cached state bank),
+#           stopped by SIGTERM after TRAIN_S seconds (default 470; it checkpoints after the
+#           iteration in progress); TRAIN_RESUME=DIR first copies a run folder brought along
+#           (e.g. a committed compact checkpoint) into TRAIN_RUN when that holds none; compiled
+#           code is cached in JAX_COMPILATION_CACHE_DIR (default /tmp/jax_cache). The compact
+#           checkpoint, progress and curve go to OUT_DIR/ppo-gpu, the policy to OUT_DIR/policy;
 #   rest:   the QP and planner tests on this machine's jax, the push table, the QP benchmark
 #           and the cross-over runs.
 set -u
@@ -45,7 +49,8 @@ export PYTHONUNBUFFERED=1
 LOG=$OUT/campaign.log
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>&1 | tee -a "$LOG"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" 2>&1 | tee -a "$LOG"
-git rev-parse HEAD 2>/dev/null | sed 's/^/commit /' | tee -a "$LOG"
+# the commit: KANGAROO_COMMIT where the machine's copy of the tree has no usable git history
+echo "commit ${KANGAROO_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null)}" | tee -a "$LOG"
 run() {  # run TIMEOUT_S ARGS...: one measurement, its output appended to the log
   local t=$1; shift
   timeout "$t" python3 "$@" 2>&1 | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"
@@ -68,12 +73,23 @@ if [ "$PART" = all ] || [ "$PART" = parts ]; then
     --out "$OUT/bench_ctl_parts_gpu.json"
 fi
 if [ "$PART" = train ]; then
-  if [ -n "${TRAIN_RESUME:-}" ]; then
-    targs=(--resume "$TRAIN_RESUME")
-  else
-    targs=(--preset gpu --out "$OUT/ppo-gpu")
+  RUN_DIR=${TRAIN_RUN:-/tmp/ppo-gpu}
+  export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
+  if [ -n "${TRAIN_RESUME:-}" ] && [ ! -f "$RUN_DIR/checkpoint.msgpack" ]; then
+    mkdir -p "$RUN_DIR" && cp -r "$TRAIN_RESUME"/. "$RUN_DIR"/
   fi
-  timeout -s TERM "${TRAIN_S:-500}" python3 -m kangaroo_mjx.training.train "${targs[@]}" 2>&1 \
+  if [ -f "$RUN_DIR/checkpoint.msgpack" ]; then
+    targs=(--resume "$RUN_DIR")
+  else
+    targs=(--preset gpu --out "$RUN_DIR")
+  fi
+  timeout -s TERM "${TRAIN_S:-470}" python3 -m kangaroo_mjx.training.train "${targs[@]}" 2>&1 \
+    | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"
+  mkdir -p "$OUT/ppo-gpu"
+  for f in checkpoint.msgpack checkpoint.json config.json progress.csv training_curve.png; do
+    [ -f "$RUN_DIR/$f" ] && cp "$RUN_DIR/$f" "$OUT/ppo-gpu/"
+  done
+  python3 -m kangaroo_mjx.training.export "$RUN_DIR" --out "$OUT/policy" 2>&1 \
     | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then

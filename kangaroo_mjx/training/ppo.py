@@ -206,11 +206,15 @@ class PPOTrainer:
         params = ppo_losses.PPONetworkParams(
             policy=self.networks.policy_network.init(k_pol),
             value=self.networks.value_network.init(k_val))
-        env_state = jax.jit(self.env.reset)(jax.random.split(k_env, self.cfg.num_envs))
+        env_state = self.reset_envs(k_env)
         return TrainState(params=params, normalizer=normalizer,
                           opt_state=self.optimizer.init(params), env_state=env_state,
                           key=k_next, iteration=jnp.zeros((), jnp.int32),
                           env_steps=jnp.zeros((), jnp.int32))
+
+    def reset_envs(self, key):
+        """A fresh episode in each of the ``num_envs`` environments (batched state)."""
+        return jax.jit(self.env.reset)(jax.random.split(key, self.cfg.num_envs))
 
     def policy(self, ts: TrainState, deterministic: bool = True):
         """The policy ``obs -> (action, extras)`` of a train state."""

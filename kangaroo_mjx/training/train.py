@@ -16,9 +16,12 @@ progress), the whole training state is written atomically to ``DIR/checkpoint.ms
 (``checkpoint.py``), with the resolved configuration in ``DIR/config.json``. ``--resume DIR``
 continues that run where it stopped (same parameters, normaliser, optimiser state, environment
 states, random key and counters) and refuses a changed configuration, naming what changed;
-``--iterations`` is then the run's new total. Progress: one line per iteration (stderr), a CSV
-(``DIR/progress.csv``), TensorBoard events (``DIR/tb``) and the training curve
-(``DIR/training_curve.png``).
+``--iterations`` is then the run's new total. The ``gpu`` preset writes compact checkpoints
+without the environment states (``RunLength.checkpoint_env_state``), so a run can move between
+machines as a chain of short resumed runs. The state bank is kept in ``DIR/bank.npz`` (a cache,
+not committed): a resume on the same machine loads it instead of recording it again.
+Progress: one line per iteration (stderr), a CSV (``DIR/progress.csv``), TensorBoard events
+(``DIR/tb``) and the training curve (``DIR/training_curve.png``).
 """
 
 from __future__ import annotations
@@ -51,10 +54,18 @@ class BankConfig:
 
 @dataclasses.dataclass(frozen=True)
 class RunLength:
-    """Length of a run and how often it is checkpointed."""
+    """Length of a run and how often it is checkpointed.
+
+    ``checkpoint_env_state``: whether checkpoints hold the environments' states. With them a
+    resumed run is the uninterrupted run, bit for bit (tested), but at 4096 environments they
+    make the checkpoint about 110 MB; without them it is about 2 MB (parameters, normaliser,
+    optimiser state, key and counters), small enough to move between machines, and a resumed
+    run starts every environment on a fresh episode (drawn from the checkpoint's key).
+    """
 
     iterations: int = 100
     checkpoint_every: int = 5
+    checkpoint_env_state: bool = True
 
 
 PRESETS = {
@@ -66,7 +77,7 @@ PRESETS = {
     "gpu": dict(ppo=dict(num_envs=4096, unroll_length=20, batch_size=1024, num_minibatches=8,
                          num_updates_per_batch=4),
                 bank=dict(n_robots=64),
-                run=dict(iterations=60, checkpoint_every=5)),
+                run=dict(iterations=60, checkpoint_every=5, checkpoint_env_state=False)),
 }
 
 
@@ -109,23 +120,66 @@ def resolve_config(preset: str, overrides: list[str]) -> dict:
     return cfg
 
 
-def build(cfg: dict):
-    """(env, trainer) of a resolved configuration (records the state bank)."""
+BANK_FILE = "bank.npz"
+
+
+def build(cfg: dict, run_dir=None):
+    """(env, trainer) of a resolved configuration.
+
+    The state bank is recorded (deterministic: seeded), or loaded from ``run_dir/bank.npz``
+    where an earlier start of the same run left it (a resume on the same machine skips the
+    recording); a newly recorded bank is saved there.
+    """
     from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig, PushRecoveryEnv
-    from kangaroo_mjx.envs.state_bank import record_bank
+    from kangaroo_mjx.envs.state_bank import StateBank, record_bank
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.results_io import write_json_atomic
     from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
 
     env_cfg = PushRecoveryConfig(**cfg["env"])
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
     t0 = time.perf_counter()
-    bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
-    log.info("state bank: %d walking states in %.1f s", bank.size, time.perf_counter() - t0)
+    cached = pathlib.Path(run_dir) / BANK_FILE if run_dir is not None else None
+    bank_key = dict(cfg["bank"], v_ref_mps=env_cfg.v_ref_mps)
+    bank = None
+    if cached is not None and cached.is_file():
+        try:
+            if json.loads(cached.with_suffix(".json").read_text()) != bank_key:
+                raise ValueError("recorded with other settings")
+            bank = StateBank.load(cached, _bank_like(base))
+            log.info("state bank: %d walking states loaded from %s", bank.size, cached)
+        except (ValueError, OSError, KeyError) as e:
+            log.warning("state bank in %s not used (%s): recording it again", cached, e)
+            bank = None
+    if bank is None:
+        bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
+        log.info("state bank: %d walking states in %.1f s", bank.size,
+                 time.perf_counter() - t0)
+        if cached is not None:
+            bank.save(cached)
+            write_json_atomic(cached.with_suffix(".json"), bank_key)
     sim = WalkingSim(base.m, cfg=SimConfig(mode="parametrised"))
     env = PushRecoveryEnv(sim, bank, env_cfg)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
     return env, PPOTrainer(env, ppo_cfg, env_cfg.episode_length)
+
+
+def _bank_like(sim):
+    """The structure, shapes and dtypes of a one-entry state bank of ``sim`` (for
+    ``StateBank.load``), without simulating."""
+    import jax
+    import jax.numpy as jnp
+
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.envs.state_bank import StateBank
+
+    s = sim.reset()
+    dtype = s.ctl.t_s.dtype
+    lg = jax.eval_shape(sim.step, s, jnp.zeros(2, dtype), Pushes.make([], 1, dtype))[1]
+    return StateBank(state=jax.tree.map(lambda x: x[None], s),
+                     log=jax.tree.map(lambda x: jax.ShapeDtypeStruct((1,) + x.shape, x.dtype),
+                                      lg))
 
 
 class _Stop:
@@ -179,11 +233,19 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
     train_cfg = {k: v for k, v in cfg.items() if k != "run"}  # the run length may change
     if resume:
         checkpoint.check_config(run_dir, train_cfg)  # before the (long) build
-    env, trainer = (build_fn or build)(cfg)
+    env, trainer = (build_fn(cfg) if build_fn else build(cfg, run_dir))
     ts = trainer.init()
     wall_before = 0.0
+    keep_env = bool(cfg["run"].get("checkpoint_env_state", True))
     if resume:
-        ts, meta = checkpoint.load(run_dir, ts, train_cfg)
+        if checkpoint.check_config(run_dir, train_cfg).get("env_state", True):
+            ts, meta = checkpoint.load(run_dir, ts, train_cfg)
+        else:  # a compact checkpoint: fresh episodes from its key
+            ts, meta = checkpoint.load(run_dir, ts.replace(env_state=None), train_cfg)
+            ts = ts.replace(env_state=trainer.reset_envs(
+                jax.random.fold_in(ts.key, int(ts.iteration))))
+            log.info("the checkpoint holds no environment states: every environment starts a "
+                     "fresh episode")
         wall_before = float(meta["wall_s"])
         log.info("resumed %s at iteration %d (%d env steps, %.0f s of training before)",
                  run_dir, int(ts.iteration), int(ts.env_steps), wall_before)
@@ -203,7 +265,8 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
         return dict(config=train_cfg, run=cfg["run"], iteration=int(ts.iteration),
                     env_steps=int(ts.env_steps),
                     wall_s=wall_before + time.perf_counter() - t_start, device=device,
-                    commit=commit, date=datetime.datetime.now(datetime.UTC).isoformat())
+                    commit=commit, date=datetime.datetime.now(datetime.UTC).isoformat(),
+                    env_state=keep_env)
 
     with _Stop() as stop:
         while int(ts.iteration) < n_iter:
@@ -224,7 +287,8 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                         tb.add_scalar(k, row[k], row["env_steps"])
                 tb.flush()
             if it % every == 0 or it == n_iter or stop.signal is not None:
-                checkpoint.save(run_dir, ts, meta())
+                checkpoint.save(run_dir, ts if keep_env else ts.replace(env_state=None),
+                                meta())
                 _curve(run_dir / "training_curve.png", rows)
             if stop.signal is not None:
                 log.warning("stopped at iteration %d; continue with --resume %s", it, run_dir)
@@ -326,7 +390,12 @@ def main(argv=None) -> int:
 
 
 def _commit():
+    """The source commit: ``KANGAROO_COMMIT`` if set (a machine whose copy of the tree has no
+    usable git history), else ``git rev-parse``."""
+    import os
     import subprocess
+    if os.environ.get("KANGAROO_COMMIT"):
+        return os.environ["KANGAROO_COMMIT"]
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                               text=True, timeout=10).stdout.strip() or None
