@@ -28,6 +28,7 @@ test: $(STAMP)
 demo: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m experiments.demo_walk --out results
 	$(PY) -m experiments.demo_planner --out results
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m experiments.demo_rl --out results
 
 bench: $(STAMP)
 	$(PY) -m experiments.bench --out results/bench.json

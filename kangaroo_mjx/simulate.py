@@ -11,7 +11,9 @@ onset [s]; every push lasts ``--push-duration`` (0.1 s). ``--json`` prints one J
 (schema in ``RESULT_KEYS`` and ``PUSH_KEYS``); without it a short text summary is printed.
 Progress lines go to stderr (``--quiet`` drops them). ``first_chunk_s`` is the wall time of
 the first simulated chunk, the compile included. In parametrised mode, ``--f``, ``--r`` and
-``--theta`` give the step parameters (eta-gated as in the paper).
+``--theta`` give the step parameters (eta-gated as in the paper). ``--mode rl`` lets a trained
+policy choose them every 20 ms (``policy.PolicyDriver``): ``--policy DIR``, by default the
+committed ``assets/policies/ppo-push-recovery``.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import time
 
 from kangaroo_mjx.results_io import json_text
 
-RESULT_KEYS = ("mode", "seconds", "vref_mps", "fell", "fall_time_s", "self_collision",
+RESULT_KEYS = ("mode", "policy", "seconds", "vref_mps", "fell", "fall_time_s", "self_collision",
                "collision_time_s", "mean_speed_mps", "max_lateral_dev_m", "lateral_drift_m",
                "pushes", "planner_qp_failures", "wbc_qp_failures", "sim_time_s", "wall_s",
                "first_chunk_s", "device")
@@ -65,7 +67,9 @@ def _ranged(name, lo, hi, unit=""):
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m kangaroo_mjx.simulate",
                                 description=__doc__.split("\n\n")[0])
-    p.add_argument("--mode", choices=("baseline", "parametrised"), default="baseline")
+    p.add_argument("--mode", choices=("baseline", "parametrised", "rl"), default="baseline")
+    p.add_argument("--policy", default=None, metavar="DIR",
+                   help="--mode rl: policy folder (default: the committed policy)")
     p.add_argument("--seconds", type=_ranged("--seconds", 0.01, 600.0, " s"), default=5.0,
                    help="simulated time [s]")
     p.add_argument("--vref", type=_ranged("--vref", -1.0, 1.0, " m/s"), default=0.3,
@@ -88,8 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.mode == "baseline" and (args.f is not None or args.r is not None or args.theta):
+    if args.mode != "parametrised" and (args.f is not None or args.r is not None or args.theta):
         parser.error("--f, --r and --theta apply only with --mode parametrised")
+    if args.mode != "rl" and args.policy is not None:
+        parser.error("--policy applies only with --mode rl")
     max_pushes = max(4, len(args.push))
     if len(args.push) > 64:
         parser.error(f"--push: at most 64 pushes, got {len(args.push)}")
@@ -107,8 +113,16 @@ def main(argv=None) -> int:
     from kangaroo_mjx.envs.runners import ChunkRunner
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.evaluation.metrics import summarize
+    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 
-    cfg = SimConfig(mode=args.mode, push_duration_s=args.push_duration, max_pushes=max_pushes)
+    pol = None
+    if args.mode == "rl":
+        try:
+            pol = Policy.load(args.policy or DEFAULT_POLICY)
+        except (FileNotFoundError, ValueError) as e:
+            parser.error(str(e))
+    cfg = SimConfig(mode="parametrised" if args.mode == "rl" else args.mode,
+                    push_duration_s=args.push_duration, max_pushes=max_pushes)
     sim = WalkingSim(cfg=cfg)
     pcfg = sim.ctl.planner_cfg
     params = None
@@ -119,12 +133,14 @@ def main(argv=None) -> int:
             theta_rad=jnp.asarray(math.radians(args.theta), jnp.float32))
     pushes = Pushes.make(args.push, max_pushes=max_pushes)
     v_ref = jnp.asarray([args.vref, 0.0], jnp.float32)
-    runner = ChunkRunner(sim, chunk_s=min(1.0, args.seconds))
+    driver = PolicyDriver(sim, pol) if pol is not None else None
+    runner = ChunkRunner(sim, chunk_s=min(1.0, args.seconds), driver=driver)
     t0 = time.perf_counter()
-    s, log, timing = runner.run(sim.reset(), args.seconds, v_ref, pushes, params,
-                                label="simulate")
+    s0 = sim.reset() if driver is None else driver.init(sim.reset())
+    s, log, timing = runner.run(s0, args.seconds, v_ref, pushes, params, label="simulate")
     out = summarize(log, args.push, cfg, v_ref_W=(args.vref, 0.0))
-    out.update(mode=args.mode, seconds=args.seconds, vref_mps=args.vref,
+    out.update(mode=args.mode, policy=str(pol.path) if pol else None, seconds=args.seconds,
+               vref_mps=args.vref,
                wall_s=time.perf_counter() - t0, first_chunk_s=timing["first_chunk_s"],
                device=str(jax.devices()[0].platform))
     out = {k: out[k] for k in RESULT_KEYS}

@@ -16,7 +16,10 @@ from kangaroo_mjx import simulate
     (["--push", "100,90,-1"], "T_S"),
     (["--seconds", "0"], "--seconds"),
     (["--vref", "nan"], "--vref"),
-    (["--mode", "rl"], "--mode"),
+    (["--mode", "fast"], "--mode"),
+    (["--policy", "somewhere"], "--policy applies only with --mode rl"),
+    (["--mode", "rl", "--policy", "/nonexistent"], "policy.msgpack"),
+    (["--mode", "rl", "--theta", "30"], "--theta"),
     (["--theta", "30"], "--theta"),  # theta without parametrised mode
 ])
 def test_bad_arguments_give_usage_error(bad, needle, capsys):

@@ -184,7 +184,9 @@ class PushRecoveryEnv(Env):
     """Brax environment of push recovery with learned step timing and region.
 
     Args:
-      sim: a parametrised-mode ``WalkingSim`` (``SimConfig(mode="parametrised")``).
+      sim: a parametrised-mode ``WalkingSim`` (``SimConfig(mode="parametrised")``); a
+        baseline-mode one runs the paper's baseline (model-based timing, theta = 0) on the same
+        episodes, the action then being ignored by the controller (the rewards still read it).
       bank: walking states to start episodes from (``state_bank.record_bank`` with a baseline
         simulation of the same model); None for an environment used only for its observation
         and action map (``policy.PolicyDriver``), whose ``reset`` then raises.
@@ -193,9 +195,9 @@ class PushRecoveryEnv(Env):
 
     def __init__(self, sim: WalkingSim, bank: StateBank | None,
                  cfg: PushRecoveryConfig | None = None):
-        if sim.cfg.mode != "parametrised":
-            raise ValueError(f"PushRecoveryEnv needs a parametrised simulation, got mode "
-                             f"{sim.cfg.mode!r}")
+        if sim.cfg.mode not in ("parametrised", "baseline"):
+            raise ValueError(f"PushRecoveryEnv needs a parametrised (or baseline) simulation, "
+                             f"got mode {sim.cfg.mode!r}")
         self.sim = sim
         self.bank = bank
         self.cfg = cfg or PushRecoveryConfig()

@@ -1,0 +1,144 @@
+"""RL against the baseline on the training distribution: the same pushed 20 s episodes for both.
+
+Usage::
+
+    python -m experiments.train_episodes [--policy DIR] [--episodes 64] [--seconds 20]
+        [--seed 0] [--bank-robots 8] [--out results/train_episodes.json]
+
+Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
+200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
+policy in parametrised mode, the baseline (model-based timing, theta = 0) in baseline mode.
+Episode ``i`` of both starts from the same state-bank entry and draws the same pushes (the
+bank entry, the first push time and the push key come from the same reset key; the push key is
+split once per step whatever the actions). An episode ends at a fall or a self-collision (the
+environment's ``done``) or after ``--seconds``. Reported per method: the fraction of episodes
+that survive, falls per push (falls / pushes started before the episode ended), the number of
+self-collisions, the mean time to the end. Episodes run in chunks of 1 s; the run stops once
+every episode has ended.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments.common import run_info, setup_logging
+from kangaroo_mjx.cpu_batch import group_vmap
+from kangaroo_mjx.results_io import write_json_atomic
+
+log = logging.getLogger("kangaroo_mjx.experiments.train_episodes")
+
+
+def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = ""):
+    """Per-episode (end_step, fell, self_collision, pushes) of ``len(keys)`` episodes.
+
+    ``act(obs) -> action`` ([25] -> [3]); an episode's end_step is the step whose ``done`` ended
+    it (``n_steps`` if none did).
+    """
+    nv = env.sim.m.nv
+    reset = jax.jit(group_vmap(env.reset, nv))
+
+    def one_step(carry, _):
+        st, alive, end, pushes, k = carry
+        nst = env.step(st, act(st.obs))
+        pushes = pushes + jnp.where(alive, nst.metrics["pushes"], 0.0)
+        ended = alive & (nst.done > 0)
+        end = jnp.where(ended, k + 1, end)
+        st = jax.tree.map(lambda a, b: jnp.where(alive, a, b), nst, st)
+        return (st, alive & ~ended, end, pushes, k + 1), None
+
+    def run_chunk(carry):
+        return jax.lax.scan(one_step, carry, None, length=chunk)[0]
+
+    chunk_fn = jax.jit(group_vmap(run_chunk, nv))
+    st = reset(keys)
+    n = len(keys)
+    carry = (st, jnp.ones(n, bool), jnp.full(n, n_steps, jnp.int32), jnp.zeros(n),
+             jnp.zeros(n, jnp.int32))
+    t0 = time.perf_counter()
+    for c in range(0, n_steps, chunk):
+        carry = chunk_fn(carry)
+        alive = np.asarray(carry[1])
+        log.info("[%s] t = %5.1f s  alive %d/%d  wall %.0f s", label,
+                 (c + chunk) * env.cfg.ticks_per_step * env.sim.dt_s, alive.sum(), n,
+                 time.perf_counter() - t0)
+        if not alive.any():
+            break
+    st, alive, end, pushes, _ = carry
+    sim = st.pipeline_state.sim
+    return dict(end_step=np.minimum(np.asarray(end), n_steps), fell=np.asarray(sim.fell),
+                self_collision=np.asarray(sim.self_collision), pushes=np.asarray(pushes),
+                wall_s=time.perf_counter() - t0)
+
+
+def summarize(r: dict, n_steps: int, dt_step_s: float) -> dict:
+    end = r["end_step"]
+    pushes = float(r["pushes"].sum())
+    return dict(episodes=int(end.size), survived=int((end >= n_steps).sum()),
+                survival_rate=float((end >= n_steps).mean()),
+                falls=int(r["fell"].sum()), self_collisions=int(r["self_collision"].sum()),
+                pushes=int(pushes), falls_per_push=float(r["fell"].sum() / max(pushes, 1.0)),
+                mean_time_s=float(end.mean() * dt_step_s), wall_s=float(r["wall_s"]))
+
+
+def main(argv=None) -> int:
+    from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
+    from kangaroo_mjx.envs.state_bank import record_bank
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.train_episodes",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", type=pathlib.Path, default=DEFAULT_POLICY)
+    ap.add_argument("--episodes", type=int, default=64)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--bank-robots", type=int, default=8)
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path(
+        "results/train_episodes.json"))
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    if not 1 <= a.episodes <= 100000:
+        ap.error(f"--episodes must be in [1, 100000], got {a.episodes}")
+    if not 0.02 <= a.seconds <= 600:
+        ap.error(f"--seconds must be in [0.02, 600] s, got {a.seconds:g}")
+    if not 1 <= a.bank_robots <= 4096:
+        ap.error(f"--bank-robots must be in [1, 4096], got {a.bank_robots}")
+    setup_logging(a.quiet)
+    try:
+        pol = Policy.load(a.policy)
+    except (FileNotFoundError, ValueError) as e:
+        ap.error(str(e))
+    cfg = pol.env_cfg
+    base = WalkingSim(cfg=SimConfig(mode="baseline"))
+    bank_cfg = dict(pol.config["bank"], n_robots=a.bank_robots)
+    t0 = time.perf_counter()
+    bank = record_bank(base, v_ref_mps=cfg.v_ref_mps, **bank_cfg)
+    log.info("state bank: %d walking states in %.0f s", bank.size, time.perf_counter() - t0)
+    sim_rl = WalkingSim(base.m, cfg=SimConfig(mode="parametrised"))
+    dt_step = cfg.ticks_per_step * base.dt_s
+    n_steps = int(round(a.seconds / dt_step))
+    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
+    out = run_info(policy=str(a.policy), episodes=a.episodes, seconds=a.seconds, seed=a.seed,
+                   bank=bank_cfg, bank_entries=bank.size, env=pol.config["env"])
+    for name, sim, act in (
+            ("baseline", base, lambda obs: jnp.zeros(3, obs.dtype)),
+            ("rl", sim_rl, lambda obs: jnp.clip(pol.act(obs), -1.0, 1.0))):
+        env = PushRecoveryEnv(sim, bank, cfg)
+        r = run_episodes(env, act, keys, n_steps, label=name)
+        out[name] = summarize(r, n_steps, dt_step)
+        out[name]["end_time_s"] = (r["end_step"] * dt_step).round(2).tolist()
+        log.info("%s: %s", name, {k: v for k, v in out[name].items() if k != "end_time_s"})
+        write_json_atomic(a.out, out)
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

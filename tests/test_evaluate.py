@@ -1,0 +1,103 @@
+"""The push-trial evaluator: CSV errors naming row and column, the phase quarter on a hand-made
+log, one evaluator trial equal to simulate's result for the same push, and the policy in the
+loop driven by MJX and by plain MuJoCo alike."""
+
+import json
+import types
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from kangaroo_mjx import evaluate, simulate
+
+
+def _csv(tmp_path, text):
+    p = tmp_path / "t.csv"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("force,direction_deg,onset_s\n1,2,3\n", "header must be force_N,direction_deg,onset_s"),
+    ("force_N,direction_deg,onset_s\n", "no trials"),
+    ("force_N,direction_deg,onset_s\n100,0,2\n100,x,2\n", "row 2, column direction_deg: 'x'"),
+    ("force_N,direction_deg,onset_s\n-5,0,2\n", "row 1, column force_N: -5 is outside"),
+    ("force_N,direction_deg,onset_s\n100,0,nan\n", "row 1, column onset_s"),
+    ("force_N,direction_deg,onset_s\n100,0,2,7\n", "row 1 has 4 values"),
+])
+def test_bad_trial_files_give_usage_errors(tmp_path, capsys, text, needle):
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(["--mode", "baseline", "--trials", str(_csv(tmp_path, text))])
+    assert e.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_other_usage_errors(tmp_path, capsys):
+    good = str(_csv(tmp_path, "force_N,direction_deg,onset_s\n100,0,2\n"))
+    for argv, needle in (
+            (["--mode", "baseline", "--trials", str(tmp_path / "none.csv")], "no such file"),
+            (["--mode", "baseline", "--policy", "x", "--trials", good], "only with --mode rl"),
+            (["--mode", "rl", "--policy", str(tmp_path), "--trials", good], "policy.msgpack"),
+            (["--mode", "baseline", "--vref", "3", "--trials", good], "--vref must be in")):
+        with pytest.raises(SystemExit):
+            evaluate.main(argv)
+        assert needle in capsys.readouterr().err
+
+
+def test_quarter_from_phase_start_and_nominal_duration():
+    # DS from 0 to 0.1 s (nominal 0.1 s), SS from 0.1 s (nominal 0.4 s), samples every 10 ms
+    t = np.round(np.arange(1, 61) * 0.01, 3)
+    ss = t > 0.1 + 1e-9
+    T_rem_nom = np.where(ss, 0.5, 0.1) - t
+    log = types.SimpleNamespace(t_s=t, in_ss=ss, T_rem_nom_s=T_rem_nom)
+    assert evaluate.quarter_at(log, 0.03) == "DS1"
+    assert evaluate.quarter_at(log, 0.07) == "DS2"
+    assert evaluate.quarter_at(log, 0.2) == "SS1"
+    assert evaluate.quarter_at(log, 0.38) == "SS2"
+
+
+@pytest.mark.slow
+def test_one_trial_equals_simulate(tmp_path, capsys):
+    """The same push through simulate (one robot) and through the batched evaluator."""
+    f, d, t0 = 250.0, 90.0, 0.6
+    simulate.main(["--mode", "baseline", "--seconds", f"{t0 + 3.0}", "--push", f"{f},{d},{t0}",
+                   "--json", "--quiet"])
+    sim_res = json.loads(capsys.readouterr().out)
+    rows = np.asarray([[f, d, t0], [0.0, 0.0, t0]])
+    res = evaluate.run_trials(rows, mode="baseline", batch=2)
+    push = sim_res["pushes"][0]
+    assert res[0]["fell"] == sim_res["fell"]
+    assert res[0]["recovered"] == push["recovered"]
+    if push["recovered"]:
+        assert res[0]["recovery_time_s"] == pytest.approx(push["recovery_time_s"], abs=0.011)
+    else:
+        assert res[0]["fall_time_s"] == pytest.approx(sim_res["fall_time_s"], abs=0.011)
+    assert res[1]["recovered"] and not res[1]["fell"] and res[1]["recovery_time_s"] is None
+    assert res[0]["quarter"] in evaluate.QUARTERS
+    s = evaluate.summary(res)
+    assert s["n"] == 2 and sum(q["n"] for q in s["per_quarter"].values()) == 2
+
+
+@pytest.mark.slow
+def test_policy_in_the_loop_mjx_against_mujoco():
+    """The committed policy walking 0.6 s from rest, the physics by MJX and by plain MuJoCo:
+    the same actions path (the base within 5 mm) and the same phases."""
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
+
+    sim = WalkingSim(cfg=SimConfig(mode="parametrised"))
+    driver = PolicyDriver(sim, Policy.load(DEFAULT_POLICY))
+    v = jnp.asarray([0.3, 0.0])
+    pushes = Pushes.make([])
+    _, log, _ = ChunkRunner(sim, chunk_s=0.6, driver=driver).run(
+        driver.init(sim.reset()), 0.6, v, pushes)
+    ref = run_mujoco(sim, 0.6, v, pushes, driver=driver)
+    n = ref.t_s.size
+    assert n == np.asarray(log.t_s).size
+    err = np.abs(np.asarray(log.base_W) - ref.base_W).max()
+    assert err < 5e-3, err
+    assert np.mean(np.asarray(log.in_ss) == ref.in_ss) >= 0.95
+    np.testing.assert_allclose(np.asarray(log.theta_rad), ref.theta_rad, atol=0.05)
