@@ -11,7 +11,7 @@ RUN        ?=
 RESUME     ?=
 ITERATIONS ?=
 
-.PHONY: install test demo bench train lint clean
+.PHONY: install test demo bench train eval-contours lint clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python >= 3.11 is needed, found " + sys.version' 
@@ -38,6 +38,10 @@ train: $(STAMP)
 	$(PY) -m kangaroo_mjx.training.train \
 	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) $(if $(RUN),--out $(RUN))) \
 	  $(if $(ITERATIONS),--iterations $(ITERATIONS))
+
+# make eval-contours [CONTOURS_ARGS="--preset gpu"]: baseline against RL, report in results/contours
+eval-contours: $(STAMP)
+	$(PY) -m experiments.eval_contours --out results/contours $(CONTOURS_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m ruff check kangaroo_mjx tests experiments tools

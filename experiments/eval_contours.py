@@ -1,0 +1,306 @@
+"""Maximal-recoverable-disturbance contours, baseline against RL (``make eval-contours``).
+
+Usage::
+
+    python -m experiments.eval_contours [--preset {cpu,gpu}] [--trials-per-quarter N]
+        [--methods baseline,rl] [--policy DIR] [--n-boot B] [--engine-check K] [--seed 0]
+        [--out results/contours]
+
+The paper's protocol (section "Experiments"): walking at 0.3 m/s, one push of 0.1 s per
+robot at a uniformly random time within a phase quarter (DS1, DS2, SS1, SS2: the halves of a
+double support and of the single support after it), in a uniformly random direction. The
+force is drawn from U(0, 800) N (the paper samples 200-800 N; the baseline fails below 200 N
+in some directions, so the range starts at 0 and 200 N is marked on the figures). The quarter
+windows come from the baseline's walk from rest (the first double support after 3 s and the
+single support after it); both methods get the same trials. Success is the paper's: no fall
+within 3 s of the push; ``recovered`` (settled) is reported beside it.
+
+Per quarter and method, ``evaluation.contours`` fits an RBF SVM (C and gamma by
+cross-validation, reported), takes the largest recovered force every 5 deg, a bootstrap band
+(refit per resample) and the contour's area, and the RL / baseline area ratio with its
+interval. Writes ``OUT/contours.json``, ``OUT/report.md`` (tables every 15 deg, the settings,
+the policy, commit, device, date, wall time), ``OUT/contours_polar.png`` (the four-panel
+comparison with bands), ``OUT/contours_scatter.png`` (trials and boundaries), and the trial
+records per method (``OUT/records_<method>.json``), which a re-run with the same settings
+reuses instead of simulating again. ``--engine-check K`` re-runs K random trials per method
+with plain MuJoCo and reports how many end the same way.
+
+Presets: ``cpu`` 16 trials per quarter and method (a pipeline check on 2 cores, about 10
+minutes per method), ``gpu`` the paper's 1000.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import logging
+import pathlib
+import time
+
+import numpy as np
+
+from experiments.common import choice_list, run_info, setup_logging
+from kangaroo_mjx.results_io import json_text, write_json_atomic
+
+log = logging.getLogger("kangaroo_mjx.experiments.eval_contours")
+QUARTERS = ("DS1", "DS2", "SS1", "SS2")
+PRESETS = dict(cpu=dict(trials_per_quarter=16, n_boot=50, engine_check=4),
+               gpu=dict(trials_per_quarter=1000, n_boot=200, engine_check=200))
+DIRECTIONS = np.arange(0.0, 360.0, 5.0)
+
+
+def quarter_windows(vref_mps: float, t_after_s: float = 3.0) -> dict:
+    """{quarter: (start_s, end_s)} of the baseline's walk from rest: the halves of the first
+    double support that starts at or after ``t_after_s`` and of the single support after it."""
+    import jax.numpy as jnp
+
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.envs.runners import ChunkRunner
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
+
+    sim = WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1))
+    _, lg, _ = ChunkRunner(sim, chunk_s=0.5).run(sim.reset(), t_after_s + 1.5,
+                                                 jnp.asarray([vref_mps, 0.0]),
+                                                 Pushes.make([], 1), label="phase timing")
+    _, tm = phase_quarter_onsets(lg, t_after_s)
+    ds, ss = tm["ds_start_s"], tm["ss_start_s"]
+    T_ds, T_ss = tm["T_ds_s"], tm["T_ss_s"]
+    return dict(DS1=(ds, ds + T_ds / 2), DS2=(ds + T_ds / 2, ss), SS1=(ss, ss + T_ss / 2),
+                SS2=(ss + T_ss / 2, ss + T_ss))
+
+
+def make_rows(windows: dict, n: int, seed: int, f_max_N: float = 800.0):
+    """{quarter: [n, 3] rows (force_N, direction_deg, onset_s)}, reproducible from ``seed``."""
+    rng = np.random.default_rng(seed)
+    return {q: np.stack([rng.uniform(0.0, f_max_N, n), rng.uniform(0.0, 360.0, n),
+                         rng.uniform(*windows[q], n)], axis=1) for q in QUARTERS}
+
+
+def analyse(records: dict, *, n_boot: int, seed: int) -> dict:
+    """Per quarter and method: SVM, contour, band and area; per quarter the area ratio."""
+    from kangaroo_mjx.evaluation import contours as C
+
+    out = {}
+    for q in QUARTERS:
+        out[q] = {}
+        for method, recs in records.items():
+            rs = [r for r in recs if r["planned_quarter"] == q]
+            f = np.array([r["force_N"] for r in rs])
+            d = np.array([r["direction_deg"] for r in rs])
+            ok = np.array([not r["fell"] for r in rs])
+            model, info = C.fit_svm(f, d, ok, folds=3, seed=seed)
+            radius = C.max_force(model, DIRECTIONS)
+            band = C.bootstrap(f, d, ok, DIRECTIONS, C=info["C"], gamma=info["gamma"],
+                               n_boot=n_boot, seed=seed)
+            out[q][method] = dict(
+                n_trials=len(rs), success=int(ok.sum()),
+                recovered=int(sum(r["recovered"] for r in rs)),
+                onset_quarter_agrees=int(sum(r["quarter"] == q for r in rs)),
+                svm=info, directions_deg=DIRECTIONS.tolist(), max_force_N=radius.tolist(),
+                band_lo_N=band["lo_N"].tolist(), band_hi_N=band["hi_N"].tolist(),
+                area=C.contour_area(DIRECTIONS, radius), area_band=[band["area_lo"],
+                                                                    band["area_hi"]],
+                _areas=band["areas"])
+        if {"baseline", "rl"} <= set(out[q]):
+            med, lo, hi = C.area_ratio(out[q]["rl"]["_areas"], out[q]["baseline"]["_areas"])
+            out[q]["area_ratio_rl_over_baseline"] = dict(median=med, lo=lo, hi=hi)
+    for q in QUARTERS:
+        for m in records:
+            out[q][m].pop("_areas")
+    return out
+
+
+def figures(res: dict, records: dict, out_dir: pathlib.Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = dict(baseline="C0", rl="C3")
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.6), subplot_kw=dict(projection="polar"))
+    for ax, q in zip(axes, QUARTERS, strict=True):
+        for m, c in colors.items():
+            if m not in res[q]:
+                continue
+            r = res[q][m]
+            th = np.deg2rad(np.r_[r["directions_deg"], r["directions_deg"][:1]])
+            close = lambda v: np.r_[v, v[:1]]  # noqa: E731
+            ax.fill_between(th, close(r["band_lo_N"]), close(r["band_hi_N"]), color=c, alpha=0.2)
+            ax.plot(th, close(r["max_force_N"]), color=c, label=m)
+        ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, 200.0), "k:", lw=0.8,
+                label="200 N")
+        ax.set_title(q)
+        ax.set_rmax(800)
+        ax.set_theta_zero_location("N")  # forward up, left to the left
+    axes[0].legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.25, -0.2))
+    fig.suptitle("largest recovered push per direction (0 deg forward, 90 deg left), "
+                 "with 95 % bootstrap bands")
+    fig.tight_layout()
+    fig.savefig(out_dir / "contours_polar.png", dpi=110)
+    plt.close(fig)
+    methods = [m for m in colors if m in records]
+    fig, axes = plt.subplots(len(methods), 4, figsize=(16, 4 * len(methods)), squeeze=False)
+    for i, m in enumerate(methods):
+        for j, q in enumerate(QUARTERS):
+            ax = axes[i, j]
+            rs = [r for r in records[m] if r["planned_quarter"] == q]
+            for ok, mk, c in ((True, "o", "C2"), (False, "x", "C3")):
+                sel = [r for r in rs if (not r["fell"]) == ok]
+                d = np.deg2rad([r["direction_deg"] for r in sel])
+                f = np.array([r["force_N"] for r in sel])
+                ax.plot(f * np.cos(d), f * np.sin(d), mk, color=c, ms=4,
+                        label="no fall" if ok else "fell")
+            r = res[q][m]
+            th = np.deg2rad(r["directions_deg"])
+            rad = np.asarray(r["max_force_N"])
+            ax.plot(np.r_[rad * np.cos(th), rad[:1]], np.r_[rad * np.sin(th), 0.0], "k-",
+                    lw=1.2, label="SVM boundary")
+            ax.set_aspect("equal")
+            ax.set_xlim(-850, 850)
+            ax.set_ylim(-850, 850)
+            ax.set_title(f"{m}, {q}")
+            ax.set_xlabel("F_x forward [N]")
+            ax.set_ylabel("F_y left [N]")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "contours_scatter.png", dpi=90)
+    plt.close(fig)
+
+
+def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
+    win = {q: [round(a, 3), round(b, 3)] for q, (a, b) in meta["windows"].items()}
+    lines = [f"# Maximal recoverable pushes: {', '.join(meta['methods'])}", "",
+             f"- command: `{meta['command']}`",
+             f"- commit `{meta['commit']}`, device {meta['device']} ({meta['platform']}), "
+             f"{meta['date']}, wall time {meta['wall_s']:.0f} s",
+             f"- policy: {meta['policy']}",
+             f"- {meta['trials_per_quarter']} trials per quarter and method, forces U(0, 800) N, "
+             f"directions U(0, 360) deg, onsets uniform in the quarter windows "
+             f"{json.dumps(win)} s, 0.3 m/s; success = no fall within 3 s; "
+             f"{meta['n_boot']} bootstrap resamples",
+             "", "![polar](contours_polar.png)", "", "![scatter](contours_scatter.png)", "",
+             "## Per quarter", "",
+             "| quarter | method | trials | no fall | recovered | SVM C, gamma (CV accuracy) | "
+             "area [10^3 N^2] (95 % band) |", "|---|---|---|---|---|---|---|"]
+    for q in QUARTERS:
+        for m, r in res[q].items():
+            if m.startswith("area_ratio"):
+                continue
+            s = r["svm"]
+            svm = ("constant (one outcome only)" if s["constant"] is not None else
+                   f"{s['C']:g}, {s['gamma']:g} ({s['cv_accuracy']:.2f})"
+                   if s["cv_accuracy"] is not None else f"{s['C']:g}, {s['gamma']:g}")
+            lines.append(f"| {q} | {m} | {r['n_trials']} | {r['success']} | {r['recovered']} | "
+                         f"{svm} | {r['area'] / 1e3:.0f} ({r['area_band'][0] / 1e3:.0f}-"
+                         f"{r['area_band'][1] / 1e3:.0f}) |")
+    if all("area_ratio_rl_over_baseline" in res[q] for q in QUARTERS):
+        lines += ["", "## RL / baseline area ratio", "", "| quarter | median | 95 % interval |",
+                  "|---|---|---|"]
+        for q in QUARTERS:
+            a = res[q]["area_ratio_rl_over_baseline"]
+            lines.append(f"| {q} | {a['median']:.2f} | {a['lo']:.2f}-{a['hi']:.2f} |")
+    lines += ["", "## Largest recovered force every 15 deg [N]", "",
+              "| quarter | method | " + " | ".join(f"{d:.0f}" for d in DIRECTIONS[::3]) + " |",
+              "|---|---|" + "---|" * len(DIRECTIONS[::3])]
+    for q in QUARTERS:
+        for m, r in res[q].items():
+            if m.startswith("area_ratio"):
+                continue
+            lines.append(f"| {q} | {m} | " + " | ".join(f"{v:.0f}" for v in
+                                                        r["max_force_N"][::3]) + " |")
+    if meta.get("engine_check"):
+        lines += ["", "## Engine check (plain MuJoCo against MJX, the same trials)", ""]
+        for m, e in meta["engine_check"].items():
+            lines.append(f"- {m}: {e['same']} of {e['n']} trials end the same way (fall or "
+                         f"not); differing: {e['differing']}")
+    text = "\n".join(lines) + "\n"
+    (out_dir / "report.md").write_text(text)
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.eval_contours",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                    help="default: gpu on a GPU, else cpu")
+    ap.add_argument("--trials-per-quarter", type=int, default=None)
+    ap.add_argument("--methods", type=choice_list("--methods", ("baseline", "rl")),
+                    default=["baseline", "rl"])
+    ap.add_argument("--policy", type=pathlib.Path, default=None)
+    ap.add_argument("--n-boot", type=int, default=None)
+    ap.add_argument("--engine-check", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/contours"))
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    setup_logging(a.quiet)
+
+    import jax
+
+    from kangaroo_mjx.evaluate import run_trials
+    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+
+    preset = a.preset or ("gpu" if jax.default_backend() == "gpu" else "cpu")
+    p = PRESETS[preset]
+    n = a.trials_per_quarter or p["trials_per_quarter"]
+    n_boot = a.n_boot or p["n_boot"]
+    k_check = p["engine_check"] if a.engine_check is None else a.engine_check
+    if not 6 <= n <= 100000:
+        ap.error(f"--trials-per-quarter must be in [6, 100000], got {n}")
+    if not 1 <= n_boot <= 10000:
+        ap.error(f"--n-boot must be in [1, 10000], got {n_boot}")
+    pol = None
+    if "rl" in a.methods:
+        try:
+            pol = Policy.load(a.policy or DEFAULT_POLICY)
+        except (FileNotFoundError, ValueError) as e:
+            ap.error(str(e))
+    a.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    windows = quarter_windows(0.3)
+    rows_q = make_rows(windows, n, a.seed)
+    rows = np.concatenate([rows_q[q] for q in QUARTERS])
+    planned = [q for q in QUARTERS for _ in range(n)]
+    records = {}
+    for m in a.methods:
+        key = json.loads(json_text(dict(trials_per_quarter=n, seed=a.seed, windows=windows,
+                                        policy=str(pol.path) if m == "rl" else None)))
+        path = a.out / f"records_{m}.json"
+        if path.is_file() and json.loads(path.read_text()).get("key") == key:
+            records[m] = json.loads(path.read_text())["trials"]
+            log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
+            continue
+        recs = run_trials(rows, mode=m, policy=pol if m == "rl" else None)
+        for r, q in zip(recs, planned, strict=True):
+            r["planned_quarter"] = q
+        write_json_atomic(path, dict(key=key, trials=recs))
+        records[m] = recs
+    engine = {}
+    if k_check > 0:
+        rng = np.random.default_rng(a.seed + 1)
+        pick = rng.choice(len(rows), size=min(k_check, len(rows)), replace=False)
+        for m in a.methods:
+            mj = run_trials(rows[pick], mode=m, policy=pol if m == "rl" else None,
+                            engine="mujoco")
+            diff = [dict(row=int(i), mjx_fell=records[m][i]["fell"], mujoco_fell=r["fell"],
+                         force_N=round(float(rows[i, 0]), 1))
+                    for i, r in zip(pick, mj, strict=True) if r["fell"] != records[m][i]["fell"]]
+            engine[m] = dict(n=len(pick), same=len(pick) - len(diff), differing=diff)
+    res = analyse(records, n_boot=n_boot, seed=a.seed)
+    info = run_info()
+    meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,
+                seed=a.seed, windows=windows, policy=str(pol.path) if pol else None,
+                wall_s=time.perf_counter() - t0, engine_check=engine,
+                command="python -m experiments.eval_contours " + " ".join(argv or [])
+                if argv is not None else "make eval-contours",
+                finished=datetime.datetime.now(datetime.UTC).isoformat())
+    write_json_atomic(a.out / "contours.json", dict(meta=meta, quarters=res))
+    figures(res, records, a.out)
+    report(res, meta, a.out)
+    print(f"wrote {a.out / 'report.md'}, contours.json and the figures")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
