@@ -132,3 +132,37 @@ def test_command_line_trains_the_push_recovery_env(tmp_path):
     r = subprocess.run(base + ["--preset", "cpu", "--out", str(run)] + small,
                        capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 2 and "--resume" in r.stderr
+
+
+def test_sharded_over_four_cpu_devices_equals_one_device():
+    """The environments sharded over 4 (forced) CPU devices: the same parameters after two
+    iterations as on one device with the same seed and total batch, up to float32 summation
+    order; num_envs not a multiple of the devices is refused."""
+    r = _python(f"TOY = {TOY!r}\n" + textwrap.dedent("""
+        import os, sys
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+        sys.path.insert(0, "tests")
+        import jax, numpy as np, toy_envs
+        from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+        assert len(jax.devices()) == 4
+        cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
+                           for k, v in TOY.items()})
+        env = toy_envs.HalfTarget()
+        out = []
+        for devs in (jax.devices()[:1], jax.devices()):
+            tr = PPOTrainer(env, cfg, episode_length=10, nv=1, devices=devs)
+            ts = tr.init()
+            for _ in range(2):
+                ts, m = tr.iteration(ts)
+            out.append(ts)
+            print(len(ts.env_state.obs.sharding.device_set))
+        for a, b in zip(jax.tree.leaves(out[0].params), jax.tree.leaves(out[1].params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)
+        try:
+            PPOTrainer(env, PPOConfig(num_envs=6, batch_size=6, num_minibatches=1), 10, nv=1)
+        except ValueError as e:
+            print("refused:", e)
+    """))
+    counts = [line for line in r.stdout.splitlines() if line.isdigit()]
+    assert counts == ["1", "4"], r.stdout  # devices holding the environment states
+    assert "must be a multiple of the number of devices, 4" in r.stdout, r.stdout

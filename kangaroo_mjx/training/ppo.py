@@ -22,8 +22,16 @@ Differences from Brax's loop, on purpose:
   - ``TrainState`` holds everything a resume needs: parameters, normaliser, optimiser state,
     environment states, the random key, the iteration and step counters.
 
+Several local devices (GPUs, or CPU devices under
+``XLA_FLAGS=--xla_force_host_platform_device_count=N``): ``PPOTrainer(devices=...)`` (default:
+every local device) shards the environment batch over a one-axis mesh ("envs") and replicates
+the parameters, normaliser and optimiser state; ``jax.jit`` partitions the iteration (GSPMD) and
+inserts the collectives (the gradient means, the minibatch shuffle). The math is that of one
+device with the same seed and total batch; only the order of floating-point sums differs.
+``num_envs`` must be a multiple of the number of devices.
+
 Checkpoints (``checkpoint.py``) write the ``TrainState`` atomically with the wall time and a
-fingerprint of the configuration.
+fingerprint of the configuration; a checkpoint is a plain array per leaf, whatever the devices.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from brax.envs.wrappers.training import EpisodeWrapper
 from brax.training import acting, gradients, types
@@ -173,10 +182,22 @@ class PPOTrainer:
       episode_length: policy steps per episode (truncation).
       nv: size of the matrices MJX factorises, for the CPU's lane groups (``cpu_batch``);
         None = ``env.sim.m.nv``.
+      devices: the devices to shard the environments over; None = every local device.
+
+    Raises:
+      ValueError: if ``num_envs`` is not a multiple of the number of devices.
     """
 
-    def __init__(self, env, cfg: PPOConfig, episode_length: int, nv: int | None = None):
+    def __init__(self, env, cfg: PPOConfig, episode_length: int, nv: int | None = None,
+                 devices=None):
         self.cfg = cfg
+        self.devices = list(jax.local_devices() if devices is None else devices)
+        if cfg.num_envs % len(self.devices):
+            raise ValueError(f"num_envs = {cfg.num_envs} must be a multiple of the number of "
+                             f"devices, {len(self.devices)}")
+        mesh = jax.sharding.Mesh(np.asarray(self.devices), ("envs",))
+        self._shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("envs"))
+        self._replicate = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
         self.env = _TrainingEnv(env, episode_length, env.sim.m.nv if nv is None else nv)
         normalize = (running_statistics.normalize if cfg.normalize_observations
                      else (lambda x, y: x))
@@ -196,6 +217,13 @@ class PPOTrainer:
                                                        has_aux=True)
         self.iteration = jax.jit(self._iteration)
 
+    def place(self, ts: TrainState) -> TrainState:
+        """``ts`` on the trainer's devices: the environment states sharded along their batch
+        axis, everything else replicated (one device: all on it)."""
+        rest = ts.replace(env_state=None)
+        return jax.device_put(rest, self._replicate).replace(
+            env_state=jax.device_put(ts.env_state, self._shard))
+
     # ------------------------------------------------------------------ state
     def init(self, key=None) -> TrainState:
         """A fresh run: initial parameters, normaliser, optimiser, environments."""
@@ -207,14 +235,15 @@ class PPOTrainer:
             policy=self.networks.policy_network.init(k_pol),
             value=self.networks.value_network.init(k_val))
         env_state = self.reset_envs(k_env)
-        return TrainState(params=params, normalizer=normalizer,
-                          opt_state=self.optimizer.init(params), env_state=env_state,
-                          key=k_next, iteration=jnp.zeros((), jnp.int32),
-                          env_steps=jnp.zeros((), jnp.int32))
+        return self.place(TrainState(params=params, normalizer=normalizer,
+                                     opt_state=self.optimizer.init(params), env_state=env_state,
+                                     key=k_next, iteration=jnp.zeros((), jnp.int32),
+                                     env_steps=jnp.zeros((), jnp.int32)))
 
     def reset_envs(self, key):
         """A fresh episode in each of the ``num_envs`` environments (batched state)."""
-        return jax.jit(self.env.reset)(jax.random.split(key, self.cfg.num_envs))
+        keys = jax.device_put(jax.random.split(key, self.cfg.num_envs), self._shard)
+        return jax.jit(self.env.reset, out_shardings=self._shard)(keys)
 
     def policy(self, ts: TrainState, deterministic: bool = True):
         """The policy ``obs -> (action, extras)`` of a train state."""

@@ -246,6 +246,7 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                 jax.random.fold_in(ts.key, int(ts.iteration))))
             log.info("the checkpoint holds no environment states: every environment starts a "
                      "fresh episode")
+        ts = trainer.place(ts)  # onto the trainer's devices (sharded environments)
         wall_before = float(meta["wall_s"])
         log.info("resumed %s at iteration %d (%d env steps, %.0f s of training before)",
                  run_dir, int(ts.iteration), int(ts.env_steps), wall_before)
