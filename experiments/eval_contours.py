@@ -11,8 +11,9 @@ robot at a uniformly random time within a phase quarter (DS1, DS2, SS1, SS2: the
 double support and of the single support after it), in a uniformly random direction. The
 force is drawn from U(0, 800) N (the paper samples 200-800 N; the baseline fails below 200 N
 in some directions, so the range starts at 0 and 200 N is marked on the figures). The quarter
-windows come from the baseline's walk from rest (the first double support after 3 s and the
-single support after it); both methods get the same trials. Success is the paper's: no fall
+windows come from each method's own walk from rest (the first double support after 3 s and the
+single support after it: the policy's timing differs from the baseline's); both methods get
+the same forces, directions and relative onsets within the windows. Success is the paper's: no fall
 within 3 s of the push; ``recovered`` (settled) is reported beside it.
 
 Per quarter and method, ``evaluation.contours`` fits an RBF SVM (C and gamma by
@@ -50,20 +51,25 @@ PRESETS = dict(cpu=dict(trials_per_quarter=16, n_boot=50, engine_check=4),
 DIRECTIONS = np.arange(0.0, 360.0, 5.0)
 
 
-def quarter_windows(vref_mps: float, t_after_s: float = 3.0) -> dict:
-    """{quarter: (start_s, end_s)} of the baseline's walk from rest: the halves of the first
-    double support that starts at or after ``t_after_s`` and of the single support after it."""
+def quarter_windows(vref_mps: float, policy=None, t_after_s: float = 3.0) -> dict:
+    """{quarter: (start_s, end_s)} of a walk from rest (the baseline's, or ``policy``'s): the
+    halves of the first double support that starts at or after ``t_after_s`` and of the single
+    support after it."""
     import jax.numpy as jnp
 
     from kangaroo_mjx.envs.pushes import Pushes
     from kangaroo_mjx.envs.runners import ChunkRunner
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
+    from kangaroo_mjx.policy import PolicyDriver
 
-    sim = WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1))
-    _, lg, _ = ChunkRunner(sim, chunk_s=0.5).run(sim.reset(), t_after_s + 1.5,
-                                                 jnp.asarray([vref_mps, 0.0]),
-                                                 Pushes.make([], 1), label="phase timing")
+    sim = WalkingSim(cfg=SimConfig(mode="baseline" if policy is None else "parametrised",
+                                   max_pushes=1))
+    driver = None if policy is None else PolicyDriver(sim, policy)
+    s0 = sim.reset() if driver is None else driver.init(sim.reset())
+    _, lg, _ = ChunkRunner(sim, chunk_s=0.5, driver=driver).run(
+        s0, t_after_s + 1.5, jnp.asarray([vref_mps, 0.0]), Pushes.make([], 1),
+        label="phase timing")
     _, tm = phase_quarter_onsets(lg, t_after_s)
     ds, ss = tm["ds_start_s"], tm["ss_start_s"]
     T_ds, T_ss = tm["T_ds_s"], tm["T_ss_s"]
@@ -72,10 +78,16 @@ def quarter_windows(vref_mps: float, t_after_s: float = 3.0) -> dict:
 
 
 def make_rows(windows: dict, n: int, seed: int, f_max_N: float = 800.0):
-    """{quarter: [n, 3] rows (force_N, direction_deg, onset_s)}, reproducible from ``seed``."""
+    """{quarter: [n, 3] rows (force_N, direction_deg, onset_s)}, reproducible from ``seed``;
+    the onset at a uniform fraction of the quarter's window (the same fractions, forces and
+    directions for any windows of the same seed)."""
     rng = np.random.default_rng(seed)
-    return {q: np.stack([rng.uniform(0.0, f_max_N, n), rng.uniform(0.0, 360.0, n),
-                         rng.uniform(*windows[q], n)], axis=1) for q in QUARTERS}
+    out = {}
+    for q in QUARTERS:
+        f, d, u = rng.uniform(0.0, f_max_N, n), rng.uniform(0.0, 360.0, n), rng.uniform(0, 1, n)
+        lo, hi = windows[q]
+        out[q] = np.stack([f, d, lo + u * (hi - lo)], axis=1)
+    return out
 
 
 def analyse(records: dict, *, n_boot: int, seed: int) -> dict:
@@ -169,7 +181,8 @@ def figures(res: dict, records: dict, out_dir: pathlib.Path):
 
 
 def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
-    win = {q: [round(a, 3), round(b, 3)] for q, (a, b) in meta["windows"].items()}
+    win = {m: {q: [round(a, 3), round(b, 3)] for q, (a, b) in w.items()}
+           for m, w in meta["windows"].items()}
     lines = [f"# Maximal recoverable pushes: {', '.join(meta['methods'])}", "",
              f"- command: `{meta['command']}`",
              f"- commit `{meta['commit']}`, device {meta['device']} ({meta['platform']}), "
@@ -258,20 +271,21 @@ def main(argv=None) -> int:
             ap.error(str(e))
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    windows = quarter_windows(0.3)
-    rows_q = make_rows(windows, n, a.seed)
-    rows = np.concatenate([rows_q[q] for q in QUARTERS])
-    planned = [q for q in QUARTERS for _ in range(n)]
+    windows, rows, planned = {}, {}, [q for q in QUARTERS for _ in range(n)]
+    for m in a.methods:
+        windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
+        rows_q = make_rows(windows[m], n, a.seed)
+        rows[m] = np.concatenate([rows_q[q] for q in QUARTERS])
     records = {}
     for m in a.methods:
-        key = json.loads(json_text(dict(trials_per_quarter=n, seed=a.seed, windows=windows,
+        key = json.loads(json_text(dict(trials_per_quarter=n, seed=a.seed, windows=windows[m],
                                         policy=str(pol.path) if m == "rl" else None)))
         path = a.out / f"records_{m}.json"
         if path.is_file() and json.loads(path.read_text()).get("key") == key:
             records[m] = json.loads(path.read_text())["trials"]
             log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
             continue
-        recs = run_trials(rows, mode=m, policy=pol if m == "rl" else None)
+        recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None)
         for r, q in zip(recs, planned, strict=True):
             r["planned_quarter"] = q
         write_json_atomic(path, dict(key=key, trials=recs))
@@ -279,12 +293,12 @@ def main(argv=None) -> int:
     engine = {}
     if k_check > 0:
         rng = np.random.default_rng(a.seed + 1)
-        pick = rng.choice(len(rows), size=min(k_check, len(rows)), replace=False)
+        pick = rng.choice(len(planned), size=min(k_check, len(planned)), replace=False)
         for m in a.methods:
-            mj = run_trials(rows[pick], mode=m, policy=pol if m == "rl" else None,
+            mj = run_trials(rows[m][pick], mode=m, policy=pol if m == "rl" else None,
                             engine="mujoco")
             diff = [dict(row=int(i), mjx_fell=records[m][i]["fell"], mujoco_fell=r["fell"],
-                         force_N=round(float(rows[i, 0]), 1))
+                         force_N=round(float(rows[m][i, 0]), 1))
                     for i, r in zip(pick, mj, strict=True) if r["fell"] != records[m][i]["fell"]]
             engine[m] = dict(n=len(pick), same=len(pick) - len(diff), differing=diff)
     res = analyse(records, n_boot=n_boot, seed=a.seed)

@@ -35,7 +35,8 @@ def test_analysis_report_and_figures(tmp_path):
         assert base["n_trials"] == 120 and len(base["band_lo_N"]) == len(E.DIRECTIONS)
     meta = dict(methods=["baseline", "rl"], command="test", commit="x", device="cpu",
                 platform="cpu", date="today", wall_s=1.0, policy="p", trials_per_quarter=120,
-                windows={q: (3.0, 3.1) for q in E.QUARTERS}, n_boot=10,
+                windows={m: {q: (3.0, 3.1) for q in E.QUARTERS} for m in ("baseline", "rl")},
+                n_boot=10,
                 engine_check=dict(rl=dict(n=2, same=1, differing=[dict(row=3)])))
     text = E.report(res, meta, tmp_path)
     assert "## RL / baseline area ratio" in text and "| SS2 | rl |" in text
