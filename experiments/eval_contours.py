@@ -37,6 +37,7 @@ import datetime
 import json
 import logging
 import pathlib
+import sys
 import time
 
 import numpy as np
@@ -116,8 +117,10 @@ def analyse(records: dict, *, n_boot: int, seed: int) -> dict:
                                                                     band["area_hi"]],
                 _areas=band["areas"])
         if {"baseline", "rl"} <= set(out[q]):
-            med, lo, hi = C.area_ratio(out[q]["rl"]["_areas"], out[q]["baseline"]["_areas"])
-            out[q]["area_ratio_rl_over_baseline"] = dict(median=med, lo=lo, hi=hi)
+            med, lo, hi, n_ok = C.area_ratio(out[q]["rl"]["_areas"],
+                                             out[q]["baseline"]["_areas"])
+            out[q]["area_ratio_rl_over_baseline"] = dict(median=med, lo=lo, hi=hi,
+                                                         resamples=n_ok)
     for q in QUARTERS:
         for m in records:
             out[q][m].pop("_areas")
@@ -208,11 +211,16 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
                          f"{svm} | {r['area'] / 1e3:.0f} ({r['area_band'][0] / 1e3:.0f}-"
                          f"{r['area_band'][1] / 1e3:.0f}) |")
     if all("area_ratio_rl_over_baseline" in res[q] for q in QUARTERS):
-        lines += ["", "## RL / baseline area ratio", "", "| quarter | median | 95 % interval |",
-                  "|---|---|---|"]
+        lines += ["", "## RL / baseline area ratio", "",
+                  "Over the bootstrap resamples whose baseline area is positive.", "",
+                  "| quarter | median | 95 % interval | resamples |", "|---|---|---|---|"]
         for q in QUARTERS:
             a = res[q]["area_ratio_rl_over_baseline"]
-            lines.append(f"| {q} | {a['median']:.2f} | {a['lo']:.2f}-{a['hi']:.2f} |")
+            if a["median"] is None:
+                lines.append(f"| {q} | n/a (no baseline area) | | 0 |")
+            else:
+                lines.append(f"| {q} | {a['median']:.2f} | {a['lo']:.2f}-{a['hi']:.2f} | "
+                             f"{a['resamples']} |")
     lines += ["", "## Largest recovered force every 15 deg [N]", "",
               "| quarter | method | " + " | ".join(f"{d:.0f}" for d in DIRECTIONS[::3]) + " |",
               "|---|---|" + "---|" * len(DIRECTIONS[::3])]
@@ -291,7 +299,13 @@ def main(argv=None) -> int:
         write_json_atomic(path, dict(key=key, trials=recs))
         records[m] = recs
     engine = {}
-    if k_check > 0:
+    eng_path = a.out / "engine_check.json"
+    eng_key = json.loads(json_text(dict(k=k_check, seed=a.seed, windows=windows,
+                                        policy=str(pol.path) if pol else None)))
+    if k_check > 0 and eng_path.is_file() and json.loads(eng_path.read_text())["key"] == eng_key:
+        engine = json.loads(eng_path.read_text())["engine"]
+        log.info("engine check reused from %s", eng_path)
+    elif k_check > 0:
         rng = np.random.default_rng(a.seed + 1)
         pick = rng.choice(len(planned), size=min(k_check, len(planned)), replace=False)
         for m in a.methods:
@@ -301,13 +315,14 @@ def main(argv=None) -> int:
                          force_N=round(float(rows[m][i, 0]), 1))
                     for i, r in zip(pick, mj, strict=True) if r["fell"] != records[m][i]["fell"]]
             engine[m] = dict(n=len(pick), same=len(pick) - len(diff), differing=diff)
+        write_json_atomic(eng_path, dict(key=eng_key, engine=engine))
     res = analyse(records, n_boot=n_boot, seed=a.seed)
     info = run_info()
     meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,
                 seed=a.seed, windows=windows, policy=str(pol.path) if pol else None,
                 wall_s=time.perf_counter() - t0, engine_check=engine,
-                command="python -m experiments.eval_contours " + " ".join(argv or [])
-                if argv is not None else "make eval-contours",
+                command="python -m experiments.eval_contours "
+                + " ".join(sys.argv[1:] if argv is None else argv),
                 finished=datetime.datetime.now(datetime.UTC).isoformat())
     write_json_atomic(a.out / "contours.json", dict(meta=meta, quarters=res))
     figures(res, records, a.out)

@@ -46,8 +46,10 @@ def test_bootstrap_band_covers_the_truth_and_ratio_of_equal_methods_is_one():
     inside = (band["lo_N"] - 25 <= truth) & (truth <= band["hi_N"] + 25)
     assert inside.mean() >= 0.9, (band["lo_N"], truth, band["hi_N"])
     assert band["area_lo"] < np.pi * 400 * 250 * 1.05 and band["area_hi"] > np.pi * 400 * 250 * 0.95
-    med, lo, hi = C.area_ratio(band["areas"], band["areas"])
-    assert med == pytest.approx(1.0) and lo == pytest.approx(1.0)
+    med, lo, hi, n = C.area_ratio(band["areas"], band["areas"])
+    assert med == pytest.approx(1.0) and lo == pytest.approx(1.0) and n == 30
+    assert C.area_ratio([1.0, 2.0], [0.0, 0.0]) == (None, None, None, 0)
+    assert C.area_ratio([1.0, 3.0], [0.0, 1.0])[3] == 1  # a zero baseline area is left out
 
 
 def test_all_successes_or_failures_give_a_constant_contour():

@@ -134,9 +134,13 @@ def bootstrap(force_N, direction_deg, success, directions_deg, *, C, gamma,
 
 
 def area_ratio(areas_a, areas_b, level: float = 0.95):
-    """(median, lo, hi) of ``area_a / area_b`` over paired bootstrap resamples."""
+    """(median, lo, hi, n) of ``area_a / area_b`` over the paired bootstrap resamples whose
+    ``area_b`` is positive (``n`` of them); all None where none is."""
     a, b = np.asarray(areas_a, float), np.asarray(areas_b, float)
-    ratio = a / np.maximum(b, 1e-9)
+    ok = b > 0.0
+    if not ok.any():
+        return None, None, None, 0
+    ratio = a[ok] / b[ok]
     q = (1.0 - level) / 2 * 100
     return (float(np.median(ratio)), float(np.percentile(ratio, q)),
-            float(np.percentile(ratio, 100 - q)))
+            float(np.percentile(ratio, 100 - q)), int(ok.sum()))
