@@ -58,9 +58,10 @@ class RunLength:
 
     ``checkpoint_env_state``: whether checkpoints hold the environments' states. With them a
     resumed run is the uninterrupted run, bit for bit (tested), but at 4096 environments they
-    make the checkpoint about 110 MB; without them it is about 2 MB (parameters, normaliser,
-    optimiser state, key and counters), small enough to move between machines, and a resumed
-    run starts every environment on a fresh episode (drawn from the checkpoint's key).
+    made the checkpoint 108 MB; without them it is 1.8 MB for the paper's networks (parameters,
+    normaliser, optimiser state, key and counters), small enough to move between machines, and
+    a resumed run starts every environment on a fresh episode (drawn from the checkpoint's
+    key).
     """
 
     iterations: int = 100
