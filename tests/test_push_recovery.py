@@ -223,8 +223,9 @@ def test_config_errors_name_the_argument(base_sim, bank, env):
         PushRecoveryConfig(ticks_per_step=0)
     with pytest.raises(ValueError, match="push_force_max_N"):
         PushRecoveryConfig(push_force_min_N=300.0, push_force_max_N=200.0)
-    with pytest.raises(ValueError, match="parametrised"):
-        PushRecoveryEnv(base_sim, bank)
+    with pytest.raises(ValueError, match="needs a state bank"):
+        PushRecoveryEnv(env.sim, None).reset(jax.random.PRNGKey(0))
+    assert PushRecoveryEnv(base_sim, bank).sim.cfg.mode == "baseline"  # the paper's baseline
     with pytest.raises(ValueError, match="baseline"):
         record_bank(env.sim)
     with pytest.raises(ValueError, match="every_s"):
