@@ -23,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import jax.numpy as jnp  # noqa: E402
 
 from experiments.common import run_info, setup_logging  # noqa: E402
+from experiments.demo_walk import push_demo_args  # noqa: E402
 from kangaroo_mjx.envs.pushes import Pushes  # noqa: E402
 from kangaroo_mjx.envs.runners import ChunkRunner  # noqa: E402
 from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim  # noqa: E402
@@ -36,24 +37,7 @@ from kangaroo_mjx.viz.walk_figure import walk_figure  # noqa: E402
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=pathlib.Path, default=DEFAULT_POLICY)
-    ap.add_argument("--vref", type=float, default=0.3, help="forward speed [m/s]")
-    ap.add_argument("--seconds", type=float, default=6.5, help="simulated time [s]")
-    ap.add_argument("--push", default="300,90,3.05", help="FORCE_N,DIR_DEG,T_S of the push")
-    ap.add_argument("--no-video", action="store_true")
-    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
-    a = ap.parse_args(argv)
-    try:
-        f, d, t = (float(x) for x in a.push.split(","))
-    except ValueError:
-        ap.error(f"--push expects FORCE_N,DIR_DEG,T_S, got {a.push!r}")
-    if not 0 < f <= 5000 or t < 0 or t >= a.seconds:
-        ap.error(f"--push needs 0 < FORCE_N <= 5000 and 0 <= T_S < --seconds, got {a.push!r}")
-    if not 0 < a.seconds <= 60:
-        ap.error(f"--seconds must be in (0, 60], got {a.seconds}")
-    if not -1 <= a.vref <= 1:
-        ap.error(f"--vref must be in [-1, 1] m/s, got {a.vref}")
-    a.push_tuple = (f, d, t)
-    return a
+    return push_demo_args(ap, argv, "300,90,3.05")
 
 
 def _title(name, push, s):

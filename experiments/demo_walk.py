@@ -37,11 +37,12 @@ from kangaroo_mjx.viz.video import render_gif  # noqa: E402
 from kangaroo_mjx.viz.walk_figure import walk_figure  # noqa: E402
 
 
-def parse_args(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def push_demo_args(ap, argv, default_push: str):
+    """Parse a push demo's shared arguments (--vref, --seconds, --push, --no-video, --out) with
+    their checks; ``a.push_tuple`` is (force_N, dir_deg, t_s)."""
     ap.add_argument("--vref", type=float, default=0.3, help="forward speed [m/s]")
     ap.add_argument("--seconds", type=float, default=6.5, help="simulated time [s]")
-    ap.add_argument("--push", default="150,90,3.05", help="FORCE_N,DIR_DEG,T_S of the push")
+    ap.add_argument("--push", default=default_push, help="FORCE_N,DIR_DEG,T_S of the push")
     ap.add_argument("--no-video", action="store_true")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
     a = ap.parse_args(argv)
@@ -57,6 +58,11 @@ def parse_args(argv=None):
         ap.error(f"--vref must be in [-1, 1] m/s, got {a.vref}")
     a.push_tuple = (f, d, t)
     return a
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    return push_demo_args(ap, argv, "150,90,3.05")
 
 
 def main(argv=None):
