@@ -3,7 +3,7 @@
 Usage::
 
     python -m experiments.train_episodes [--policy DIR] [--episodes 64] [--seconds 20]
-        [--seed 0] [--bank-robots 8] [--out results/train_episodes.json]
+        [--seed 0] [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--out results/train_episodes.json]
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
@@ -14,7 +14,9 @@ split once per step whatever the actions). An episode ends at a fall or a self-c
 environment's ``done``) or after ``--seconds``. Reported per method: the fraction of episodes
 that survive, falls per push (falls / pushes started before the episode ended), the number of
 self-collisions, the mean time to the end. Episodes run in chunks of 1 s; the run stops once
-every episode has ended.
+every episode has ended. The state bank is recorded with the policy's bank settings and
+``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a training run's cached
+``bank.npz`` (the bank the policy was trained from).
 """
 
 from __future__ import annotations
@@ -100,6 +102,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--bank-robots", type=int, default=8)
+    ap.add_argument("--bank", type=pathlib.Path, default=None,
+                    help="a training run's bank.npz to load instead of recording a bank")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path(
         "results/train_episodes.json"))
     ap.add_argument("--quiet", action="store_true")
@@ -117,10 +121,22 @@ def main(argv=None) -> int:
         ap.error(str(e))
     cfg = pol.env_cfg
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
-    bank_cfg = dict(pol.config["bank"], n_robots=a.bank_robots)
     t0 = time.perf_counter()
-    bank = record_bank(base, v_ref_mps=cfg.v_ref_mps, **bank_cfg)
-    log.info("state bank: %d walking states in %.0f s", bank.size, time.perf_counter() - t0)
+    if a.bank is not None:
+        from kangaroo_mjx.envs.state_bank import StateBank
+        from kangaroo_mjx.training.train import _bank_like
+        if not a.bank.is_file():
+            ap.error(f"--bank: no such file {a.bank}")
+        try:
+            bank = StateBank.load(a.bank, _bank_like(base))
+        except (ValueError, KeyError, OSError) as e:
+            ap.error(f"--bank {a.bank}: not a state bank of this model ({e})")
+        bank_cfg = dict(file=str(a.bank))
+        log.info("state bank: %d walking states loaded from %s", bank.size, a.bank)
+    else:
+        bank_cfg = dict(pol.config["bank"], n_robots=a.bank_robots)
+        bank = record_bank(base, v_ref_mps=cfg.v_ref_mps, **bank_cfg)
+        log.info("state bank: %d walking states in %.0f s", bank.size, time.perf_counter() - t0)
     sim_rl = WalkingSim(base.m, cfg=SimConfig(mode="parametrised"))
     dt_step = cfg.ticks_per_step * base.dt_s
     n_steps = int(round(a.seconds / dt_step))

@@ -3,7 +3,8 @@
 #
 # Usage: bash tools/gpu_campaign.sh OUT_DIR PART [WHEEL_DIR]
 #   OUT_DIR    folder for the results and campaign.log (created)
-#   PART       setup | diag | env | robust | parts | rest | train | all (= env robust parts rest)
+#   PART       setup | diag | env | robust | parts | rest | train | rleval
+#              | all (= env robust parts rest)
 #   WHEEL_DIR  optional folder of wheels to install first (pip --target, for a machine whose
 #              Python lacks mujoco, mujoco-mjx, brax, ...); installed into $TMPDIR/site
 #
@@ -24,6 +25,11 @@
 #           (e.g. a committed compact checkpoint) into TRAIN_RUN when that holds none; compiled
 #           code is cached in JAX_COMPILATION_CACHE_DIR (default /tmp/jax_cache). The compact
 #           checkpoint, progress and curve go to OUT_DIR/ppo-gpu, the policy to OUT_DIR/policy;
+#   rleval: RL against the baseline with the policy of TRAIN_RUN (exported to OUT_DIR/policy):
+#           EVAL_EPISODES (default 1000) 20 s episodes of the training distribution from the
+#           run's state bank (experiments.train_episodes), then EVAL_TRIALS (default 500) trials
+#           of the paper's protocol per method (experiments.make_trials, kangaroo_mjx.evaluate);
+#           EVAL_TIMEOUT (s per command, default 240);
 #   rest:   the QP and planner tests on this machine's jax, the push table, the QP benchmark
 #           and the cross-over runs.
 set -u
@@ -34,8 +40,9 @@ fi
 OUT=$1
 PART=$2
 WHEELS=${3:-}
-case "$PART" in setup|diag|env|robust|parts|rest|train|all) ;; *)
-  echo "PART must be one of setup diag env robust parts rest train all, got '$PART'" >&2; exit 2;;
+case "$PART" in setup|diag|env|robust|parts|rest|train|rleval|all) ;; *)
+  echo "PART must be one of setup diag env robust parts rest train rleval all, got '$PART'" >&2
+  exit 2;;
 esac
 mkdir -p "$OUT"
 export PYTHONPATH=$PWD
@@ -91,6 +98,23 @@ if [ "$PART" = train ]; then
   done
   python3 -m kangaroo_mjx.training.export "$RUN_DIR" --out "$OUT/policy" 2>&1 \
     | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"
+fi
+if [ "$PART" = rleval ]; then
+  RUN_DIR=${TRAIN_RUN:-/tmp/ppo-gpu}
+  export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
+  ET=${EVAL_TIMEOUT:-240}
+  run 120 -m kangaroo_mjx.training.export "$RUN_DIR" --out "$OUT/policy"
+  run "$ET" -m experiments.train_episodes --policy "$OUT/policy" --bank "$RUN_DIR/bank.npz" \
+    --episodes "${EVAL_EPISODES:-1000}" --out "$OUT/train_episodes.json"
+  run 60 -m experiments.make_trials --n "${EVAL_TRIALS:-500}" --out "$OUT/trials.csv"
+  for mode in baseline rl; do
+    parg=(); [ "$mode" = rl ] && parg=(--policy "$OUT/policy")
+    timeout "$ET" python3 -m kangaroo_mjx.evaluate --mode "$mode" "${parg[@]}" \
+      --trials "$OUT/trials.csv" --batch "${EVAL_TRIALS:-500}" --json \
+      >"$OUT/evaluate_$mode.json" 2>>"$LOG"
+    python3 -c "import json,sys; print('$mode', json.load(open(sys.argv[1]))['summary'])" \
+      "$OUT/evaluate_$mode.json" 2>&1 | tee -a "$LOG"
+  done
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then
   run 100 -m pytest -q -x -p no:cacheprovider tests/test_qp_jax.py tests/test_planner_jax.py
