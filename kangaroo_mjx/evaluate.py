@@ -11,7 +11,8 @@ the force magnitude [N] (0 = no push), its direction in the robot's heading fram
 ``simulate`` starts (the stance keyframe at rest), walks at ``--vref`` [m/s], is pushed once
 for 0.1 s at ``onset_s`` and runs until ``onset_s + 3 s`` (``SimConfig.recovery_window_s``).
 With ``--engine mjx`` (default) the rows run batched, ``--batch`` robots at a time, sorted by
-onset so a batch runs no longer than its last row needs; ``--engine mujoco`` runs each row with
+onset so a batch runs no longer than its last row needs, each batch sharded over the machine's
+devices (every GPU); ``--engine mujoco`` runs each row with
 plain MuJoCo (the C engine), the same controller and policy (``runners.run_mujoco``; slow).
 
 ``--mode rl`` runs the policy (``--policy DIR``, default the committed
@@ -153,7 +154,8 @@ def summary(trials: list[dict]) -> dict:
 
 
 def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
-               vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5) -> list:
+               vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5,
+               devices=None) -> list:
     """The trial records of ``rows`` ([N, 3] force_N, direction_deg, onset_s), in their order.
 
     Args:
@@ -161,8 +163,11 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
       policy: a ``policy.Policy`` (``rl`` only).
       engine: ``"mjx"`` (batched) or ``"mujoco"`` (one robot at a time, plain MuJoCo).
       vref_mps: forward walking speed [m/s].
-      batch: robots per batched run (mjx; default 64 on the CPU, 1024 on a GPU).
+      batch: robots per batched run (mjx; default 64 on the CPU, 1024 on a GPU), rounded up
+        to a multiple of the number of devices.
       chunk_s: simulated seconds per compiled chunk (mjx).
+      devices: the devices a batch is sharded over along its robot axis (mjx); None =
+        ``jax.local_devices()`` (every GPU of the machine; one device on a plain CPU).
     """
     import jax
     import jax.numpy as jnp
@@ -196,6 +201,11 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")
     if batch is None:
         batch = 1024 if jax.default_backend() == "gpu" else 64
+    devices = list(jax.local_devices() if devices is None else devices)
+    batch = -(-batch // len(devices)) * len(devices)
+    # the robots of a batch sharded over the devices: the jitted chunks follow their inputs
+    lanes = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("robots",)),
+                                       jax.sharding.PartitionSpec("robots"))
     order = np.argsort(rows[:, 2], kind="stable")
     runner = ChunkRunner(sim, chunk_s=chunk_s, batched=True, driver=driver)
     done = 0
@@ -211,8 +221,9 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                       np.zeros((batch, sim.m.nv)))
         if driver is not None:
             s = jax.vmap(driver.init)(s)
+        s, pushes, v_batch = jax.device_put((s, pushes, jnp.tile(v_ref, (batch, 1))), lanes)
         seconds = float(sub[:, 2].max()) + window
-        _, lg, _ = runner.run(s, seconds, jnp.tile(v_ref, (batch, 1)), pushes, None,
+        _, lg, _ = runner.run(s, seconds, v_batch, pushes, None,
                               label=f"evaluate {mode} {b0 + n_real}/{len(rows)}")
         for j in range(n_real):
             one = jax.tree.map(lambda x, j=j: x[j], lg)

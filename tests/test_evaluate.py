@@ -101,3 +101,37 @@ def test_policy_in_the_loop_mjx_against_mujoco():
     assert err < 5e-3, err
     assert np.mean(np.asarray(log.in_ss) == ref.in_ss) >= 0.95
     np.testing.assert_allclose(np.asarray(log.theta_rad), ref.theta_rad, atol=0.05)
+
+
+@pytest.mark.slow
+def test_batch_sharded_over_four_cpu_devices_equals_one_device():
+    """The same 4 trials (a fall, a recovery, two unpushed) with the batch on one device and
+    sharded over 4 forced CPU devices: the same records; a batch of 3 is rounded up to 4."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import os, json
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+        import jax, numpy as np
+        from kangaroo_mjx import evaluate
+        assert len(jax.devices()) == 4
+        rows = np.asarray([[700.0, 90.0, 0.4], [120.0, 0.0, 0.4], [0.0, 0.0, 0.3],
+                           [0.0, 0.0, 0.4]])
+        one = evaluate.run_trials(rows, mode="baseline", batch=4, devices=jax.devices()[:1])
+        four = evaluate.run_trials(rows, mode="baseline", batch=3)
+        print(json.dumps([one, four]))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr[-4000:]
+    one, four = json.loads(r.stdout.strip().splitlines()[-1])
+    assert one[0]["fell"] and not one[2]["fell"] and not one[3]["fell"]
+    for a, b in zip(one, four, strict=True):
+        for k in ("quarter", "recovered", "fell", "self_collision"):
+            assert a[k] == b[k], (k, a, b)
+        for k in ("fall_time_s", "recovery_time_s"):
+            assert (a[k] is None) == (b[k] is None), (k, a, b)
+            if a[k] is not None:
+                assert a[k] == pytest.approx(b[k], abs=0.011), (k, a, b)

@@ -57,13 +57,21 @@ def config_differences(a: dict, b: dict) -> list[str]:
 
 def save(run_dir, state, meta: dict) -> pathlib.Path:
     """Write ``state`` (a TrainState) and ``meta`` (JSON-serialisable, with ``config``)
-    atomically to ``run_dir``; returns the checkpoint file."""
+    atomically to ``run_dir``; returns the checkpoint file.
+
+    With several processes (``distributed``) every process must call it: the sharded leaves
+    are gathered on every process, and process 0 alone writes the files.
+    """
+    from kangaroo_mjx.training.distributed import host_array, is_primary
+
     run_dir = pathlib.Path(run_dir)
+    leaves = [host_array(x) for x in jax.tree.leaves(state)]
+    path = run_dir / STATE_FILE
+    if not is_primary():
+        return path
     run_dir.mkdir(parents=True, exist_ok=True)
-    leaves = [np.asarray(x) for x in jax.tree.leaves(state)]
     blob = flax.serialization.msgpack_serialize(
         {"leaves": {f"{k:06d}": x for k, x in enumerate(leaves)}, "meta": json_text(meta)})
-    path = run_dir / STATE_FILE
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(blob)
     os.replace(tmp, path)

@@ -22,9 +22,10 @@ Differences from Brax's loop, on purpose:
   - ``TrainState`` holds everything a resume needs: parameters, normaliser, optimiser state,
     environment states, the random key, the iteration and step counters.
 
-Several local devices (GPUs, or CPU devices under
-``XLA_FLAGS=--xla_force_host_platform_device_count=N``): ``PPOTrainer(devices=...)`` (default:
-every local device) shards the environment batch over a one-axis mesh ("envs") and replicates
+Several devices (GPUs, or CPU devices under
+``XLA_FLAGS=--xla_force_host_platform_device_count=N``, of one process or of several joined by
+``distributed.initialize``): ``PPOTrainer(devices=...)`` (default: ``jax.devices()``, every
+device of every process) shards the environment batch over a one-axis mesh ("envs") and replicates
 the parameters, normaliser and optimiser state; ``jax.jit`` partitions the iteration (GSPMD) and
 inserts the collectives (the gradient means, the minibatch shuffle). The math is that of one
 device with the same seed and total batch; only the order of floating-point sums differs.
@@ -182,7 +183,8 @@ class PPOTrainer:
       episode_length: policy steps per episode (truncation).
       nv: size of the matrices MJX factorises, for the CPU's lane groups (``cpu_batch``);
         None = ``env.sim.m.nv``.
-      devices: the devices to shard the environments over; None = every local device.
+      devices: the devices to shard the environments over; None = ``jax.devices()`` (every
+        device of every process).
 
     Raises:
       ValueError: if ``num_envs`` is not a multiple of the number of devices.
@@ -191,7 +193,7 @@ class PPOTrainer:
     def __init__(self, env, cfg: PPOConfig, episode_length: int, nv: int | None = None,
                  devices=None):
         self.cfg = cfg
-        self.devices = list(jax.local_devices() if devices is None else devices)
+        self.devices = list(jax.devices() if devices is None else devices)
         if cfg.num_envs % len(self.devices):
             raise ValueError(f"num_envs = {cfg.num_envs} must be a multiple of the number of "
                              f"devices, {len(self.devices)}")

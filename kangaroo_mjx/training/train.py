@@ -4,6 +4,7 @@ Usage::
 
     python -m kangaroo_mjx.training.train [--preset {auto,cpu,gpu}] [--out DIR]
         [--iterations N] [--resume DIR] [--set SECTION.KEY=VALUE ...]
+        [--coordinator HOST:PORT --num-processes N --process-id I]
 
 ``--preset auto`` (the default) takes ``gpu`` when JAX's default backend is a GPU, else
 ``cpu``. A preset is one ``RunConfig``: the PPO settings (``ppo.PPOConfig``), the environment's
@@ -22,6 +23,12 @@ machines as a chain of short resumed runs. The state bank is kept in ``DIR/bank.
 not committed): a resume on the same machine loads it instead of recording it again.
 Progress: one line per iteration (stderr), a CSV (``DIR/progress.csv``), TensorBoard events
 (``DIR/tb``) and the training curve (``DIR/training_curve.png``).
+
+Devices: the environments are sharded over every device JAX sees (``ppo.PPOTrainer``). Several
+processes (hosts) train one run when each is started with ``--coordinator HOST:PORT
+--num-processes N --process-id I`` (or ``KANGAROO_COORDINATOR``, ``KANGAROO_NUM_PROCESSES``,
+``KANGAROO_PROCESS_ID``): ``training.distributed`` says how; process 0 writes the run folder
+and prints the progress.
 """
 
 from __future__ import annotations
@@ -156,7 +163,8 @@ def build(cfg: dict, run_dir=None):
         bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
         log.info("state bank: %d walking states in %.1f s", bank.size,
                  time.perf_counter() - t0)
-        if cached is not None:
+        from kangaroo_mjx.training.distributed import is_primary
+        if cached is not None and is_primary():
             bank.save(cached)
             write_json_atomic(cached.with_suffix(".json"), bank_key)
     sim = WalkingSim(base.m, cfg=SimConfig(mode="parametrised"))
@@ -251,15 +259,18 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
         wall_before = float(meta["wall_s"])
         log.info("resumed %s at iteration %d (%d env steps, %.0f s of training before)",
                  run_dir, int(ts.iteration), int(ts.env_steps), wall_before)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(run_dir / "config.json", cfg)
+    from kangaroo_mjx.training.distributed import is_primary
+    primary = is_primary()  # with several processes, process 0 alone writes the run folder
+    if primary:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(run_dir / "config.json", cfg)
     device = str(jax.devices()[0].device_kind)
     n_iter = int(cfg["run"]["iterations"])
     every = int(cfg["run"]["checkpoint_every"])
     csv_path = run_dir / "progress.csv"
     rows = _read_rows(csv_path)
     rows = [r for r in rows if int(float(r["iteration"])) <= int(ts.iteration)]
-    tb = _tensorboard(run_dir)
+    tb = _tensorboard(run_dir) if primary else None
     t_start = time.perf_counter()
     row = rows[-1] if rows else {}
 
@@ -282,7 +293,8 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                        steps_per_s=trainer.cfg.steps_per_iteration / dt)
             rows.append(row)
             _log_line(row, n_iter, dt)
-            _write_rows(csv_path, rows)
+            if primary:
+                _write_rows(csv_path, rows)
             if tb is not None:
                 for k in CSV_KEYS[3:]:
                     if k in row and math.isfinite(row[k]):
@@ -290,8 +302,9 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                 tb.flush()
             if it % every == 0 or it == n_iter or stop.signal is not None:
                 checkpoint.save(run_dir, ts if keep_env else ts.replace(env_state=None),
-                                meta())
-                _curve(run_dir / "training_curve.png", rows)
+                                meta())  # (a collective: every process gathers, 0 writes)
+                if primary:
+                    _curve(run_dir / "training_curve.png", rows)
             if stop.signal is not None:
                 log.warning("stopped at iteration %d; continue with --resume %s", it, run_dir)
                 break
@@ -356,11 +369,28 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", type=pathlib.Path, default=None, help="continue this run")
     ap.add_argument("--iterations", type=int, default=None, help="total iterations of the run")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    ap.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                    help="several processes: process 0's address (training.distributed)")
+    ap.add_argument("--num-processes", type=int, default=None)
+    ap.add_argument("--process-id", type=int, default=None)
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    from kangaroo_mjx.training import distributed
+    flags = (a.coordinator, a.num_processes, a.process_id)
+    try:
+        if any(f is not None for f in flags):
+            if any(f is None for f in flags):
+                raise ValueError("--coordinator, --num-processes and --process-id go together")
+            dcfg = distributed.DistributedConfig(*flags)
+        else:
+            dcfg = distributed.DistributedConfig.from_env()
+    except ValueError as e:
+        ap.error(str(e))
+    distributed.initialize(dcfg)  # before any other JAX call
     # (only the package's own INFO lines: MJX and JAX log device notes at INFO)
     logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
-    logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if a.quiet else logging.INFO)
+    quiet = a.quiet or not distributed.is_primary()  # progress lines from process 0
+    logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if quiet else logging.INFO)
     if a.iterations is not None and a.iterations < 1:
         ap.error(f"--iterations must be >= 1, got {a.iterations}")
     if a.resume is not None:
