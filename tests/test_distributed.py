@@ -97,7 +97,7 @@ def test_two_processes_on_loopback_equal_one_process(tmp_path):
             outs.append(p.communicate(timeout=600))
         finally:
             p.kill()
-    for p, (out, err) in zip(procs, outs, strict=True):
+    for p, (_out, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-4000:]
     assert "process 0 of 2" in outs[0][0] and "process 1 of 2" in outs[1][0]
     a, b = _leaves(one), _leaves(two)

@@ -20,7 +20,6 @@ import pathlib
 import flax.serialization
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
