@@ -14,7 +14,10 @@ in some directions, so the range starts at 0 and 200 N is marked on the figures)
 windows come from each method's own walk from rest (the first double support after 3 s and the
 single support after it: the policy's timing differs from the baseline's); both methods get
 the same forces, directions and relative onsets within the windows. Success is the paper's: no fall
-within 3 s of the push; ``recovered`` (settled) is reported beside it.
+within 3 s of the push; ``recovered`` (settled) is reported beside it. The trials branch from
+one recorded unpushed walk per method (``evaluate.run_trials(..., start="branch")``: each
+starts from the walk's last state, every 20 ms, before its onset), and a batch stops once
+every robot has fallen or passed its 3 s; the plain-MuJoCo check walks from rest.
 
 Per quarter and method, ``evaluation.contours`` fits an RBF SVM (C and gamma by
 cross-validation, reported), takes the largest recovered force every 5 deg, a bootstrap band
@@ -287,13 +290,14 @@ def main(argv=None) -> int:
     records = {}
     for m in a.methods:
         key = json.loads(json_text(dict(trials_per_quarter=n, seed=a.seed, windows=windows[m],
+                                        start="branch",
                                         policy=str(pol.path) if m == "rl" else None)))
         path = a.out / f"records_{m}.json"
         if path.is_file() and json.loads(path.read_text()).get("key") == key:
             records[m] = json.loads(path.read_text())["trials"]
             log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
             continue
-        recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None)
+        recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None, start="branch")
         for r, q in zip(recs, planned, strict=True):
             r["planned_quarter"] = q
         write_json_atomic(path, dict(key=key, trials=recs))

@@ -59,22 +59,27 @@ def test_quarter_from_phase_start_and_nominal_duration():
 
 @pytest.mark.slow
 def test_one_trial_equals_simulate(tmp_path, capsys):
-    """The same push through simulate (one robot) and through the batched evaluator."""
+    """The same push through simulate (one robot) and through the batched evaluator, walked
+    from rest and branched from a recorded walk."""
     f, d, t0 = 250.0, 90.0, 0.6
     simulate.main(["--mode", "baseline", "--seconds", f"{t0 + 3.0}", "--push", f"{f},{d},{t0}",
                    "--json", "--quiet"])
     sim_res = json.loads(capsys.readouterr().out)
     rows = np.asarray([[f, d, t0], [0.0, 0.0, t0]])
     res = evaluate.run_trials(rows, mode="baseline", batch=2)
+    # the same trials branched from a recorded walk's states instead of walked from rest
+    branched = evaluate.run_trials(rows, mode="baseline", batch=2, start="branch")
     push = sim_res["pushes"][0]
-    assert res[0]["fell"] == sim_res["fell"]
-    assert res[0]["recovered"] == push["recovered"]
-    if push["recovered"]:
-        assert res[0]["recovery_time_s"] == pytest.approx(push["recovery_time_s"], abs=0.011)
-    else:
-        assert res[0]["fall_time_s"] == pytest.approx(sim_res["fall_time_s"], abs=0.011)
-    assert res[1]["recovered"] and not res[1]["fell"] and res[1]["recovery_time_s"] is None
+    for r in (res, branched):
+        assert r[0]["fell"] == sim_res["fell"]
+        assert r[0]["recovered"] == push["recovered"]
+        if push["recovered"]:
+            assert r[0]["recovery_time_s"] == pytest.approx(push["recovery_time_s"], abs=0.011)
+        else:
+            assert r[0]["fall_time_s"] == pytest.approx(sim_res["fall_time_s"], abs=0.011)
+        assert r[1]["recovered"] and not r[1]["fell"] and r[1]["recovery_time_s"] is None
     assert res[0]["quarter"] in evaluate.QUARTERS
+    assert branched[0]["quarter"] == branched[1]["quarter"] == res[0]["quarter"]
     s = evaluate.summary(res)
     assert s["n"] == 2 and sum(q["n"] for q in s["per_quarter"].values()) == 2
 

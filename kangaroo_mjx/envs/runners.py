@@ -57,7 +57,7 @@ class ChunkRunner:
 
     def run(self, s: SimState, seconds: float, v_ref_W, pushes: Pushes,
             params: StepParams | None = None, *, label: str = "sim",
-            on_chunk=None) -> tuple[SimState, TickLog, dict]:
+            on_chunk=None, until=None) -> tuple[SimState, TickLog, dict]:
         """Simulate ``seconds`` (rounded up to whole chunks); returns (state, log, timing).
 
         ``s`` is a SimState, or a ``PolicyCarry`` when the runner has a driver.
@@ -67,6 +67,8 @@ class ChunkRunner:
         ``ticks``. After each chunk a progress line goes to this module's logger (INFO, with
         ``label``), and ``on_chunk(i, n_chunks, state)``, if given, is called with the chunk
         number ``i`` (1-based) and the state reached, e.g. to save partial results.
+        ``until(state) -> bool``, if given, ends the run early after the first chunk at which
+        it returns True (e.g. once every robot of a batch has fallen); the log then ends there.
         """
         check_range("seconds", seconds, 0.0, 3600.0, lo_open=True, unit="s")
         n_chunks = int(math.ceil(seconds / (self.n_ticks * self.sim.dt_s) - 1e-9))
@@ -87,6 +89,11 @@ class ChunkRunner:
                 log.info("[%s] t = %6.2f s  chunk %d/%d  fallen %d/%d  wall %7.1f s", label,
                          float(np.max(np.asarray(sim_s.ctl.t_s))), i + 1, n_chunks,
                          int(fell.sum()), fell.size, time.perf_counter() - t0)
+            if until is not None and i + 1 < n_chunks and bool(until(s)):
+                log.info("[%s] stopped after chunk %d/%d: nothing left to simulate", label,
+                         i + 1, n_chunks)
+                n_chunks = i + 1
+                break
         axis = 1 if self.batched else 0
         out = jax.tree.map(lambda *a: np.concatenate(a, axis=axis), *logs)
         wall = time.perf_counter() - t0
