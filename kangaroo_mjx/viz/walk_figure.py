@@ -24,7 +24,7 @@ def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_
     """Footsteps (top view), DCM planned against measured, and T_rem nominal against adapted.
 
     Args:
-      log: one robot's ``TickLog`` (numpy arrays over time).
+      log: one robot's ``TickLog`` (numpy arrays over time); drawn up to its fall.
       push: ``(force_N, dir_deg, t_onset_s)`` of the push drawn.
       path: PNG file to write.
       title: the figure's title.
@@ -37,6 +37,11 @@ def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_
 
     hl, hw = foot_half_size_m
     vref = vref_mps
+    fell = np.asarray(log.fell).astype(bool)
+    if fell.any():  # a fallen robot is frozen: its samples from the fall on are not drawn
+        import jax
+        n = max(int(np.argmax(fell)), 1)
+        log = jax.tree.map(lambda x: np.asarray(x)[:n], log)
     t = np.asarray(log.t_s)
     f_n, d_deg, t_p = push
     fig = plt.figure(figsize=(11, 7.5))
@@ -66,7 +71,7 @@ def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_
     ax.set_ylabel("y [m]")
     ax.set_title("footsteps (top view)")
     # below the axes: the equal-aspect top view leaves room there, and the trace stays visible
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=2)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
     ax1 = fig.add_subplot(gs[0, 1])
     ax1.plot(t, log.xi_ref_W[:, 1], "--", color="gray", label="DCM planned (reference)")
     ax1.plot(t, log.xi_W[:, 1], color="C1", label="DCM measured")
@@ -85,6 +90,7 @@ def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_
     for a in (ax1, ax2, ax3):
         a.axvspan(t_p, t_p + push_duration_s, color="orange", alpha=0.35)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.96))  # room for the title
+    # "tight": the legend below the top view stays on the page whatever the view's aspect
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
