@@ -3,7 +3,8 @@
 Usage::
 
     python -m experiments.train_episodes [--policy DIR] [--episodes 64] [--seconds 20]
-        [--seed 0] [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--out results/train_episodes.json]
+        [--seed 0] [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
+        [--out results/train_episodes.json]
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
@@ -30,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import run_info, setup_logging
+from experiments.common import choice_list, run_info, setup_logging
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.results_io import write_json_atomic
 
@@ -106,6 +107,9 @@ def main(argv=None) -> int:
                     help="a training run's bank.npz to load instead of recording a bank")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path(
         "results/train_episodes.json"))
+    ap.add_argument("--methods", type=choice_list("--methods", ("baseline", "rl")),
+                    default=["baseline", "rl"],
+                    help="which methods to run (e.g. one per command on a time-limited machine)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if not 1 <= a.episodes <= 100000:
@@ -146,6 +150,8 @@ def main(argv=None) -> int:
     for name, sim, act in (
             ("baseline", base, lambda obs: jnp.zeros(3, obs.dtype)),
             ("rl", sim_rl, lambda obs: jnp.clip(pol.act(obs), -1.0, 1.0))):
+        if name not in a.methods:
+            continue
         env = PushRecoveryEnv(sim, bank, cfg)
         r = run_episodes(env, act, keys, n_steps, label=name)
         out[name] = summarize(r, n_steps, dt_step)

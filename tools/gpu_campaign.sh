@@ -27,9 +27,13 @@
 #           checkpoint, progress and curve go to OUT_DIR/ppo-gpu, the policy to OUT_DIR/policy;
 #   rleval: RL against the baseline with the policy of TRAIN_RUN (exported to OUT_DIR/policy):
 #           EVAL_EPISODES (default 1000) 20 s episodes of the training distribution from the
-#           run's state bank (experiments.train_episodes), then EVAL_TRIALS (default 500) trials
-#           of the paper's protocol per method (experiments.make_trials, kangaroo_mjx.evaluate);
-#           EVAL_TIMEOUT (s per command, default 240);
+#           run's state bank (experiments.train_episodes, the methods EVAL_METHODS, default
+#           baseline,rl), then EVAL_TRIALS (default 500) trials of the paper's protocol per
+#           method (experiments.make_trials, kangaroo_mjx.evaluate); EVAL_WHAT = episodes,
+#           trials or both (default); EVAL_TIMEOUT (s per command, default 240). On an H100,
+#           1000 baseline episodes ran at about 15 s per simulated second after a 57 s
+#           compile, so 1000 episodes of one method need up to about 360 s: one method per
+#           command (EVAL_WHAT=episodes EVAL_METHODS=baseline EVAL_TIMEOUT=540, then rl);
 #   rest:   the QP and planner tests on this machine's jax, the push table, the QP benchmark
 #           and the cross-over runs.
 set -u
@@ -104,10 +108,15 @@ if [ "$PART" = rleval ]; then
   export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
   ET=${EVAL_TIMEOUT:-240}
   run 120 -m kangaroo_mjx.training.export "$RUN_DIR" --out "$OUT/policy"
-  run "$ET" -m experiments.train_episodes --policy "$OUT/policy" --bank "$RUN_DIR/bank.npz" \
-    --episodes "${EVAL_EPISODES:-1000}" --out "$OUT/train_episodes.json"
-  run 60 -m experiments.make_trials --n "${EVAL_TRIALS:-500}" --out "$OUT/trials.csv"
-  for mode in baseline rl; do
+  WHAT=${EVAL_WHAT:-both}
+  if [ "$WHAT" != trials ]; then
+    run "$ET" -m experiments.train_episodes --policy "$OUT/policy" --bank "$RUN_DIR/bank.npz" \
+      --episodes "${EVAL_EPISODES:-1000}" --methods "${EVAL_METHODS:-baseline,rl}" \
+      --out "$OUT/train_episodes.json"
+  fi
+  [ "$WHAT" != episodes ] && run 60 -m experiments.make_trials --n "${EVAL_TRIALS:-500}" \
+    --out "$OUT/trials.csv"
+  [ "$WHAT" = episodes ] || for mode in baseline rl; do
     parg=(); [ "$mode" = rl ] && parg=(--policy "$OUT/policy")
     timeout "$ET" python3 -m kangaroo_mjx.evaluate --mode "$mode" "${parg[@]}" \
       --trials "$OUT/trials.csv" --batch "${EVAL_TRIALS:-500}" --json \
