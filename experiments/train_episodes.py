@@ -118,6 +118,8 @@ def main(argv=None) -> int:
         ap.error(f"--seconds must be in [0.02, 600] s, got {a.seconds:g}")
     if not 1 <= a.bank_robots <= 4096:
         ap.error(f"--bank-robots must be in [1, 4096], got {a.bank_robots}")
+    if a.bank is not None and not a.bank.is_file():
+        ap.error(f"--bank: no such file {a.bank}")
     setup_logging(a.quiet)
     try:
         pol = Policy.load(a.policy)
@@ -129,8 +131,6 @@ def main(argv=None) -> int:
     if a.bank is not None:
         from kangaroo_mjx.envs.state_bank import StateBank
         from kangaroo_mjx.training.train import _bank_like
-        if not a.bank.is_file():
-            ap.error(f"--bank: no such file {a.bank}")
         try:
             bank = StateBank.load(a.bank, _bank_like(base))
         except (ValueError, KeyError, OSError) as e:
