@@ -331,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robots per batched run (mjx; default 64 on the CPU, 1024 on a GPU)")
     p.add_argument("--start", choices=STARTS, default="rest",
                    help="rest: every robot walks from rest to its onset; branch (mjx): the "
-                        "trials start from one recorded walk's states (faster, same outcome)")
+                        "trials start from one recorded walk's states (faster; see the module "
+                        "docstring for how the outcomes compare)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
