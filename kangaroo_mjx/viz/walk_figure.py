@@ -19,6 +19,18 @@ def _pyplot():
     return plt
 
 
+def until_fall(log):
+    """The samples of one robot's log before its fall (all of them without a fall): a fallen
+    robot is frozen, and its later samples hold no motion to draw."""
+    import jax
+
+    fell = np.asarray(log.fell).astype(bool)
+    if not fell.any():
+        return log
+    n = max(int(np.argmax(fell)), 1)
+    return jax.tree.map(lambda x: np.asarray(x)[:n], log)
+
+
 def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_m,
                 push_duration_s: float = 0.1):
     """Footsteps (top view), DCM planned against measured, and T_rem nominal against adapted.
@@ -37,11 +49,7 @@ def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_
 
     hl, hw = foot_half_size_m
     vref = vref_mps
-    fell = np.asarray(log.fell).astype(bool)
-    if fell.any():  # a fallen robot is frozen: its samples from the fall on are not drawn
-        import jax
-        n = max(int(np.argmax(fell)), 1)
-        log = jax.tree.map(lambda x: np.asarray(x)[:n], log)
+    log = until_fall(log)
     t = np.asarray(log.t_s)
     f_n, d_deg, t_p = push
     fig = plt.figure(figsize=(11, 7.5))
@@ -71,7 +79,11 @@ def walk_figure(log, push, path, *, title: str, vref_mps: float, foot_half_size_
     ax.set_ylabel("y [m]")
     ax.set_title("footsteps (top view)")
     # below the axes: the equal-aspect top view leaves room there, and the trace stays visible
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
+    # (a fixed gap in points under the axes, past the tick labels and the x label, whatever
+    # the view's height)
+    from matplotlib.transforms import offset_copy
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=2,
+              bbox_transform=offset_copy(ax.transAxes, fig=fig, y=-36, units="points"))
     ax1 = fig.add_subplot(gs[0, 1])
     ax1.plot(t, log.xi_ref_W[:, 1], "--", color="gray", label="DCM planned (reference)")
     ax1.plot(t, log.xi_W[:, 1], color="C1", label="DCM measured")
