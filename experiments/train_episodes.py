@@ -49,6 +49,7 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "")
 
     def one_step(carry, _):
         st, alive, end, pushes, k = carry
+        alive = alive & (k < n_steps)  # the last chunk may run past the episodes' length
         nst = env.step(st, act(st.obs))
         pushes = pushes + jnp.where(alive, nst.metrics["pushes"], 0.0)
         ended = alive & (nst.done > 0)
@@ -130,9 +131,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     if a.bank is not None:
         from kangaroo_mjx.envs.state_bank import StateBank
-        from kangaroo_mjx.training.train import _bank_like
         try:
-            bank = StateBank.load(a.bank, _bank_like(base))
+            bank = StateBank.load_for(a.bank, base)
         except (ValueError, KeyError, OSError) as e:
             ap.error(f"--bank {a.bank}: not a state bank of this model ({e})")
         bank_cfg = dict(file=str(a.bank))

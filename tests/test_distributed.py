@@ -13,12 +13,9 @@ import textwrap
 
 import numpy as np
 import pytest
+from toy_envs import TOY, checkpoint_leaves
 
 from kangaroo_mjx.training.distributed import DistributedConfig
-
-TOY = dict(num_envs=8, unroll_length=10, batch_size=8, num_minibatches=4,
-           num_updates_per_batch=4, learning_rate=3e-3, entropy_cost=1e-3, reward_scaling=1.0,
-           policy_hidden_layer_sizes=[32, 32], value_hidden_layer_sizes=[32, 32])
 
 
 @pytest.mark.parametrize("args, match", [
@@ -75,12 +72,6 @@ def _run_code(run_dir, devices, dist):
     """)
 
 
-def _leaves(run_dir):
-    import flax.serialization
-    blob = flax.serialization.msgpack_restore((run_dir / "checkpoint.msgpack").read_bytes())
-    return [np.asarray(blob["leaves"][k]) for k in sorted(blob["leaves"])]
-
-
 def test_two_processes_on_loopback_equal_one_process(tmp_path):
     one = tmp_path / "one"
     r = subprocess.run([sys.executable, "-c", _run_code(one, 4, None)], capture_output=True,
@@ -100,7 +91,7 @@ def test_two_processes_on_loopback_equal_one_process(tmp_path):
     for p, (_out, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-4000:]
     assert "process 0 of 2" in outs[0][0] and "process 1 of 2" in outs[1][0]
-    a, b = _leaves(one), _leaves(two)
+    a, b = checkpoint_leaves(one)[0], checkpoint_leaves(two)[0]
     assert len(a) == len(b)
     for x, y in zip(a, b, strict=True):
         assert x.shape == y.shape

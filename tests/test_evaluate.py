@@ -138,6 +138,5 @@ def test_batch_sharded_over_four_cpu_devices_equals_one_device():
             assert a[k] == b[k], (k, a, b)
         for k in ("fall_time_s", "recovery_time_s"):
             assert (a[k] is None) == (b[k] is None), (k, a, b)
-            if a[k] is not None:  # 4 lanes on a device and 1 may round float32 differently,
-                # and a fall amplifies that (docs/benchmarks.md, branched trials)
-                assert a[k] == pytest.approx(b[k], abs=0.05), (k, a, b)
+            if a[k] is not None:
+                assert a[k] == pytest.approx(b[k], abs=0.011), (k, a, b)

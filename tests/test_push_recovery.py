@@ -85,9 +85,7 @@ def test_bank_save_load_round_trip(base_sim, bank, tmp_path):
         StateBank.load(path, wrong)
     # the structure a resumed training run checks its cached bank against, built without
     # simulating, takes the recorded bank as it is
-    from kangaroo_mjx.training.train import _bank_like
-
-    again = StateBank.load(path, _bank_like(base_sim))
+    again = StateBank.load_for(path, base_sim)
     for a, b in zip(jax.tree.leaves(bank), jax.tree.leaves(again), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 

@@ -13,10 +13,7 @@ import textwrap
 
 import numpy as np
 import pytest
-
-TOY = dict(num_envs=8, unroll_length=10, batch_size=8, num_minibatches=4,
-           num_updates_per_batch=4, learning_rate=3e-3, entropy_cost=1e-3, reward_scaling=1.0,
-           policy_hidden_layer_sizes=[32, 32], value_hidden_layer_sizes=[32, 32])
+from toy_envs import TOY, checkpoint_leaves
 
 
 def _python(code, timeout_s=600):
@@ -43,11 +40,7 @@ def _toy_run(run_dir, iterations, resume=False, env_state=True):
     """)
 
 
-def _leaves(run_dir):
-    import flax.serialization
-    blob = flax.serialization.msgpack_restore((run_dir / "checkpoint.msgpack").read_bytes())
-    return [np.asarray(blob["leaves"][k]) for k in sorted(blob["leaves"])], json.loads(
-        blob["meta"])
+
 
 
 def test_tiny_ppo_improves_its_return(tmp_path):
@@ -65,8 +58,8 @@ def test_resume_in_a_fresh_process_equals_the_straight_run(tmp_path):
     _toy_run(tmp_path / "straight", 4)
     _toy_run(tmp_path / "halves", 2)
     _toy_run(tmp_path / "halves", 4, resume=True)
-    a, meta_a = _leaves(tmp_path / "straight")
-    b, meta_b = _leaves(tmp_path / "halves")
+    a, meta_a = checkpoint_leaves(tmp_path / "straight")
+    b, meta_b = checkpoint_leaves(tmp_path / "halves")
     assert meta_a["iteration"] == meta_b["iteration"] == 4
     assert len(a) == len(b)
     for x, y in zip(a, b, strict=True):
@@ -81,8 +74,8 @@ def test_compact_checkpoint_resumes_with_fresh_episodes(tmp_path):
     same parameters and counters (the episodes start afresh, so it is not the straight run)."""
     _toy_run(tmp_path / "full", 2)
     _toy_run(tmp_path / "compact", 2, env_state=False)
-    full, _ = _leaves(tmp_path / "full")
-    compact, meta = _leaves(tmp_path / "compact")
+    full, _ = checkpoint_leaves(tmp_path / "full")
+    compact, meta = checkpoint_leaves(tmp_path / "compact")
     assert meta["env_state"] is False and len(compact) < len(full)
     # TrainState's leaves: parameters, normaliser, optimiser state, [environments], key, counters
     n = len(compact) - 3
@@ -90,7 +83,7 @@ def test_compact_checkpoint_resumes_with_fresh_episodes(tmp_path):
         np.testing.assert_array_equal(x, y)
     r = _toy_run(tmp_path / "compact", 4, resume=True, env_state=False)
     assert "fresh episode" in r.stderr
-    after, meta = _leaves(tmp_path / "compact")
+    after, meta = checkpoint_leaves(tmp_path / "compact")
     assert meta["iteration"] == 4 and len(after) == len(compact)
 
 
@@ -124,7 +117,7 @@ def test_command_line_trains_the_push_recovery_env(tmp_path):
     r = subprocess.run(base + ["--preset", "cpu", "--out", str(run), "--iterations", "1"]
                        + small, capture_output=True, text=True, timeout=900, env=env)
     assert r.returncode == 0, r.stderr[-4000:]
-    _, meta = _leaves(run)
+    _, meta = checkpoint_leaves(run)
     assert meta["iteration"] == 1 and meta["env_steps"] == 2 * 2 * 3
     assert (run / "training_curve.png").is_file() and (run / "config.json").is_file()
     assert len((run / "progress.csv").read_text().splitlines()) == 2

@@ -4,7 +4,23 @@ learns raises its return from about 0.7 to about 1 per step within a few dozen i
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
+
+# a small PPO configuration that learns HalfTarget within a few dozen iterations
+TOY = dict(num_envs=8, unroll_length=10, batch_size=8, num_minibatches=4,
+           num_updates_per_batch=4, learning_rate=3e-3, entropy_cost=1e-3, reward_scaling=1.0,
+           policy_hidden_layer_sizes=[32, 32], value_hidden_layer_sizes=[32, 32])
+
+
+def checkpoint_leaves(run_dir):
+    """(the leaves of a run's checkpoint in order, its metadata)."""
+    import json
+
+    import flax.serialization
+    blob = flax.serialization.msgpack_restore((run_dir / "checkpoint.msgpack").read_bytes())
+    return [np.asarray(blob["leaves"][k]) for k in sorted(blob["leaves"])], json.loads(
+        blob["meta"])
 
 
 class HalfTarget(Env):

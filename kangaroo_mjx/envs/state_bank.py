@@ -10,7 +10,8 @@ which an observation is computed). Robots that fell are left out. ``StateBank.sa
 draws one entry uniformly (an index into the stacked pytree: no simulation at reset).
 
 A bank is saved and loaded as an ``.npz`` of its leaves (``save`` / ``load``, written
-atomically), checked against the structure and shapes of the simulation it is loaded for.
+atomically), checked against the structure and shapes of the simulation it is loaded for
+(``load_for(path, sim)`` builds that structure from the simulation without simulating).
 """
 
 from __future__ import annotations
@@ -87,6 +88,21 @@ class StateBank:
                 raise ValueError(f"{path}: array {k} has shape {a.shape} {a.dtype}, the "
                                  f"simulation's is [N, {r.shape[1:]}] {r.dtype}")
         return jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
+
+    @classmethod
+    def load_for(cls, path, sim: WalkingSim) -> StateBank:
+        """``load`` checked against ``sim``'s state and log structure, built without simulating
+        (one ``eval_shape`` of a tick): for a bank cached by an earlier process.
+
+        Raises:
+          ValueError: as ``load``.
+        """
+        s = sim.reset()
+        dtype = s.ctl.t_s.dtype
+        lg = jax.eval_shape(sim.step, s, jnp.zeros(2, dtype), Pushes.make([], 1, dtype))[1]
+        like = cls(state=jax.tree.map(lambda x: x[None], s),
+                   log=jax.tree.map(lambda x: jax.ShapeDtypeStruct((1,) + x.shape, x.dtype), lg))
+        return cls.load(path, like)
 
 
 def record_bank(sim: WalkingSim, *, n_robots: int = 8, seconds: float = 6.0,

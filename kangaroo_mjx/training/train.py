@@ -154,7 +154,7 @@ def build(cfg: dict, run_dir=None):
         try:
             if json.loads(cached.with_suffix(".json").read_text()) != bank_key:
                 raise ValueError("recorded with other settings")
-            bank = StateBank.load(cached, _bank_like(base))
+            bank = StateBank.load_for(cached, base)
             log.info("state bank: %d walking states loaded from %s", bank.size, cached)
         except (ValueError, OSError, KeyError) as e:
             log.warning("state bank in %s not used (%s): recording it again", cached, e)
@@ -172,23 +172,6 @@ def build(cfg: dict, run_dir=None):
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
     return env, PPOTrainer(env, ppo_cfg, env_cfg.episode_length)
-
-
-def _bank_like(sim):
-    """The structure, shapes and dtypes of a one-entry state bank of ``sim`` (for
-    ``StateBank.load``), without simulating."""
-    import jax
-    import jax.numpy as jnp
-
-    from kangaroo_mjx.envs.pushes import Pushes
-    from kangaroo_mjx.envs.state_bank import StateBank
-
-    s = sim.reset()
-    dtype = s.ctl.t_s.dtype
-    lg = jax.eval_shape(sim.step, s, jnp.zeros(2, dtype), Pushes.make([], 1, dtype))[1]
-    return StateBank(state=jax.tree.map(lambda x: x[None], s),
-                     log=jax.tree.map(lambda x: jax.ShapeDtypeStruct((1,) + x.shape, x.dtype),
-                                      lg))
 
 
 class _Stop:
