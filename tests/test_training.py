@@ -159,3 +159,39 @@ def test_sharded_over_four_cpu_devices_equals_one_device():
     counts = [line for line in r.stdout.splitlines() if line.isdigit()]
     assert counts == ["1", "4"], r.stdout  # devices holding the environment states
     assert "must be a multiple of the number of devices, 4" in r.stdout, r.stdout
+
+
+@pytest.mark.parametrize("std", [0.1, 0.3, 1.0])
+def test_initial_policy_starts_near_nominal_with_the_set_std(std):
+    import jax
+    import jax.numpy as jnp
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    from kangaroo_mjx.training.ppo import initial_policy_params
+
+    nets = ppo_networks.make_ppo_networks(25, 3, policy_hidden_layer_sizes=(256, 256))
+    brax_params = nets.policy_network.init(jax.random.PRNGKey(0))
+    params = initial_policy_params(brax_params, std, 0.01)
+    assert jax.tree.structure(params) == jax.tree.structure(brax_params)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (512, 25))
+    dist = nets.parametric_action_distribution
+    # Brax's own sampler, pre-tanh: the spread around the mean is the requested std in every
+    # state, and the mean is near zero (the nominal step parameters)
+    raw = nets.policy_network.apply(None, params, obs)
+    keys = jax.random.split(jax.random.PRNGKey(2), 512)
+    samples = jax.vmap(lambda k: dist.sample_no_postprocessing(raw, k))(keys)  # [512, 512, 3]
+    spread = jnp.std(samples, axis=0)
+    np.testing.assert_allclose(spread, std, rtol=0.15)
+    assert float(jnp.max(jnp.abs(jnp.mean(samples, axis=0)))) < 0.05 + 0.25 * std
+    # Brax's initialisation, for contrast: a mean far from nominal in some states
+    raw0 = nets.policy_network.apply(None, brax_params, obs)
+    assert float(jnp.max(jnp.abs(raw0[:, :3]))) > 10 * float(jnp.max(jnp.abs(raw[:, :3])))
+
+
+def test_initial_std_out_of_range_is_refused():
+    from kangaroo_mjx.training.ppo import PPOConfig
+
+    with pytest.raises(ValueError, match="init_action_std"):
+        PPOConfig(init_action_std=0.0)
+    with pytest.raises(ValueError, match="init_mean_scale"):
+        PPOConfig(init_mean_scale=2.0)

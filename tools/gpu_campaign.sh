@@ -23,7 +23,9 @@
 #           stopped by SIGTERM after TRAIN_S seconds (default 470; it checkpoints after the
 #           iteration in progress); TRAIN_RESUME=DIR first copies a run folder brought along
 #           (e.g. a committed compact checkpoint) into TRAIN_RUN when that holds none; compiled
-#           code is cached in JAX_COMPILATION_CACHE_DIR (default /tmp/jax_cache). The compact
+#           code is cached in JAX_COMPILATION_CACHE_DIR (default /tmp/jax_cache); TRAIN_SET
+#           (e.g. "ppo.learning_rate=1e-4 env.push_force_max_N=300") sets options of a fresh
+#           run (train --set, one per word). The compact
 #           checkpoint, progress and curve go to OUT_DIR/ppo-gpu, the policy to OUT_DIR/policy;
 #   rleval: RL against the baseline with the policy of TRAIN_RUN (exported to OUT_DIR/policy):
 #           EVAL_EPISODES (default 1000) 20 s episodes of the training distribution from the
@@ -93,6 +95,7 @@ if [ "$PART" = train ]; then
     targs=(--resume "$RUN_DIR")
   else
     targs=(--preset gpu --out "$RUN_DIR")
+    for kv in ${TRAIN_SET:-}; do targs+=(--set "$kv"); done
   fi
   timeout -s TERM "${TRAIN_S:-470}" python3 -m kangaroo_mjx.training.train "${targs[@]}" 2>&1 \
     | grep -v "import warp\|import mujoco_warp" | tee -a "$LOG"

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -58,9 +59,45 @@ from kangaroo_mjx.validation import check_int, check_range
 jax_compat.install()  # Brax 0.14 calls jax.device_put_replicated, which jax >= 0.10 lacks
 
 
+def initial_policy_params(params, action_std: float, mean_scale: float):
+    """Brax's freshly initialised tanh-normal actor, reshaped so that it starts near the
+    nominal action with a chosen exploration noise (the recommendation of Andrychowicz et al.,
+    "What matters in on-policy RL", 2021: a last layer 100 times smaller, a lower initial std).
+
+    The actor's last layer outputs ``[loc (A), raw_scale (A)]`` and Brax's distribution takes
+    ``std = softplus(raw_scale) + 0.001``. Here the mean half of its kernel is multiplied by
+    ``mean_scale`` and its bias zeroed; the scale half of the kernel is multiplied by
+    ``mean_scale`` too and its bias set to ``softplus^-1(action_std - 0.001)``, so every state
+    starts at about ``action_std``. The network's structure is Brax's, unchanged.
+
+    Args:
+      params: the actor's parameters from ``policy_network.init`` (``{"params": {"hidden_0":
+        ..., "hidden_K": {"kernel": [H, 2A], "bias": [2A]}}}``).
+      action_std: pre-tanh std of the initial policy, in (0.001, 2].
+      mean_scale: factor on the last layer's weights, in [0, 1].
+
+    Returns:
+      The parameters, same structure.
+    """
+    layers = params["params"]
+    last = max((k for k in layers if k.startswith("hidden_")), key=lambda k: int(k[7:]))
+    kernel, bias = layers[last]["kernel"], layers[last]["bias"]
+    n = bias.shape[-1] // 2
+    raw = math.log(math.expm1(action_std - 0.001))  # softplus^-1
+    new_last = dict(layers[last], kernel=kernel * mean_scale,
+                    bias=jnp.concatenate([jnp.zeros_like(bias[:n]),
+                                          jnp.full_like(bias[n:], raw)]))
+    return {**params, "params": {**layers, last: new_last}}
+
+
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
     """PPO hyper-parameters (Brax's names; see ``brax.training.agents.ppo.train``).
+
+    ``init_action_std`` and ``init_mean_scale`` shape the initial policy (``initial_policy_params``)
+    and are not Brax's: Brax's tanh-normal actor starts at a pre-tanh std of softplus(0) = 0.69,
+    i.e. a region angle theta with a spread of about 50 deg redrawn at every 20 ms step, which
+    makes the robot fall or trip over its own legs whatever the mean does.
 
     Environment steps per iteration: ``batch_size * num_minibatches * unroll_length``;
     ``batch_size * num_minibatches`` must be a multiple of ``num_envs``.
@@ -81,6 +118,10 @@ class PPOConfig:
     normalize_observations: bool = True
     policy_hidden_layer_sizes: tuple = (256, 256)
     value_hidden_layer_sizes: tuple = (256, 256)
+    # the initial policy (see PPOTrainer.init): its pre-tanh action std, and the factor on the
+    # last layer's mean weights (0.01: the initial mean action is close to 0, i.e. nominal)
+    init_action_std: float = 0.3
+    init_mean_scale: float = 0.01
     seed: int = 0
 
     def __post_init__(self):
@@ -98,6 +139,8 @@ class PPOConfig:
         check_range("clipping_epsilon", self.clipping_epsilon, 0.0, 1.0, lo_open=True)
         check_range("reward_scaling", self.reward_scaling, 0.0, 1e3, lo_open=True)
         check_range("max_grad_norm", self.max_grad_norm, 0.0, 1e6, lo_open=True)
+        check_range("init_action_std", self.init_action_std, 0.01, 2.0)
+        check_range("init_mean_scale", self.init_mean_scale, 0.0, 1.0)
 
     @property
     def steps_per_iteration(self) -> int:
@@ -234,7 +277,8 @@ class PPOTrainer:
         obs_size = self.env.observation_size
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
         params = ppo_losses.PPONetworkParams(
-            policy=self.networks.policy_network.init(k_pol),
+            policy=initial_policy_params(self.networks.policy_network.init(k_pol),
+                                         self.cfg.init_action_std, self.cfg.init_mean_scale),
             value=self.networks.value_network.init(k_val))
         env_state = self.reset_envs(k_env)
         return self.place(TrainState(params=params, normalizer=normalizer,
