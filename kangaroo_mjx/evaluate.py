@@ -19,8 +19,8 @@ its last recorded state (every 20 ms) before the onset instead of walking from r
 simulates at most 3.02 s; the walk is the same, but float32 rounding differs between a batched
 and a single robot, and a fall amplifies it (on 32 trials: the same falls and recoveries, fall
 times within 0.11 s, the self-collision flag of 4 falling robots different). ``--engine mujoco``
-runs each row with plain MuJoCo (the C engine), the same controller and policy
-(``runners.run_mujoco``; slow).
+runs the rows with plain MuJoCo (the C engine), the same controller and policy, ``--batch``
+robots in lock step with the controller batched (``runners.run_mujoco_batch``).
 
 ``--mode rl`` runs the policy (``--policy DIR``, default the committed
 ``assets/policies/ppo-push-recovery``) through ``policy.PolicyDriver``; ``--mode baseline`` the
@@ -215,9 +215,10 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     Args:
       mode: ``"baseline"`` or ``"rl"``.
       policy: a ``policy.Policy`` (``rl`` only).
-      engine: ``"mjx"`` (batched) or ``"mujoco"`` (one robot at a time, plain MuJoCo).
+      engine: ``"mjx"`` (batched) or ``"mujoco"`` (plain MuJoCo, ``batch`` robots in lock step
+        from rest; ``start`` does not apply).
       vref_mps: forward walking speed [m/s].
-      batch: robots per batched run (mjx; default 64 on the CPU, 1024 on a GPU), rounded up
+      batch: robots per batched run (default 64 on the CPU, 1024 on a GPU); mjx: rounded up
         to a multiple of the number of devices.
       chunk_s: simulated seconds per compiled chunk (mjx).
       devices: the devices a batch is sharded over along its robot axis (mjx); None =
@@ -234,7 +235,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     import jax.numpy as jnp
 
     from kangaroo_mjx.envs.pushes import Pushes
-    from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco
+    from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco_batch
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import PolicyDriver
 
@@ -250,13 +251,23 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     out = [None] * len(rows)
     t0 = time.perf_counter()
     if engine == "mujoco":
-        for i, row in enumerate(rows):
-            pushes = Pushes.make([tuple(row)] if row[0] > 0 else [], max_pushes=1)
-            lg = run_mujoco(sim, float(row[2]) + window, v_ref, pushes, driver=driver)
-            out[i] = trial_result(lg, row, cfg, vref_mps)
-            log.info("[evaluate mujoco] trial %d/%d  wall %.0f s  ETA %.0f s", i + 1, len(rows),
-                     time.perf_counter() - t0,
-                     (time.perf_counter() - t0) / (i + 1) * (len(rows) - i - 1))
+        if batch is None:
+            batch = 1024 if jax.default_backend() == "gpu" else 64
+        order = np.argsort(rows[:, 2], kind="stable")
+        for b0 in range(0, len(rows), batch):
+            idx = order[b0:b0 + batch]
+            sub = rows[idx]
+            pushes = Pushes(force_N=jnp.asarray(sub[:, :1], v_ref.dtype),
+                            dir_deg=jnp.asarray(sub[:, 1:2], v_ref.dtype),
+                            t_onset_s=jnp.asarray(sub[:, 2:3], v_ref.dtype))
+            logs = run_mujoco_batch(sim, sub[:, 2] + window, v_ref, pushes, driver=driver,
+                                    label=f"evaluate mujoco {mode}")
+            for j, lg in enumerate(logs):
+                out[idx[j]] = trial_result(lg, rows[idx[j]], cfg, vref_mps)
+            done = b0 + idx.size
+            el = time.perf_counter() - t0
+            log.info("[evaluate mujoco %s] %d/%d trials  wall %.0f s  ETA %.0f s", mode, done,
+                     len(rows), el, el / done * (len(rows) - done))
         return out
     if engine != "mjx":
         raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")

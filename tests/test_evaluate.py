@@ -5,6 +5,7 @@ loop driven by MJX and by plain MuJoCo alike."""
 import json
 import types
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -86,10 +87,11 @@ def test_one_trial_equals_simulate(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_policy_in_the_loop_mjx_against_mujoco():
-    """The committed policy walking 0.6 s from rest, the physics by MJX and by plain MuJoCo:
-    the same actions path (the base within 5 mm) and the same phases."""
+    """The committed policy walking 0.6 s from rest, the physics by MJX and by plain MuJoCo
+    (``run_mujoco_batch``: two robots in lock step, the second ending at 0.4 s): the same
+    actions path (the base within 5 mm) and the same phases, for each robot."""
     from kangaroo_mjx.envs.pushes import Pushes
-    from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco
+    from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco_batch
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 
@@ -99,13 +101,16 @@ def test_policy_in_the_loop_mjx_against_mujoco():
     pushes = Pushes.make([])
     _, log, _ = ChunkRunner(sim, chunk_s=0.6, driver=driver).run(
         driver.init(sim.reset()), 0.6, v, pushes)
-    ref = run_mujoco(sim, 0.6, v, pushes, driver=driver)
-    n = ref.t_s.size
-    assert n == np.asarray(log.t_s).size
-    err = np.abs(np.asarray(log.base_W) - ref.base_W).max()
-    assert err < 5e-3, err
-    assert np.mean(np.asarray(log.in_ss) == ref.in_ss) >= 0.95
-    np.testing.assert_allclose(np.asarray(log.theta_rad), ref.theta_rad, atol=0.05)
+    two = jax.tree.map(lambda x: jnp.stack([x, x]), pushes)
+    refs = run_mujoco_batch(sim, [0.6, 0.4], v, two, driver=driver)
+    for ref, seconds in zip(refs, (0.6, 0.4), strict=True):
+        n = ref.t_s.size
+        assert n == round(seconds / sim.dt_s / sim.cfg.log_every)
+        np.testing.assert_allclose(ref.t_s[-1], seconds, atol=1e-6)
+        err = np.abs(np.asarray(log.base_W)[:n] - ref.base_W).max()
+        assert err < 5e-3, err
+        assert np.mean(np.asarray(log.in_ss)[:n] == ref.in_ss) >= 0.95
+        np.testing.assert_allclose(np.asarray(log.theta_rad)[:n], ref.theta_rad, atol=0.05)
 
 
 @pytest.mark.slow

@@ -5,7 +5,8 @@ compile for all chunks), concatenates their logs and reports progress through ``
 (logger ``kangaroo_mjx.envs.runners``; a script shows the lines with ``logging.basicConfig``).
 Batched runs go through ``cpu_batch.group_vmap``, so large batches do not hit jaxlib 0.10's
 CPU LAPACK hang. ``run_mujoco`` drives the same controller with plain MuJoCo (the C engine),
-one robot in a Python loop, as the engine cross-check.
+one robot in a Python loop, as the engine cross-check; ``run_mujoco_batch`` does the same for
+N robots in lock step, the controller and policy batched (one jitted call per tick for all).
 """
 
 from __future__ import annotations
@@ -185,3 +186,131 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
                 break
     return jax.tree.map(lambda *a: np.stack(a), *logs)
 
+
+
+def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=None,
+                     label: str = "mujoco") -> list:
+    """Plain-MuJoCo rollouts of N robots in lock step: the engine check at the cost of one.
+
+    The same closed loop as ``run_mujoco`` (every robot starts at rest from the stance
+    keyframe), with the controller, the log sample and (with ``driver``) the policy jitted and
+    vmapped over the N robots, one call per tick for all of them; the physics is one
+    ``mj_step`` per robot (MuJoCo's C engine) and the events are read from each ``MjData`` as
+    ``run_mujoco`` reads them. A robot stops being stepped at its fall or at its own end time
+    (its log stops at the first sample after either); the run stops when every robot has.
+
+    Args:
+      sim: WalkingSim (its model, controller and ``SimConfig``).
+      seconds: [N] simulated time per robot [s] (or one value for all).
+      v_ref_W: [2] reference walking velocity [m/s], shared.
+      pushes: ``Pushes`` with leaves [N, P] (a row of push slots per robot).
+      driver: None, or a ``policy.PolicyDriver`` (its policy sets every robot's step
+        parameters every ``driver.ticks`` ticks; the first step applies action 0).
+      label: prefix of the progress lines (INFO, this module's logger, every simulated second).
+
+    Returns:
+      A list of N ``TickLog`` of numpy arrays, each with a leading time axis (one sample every
+      ``log_every`` ticks), as ``run_mujoco`` returns for one robot.
+
+    Raises:
+      ValueError: if ``seconds`` and the pushes' rows differ in number, or a time is not in
+        (0, 3600] s.
+    """
+    n = int(np.asarray(pushes.force_N).shape[0])
+    secs = np.broadcast_to(np.asarray(seconds, float), (n,)) if np.ndim(seconds) == 0 \
+        else np.asarray(seconds, float)
+    if secs.shape != (n,):
+        raise ValueError(f"seconds: one value or one per robot ({n}), got shape {secs.shape}")
+    for s_ in secs:
+        check_range("seconds", float(s_), 0.0, 3600.0, lo_open=True, unit="s")
+    m, ctl, cfg = sim.m, sim.ctl, sim.cfg
+    q0, v0 = sim.keyframe_state()
+    datas = []
+    for _ in range(n):
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = q0, v0
+        mujoco.mj_forward(m, d)
+        datas.append(d)
+    state = jax.vmap(lambda q, v: ctl.init(q, v))(jnp.asarray(np.stack([d.qpos for d in datas])),
+                                                  jnp.asarray(np.stack([d.qvel for d in datas])))
+    dtype = state.t_s.dtype
+    v_ref = jnp.asarray(v_ref_W, dtype)
+
+    def tick1(st, q, v, fc, t, prm, p):
+        st2, tau, info = ctl.step(st, q, v, v_ref, fc, mode=cfg.mode, params=prm)
+        return st2, tau, info, push_force_W(p, t, st.planner.yaw_rad, cfg.push_duration_s)
+
+    tick = jax.jit(group_vmap(tick1, m.nv))
+    sample = jax.jit(jax.vmap(tick_log))
+    if driver is not None:
+        sole_ids = list(driver.env.sole_site_ids)
+
+        def act1(planner, soles, qv, lg, prev):
+            a = driver.act_on(driver.env.observe_arrays(planner, soles, qv, lg, prev))
+            return a, driver.env.step_params(a)
+
+        act = jax.jit(jax.vmap(act1))
+        prev_a = jnp.zeros((n, 3), dtype)
+        params = jax.jit(jax.vmap(driver.env.step_params))(prev_a)
+    else:
+        params = None
+    every = cfg.log_every
+    n_ticks = np.round(secs / sim.dt_s).astype(int)
+    active = np.ones(n, bool)  # still stepped
+    ended_at = np.full(n, -1)  # index of the last log sample kept per robot
+    fell = np.zeros(n, bool)
+    coll = np.zeros(n, bool)
+    flags = [sim.sensor.from_mujoco(d) for d in datas]
+    samples, last = [], None
+    t0 = time.perf_counter()
+    for i in range(int(n_ticks.max())):
+        t = i * sim.dt_s
+        if driver is not None and i % driver.ticks == 0 and last is not None:
+            prev_a, params = act(state.planner, jnp.asarray(
+                np.stack([d.site_xpos[sole_ids] for d in datas]), dtype),
+                jnp.asarray(np.stack([d.qvel for d in datas]), dtype), last, prev_a)
+        planner_before = state.planner
+        q = jnp.asarray(np.stack([d.qpos for d in datas]), dtype)
+        v = jnp.asarray(np.stack([d.qvel for d in datas]), dtype)
+        fc = _foot_flags(flags)
+        state, tau, info, f_push = tick(state, q, v, fc, jnp.full((n,), t, dtype), params,
+                                        pushes)
+        tau, f_push = np.asarray(tau), np.asarray(f_push)
+        for k in np.nonzero(active)[0]:
+            d = datas[k]
+            d.ctrl[:] = 0.0
+            d.ctrl[sim.info.actuator_ids] = tau[k]
+            d.xfrc_applied[:] = 0.0
+            d.xfrc_applied[sim.base_body, :3] = f_push[k]
+            mujoco.mj_step(m, d)
+            flags[k] = sim.sensor.from_mujoco(d)
+            finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+            fell[k] |= bool(not finite or d.subtree_com[sim.base_body, 2] < cfg.fall_com_height_m
+                            or bool(flags[k].floor_nonfoot))
+            coll[k] |= bool(flags[k].self_collision)
+        at_sample = (i + 1) % every == 0
+        if at_sample or (driver is not None and (i + 1) % driver.ticks == 0):
+            last = sample(jnp.full((n,), (i + 1) * sim.dt_s, dtype),
+                          jnp.asarray(np.stack([d.qpos for d in datas]), dtype),
+                          jnp.asarray(np.stack([d.subtree_com[sim.base_body] for d in datas]),
+                                      dtype), info, planner_before, _foot_flags(flags),
+                          jnp.asarray(fell), jnp.asarray(coll), jnp.asarray(f_push, dtype))
+        if at_sample:
+            samples.append(jax.tree.map(np.asarray, last))
+            stop = active & (fell | (i + 1 >= n_ticks))
+            ended_at[stop] = len(samples) - 1
+            active &= ~stop
+            if (i + 1) % 1000 == 0 and log.isEnabledFor(logging.INFO):
+                log.info("[%s] t = %6.2f s  running %d/%d  fallen %d  wall %7.1f s", label,
+                         (i + 1) * sim.dt_s, int(active.sum()), n, int(fell.sum()),
+                         time.perf_counter() - t0)
+            if not active.any():
+                break
+    ended_at[ended_at < 0] = len(samples) - 1
+    return [jax.tree.map(lambda *a, k=k: np.stack([x[k] for x in a]), *samples[:ended_at[k] + 1])
+            for k in range(n)]
+
+
+def _foot_flags(flags) -> jax.Array:
+    """[N, 2] bool foot-contact flags of a list of ``ContactFlags`` (one per robot)."""
+    return jnp.asarray(np.stack([np.asarray(f.foot) for f in flags]))

@@ -120,7 +120,7 @@ class PPOConfig:
     value_hidden_layer_sizes: tuple = (256, 256)
     # the initial policy (see PPOTrainer.init): its pre-tanh action std, and the factor on the
     # last layer's mean weights (0.01: the initial mean action is close to 0, i.e. nominal)
-    init_action_std: float = 0.3
+    init_action_std: float = 0.15
     init_mean_scale: float = 0.01
     seed: int = 0
 
