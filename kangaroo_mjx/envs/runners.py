@@ -102,7 +102,8 @@ class ChunkRunner:
 
 
 def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=None, qvel=None,
-               params: StepParams | None = None, driver=None) -> TickLog:
+               params: StepParams | None = None, driver=None,
+               timing: dict | None = None) -> TickLog:
     """Plain-MuJoCo rollout of the same controller (one robot, a Python loop; slow).
 
     The engine check of the MJX simulation: the controller (and, with ``driver``, a
@@ -110,6 +111,9 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
     is the same jitted code, the physics is MuJoCo's C engine (``mj_step``), and falls and
     self-collisions are detected as ``WalkingSim`` detects them. The run stops at the first log
     sample after a fall (as the MJX simulation freezes a fallen robot).
+
+    ``timing``, if given, receives ``first_tick_s`` (the wall time of the first tick, its
+    compiles included), ``wall_s`` and ``ticks``.
 
     Returns:
       TickLog of numpy arrays with a leading time axis, one sample every ``log_every`` ticks
@@ -152,7 +156,10 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
     prev_a = jnp.zeros(3, dtype)
     every = cfg.log_every
     n = int(round(seconds / sim.dt_s))
+    t0 = time.perf_counter()
     for i in range(n):
+        if i == 1 and timing is not None:
+            timing["first_tick_s"] = time.perf_counter() - t0
         t = i * sim.dt_s
         if driver is not None and i % driver.ticks == 0:
             if last is None:  # the first policy step applies action 0, as PolicyDriver's does
@@ -184,12 +191,14 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
             logs.append(jax.tree.map(np.asarray, last))
             if fell:
                 break
+    if timing is not None:
+        timing.update(wall_s=time.perf_counter() - t0, ticks=i + 1)
     return jax.tree.map(lambda *a: np.stack(a), *logs)
 
 
 
 def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=None,
-                     label: str = "mujoco") -> list:
+                     label: str = "mujoco", timing: dict | None = None) -> list:
     """Plain-MuJoCo rollouts of N robots in lock step: the engine check at the cost of one.
 
     The same closed loop as ``run_mujoco`` (every robot starts at rest from the stance
@@ -207,6 +216,8 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
       driver: None, or a ``policy.PolicyDriver`` (its policy sets every robot's step
         parameters every ``driver.ticks`` ticks; the first step applies action 0).
       label: prefix of the progress lines (INFO, this module's logger, every simulated second).
+      timing: if given, receives ``first_tick_s`` (the first tick's wall time, its compiles
+        included), ``wall_s`` and ``ticks``.
 
     Returns:
       A list of N ``TickLog`` of numpy arrays, each with a leading time axis (one sample every
@@ -264,6 +275,8 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
     samples, last = [], None
     t0 = time.perf_counter()
     for i in range(int(n_ticks.max())):
+        if i == 1 and timing is not None:
+            timing["first_tick_s"] = time.perf_counter() - t0
         t = i * sim.dt_s
         if driver is not None and i % driver.ticks == 0 and last is not None:
             prev_a, params = act(state.planner, jnp.asarray(
@@ -306,6 +319,8 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
                          time.perf_counter() - t0)
             if not active.any():
                 break
+    if timing is not None:
+        timing.update(wall_s=time.perf_counter() - t0, ticks=i + 1)
     ended_at[ended_at < 0] = len(samples) - 1
     return [jax.tree.map(lambda *a, k=k: np.stack([x[k] for x in a]), *samples[:ended_at[k] + 1])
             for k in range(n)]
