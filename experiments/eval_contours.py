@@ -67,7 +67,7 @@ def quarter_windows(vref_mps: float, policy=None, t_after_s: float = 3.0) -> dic
     from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
     from kangaroo_mjx.policy import PolicyDriver
 
-    sim = WalkingSim(cfg=SimConfig(mode="baseline" if policy is None else "parametrised",
+    sim = WalkingSim(cfg=SimConfig(mode="baseline" if policy is None else policy.sim_mode,
                                    max_pushes=1))
     driver = None if policy is None else PolicyDriver(sim, policy)
     s0 = sim.reset() if driver is None else driver.init(sim.reset())

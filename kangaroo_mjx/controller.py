@@ -40,7 +40,11 @@ from kangaroo_mjx.frames import yaw_rotation_W
 from kangaroo_mjx.robot import DynamicsModel, DynamicsQuantities, RobotInfo
 from kangaroo_mjx.validation import check_choice, check_range
 
-MODES = ("baseline", "parametrised")
+# baseline: the paper's model-based timing, theta = 0; parametrised: the paper's RL mode (f, r,
+# theta from StepParams, eta-gated; the QP's timing term off); parametrised_qp: as parametrised,
+# with the QP's model-based timing adaptation kept on around the given f and r (not the paper's)
+MODES = ("baseline", "parametrised", "parametrised_qp")
+PARAMETRISED_MODES = ("parametrised", "parametrised_qp")
 
 # the project's walking gait on top of the planner's defaults: each nominal step removes 30 % of
 # the stance foot's lateral offset from the walking line (PlannerConfig.lateral_line_gain)
@@ -260,14 +264,14 @@ class WalkingController:
 
     def _step_parameters(self, state: ControllerState, mode: str, params, dtype):
         """(f_hz, r_ss, theta_rad, eta) of this tick: nominal and theta = 0 (baseline), or the
-        eta-gated ``params`` (parametrised)."""
+        eta-gated ``params`` (the parametrised modes)."""
         check_choice("mode", mode, MODES)
         pcfg = self.planner_cfg
         if mode == "baseline":
             return (jnp.asarray(pcfg.f_nom_hz, dtype), jnp.asarray(pcfg.r_ss_nom, dtype),
                     jnp.zeros((), dtype), jnp.zeros((), dtype))
         if params is None:
-            raise ValueError("mode='parametrised' needs params (StepParams)")
+            raise ValueError(f"mode={mode!r} needs params (StepParams)")
         f, r, eta = P.gate_timing(pcfg, jnp.asarray(params.f_hz, dtype) - pcfg.f_nom_hz,
                                   jnp.asarray(params.r_ss, dtype) - pcfg.r_ss_nom,
                                   state.xi_step_W)
@@ -286,7 +290,7 @@ class WalkingController:
         xi = dyn.com_W + b * dyn.com_vel_W
         ps = state.planner
         ps_new, refs = P.plan_tick(pcfg, ps, xi[:2], v_ref_W, f_hz=f, r_ss=r, theta_rad=theta,
-                                   adapt_timing=(mode == "baseline"), advance=False)
+                                   adapt_timing=(mode != "parametrised"), advance=False)
         v_cmd = P.dcm_tracking_vrp(xi, refs.xi_ref_W, refs.v_ref_W, b, pcfg.K_xi)
         in_contact = jnp.where(ps.in_ss, jnp.stack([~ps.swing_left, ps.swing_left]),
                                jnp.array([True, True]))
@@ -318,9 +322,11 @@ class WalkingController:
           v_ref_W: [2] reference walking velocity [m/s].
           foot_contact: [2] bool (left, right) sole in contact with the floor, from the engine;
             None = no touchdown detection (switches at the planned time only).
-          mode: static, ``"baseline"`` (model-based timing adaptation, theta = 0) or
-            ``"parametrised"`` (f, r, theta from ``params``, eta-gated; QP timing term off).
-          params: StepParams, required in parametrised mode.
+          mode: static, ``"baseline"`` (model-based timing adaptation, theta = 0),
+            ``"parametrised"`` (f, r, theta from ``params``, eta-gated; QP timing term off: the
+            paper's RL mode) or ``"parametrised_qp"`` (the same with the QP's timing
+            adaptation kept on, around the eta-gated f and r).
+          params: StepParams, required in the parametrised modes.
 
         Returns:
           (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), StepInfo).

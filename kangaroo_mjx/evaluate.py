@@ -243,7 +243,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         raise ValueError(f"mode must be 'baseline' or 'rl', got {mode!r}")
     if (mode == "rl") != (policy is not None):
         raise ValueError("a policy is given with mode 'rl' and only then")
-    cfg = SimConfig(mode="parametrised" if mode == "rl" else "baseline", max_pushes=1)
+    cfg = SimConfig(mode=policy.sim_mode if mode == "rl" else "baseline", max_pushes=1)
     sim = WalkingSim(cfg=cfg)
     driver = PolicyDriver(sim, policy) if policy is not None else None
     window = cfg.recovery_window_s

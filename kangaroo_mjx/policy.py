@@ -96,6 +96,7 @@ class Policy:
       config: its resolved training configuration (dict).
       env_cfg: the environment settings it was trained with (``PushRecoveryConfig``).
       metrics: its ``metrics.json``.
+      sim_mode: the ``SimConfig.mode`` it acts through (``env_cfg.controller_mode``).
     """
 
     def __init__(self, path, normalizer, params, networks, config: dict, metrics: dict):
@@ -105,6 +106,7 @@ class Policy:
         self.config = config
         self.metrics = metrics
         self.env_cfg = PushRecoveryConfig(**config["env"])
+        self.sim_mode = self.env_cfg.controller_mode
         self._normalizer, self._params = normalizer, params
         self._infer = ppo_networks.make_inference_fn(networks)((normalizer, params),
                                                                deterministic=True)
@@ -176,19 +178,22 @@ class PolicyCarry:
 
 
 class PolicyDriver:
-    """A ``WalkingSim`` in parametrised mode with a policy choosing f, r and theta at 50 Hz.
+    """A ``WalkingSim`` in a parametrised mode with a policy choosing f, r and theta at 50 Hz.
 
     Args:
-      sim: a parametrised-mode WalkingSim.
+      sim: a WalkingSim in the policy's mode (``Policy.sim_mode``).
       policy: a ``Policy`` (its environment settings give the action map and the ticks per
         step).
 
     Raises:
-      ValueError: if the simulation is not in parametrised mode, or its ``log_every`` does not
+      ValueError: if the simulation is not in the policy's mode, or its ``log_every`` does not
         divide the policy's ticks per step.
     """
 
     def __init__(self, sim: WalkingSim, policy: Policy):
+        if sim.cfg.mode != policy.sim_mode:
+            raise ValueError(f"the policy {policy.path} acts through a {policy.sim_mode!r} "
+                             f"simulation (SimConfig.mode), got {sim.cfg.mode!r}")
         self.env = PushRecoveryEnv(sim, None, policy.env_cfg)  # observation and action map
         self.sim = sim
         self.policy = policy

@@ -11,7 +11,9 @@ onset [s]; every push lasts ``--push-duration`` (0.1 s). ``--json`` prints one J
 (schema in ``RESULT_KEYS`` and ``PUSH_KEYS``); without it a short text summary is printed.
 Progress lines go to stderr (``--quiet`` drops them). ``first_chunk_s`` is the wall time of
 the first simulated chunk, the compile included. In parametrised mode, ``--f``, ``--r`` and
-``--theta`` give the step parameters (eta-gated as in the paper). ``--mode rl`` lets a trained
+``--theta`` give the step parameters (eta-gated as in the paper; the QP's timing term off);
+``--mode parametrised_qp`` keeps the QP's model-based timing adaptation on around them
+(``controller.MODES``). ``--mode rl`` lets a trained
 policy choose them every 20 ms (``policy.PolicyDriver``): ``--policy DIR``, by default the
 committed ``assets/policies/ppo-push-recovery``.
 """
@@ -67,7 +69,8 @@ def _ranged(name, lo, hi, unit=""):
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m kangaroo_mjx.simulate",
                                 description=__doc__.split("\n\n")[0])
-    p.add_argument("--mode", choices=("baseline", "parametrised", "rl"), default="baseline")
+    p.add_argument("--mode", choices=("baseline", "parametrised", "parametrised_qp", "rl"),
+                   default="baseline")
     p.add_argument("--policy", default=None, metavar="DIR",
                    help="--mode rl: policy folder (default: the committed policy)")
     p.add_argument("--seconds", type=_ranged("--seconds", 0.01, 600.0, " s"), default=5.0,
@@ -79,11 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--push-duration", type=_ranged("--push-duration", 0.001, 2.0, " s"),
                    default=0.1, help="duration of every push [s]")
     p.add_argument("--f", type=_ranged("--f", 0.8, 3.0, " Hz"), default=None,
-                   help="parametrised mode: step frequency [Hz]")
+                   help="parametrised modes: step frequency [Hz]")
     p.add_argument("--r", type=_ranged("--r", 0.5, 0.95), default=None,
-                   help="parametrised mode: single-support ratio")
+                   help="parametrised modes: single-support ratio")
     p.add_argument("--theta", type=_ranged("--theta", -90.0, 90.0, " deg"), default=0.0,
-                   help="parametrised mode: region angle [deg]")
+                   help="parametrised modes: region angle [deg]")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -92,8 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.mode != "parametrised" and (args.f is not None or args.r is not None or args.theta):
-        parser.error("--f, --r and --theta apply only with --mode parametrised")
+    fixed = args.mode in ("parametrised", "parametrised_qp")
+    if not fixed and (args.f is not None or args.r is not None or args.theta):
+        parser.error("--f, --r and --theta apply only with --mode parametrised or "
+                     "parametrised_qp")
     if args.mode != "rl" and args.policy is not None:
         parser.error("--policy applies only with --mode rl")
     max_pushes = max(4, len(args.push))
@@ -121,12 +126,12 @@ def main(argv=None) -> int:
             pol = Policy.load(args.policy or DEFAULT_POLICY)
         except (FileNotFoundError, ValueError) as e:
             parser.error(str(e))
-    cfg = SimConfig(mode="parametrised" if args.mode == "rl" else args.mode,
+    cfg = SimConfig(mode=pol.sim_mode if args.mode == "rl" else args.mode,
                     push_duration_s=args.push_duration, max_pushes=max_pushes)
     sim = WalkingSim(cfg=cfg)
     pcfg = sim.ctl.planner_cfg
     params = None
-    if args.mode == "parametrised":
+    if fixed:
         params = StepParams(
             f_hz=jnp.asarray(pcfg.f_nom_hz if args.f is None else args.f, jnp.float32),
             r_ss=jnp.asarray(pcfg.r_ss_nom if args.r is None else args.r, jnp.float32),

@@ -72,6 +72,29 @@ def test_walks_forward_in_plain_mujoco():
     with pytest.raises(ValueError, match="params"):
         ctl.wbc_targets(state, q, qd, v_ref, mode="parametrised")
 
+    # the modes on a pushed state (0.6 m/s added to the base's lateral velocity): with the
+    # nominal step parameters, parametrised_qp is the baseline (its QP adapts the timing), and
+    # parametrised pins the remaining time to the nominal one
+    from kangaroo_mjx.controller import StepParams
+
+    pcfg = ctl.planner_cfg
+    nominal = StepParams(f_hz=jnp.asarray(pcfg.f_nom_hz), r_ss=jnp.asarray(pcfg.r_ss_nom),
+                         theta_rad=jnp.asarray(0.0))
+    qd_pushed = qd.at[1].add(0.6)
+
+    @jax.jit
+    def three(s, q, v):
+        return [ctl.step(s, q, v, v_ref, mode=mode, params=None if mode == "baseline"
+                         else nominal)[2].refs
+                for mode in ("baseline", "parametrised_qp", "parametrised")]
+
+    base, hybrid, paper = three(state, q, qd_pushed)
+    assert float(jnp.linalg.norm(base.xi_step_W)) > 0.02
+    for a, b in zip(jax.tree.leaves(base), jax.tree.leaves(hybrid), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert abs(float(base.T_rem_s) - float(base.T_rem_nom_s)) > 0.01
+    np.testing.assert_allclose(float(paper.T_rem_s), float(paper.T_rem_nom_s), atol=1e-6)
+
 
 
 def test_configs_take_the_models_figures():

@@ -60,12 +60,12 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 from flax import struct
 
-from kangaroo_mjx.controller import StepParams
+from kangaroo_mjx.controller import MODES, PARAMETRISED_MODES, StepParams
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.state_bank import StateBank
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.frames import rot2d
-from kangaroo_mjx.validation import check_int, check_range
+from kangaroo_mjx.validation import check_choice, check_int, check_range
 
 OBS_NAMES = (
     "swing_left", "in_ss", "xi_err_x_H", "xi_err_y_H", "xi_step_x_H", "xi_step_y_H", "T_rem_s",
@@ -91,6 +91,11 @@ class PushRecoveryConfig:
       w_freq, lam_freq, w_ss, lam_ss, w_reg, lam_reg, w_dcm, lam_dcm: omega and lambda of the
         exponential rewards.
       fall_penalty, colli_penalty: the fall and self-collision penalties (subtracted).
+      controller_mode: the controller mode the policy acts through
+        (``controller.PARAMETRISED_MODES``): ``"parametrised"``, the paper's (the QP's timing
+        term off, the policy alone sets the timing through f and r), or ``"parametrised_qp"``
+        (the QP's model-based timing adaptation kept on around the policy's f and r, so that
+        action 0 is the baseline's timing; not in the paper).
     """
 
     ticks_per_step: int = struct.field(pytree_node=False, default=20)
@@ -112,8 +117,10 @@ class PushRecoveryConfig:
     lam_dcm: float = struct.field(pytree_node=False, default=1.0)
     fall_penalty: float = struct.field(pytree_node=False, default=200.0)
     colli_penalty: float = struct.field(pytree_node=False, default=200.0)
+    controller_mode: str = struct.field(pytree_node=False, default="parametrised")
 
     def __post_init__(self):
+        check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)
         check_int("ticks_per_step", self.ticks_per_step, 1, 1000)
         check_int("episode_length", self.episode_length, 1, 10**7)
         check_range("v_ref_mps", self.v_ref_mps, -1.0, 1.0, unit="m/s")
@@ -195,8 +202,8 @@ class PushRecoveryEnv(Env):
 
     def __init__(self, sim: WalkingSim, bank: StateBank | None,
                  cfg: PushRecoveryConfig | None = None):
-        if sim.cfg.mode not in ("parametrised", "baseline"):
-            raise ValueError(f"PushRecoveryEnv needs a parametrised (or baseline) simulation, "
+        if sim.cfg.mode not in MODES:
+            raise ValueError(f"PushRecoveryEnv needs a simulation in one of the modes {MODES}, "
                              f"got mode {sim.cfg.mode!r}")
         self.sim = sim
         self.bank = bank

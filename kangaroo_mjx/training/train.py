@@ -167,7 +167,7 @@ def build(cfg: dict, run_dir=None):
         if cached is not None and is_primary():
             bank.save(cached)
             write_json_atomic(cached.with_suffix(".json"), bank_key)
-    sim = WalkingSim(base.m, cfg=SimConfig(mode="parametrised"))
+    sim = WalkingSim(base.m, cfg=SimConfig(mode=env_cfg.controller_mode))
     env = PushRecoveryEnv(sim, bank, env_cfg)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
