@@ -10,7 +10,10 @@ from brax.envs.base import Env, State
 # a small PPO configuration that learns HalfTarget within a few dozen iterations
 TOY = dict(num_envs=8, unroll_length=10, batch_size=8, num_minibatches=4,
            num_updates_per_batch=4, learning_rate=3e-3, entropy_cost=1e-3, reward_scaling=1.0,
-           policy_hidden_layer_sizes=[32, 32], value_hidden_layer_sizes=[32, 32])
+           policy_hidden_layer_sizes=[32, 32], value_hidden_layer_sizes=[32, 32],
+           # Brax's own initial actor (std softplus(0) + 0.001, its kernel as drawn): the task
+           # starts at about 0.7 per step only with a noisy, off-target policy
+           init_action_std=0.6941, init_mean_scale=1.0)
 
 
 def checkpoint_leaves(run_dir):
