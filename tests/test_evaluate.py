@@ -95,8 +95,9 @@ def test_policy_in_the_loop_mjx_against_mujoco():
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 
-    sim = WalkingSim(cfg=SimConfig(mode="parametrised"))
-    driver = PolicyDriver(sim, Policy.load(DEFAULT_POLICY))
+    pol = Policy.load(DEFAULT_POLICY)
+    sim = WalkingSim(cfg=SimConfig(mode=pol.sim_mode))
+    driver = PolicyDriver(sim, pol)
     v = jnp.asarray([0.3, 0.0])
     pushes = Pushes.make([])
     _, log, _ = ChunkRunner(sim, chunk_s=0.6, driver=driver).run(

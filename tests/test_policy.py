@@ -77,3 +77,12 @@ def test_load_errors_name_the_problem(tmp_path):
     (tmp_path / "config.json").write_text("{}")
     with pytest.raises(ValueError, match="not a kangaroo_mjx-policy-1 file"):
         P.Policy.load(tmp_path)
+
+
+def test_driver_refuses_a_simulation_in_another_mode(committed):
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+
+    other = next(m for m in ("parametrised", "parametrised_qp") if m != committed.sim_mode)
+    with pytest.raises(ValueError, match=f"acts through a '{committed.sim_mode}'"):
+        P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=other)), committed)
+    P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=committed.sim_mode)), committed)
