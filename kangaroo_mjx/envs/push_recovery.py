@@ -6,8 +6,10 @@ frequency, the single-support ratio and the region angle of the model-based plan
 the simulation rides in ``State.pipeline_state`` (a ``PushRecoveryState``).
 
 One policy step is ``PushRecoveryConfig.ticks_per_step`` (20) controller ticks of 1 ms in one
-``lax.scan`` (``WalkingSim.advance``: no per-tick outputs kept), the controller in parametrised
-mode (``controller.WalkingController``, the paper's eta gating of f and r).
+``lax.scan`` (``WalkingSim.advance``: no per-tick outputs kept), the controller in
+``PushRecoveryConfig.controller_mode`` (``controller.WalkingController``, the paper's eta gating
+of f and r): ``parametrised``, the paper's, or ``parametrised_qp``, which keeps the QP's
+model-based timing adaptation around the policy's f and r.
 
 Action ``a`` in [-1, 1]^3 (clipped), 0 = nominal, mapped piecewise linearly so that -1 and +1
 reach the planner's bounds:
@@ -191,7 +193,7 @@ class PushRecoveryEnv(Env):
     """Brax environment of push recovery with learned step timing and region.
 
     Args:
-      sim: a parametrised-mode ``WalkingSim`` (``SimConfig(mode="parametrised")``); a
+      sim: a ``WalkingSim`` in ``cfg.controller_mode`` (``SimConfig(mode=...)``); a
         baseline-mode one runs the paper's baseline (model-based timing, theta = 0) on the same
         episodes, the action then being ignored by the controller (the rewards still read it).
       bank: walking states to start episodes from (``state_bank.record_bank`` with a baseline
