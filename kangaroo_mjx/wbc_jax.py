@@ -81,7 +81,8 @@ class WBCConfig:
     qp_loop: str = struct.field(pytree_node=False, default="while")
     # Newton systems of the QP: "structured" (qp_jax's dense_head = nv: the task Hessian lives
     # on qdd alone, the generators carry a diagonal regularisation, so each iteration factorises
-    # the 12 x 12 torque-row Schur complement), "structured_map" (the same, with the solution
+    # one 18 x 18 Schur complement over the 12 torque rows and the 6 floating-base rows),
+    # "structured_map" (the 12 x 12 torque rows' one, the equality rows apart, and the solution
     # map formed as one matrix: kkt_form="map") or "dense" (a 50 x 50 Cholesky per iteration)
     qp_newton: str = struct.field(pytree_node=False, default="structured")
     # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
