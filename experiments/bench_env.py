@@ -13,6 +13,11 @@ entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``lo
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 one warm-up), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput
 (the goal in docs/benchmarks.md: >= 0.5).
+
+Where JAX sees several devices (several GPUs; on the CPU, host devices forced with
+``XLA_FLAGS=--xla_force_host_platform_device_count=N``), both batches are sharded over all of
+them along the robot axis, as the trainer and the evaluator shard theirs; B must then be a
+multiple of the device count.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from mujoco import mjx
 
 from experiments.common import (
@@ -60,22 +66,30 @@ def _time_calls(fn, args, repeats):
     return first_call(fn, *args)[0], timeit(fn, *args, repeats=repeats)
 
 
+def shard_robots(tree, devices):
+    """``tree``'s leaves placed on ``devices``, split along their leading (robot) axis."""
+    lanes = NamedSharding(Mesh(np.asarray(devices), ("robots",)), PartitionSpec("robots"))
+    return jax.device_put(tree, lanes)
+
+
 def bench(sizes, ticks, repeats, loops, newtons=None):
     base = WalkingSim()
     newtons = newtons or [base.ctl.wbc_cfg.qp_newton]
     sims = {(lp, nt): sim_with_qp(base, lp, nt) for lp in loops for nt in newtons}
     mx = base.mx
+    devices = jax.devices()
     rows = []
     for B in sizes:
         s0 = base.reset(np.asarray(tile(base.keyframe_state()[0], B)), np.zeros((B, base.m.nv)))
+        s0 = shard_robots(s0, devices)
         d0 = s0.data
 
         def bare(d):
             return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), d, None, length=ticks)[0]
 
         bare_fn = jax.jit(jax.vmap(bare))
-        pushes = tile(Pushes.make([]), B)
-        v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)
+        pushes = shard_robots(tile(Pushes.make([]), B), devices)
+        v = shard_robots(tile(jnp.asarray([0.3, 0.0], jnp.float32), B), devices)
         c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
         for (lp, nt), sim in sims.items():
 
@@ -84,7 +98,8 @@ def bench(sizes, ticks, repeats, loops, newtons=None):
 
             ctl_fn = jax.jit(jax.vmap(ctl))
             c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
-            row = dict(B=B, ticks=ticks, qp_loop=lp, wbc_newton=nt, bare_compile_s=c_bare,
+            row = dict(B=B, devices=len(devices), ticks=ticks, qp_loop=lp, wbc_newton=nt,
+                       bare_compile_s=c_bare,
                        bare_call_s=t_bare,
                        bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl,
                        ctl_call_s=t_ctl, ctl_steps_per_s=B * ticks / t_ctl,
@@ -116,9 +131,13 @@ def main(argv=None):
     msg = cpu_batch_error(sizes, load_model().nv, dev.platform)
     if msg:
         ap.error(msg)
+    n_dev = len(jax.devices())
+    if any(B % n_dev for B in sizes):
+        ap.error(f"--sizes must be multiples of the {n_dev} devices the batch is sharded over, "
+                 f"got {','.join(map(str, sizes))}")
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
-    info = run_info(cpu_count=os.cpu_count())
+    info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
     rows = bench(sizes, a.ticks, a.repeats, a.qp_loops, a.wbc_newton)
     write_json_atomic(a.out, dict(info=info, rows=rows))
