@@ -60,6 +60,7 @@ from kangaroo_mjx.robot import load_model
 VARIANTS = {
     "structured": dict(qp_loop="while", qp_newton="structured"),
     "structured_map": dict(qp_loop="while", qp_newton="structured_map"),
+    "structured_stacked": dict(qp_loop="while", qp_newton="structured_stacked"),
     "dense": dict(qp_loop="while", qp_newton="dense"),
     "structured_fixed": dict(qp_loop="fixed", qp_newton="structured"),
     "dense_fixed": dict(qp_loop="fixed", qp_newton="dense"),

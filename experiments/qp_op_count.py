@@ -8,7 +8,8 @@ WBC settings and counts the instructions of the ``while`` loop's body in the opt
 kind (``fusion``, ``dot``, ``custom-call``, ...; parameters, tuples and bitcasts are not
 operations at run time and are listed apart).
 
-    python -m experiments.qp_op_count [--batch 64] [--out results/qp_op_count.json]
+    python -m experiments.qp_op_count [--batch 64] [--wbc-newton structured_stacked]
+        [--out results/qp_op_count.json]
 """
 
 from __future__ import annotations
@@ -46,12 +47,16 @@ def loop_body_ops(hlo_text: str) -> collections.Counter:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=64, help="lanes (vmap) [1, 65536]")
+    ap.add_argument("--wbc-newton", choices=wbc_jax.NEWTON_MODES, default=None,
+                    help="the WBC QP's Newton solve (default: the controller's)")
     ap.add_argument("--out", default="results/qp_op_count.json")
     a = ap.parse_args(argv)
     if not 1 <= a.batch <= 65536:
         ap.error(f"--batch must be in [1, 65536], got {a.batch}")
     sim = WalkingSim()
     ctl = sim.ctl
+    if a.wbc_newton is not None:
+        ctl.wbc_cfg = ctl.wbc_cfg.replace(qp_newton=a.wbc_newton)
     q, v = sim.keyframe_state()
     state = ctl.init(jnp.asarray(q, jnp.float32), jnp.asarray(v, jnp.float32))
     dyn, tgt = jax.jit(ctl.wbc_targets)(state, jnp.asarray(q, jnp.float32),

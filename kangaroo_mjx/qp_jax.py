@@ -38,9 +38,9 @@ frozen or ``max_iter`` is reached, so under ``vmap`` it runs as long as the slow
 ``"fixed"`` always runs ``max_iter`` iterations (``lax.fori_loop`` with a static trip count),
 which gives the same solution on every lane and spares the per-iteration stop test (XLA:GPU
 copies a while loop's condition to the host every iteration unless the trip count is known).
-Each iteration of the dense path factorises the ``n x n`` Newton matrix (``qp_linalg.chol_inv``:
-unrolled for ``n <= unroll_max_n``, LAPACK / cuSOLVER above), handles equality rows through a
-``p x p`` Schur complement, and solves twice (predictor, corrector). ``reg`` adds a small primal
+Each iteration factorises the ``n x n`` Newton matrix (``qp_linalg.chol_inv``: unrolled for
+``n <= unroll_max_n``, LAPACK / cuSOLVER above), handles equality rows through a ``p x p``
+Schur complement, and solves twice (predictor, corrector). ``reg`` adds a small primal
 regularisation to the Newton matrix only; the residuals, and hence the fixed point, are exact.
 The centring target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on
 degenerate problems.
@@ -55,10 +55,10 @@ once per solve. Each iteration solves the augmented system with ``lam = W A dx``
     [A -W^-1] [lam] = [0],       dx  = B^-1 (r - A' lam)
 
 (the Woodbury identity), so an iteration factorises ``m x m`` instead of ``n x n`` (the WBC: 12
-torque rows against 50 variables). With equality rows E, ``"factor"`` stacks them under A in
-the same Schur complement, ``[A; E] B^-1 [A; E]' + blockdiag(W^-1, reg I)`` (the WBC: 18 x 18,
-its 6 floating-base rows included), so an iteration makes one factorisation and no
-separate ``p x p`` one. The row products ``A dx`` that the multiplier steps need are
+torque rows against 50 variables). With equality rows E, ``"stacked"`` puts them under A in
+the same Schur complement, ``[A; E] B^-1 [A; E]' + blockdiag(W^-1, reg I)`` (the WBC: 18 x 18),
+so an iteration makes one factorisation and no separate ``p x p`` one (fewer operations:
+docs/benchmarks.md). The row products ``A dx`` that the multiplier steps need are
 taken as ``W^-1 lam``: formed as ``A dx`` they would carry a cancellation error that a large w
 (an active row) amplifies. ``kkt_form`` chooses how the four solves of an iteration are done:
 ``"factor"`` applies B^-1 and S^-1 through their factors (fewest flops), ``"map"`` first forms
@@ -111,7 +111,7 @@ from flax import struct
 from kangaroo_mjx import qp_linalg
 
 LOOPS = ("while", "fixed")
-KKT_FORMS = ("factor", "map")
+KKT_FORMS = ("factor", "map", "stacked")
 # jax.default_matmul_precision names accepted by ``matmul_precision``
 MATMUL_PRECISIONS = ("highest", "high", "default")
 
@@ -186,7 +186,7 @@ class SolverOptions:
       reg: Newton-matrix regularisation; None = 1e-12 (float64) or 1e-7 (float32).
       loop: ``"while"`` or ``"fixed"``.
       dense_head: None or the size k of H's dense head (structured Newton solve).
-      kkt_form: ``"factor"`` or ``"map"`` (structured solve only).
+      kkt_form: ``"factor"``, ``"map"`` or ``"stacked"`` (structured solve only).
       matmul_precision: one of ``MATMUL_PRECISIONS``.
       unroll_max_n: factorisations of size <= this are unrolled (``qp_linalg.chol_inv``).
       chunk_cpu_lapack: factorise vmapped batches in inline-sized chunks on the CPU.
@@ -267,7 +267,8 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         the Newton systems are then solved through H's head and an m x m Woodbury correction
         (checked at run time: status ``INVALID_STRUCTURE``);
         ``kkt_form``: with ``dense_head``, ``"factor"`` (through the factors, fewest flops) or
-        ``"map"`` (the solution map formed as one matrix, then one mat-vec per solve);
+        ``"map"`` (the solution map formed as one matrix, then one mat-vec per solve) or
+        ``"stacked"`` (the equality rows in the general rows' Schur complement);
         ``matmul_precision``: one of ``MATMUL_PRECISIONS``, the precision of every float32
         matrix product in the solve; ``"default"`` leaves it to the platform (TF32 on recent
         NVIDIA GPUs);
@@ -566,10 +567,9 @@ def _dense_kkt(prob: QP, opts: SolverOptions, tiny, w_vars, w_rows):
 
 class _Head(NamedTuple):
     """What the structured solves reuse over the iterations: the inverse factor of H's head
-    (+ reg) ``L_head [k, k]``, ``P_head = F_h B_head^-1 F_h'`` over the head columns of the
-    rows the form's Schur complement spans (factor form: ``F = [A; A_eq]``, [m + p, m + p];
-    map form: ``A``, [m, m]), the Hessian's diagonal tail ``h_tail [n - k]`` and, for the map
-    form, ``G_head = A_h B_head^-1 [m, k]``."""
+    (+ reg) ``L_head [k, k]``, ``P_head = A_h B_head^-1 A_h' [m, m]`` (the stacked form: over
+    the head columns of ``[A; A_eq]``, [m + p, m + p]), the Hessian's diagonal
+    tail ``h_tail [n - k]`` and, for the map form, ``G_head = A_h B_head^-1 [m, k]``."""
 
     L_head: jax.Array
     P_head: jax.Array
@@ -580,7 +580,7 @@ class _Head(NamedTuple):
 def _structured_head(prob: QP, opts: SolverOptions, tiny) -> _Head:
     k = opts.dense_head
     A_h = prob.A[:, :k]
-    F_h = jnp.concatenate([prob.A, prob.A_eq], 0)[:, :k] if opts.kkt_form == "factor" else A_h
+    F_h = jnp.concatenate([prob.A, prob.A_eq], 0)[:, :k] if opts.kkt_form == "stacked" else A_h
     L_head, _ = _chol(opts, prob.H[:k, :k] + opts.reg * jnp.eye(k, dtype=prob.H.dtype), tiny)
     P_head = F_h @ qp_linalg.inv_apply(L_head, F_h.T)
     G_head = A_h @ (L_head.T @ L_head) if opts.kkt_form == "map" else None
@@ -598,6 +598,48 @@ def _structured_residual(prob: QP, opts: SolverOptions, w_vars, w_rows):
 
 def _structured_kkt_factor(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
                            w_rows):
+    """Woodbury solve through the factors of B and of ``S = A B^-1 A' + W^-1`` [m x m].
+
+    ``A dx`` is returned as ``W^-1 lam``, not as the product ``A dx``: on an active row (large
+    w) the product carries a cancellation error that w would amplify into the row's multiplier
+    step.
+    """
+    k, A, A_eq = opts.dense_head, prob.A, prob.A_eq
+    p = A_eq.shape[0]
+    d_tail = head.h_tail + w_vars[k:]
+    A_t = A[:, k:]
+    w_safe = jnp.maximum(w_rows, tiny)
+    Lw, _ = _chol(opts, head.P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
+                  tiny)
+
+    def B_inv(r):
+        tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
+        return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), tail], 0)
+
+    def aug(r):
+        """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
+        br = B_inv(r)
+        lam = qp_linalg.inv_apply(Lw, A @ br)
+        return br - B_inv(A.T @ lam), lam
+
+    if p:
+        Y, lam_Y = aug(A_eq.T)  # [n, p], [m, p]
+        Ls = _eq_schur(opts, A_eq, Y, tiny)
+
+    def kkt(rx, ry):
+        kx, lam = aug(rx)
+        if p:
+            dy = qp_linalg.inv_apply(Ls, A_eq @ kx - ry)
+            kx, lam = kx - Y @ dy, lam - lam_Y @ dy
+        else:
+            dy = jnp.zeros((0,), rx.dtype)
+        return kx, dy, lam / w_safe
+
+    return kkt, _structured_residual(prob, opts, w_vars, w_rows)
+
+
+def _structured_kkt_stacked(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
+                            w_rows):
     """Woodbury solve through the factors of B and of one Schur complement over the general
     and the equality rows together, ``F = [A; A_eq]``::
 
@@ -678,7 +720,8 @@ def _kkt_factory(prob: QP, opts: SolverOptions, tiny):
     if opts.dense_head is None:
         return lambda w_vars, w_rows: _dense_kkt(prob, opts, tiny, w_vars, w_rows)
     head = _structured_head(prob, opts, tiny)
-    form = _structured_kkt_factor if opts.kkt_form == "factor" else _structured_kkt_map
+    form = {"factor": _structured_kkt_factor, "map": _structured_kkt_map,
+            "stacked": _structured_kkt_stacked}[opts.kkt_form]
     return lambda w_vars, w_rows: form(prob, opts, tiny, head, w_vars, w_rows)
 
 

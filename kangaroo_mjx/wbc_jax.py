@@ -45,7 +45,7 @@ from kangaroo_mjx.validation import check_choice, check_int, check_range
 
 N_CORNERS = 4
 N_EDGES = 4
-NEWTON_MODES = ("structured", "structured_map", "dense")
+NEWTON_MODES = ("structured", "structured_map", "structured_stacked", "dense")
 MODEL_FIELDS = ("foot_half_length_m", "foot_half_width_m", "com_height_m", "gravity_mps2")
 
 
@@ -81,9 +81,10 @@ class WBCConfig:
     qp_loop: str = struct.field(pytree_node=False, default="while")
     # Newton systems of the QP: "structured" (qp_jax's dense_head = nv: the task Hessian lives
     # on qdd alone, the generators carry a diagonal regularisation, so each iteration factorises
-    # one 18 x 18 Schur complement over the 12 torque rows and the 6 floating-base rows),
-    # "structured_map" (the 12 x 12 torque rows' one, the equality rows apart, and the solution
-    # map formed as one matrix: kkt_form="map") or "dense" (a 50 x 50 Cholesky per iteration)
+    # the 12 x 12 torque-row Schur complement), "structured_map" (the same, with the solution
+    # map formed as one matrix: kkt_form="map"), "structured_stacked" (one 18 x 18 Schur complement
+    # over the torque and the floating-base rows: kkt_form="stacked") or "dense" (a 50 x 50
+    # Cholesky per iteration)
     qp_newton: str = struct.field(pytree_node=False, default="structured")
     # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
     qp_eps_abs: float | None = struct.field(pytree_node=False, default=None)
@@ -322,7 +323,8 @@ def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
     return qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
                            b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
                            dense_head=None if cfg.qp_newton == "dense" else nv,
-                           kkt_form="map" if cfg.qp_newton == "structured_map" else "factor",
+                           kkt_form={"structured_map": "map", "structured_stacked": "stacked"}.get(
+                               cfg.qp_newton, "factor"),
                            eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel,
                            matmul_precision=cfg.qp_matmul_precision,
                            unroll_max_n=cfg.qp_unroll_max_n,

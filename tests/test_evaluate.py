@@ -117,13 +117,7 @@ def test_policy_in_the_loop_mjx_against_mujoco():
 @pytest.mark.slow
 def test_batch_sharded_over_four_cpu_devices_equals_one_device():
     """The same 4 trials (a fall, a recovery, two unpushed) with the batch on one device and
-    sharded over 4 forced CPU devices: the same records; a batch of 3 is rounded up to 4.
-
-    A fall itself is chaotic: the float32 summation order of another batch layout moves the
-    700 N robot's fall by up to a few hundredths of a second (0.031 s when measured) and
-    changes whether its legs touch on the way down (docs/benchmarks.md, "Push trials branched
-    from a recorded walk"). So the self-collision flag is compared on robots that did not
-    fall, and a fall time to 0.05 s; a recovery time to one 10 ms log sample."""
+    sharded over 4 forced CPU devices: the same records; a batch of 3 is rounded up to 4."""
     import subprocess
     import sys
     import textwrap
@@ -146,11 +140,9 @@ def test_batch_sharded_over_four_cpu_devices_equals_one_device():
     one, four = json.loads(r.stdout.strip().splitlines()[-1])
     assert one[0]["fell"] and not one[2]["fell"] and not one[3]["fell"]
     for a, b in zip(one, four, strict=True):
-        for k in ("quarter", "recovered", "fell"):
+        for k in ("quarter", "recovered", "fell", "self_collision"):
             assert a[k] == b[k], (k, a, b)
-        if not a["fell"]:
-            assert a["self_collision"] == b["self_collision"], (a, b)
-        for k, tol in (("fall_time_s", 0.05), ("recovery_time_s", 0.011)):
+        for k in ("fall_time_s", "recovery_time_s"):
             assert (a[k] is None) == (b[k] is None), (k, a, b)
             if a[k] is not None:
-                assert a[k] == pytest.approx(b[k], abs=tol), (k, a, b)
+                assert a[k] == pytest.approx(b[k], abs=0.011), (k, a, b)
