@@ -26,11 +26,13 @@ interval. Writes ``OUT/contours.json``, ``OUT/report.md`` (tables every 15 deg, 
 the policy, commit, device, date, wall time), ``OUT/contours_polar.png`` (the four-panel
 comparison with bands), ``OUT/contours_scatter.png`` (trials and boundaries), and the trial
 records per method (``OUT/records_<method>.json``), which a re-run with the same settings
-reuses instead of simulating again. ``--engine-check K`` re-runs K random trials per method
-with plain MuJoCo and reports how many end the same way.
+reuses instead of simulating again. The records name the policy by its content
+(``Policy.fingerprint``) and keep the quarter windows of the walk that made them, so records
+made on one machine (a GPU) are reused on another (a CPU), where ``--engine-check K`` re-runs K
+random trials of them per method with plain MuJoCo and reports how many end the same way.
 
-Presets: ``cpu`` 16 trials per quarter and method (a pipeline check on 2 cores, about 10
-minutes per method), ``gpu`` the paper's 1000.
+Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
+cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
 """
 
 from __future__ import annotations
@@ -50,8 +52,8 @@ from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 log = logging.getLogger("kangaroo_mjx.experiments.eval_contours")
 QUARTERS = ("DS1", "DS2", "SS1", "SS2")
-PRESETS = dict(cpu=dict(trials_per_quarter=16, n_boot=50, engine_check=4),
-               gpu=dict(trials_per_quarter=1000, n_boot=200, engine_check=200))
+PRESETS = dict(cpu=dict(trials_per_quarter=16, n_boot=50, engine_check=4, batch=64),
+               gpu=dict(trials_per_quarter=1000, n_boot=200, engine_check=200, batch=4000))
 DIRECTIONS = np.arange(0.0, 360.0, 5.0)
 
 
@@ -254,6 +256,8 @@ def main(argv=None) -> int:
     ap.add_argument("--policy", type=pathlib.Path, default=None)
     ap.add_argument("--n-boot", type=int, default=None)
     ap.add_argument("--engine-check", type=int, default=None)
+    ap.add_argument("--batch", type=int, default=None,
+                    help="robots per batched MJX run (default: the preset's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/contours"))
     ap.add_argument("--quiet", action="store_true")
@@ -270,6 +274,9 @@ def main(argv=None) -> int:
     n = a.trials_per_quarter or p["trials_per_quarter"]
     n_boot = a.n_boot or p["n_boot"]
     k_check = p["engine_check"] if a.engine_check is None else a.engine_check
+    batch = a.batch or p["batch"]
+    if not 1 <= batch <= 100000:
+        ap.error(f"--batch must be in [1, 100000], got {batch}")
     if not 6 <= n <= 100000:
         ap.error(f"--trials-per-quarter must be in [6, 100000], got {n}")
     if not 1 <= n_boot <= 10000:
@@ -283,29 +290,37 @@ def main(argv=None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     windows, rows, planned = {}, {}, [q for q in QUARTERS for _ in range(n)]
+    records = {}
     for m in a.methods:
+        # a run's identity, whatever machine made it: the policy by its content, the quarter
+        # windows those of the walk that made the records
+        ident = dict(trials_per_quarter=n, seed=a.seed, start="branch",
+                     policy=pol.fingerprint if m == "rl" else None)
+        path = a.out / f"records_{m}.json"
+        old = json.loads(path.read_text()) if path.is_file() else {}
+        if {k: old.get("key", {}).get(k) for k in ident} == ident and "windows" in old["key"]:
+            records[m] = old["trials"]
+            windows[m] = {q: tuple(w) for q, w in old["key"]["windows"].items()}
+            rows[m] = np.array([[r["force_N"], r["direction_deg"], r["onset_s"]]
+                                for r in records[m]])
+            log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
+            continue
         windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
         rows_q = make_rows(windows[m], n, a.seed)
         rows[m] = np.concatenate([rows_q[q] for q in QUARTERS])
-    records = {}
-    for m in a.methods:
-        key = json.loads(json_text(dict(trials_per_quarter=n, seed=a.seed, windows=windows[m],
-                                        start="branch",
-                                        policy=str(pol.path) if m == "rl" else None)))
-        path = a.out / f"records_{m}.json"
-        if path.is_file() and json.loads(path.read_text()).get("key") == key:
-            records[m] = json.loads(path.read_text())["trials"]
-            log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
-            continue
-        recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None, start="branch")
+        t_m = time.perf_counter()
+        recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None, start="branch",
+                          batch=batch)
+        log.info("%s: %d trials simulated in %.0f s", m, len(recs), time.perf_counter() - t_m)
         for r, q in zip(recs, planned, strict=True):
             r["planned_quarter"] = q
+        key = json.loads(json_text(dict(ident, windows=windows[m])))
         write_json_atomic(path, dict(key=key, trials=recs))
         records[m] = recs
     engine = {}
     eng_path = a.out / "engine_check.json"
     eng_key = json.loads(json_text(dict(k=k_check, seed=a.seed, windows=windows,
-                                        policy=str(pol.path) if pol else None)))
+                                        policy=pol.fingerprint if pol else None)))
     if k_check > 0 and eng_path.is_file() and json.loads(eng_path.read_text())["key"] == eng_key:
         engine = json.loads(eng_path.read_text())["engine"]
         log.info("engine check reused from %s", eng_path)
@@ -324,6 +339,7 @@ def main(argv=None) -> int:
     info = run_info()
     meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,
                 seed=a.seed, windows=windows, policy=str(pol.path) if pol else None,
+                policy_fingerprint=pol.fingerprint if pol else None, batch=batch,
                 wall_s=time.perf_counter() - t0, engine_check=engine,
                 command="python -m experiments.eval_contours "
                 + " ".join(sys.argv[1:] if argv is None else argv),

@@ -23,6 +23,7 @@ applies the nominal action 0, then the policy acts every 20 ms.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import pathlib
@@ -152,6 +153,15 @@ class Policy:
     @property
     def name(self) -> str:
         return self.path.name
+
+    @property
+    def fingerprint(self) -> str:
+        """16 hex digits of the SHA-256 of the folder's ``policy.msgpack`` and ``config.json``:
+        the same policy on any machine, wherever its folder lies."""
+        h = hashlib.sha256()
+        for name in (POLICY_FILE, "config.json"):
+            h.update((self.path / name).read_bytes())
+        return h.hexdigest()[:16]
 
     def act(self, obs):
         """[..., 3] deterministic action in [-1, 1] for observations [..., 25] (float32 inside:

@@ -3,7 +3,7 @@
 #
 # Usage: bash tools/gpu_campaign.sh OUT_DIR PART [WHEEL_DIR]
 #   OUT_DIR    folder for the results and campaign.log (created)
-#   PART       setup | diag | env | robust | parts | rest | train | rleval
+#   PART       setup | diag | env | robust | parts | rest | train | rleval | contours
 #              | all (= env robust parts rest)
 #   WHEEL_DIR  optional folder of wheels to install first (pip --target, for a machine whose
 #              Python lacks mujoco, mujoco-mjx, brax, ...); installed into $TMPDIR/site
@@ -36,6 +36,11 @@
 #           1000 baseline episodes ran at about 15 s per simulated second after a 57 s
 #           compile, so 1000 episodes of one method need up to about 360 s: one method per
 #           command (EVAL_WHAT=episodes EVAL_METHODS=baseline EVAL_TIMEOUT=540, then rl);
+#   contours: make eval-contours with the gpu preset (1000 trials per quarter and method, one
+#           batch of 4000 per method) and the committed policy, into OUT_DIR/contours;
+#           CONTOURS_CHECK (trials per method of the plain-MuJoCo check, default 0: run it
+#           where the records are brought back, e.g. `--preset gpu --engine-check 200` on a
+#           CPU, which reuses them), CONTOURS_TIMEOUT (default 560);
 #   rest:   the QP and planner tests on this machine's jax, the push table, the QP benchmark
 #           and the cross-over runs.
 set -u
@@ -46,8 +51,9 @@ fi
 OUT=$1
 PART=$2
 WHEELS=${3:-}
-case "$PART" in setup|diag|env|robust|parts|rest|train|rleval|all) ;; *)
-  echo "PART must be one of setup diag env robust parts rest train rleval all, got '$PART'" >&2
+case "$PART" in setup|diag|env|robust|parts|rest|train|rleval|contours|all) ;; *)
+  echo "PART must be one of setup diag env robust parts rest train rleval contours all," \
+    "got '$PART'" >&2
   exit 2;;
 esac
 mkdir -p "$OUT"
@@ -127,6 +133,11 @@ if [ "$PART" = rleval ]; then
     python3 -c "import json,sys; print('$mode', json.load(open(sys.argv[1]))['summary'])" \
       "$OUT/evaluate_$mode.json" 2>&1 | tee -a "$LOG"
   done
+fi
+if [ "$PART" = contours ]; then
+  export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
+  run "${CONTOURS_TIMEOUT:-560}" -m experiments.eval_contours --preset gpu \
+    --engine-check "${CONTOURS_CHECK:-0}" --out "$OUT/contours"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then
   run 100 -m pytest -q -x -p no:cacheprovider tests/test_qp_jax.py tests/test_planner_jax.py
