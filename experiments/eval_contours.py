@@ -30,6 +30,9 @@ reuses instead of simulating again. The records name the policy by its content
 (``Policy.fingerprint``) and keep the quarter windows of the walk that made them, so records
 made on one machine (a GPU) are reused on another (a CPU), where ``--engine-check K`` re-runs K
 random trials of them per method with plain MuJoCo and reports how many end the same way.
+While a method runs, each finished batch is added to ``OUT/records_<method>.partial.json``; a
+re-run with the same settings takes it up and simulates only the batches not in it (the
+batches are cut the same way every time, so the records equal an uninterrupted run's).
 
 Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
 cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
@@ -305,17 +308,36 @@ def main(argv=None) -> int:
                                 for r in records[m]])
             log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
             continue
-        windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
+        # an interrupted run's batches (records_<m>.partial.json) are taken up again
+        part_path = a.out / f"records_{m}.partial.json"
+        part = json.loads(part_path.read_text()) if part_path.is_file() else {}
+        pkey = part.get("key", {})
+        if {k: pkey.get(k) for k in ident} == ident and "windows" in pkey and \
+                pkey.get("batch") == batch:
+            windows[m] = {q: tuple(w) for q, w in pkey["windows"].items()}
+            done = {int(i): r for i, r in part["trials"].items()}
+            log.info("%s: %d trial records of an interrupted run taken up from %s", m,
+                     len(done), part_path)
+        else:
+            windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
+            done = {}
         rows_q = make_rows(windows[m], n, a.seed)
         rows[m] = np.concatenate([rows_q[q] for q in QUARTERS])
+        key = json.loads(json_text(dict(ident, windows=windows[m])))
+
+        def save_partial(idx, recs, done=done, key=key, part_path=part_path):
+            done.update({int(i): r for i, r in zip(idx, recs, strict=True)})
+            write_json_atomic(part_path, dict(key=dict(key, batch=batch),
+                                              trials={str(i): r for i, r in done.items()}))
+
         t_m = time.perf_counter()
         recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None, start="branch",
-                          batch=batch)
-        log.info("%s: %d trials simulated in %.0f s", m, len(recs), time.perf_counter() - t_m)
+                          batch=batch, resume=done, on_batch=save_partial)
+        log.info("%s: %d trials in %.0f s", m, len(recs), time.perf_counter() - t_m)
         for r, q in zip(recs, planned, strict=True):
             r["planned_quarter"] = q
-        key = json.loads(json_text(dict(ident, windows=windows[m])))
         write_json_atomic(path, dict(key=key, trials=recs))
+        part_path.unlink(missing_ok=True)
         records[m] = recs
     engine = {}
     eng_path = a.out / "engine_check.json"

@@ -209,7 +209,8 @@ def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
 
 def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5,
-               devices=None, start: str = "rest") -> list:
+               devices=None, start: str = "rest", resume: dict | None = None,
+               on_batch=None) -> list:
     """The trial records of ``rows`` ([N, 3] force_N, direction_deg, onset_s), in their order.
 
     Args:
@@ -228,6 +229,12 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         state at or before the onset, so a trial simulates at most 3.02 s (the quarter is
         read from the recorded walk's log); see the module docstring for how its outcomes
         compare with ``"rest"``.
+      resume: {row index: record} of an interrupted run of the same rows and settings. The
+        rows are cut into the same batches every time (sorted by onset, ``batch`` at a time),
+        and a batch whose rows are all in ``resume`` is taken from it instead of simulated, so
+        the other batches run as they ran before and the records equal an uninterrupted run's.
+      on_batch: called as ``on_batch(idx, records)`` after each simulated batch, ``idx`` [b]
+        the row indices, ``records`` their records (e.g. to write partial results).
 
     Either way a batch stops once every robot has fallen or reached the end of its window.
     """
@@ -249,13 +256,33 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     window = cfg.recovery_window_s
     v_ref = jnp.asarray([vref_mps, 0.0], jnp.result_type(float))
     out = [None] * len(rows)
+    resume = {} if resume is None else resume
     t0 = time.perf_counter()
+
+    def resumed(idx) -> bool:  # the batch's records taken from ``resume`` (then True)
+        if not all(int(i) in resume for i in idx):
+            return False
+        for i in idx:
+            out[int(i)] = resume[int(i)]
+        return True
+
+    def report(idx, done, engine_name):
+        if on_batch is not None:
+            on_batch(idx, [out[int(i)] for i in idx])
+        el = time.perf_counter() - t0
+        log.info("[evaluate %s%s] %d/%d trials  wall %.0f s  ETA %.0f s", engine_name, mode,
+                 done, len(rows), el, el / max(done - n_resumed, 1) * (len(rows) - done))
+
     if engine == "mujoco":
         if batch is None:
             batch = 1024 if jax.default_backend() == "gpu" else 64
         order = np.argsort(rows[:, 2], kind="stable")
+        n_resumed = 0
         for b0 in range(0, len(rows), batch):
             idx = order[b0:b0 + batch]
+            if resumed(idx):
+                n_resumed += idx.size
+                continue
             sub = rows[idx]
             pushes = Pushes(force_N=jnp.asarray(sub[:, :1], v_ref.dtype),
                             dir_deg=jnp.asarray(sub[:, 1:2], v_ref.dtype),
@@ -264,10 +291,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                                     label=f"evaluate mujoco {mode}")
             for j, lg in enumerate(logs):
                 out[idx[j]] = trial_result(lg, rows[idx[j]], cfg, vref_mps)
-            done = b0 + idx.size
-            el = time.perf_counter() - t0
-            log.info("[evaluate mujoco %s] %d/%d trials  wall %.0f s  ETA %.0f s", mode, done,
-                     len(rows), el, el / done * (len(rows) - done))
+            report(idx, b0 + idx.size, "mujoco ")
         return out
     if engine != "mjx":
         raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")
@@ -282,14 +306,19 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                                        jax.sharding.PartitionSpec("robots"))
     order = np.argsort(rows[:, 2], kind="stable")
     runner = ChunkRunner(sim, chunk_s=chunk_s, batched=True, driver=driver)
+    batches = [order[b0:b0 + batch] for b0 in range(0, len(rows), batch)]
+    todo = [b for b, idx in enumerate(batches) if not resumed(idx)]
+    n_resumed = sum(batches[b].size for b in range(len(batches)) if b not in todo)
+    if not todo:
+        return out
     if start == "branch":
         walk_t, walk_s, walk_log = record_walk(
             sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
             t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0))
         walk_one = jax.tree.map(np.asarray, walk_log)
-    done = 0
-    for b0 in range(0, len(rows), batch):
-        idx = order[b0:b0 + batch]
+    done = n_resumed
+    for b in todo:
+        idx = batches[b]
         n_real = idx.size
         idx_pad = np.concatenate([idx, np.repeat(idx[-1:], batch - n_real)])  # one compile
         sub = rows[idx_pad]
@@ -315,16 +344,14 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                                | (np.asarray(sim_s.ctl.t_s) >= t_end - 1e-6)))
 
         _, lg, _ = runner.run(s, seconds, v_batch, pushes, None, until=finished,
-                              label=f"evaluate {mode} {b0 + n_real}/{len(rows)}")
+                              label=f"evaluate {mode} batch {b + 1}/{len(batches)}")
         for j in range(n_real):
             one = jax.tree.map(lambda x, j=j: x[j], lg)
             row = rows[idx[j]]
             q = quarter_at(walk_one, float(row[2])) if start == "branch" else None
             out[idx[j]] = trial_result(one, row, cfg, vref_mps, quarter=q)
         done += n_real
-        el = time.perf_counter() - t0
-        log.info("[evaluate %s] %d/%d trials  wall %.0f s  ETA %.0f s", mode, done, len(rows),
-                 el, el / done * (len(rows) - done))
+        report(idx, done, "")
     return out
 
 

@@ -56,3 +56,66 @@ def test_rows_land_in_their_quarter_windows():
         assert r[:, 0].min() >= 0 and r[:, 0].max() <= 800
     again = E.make_rows(win, 50, seed=0)
     np.testing.assert_array_equal(rows["SS1"], again["SS1"])
+
+
+def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
+    """The partial records of an interrupted method are taken up by the re-run, which
+    simulates only the batches not in them, with the same quarter windows; the records and
+    contours equal those of an uninterrupted run. The simulation is replaced by a stand-in
+    with run_trials' batching contract (sorted by onset, ``batch`` at a time, ``resume``,
+    ``on_batch``); the real batching is checked in tests/test_evaluate.py."""
+    from kangaroo_mjx import evaluate
+
+    calls = dict(windows=0, batches=[])
+    stop_after = [None]
+
+    def windows(vref_mps, policy=None):
+        calls["windows"] += 1
+        return dict(DS1=(3.0, 3.05), DS2=(3.05, 3.1), SS1=(3.1, 3.35), SS2=(3.35, 3.6))
+
+    def run_trials(rows, *, mode, policy=None, start, batch, resume=None, on_batch=None,
+                   **kw):
+        order = np.argsort(rows[:, 2], kind="stable")
+        out = [None] * len(rows)
+        for b0 in range(0, len(rows), batch):
+            idx = order[b0:b0 + batch]
+            if all(int(i) in (resume or {}) for i in idx):
+                for i in idx:
+                    out[i] = resume[int(i)]
+                continue
+            for i in idx:
+                f, d, t = rows[i]
+                out[i] = dict(force_N=float(f), direction_deg=float(d), onset_s=float(t),
+                              quarter="DS1", fell=bool(f > 300 + 100 * np.cos(np.deg2rad(d))),
+                              recovered=bool(f < 200), self_collision=False)
+            calls["batches"].append(b0 // batch)
+            on_batch(idx, [out[i] for i in idx])
+            if stop_after[0] is not None and len(calls["batches"]) >= stop_after[0]:
+                raise KeyboardInterrupt
+        return out
+
+    monkeypatch.setattr(E, "quarter_windows", windows)
+    monkeypatch.setattr(evaluate, "run_trials", run_trials)
+    args = ["--methods", "baseline", "--trials-per-quarter", "12", "--batch", "16",
+            "--n-boot", "3", "--engine-check", "0", "--quiet", "--out"]
+    assert E.main(args + [str(tmp_path / "straight")]) == 0
+    assert calls["batches"] == [0, 1, 2] and calls["windows"] == 1
+
+    calls.update(windows=0, batches=[])
+    stop_after[0] = 2
+    out = tmp_path / "interrupted"
+    with pytest.raises(KeyboardInterrupt):
+        E.main(args + [str(out)])
+    part = json.loads((out / "records_baseline.partial.json").read_text())
+    assert len(part["trials"]) == 32 and not (out / "records_baseline.json").exists()
+    calls.update(windows=0, batches=[])
+    stop_after[0] = None
+    assert E.main(args + [str(out)]) == 0
+    assert calls["batches"] == [2] and calls["windows"] == 0
+    assert not (out / "records_baseline.partial.json").exists()
+    for name in ("records_baseline.json",):
+        assert (json.loads((out / name).read_text()) ==
+                json.loads((tmp_path / "straight" / name).read_text()))
+    a, b = (json.loads((d / "contours.json").read_text())["quarters"]
+            for d in (out, tmp_path / "straight"))
+    assert a == b

@@ -68,8 +68,12 @@ def test_one_trial_equals_simulate(tmp_path, capsys):
     sim_res = json.loads(capsys.readouterr().out)
     rows = np.asarray([[f, d, t0], [0.0, 0.0, t0]])
     res = evaluate.run_trials(rows, mode="baseline", batch=2)
-    # the same trials branched from a recorded walk's states instead of walked from rest
-    branched = evaluate.run_trials(rows, mode="baseline", batch=2, start="branch")
+    # the same trials branched from a recorded walk's states instead of walked from rest, in
+    # the first of two batches (sorted by onset), the second one unpushed and one pushed back
+    rows4 = np.asarray([[0.0, 0.0, t0 + 0.02], [f, d, t0], [150.0, 180.0, t0 + 0.02],
+                        [0.0, 0.0, t0]])
+    straight = evaluate.run_trials(rows4, mode="baseline", batch=2, start="branch")
+    branched = [straight[1], straight[3]]
     push = sim_res["pushes"][0]
     for r in (res, branched):
         assert r[0]["fell"] == sim_res["fell"]
@@ -83,6 +87,15 @@ def test_one_trial_equals_simulate(tmp_path, capsys):
     assert branched[0]["quarter"] == branched[1]["quarter"] == res[0]["quarter"]
     s = evaluate.summary(res)
     assert s["n"] == 2 and sum(q["n"] for q in s["per_quarter"].values()) == 2
+
+    # resumed after its first batch (the earliest onsets, as an interrupted run leaves it):
+    # only the second batch is simulated, and the records equal the uninterrupted run's
+    simulated = []
+    resumed = evaluate.run_trials(rows4, mode="baseline", batch=2, start="branch",
+                                  resume={1: straight[1], 3: straight[3]},
+                                  on_batch=lambda idx, recs: simulated.extend(idx.tolist()))
+    assert sorted(simulated) == [0, 2]
+    assert resumed == straight
 
 
 @pytest.mark.slow
