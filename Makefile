@@ -11,6 +11,11 @@ RUN        ?=
 RESUME     ?=
 ITERATIONS ?=
 
+# compiled XLA code kept between runs of demo, train and eval-contours (a second run skips most
+# of the compile); `make bench` measures compile times and runs without it
+JAX_CACHE ?= $(CURDIR)/.cache/jax
+CACHED    := JAX_COMPILATION_CACHE_DIR=$${JAX_COMPILATION_CACHE_DIR:-$(JAX_CACHE)}
+
 .PHONY: install test demo bench train eval-contours lint clean
 
 $(STAMP): pyproject.toml
@@ -26,25 +31,25 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m experiments.demo_walk --out results
-	$(PY) -m experiments.demo_planner --out results
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m experiments.demo_rl --out results
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(CACHED) $(PY) -m experiments.demo_walk --out results
+	$(CACHED) $(PY) -m experiments.demo_planner --out results
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(CACHED) $(PY) -m experiments.demo_rl --out results
 
 bench: $(STAMP)
-	$(PY) -m experiments.bench --out results/bench.json
-	$(PY) -m experiments.bench_env --out results/bench_env.json
+	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench --out results/bench.json
+	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench_env --out results/bench_env.json
 
 train: $(STAMP)
-	$(PY) -m kangaroo_mjx.training.train \
+	$(CACHED) $(PY) -m kangaroo_mjx.training.train \
 	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) $(if $(RUN),--out $(RUN))) \
 	  $(if $(ITERATIONS),--iterations $(ITERATIONS))
 
 # make eval-contours [CONTOURS_ARGS="--preset gpu"]: baseline against RL, report in results/contours
 eval-contours: $(STAMP)
-	$(PY) -m experiments.eval_contours --out results/contours $(CONTOURS_ARGS)
+	$(CACHED) $(PY) -m experiments.eval_contours --out results/contours $(CONTOURS_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m ruff check kangaroo_mjx tests experiments tools
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache .cache

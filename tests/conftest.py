@@ -1,5 +1,29 @@
-"""Test-wide precision policy: float64 for cross-checks (float32 tests pass float32 arrays)."""
+"""Test-wide settings: float64 for cross-checks (float32 tests pass float32 arrays), and one
+persistent XLA compilation cache for the run.
 
-import jax
+Many tests build their own simulator, controller or environment of the same model, and each new
+object's jitted functions are traced and compiled anew (about 50 s for a controlled MJX chunk
+on 2 CPU cores). With ``JAX_COMPILATION_CACHE_DIR`` set, the compiled code of an identical
+program is read back from disk instead (about 13 s, the tracing and lowering left). The folder
+is a fresh temporary one per run (``KANGAROO_TEST_JAX_CACHE=DIR`` names one to keep), so a run
+never reads code compiled by an earlier one; the environment variable also reaches the tests'
+subprocesses.
+"""
 
+import atexit
+import os
+import shutil
+import tempfile
+
+if os.environ.get("KANGAROO_TEST_JAX_CACHE"):
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ["KANGAROO_TEST_JAX_CACHE"]
+else:
+    _cache = tempfile.mkdtemp(prefix="kangaroo-test-jax-cache-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_enable_x64", True)
