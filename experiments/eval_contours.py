@@ -198,7 +198,9 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
              f"- command: `{meta['command']}`",
              f"- commit `{meta['commit']}`, device {meta['device']} ({meta['platform']}), "
              f"{meta['date']}, wall time {meta['wall_s']:.0f} s",
-             f"- policy: {meta['policy']}",
+             f"- policy: {meta['policy']}"
+             + (f" (fingerprint `{meta['policy_fingerprint']}`)"
+                if meta.get("policy_fingerprint") else ""),
              f"- {meta['trials_per_quarter']} trials per quarter and method, forces U(0, 800) N, "
              f"directions U(0, 360) deg, onsets uniform in the quarter windows "
              f"{json.dumps(win)} s, 0.3 m/s; success = no fall within 3 s; "
@@ -246,6 +248,15 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
     text = "\n".join(lines) + "\n"
     (out_dir / "report.md").write_text(text)
     return text
+
+
+def _shown_path(path: pathlib.Path) -> str:
+    """``path`` relative to the repository root where it lies inside it, else absolute."""
+    root = pathlib.Path(__file__).resolve().parent.parent
+    try:
+        return str(path.resolve().relative_to(root))
+    except ValueError:
+        return str(path.resolve())
 
 
 def main(argv=None) -> int:
@@ -360,7 +371,7 @@ def main(argv=None) -> int:
     res = analyse(records, n_boot=n_boot, seed=a.seed)
     info = run_info()
     meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,
-                seed=a.seed, windows=windows, policy=str(pol.path) if pol else None,
+                seed=a.seed, windows=windows, policy=_shown_path(pol.path) if pol else None,
                 policy_fingerprint=pol.fingerprint if pol else None, batch=batch,
                 wall_s=time.perf_counter() - t0, engine_check=engine,
                 command="python -m experiments.eval_contours "
