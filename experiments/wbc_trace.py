@@ -31,6 +31,7 @@ import numpy as np
 from experiments.common import run_info
 from kangaroo_mjx import wbc_jax
 from kangaroo_mjx.envs.pushes import Pushes, push_force_W
+from kangaroo_mjx.envs.runners import mujoco_step
 from kangaroo_mjx.envs.walking_sim import WalkingSim
 from kangaroo_mjx.qp_reference import piqp_solve
 from kangaroo_mjx.results_io import write_json_atomic
@@ -84,13 +85,8 @@ def record(sim: WalkingSim, push, seconds: float, v_ref: float, from_s: float, e
             keep["iterations"].append(int(out.iterations))
             keep["status"].append(int(out.status))
             keep["tau"].append(np.asarray(tau, np.float64))
-        d.ctrl[:] = 0.0
-        d.ctrl[sim.info.actuator_ids] = np.asarray(tau)
-        d.xfrc_applied[:] = 0.0
-        d.xfrc_applied[sim.base_body, :3] = np.asarray(f)
-        mujoco.mj_step(m, d)
-        flags = sim.sensor.from_mujoco(d)
-        if d.subtree_com[sim.base_body, 2] < sim.cfg.fall_com_height_m or flags.floor_nonfoot:
+        flags, fell, _ = mujoco_step(sim, d, np.asarray(tau), np.asarray(f))
+        if fell:
             fall_s = t
             break
     return {k: np.asarray(v) for k, v in keep.items()}, fall_s

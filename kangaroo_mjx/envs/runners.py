@@ -101,6 +101,33 @@ class ChunkRunner:
         return s, out, dict(first_chunk_s=first, wall_s=wall, ticks=n_chunks * self.n_ticks)
 
 
+def mujoco_step(sim: WalkingSim, d: mujoco.MjData, tau, f_push_W):
+    """One plain-MuJoCo tick of one robot: ``tau`` on its actuators, the push on its base,
+    ``mj_step``, then its events read as ``WalkingSim`` reads them.
+
+    Args:
+      sim: WalkingSim (its model, actuator and base ids, contact sensor, ``SimConfig``).
+      d: the robot's MjData, stepped in place.
+      tau: [nu] joint torques [Nm] (or forces [N]) in the controller's actuator order.
+      f_push_W: [3] push force on the base body, world frame [N].
+
+    Returns:
+      (flags, fell, self_collision): the ``ContactFlags`` after the step; whether the robot
+      has fallen at this tick (a non-finite state, the CoM below ``fall_com_height_m``, or a
+      non-foot body on the floor) and whether two of its bodies touch.
+    """
+    d.ctrl[:] = 0.0
+    d.ctrl[sim.info.actuator_ids] = tau
+    d.xfrc_applied[:] = 0.0
+    d.xfrc_applied[sim.base_body, :3] = f_push_W
+    mujoco.mj_step(sim.m, d)
+    flags = sim.sensor.from_mujoco(d)
+    finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+    fell = bool(not finite or d.subtree_com[sim.base_body, 2] < sim.cfg.fall_com_height_m
+                or bool(flags.floor_nonfoot))
+    return flags, fell, bool(flags.self_collision)
+
+
 def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=None, qvel=None,
                params: StepParams | None = None, driver=None,
                timing: dict | None = None) -> TickLog:
@@ -171,16 +198,9 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
         state, tau, info, f_push = tick(state, jnp.asarray(d.qpos, dtype),
                                         jnp.asarray(d.qvel, dtype), jnp.asarray(flags.foot),
                                         jnp.asarray(t, dtype), params)
-        d.ctrl[:] = 0.0
-        d.ctrl[sim.info.actuator_ids] = np.asarray(tau)
-        d.xfrc_applied[:] = 0.0
-        d.xfrc_applied[sim.base_body, :3] = np.asarray(f_push)
-        mujoco.mj_step(m, d)
-        flags = sim.sensor.from_mujoco(d)
-        finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
-        fell |= bool(not finite or d.subtree_com[sim.base_body, 2] < cfg.fall_com_height_m
-                     or flags.floor_nonfoot)
-        coll |= bool(flags.self_collision)
+        flags, fell_now, coll_now = mujoco_step(sim, d, np.asarray(tau), np.asarray(f_push))
+        fell |= fell_now
+        coll |= coll_now
         at_sample = (i + 1) % every == 0
         if at_sample or (driver is not None and (i + 1) % driver.ticks == 0):
             last = sample(jnp.asarray((i + 1) * sim.dt_s, dtype), jnp.asarray(d.qpos, dtype),
@@ -290,17 +310,9 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
                                         pushes)
         tau, f_push = np.asarray(tau), np.asarray(f_push)
         for k in np.nonzero(active)[0]:
-            d = datas[k]
-            d.ctrl[:] = 0.0
-            d.ctrl[sim.info.actuator_ids] = tau[k]
-            d.xfrc_applied[:] = 0.0
-            d.xfrc_applied[sim.base_body, :3] = f_push[k]
-            mujoco.mj_step(m, d)
-            flags[k] = sim.sensor.from_mujoco(d)
-            finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
-            fell[k] |= bool(not finite or d.subtree_com[sim.base_body, 2] < cfg.fall_com_height_m
-                            or bool(flags[k].floor_nonfoot))
-            coll[k] |= bool(flags[k].self_collision)
+            flags[k], fell_now, coll_now = mujoco_step(sim, datas[k], tau[k], f_push[k])
+            fell[k] |= fell_now
+            coll[k] |= coll_now
         at_sample = (i + 1) % every == 0
         if at_sample or (driver is not None and (i + 1) % driver.ticks == 0):
             last = sample(jnp.full((n,), (i + 1) * sim.dt_s, dtype),
