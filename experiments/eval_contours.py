@@ -305,14 +305,19 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     windows, rows, planned = {}, {}, [q for q in QUARTERS for _ in range(n)]
     records = {}
+    fp = pol.fingerprint if pol else None
+
+    def same_run(key: dict, ident: dict) -> bool:  # a stored key of this run, windows kept
+        return {k: key.get(k) for k in ident} == ident and "windows" in key
+
     for m in a.methods:
         # a run's identity, whatever machine made it: the policy by its content, the quarter
         # windows those of the walk that made the records
         ident = dict(trials_per_quarter=n, seed=a.seed, start="branch",
-                     policy=pol.fingerprint if m == "rl" else None)
+                     policy=fp if m == "rl" else None)
         path = a.out / f"records_{m}.json"
         old = json.loads(path.read_text()) if path.is_file() else {}
-        if {k: old.get("key", {}).get(k) for k in ident} == ident and "windows" in old["key"]:
+        if same_run(old.get("key", {}), ident):
             records[m] = old["trials"]
             windows[m] = {q: tuple(w) for q, w in old["key"]["windows"].items()}
             rows[m] = np.array([[r["force_N"], r["direction_deg"], r["onset_s"]]
@@ -323,8 +328,7 @@ def main(argv=None) -> int:
         part_path = a.out / f"records_{m}.partial.json"
         part = json.loads(part_path.read_text()) if part_path.is_file() else {}
         pkey = part.get("key", {})
-        if {k: pkey.get(k) for k in ident} == ident and "windows" in pkey and \
-                pkey.get("batch") == batch:
+        if same_run(pkey, ident) and pkey.get("batch") == batch:
             windows[m] = {q: tuple(w) for q, w in pkey["windows"].items()}
             done = {int(i): r for i, r in part["trials"].items()}
             log.info("%s: %d trial records of an interrupted run taken up from %s", m,
@@ -353,7 +357,7 @@ def main(argv=None) -> int:
     engine = {}
     eng_path = a.out / "engine_check.json"
     eng_key = json.loads(json_text(dict(k=k_check, seed=a.seed, windows=windows,
-                                        policy=pol.fingerprint if pol else None)))
+                                        policy=fp)))
     if k_check > 0 and eng_path.is_file() and json.loads(eng_path.read_text())["key"] == eng_key:
         engine = json.loads(eng_path.read_text())["engine"]
         log.info("engine check reused from %s", eng_path)
@@ -372,7 +376,7 @@ def main(argv=None) -> int:
     info = run_info()
     meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,
                 seed=a.seed, windows=windows, policy=_shown_path(pol.path) if pol else None,
-                policy_fingerprint=pol.fingerprint if pol else None, batch=batch,
+                policy_fingerprint=fp, batch=batch,
                 wall_s=time.perf_counter() - t0, engine_check=engine,
                 command="python -m experiments.eval_contours "
                 + " ".join(sys.argv[1:] if argv is None else argv),

@@ -596,6 +596,14 @@ def _structured_residual(prob: QP, opts: SolverOptions, w_vars, w_rows):
     return residual
 
 
+def _head_tail_inv(head: _Head, d_tail, r):
+    """B^-1 r for B = blockdiag(H's head + reg, diag(d_tail)): through the head's inverse
+    factor and the diagonal tail; r [n] or [n, q]."""
+    k = head.L_head.shape[0]
+    tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
+    return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), tail], 0)
+
+
 def _structured_kkt_factor(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
                            w_rows):
     """Woodbury solve through the factors of B and of ``S = A B^-1 A' + W^-1`` [m x m].
@@ -612,15 +620,11 @@ def _structured_kkt_factor(prob: QP, opts: SolverOptions, tiny, head: _Head, w_v
     Lw, _ = _chol(opts, head.P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
                   tiny)
 
-    def B_inv(r):
-        tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
-        return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), tail], 0)
-
     def aug(r):
         """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
-        br = B_inv(r)
+        br = _head_tail_inv(head, d_tail, r)
         lam = qp_linalg.inv_apply(Lw, A @ br)
-        return br - B_inv(A.T @ lam), lam
+        return br - _head_tail_inv(head, d_tail, A.T @ lam), lam
 
     if p:
         Y, lam_Y = aug(A_eq.T)  # [n, p], [m, p]
@@ -665,13 +669,10 @@ def _structured_kkt_stacked(prob: QP, opts: SolverOptions, tiny, head: _Head, w_
     diag = jnp.concatenate([1.0 / w_safe, jnp.full((p,), opts.reg, dtype)])
     Lw, _ = _chol(opts, head.P_head + (F_t / d_tail[None, :]) @ F_t.T + jnp.diag(diag), tiny)
 
-    def B_inv(r):
-        return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), r[k:] / d_tail], 0)
-
     def kkt(rx, ry):
-        br = B_inv(rx)
+        br = _head_tail_inv(head, d_tail, rx)
         nu = qp_linalg.inv_apply(Lw, F @ br - jnp.concatenate([jnp.zeros((m,), dtype), ry]))
-        return br - B_inv(F.T @ nu), nu[m:], nu[:m] / w_safe
+        return br - _head_tail_inv(head, d_tail, F.T @ nu), nu[m:], nu[:m] / w_safe
 
     return kkt, _structured_residual(prob, opts, w_vars, w_rows)
 
