@@ -27,7 +27,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import float_list, robot_log, run_info, setup_logging, tile
-from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
+from kangaroo_mjx.controller import (
+    PARAMETRISED_MODES,
+    ControllerConfig,
+    StepParams,
+    WalkingController,
+)
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.runners import ChunkRunner
 from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
@@ -58,12 +63,25 @@ def main(argv=None):
     ap.add_argument("--t-push", type=float, default=2.5, help="push onset [s]")
     ap.add_argument("--theta-deg", type=float, default=60.0)
     ap.add_argument("--seconds", type=float, default=5.5)
+    ap.add_argument("--mode", choices=PARAMETRISED_MODES, default="parametrised",
+                    help="the controller mode after the push (parametrised_qp keeps the QP's "
+                         "timing adaptation)")
+    ap.add_argument("--f-hz", type=float, default=None,
+                    help="step frequency after the push [Hz] (default: nominal)")
+    ap.add_argument("--r-ss", type=float, default=None,
+                    help="single-support ratio after the push (default: nominal)")
+    ap.add_argument("--swing-cross-lag", type=float, default=0.0,
+                    help="ControllerConfig.swing_cross_lag: lateral swing motion lagging the "
+                         "forward one for cross-over targets, fraction of the swing in [0, 0.6] "
+                         "(0: straight swing path)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/crossover"))
     a = ap.parse_args(argv)
     setup_logging()
     forces = a.forces
     if not -90 <= a.theta_deg <= 90:
         ap.error(f"--theta-deg must be in [-90, 90], got {a.theta_deg}")
+    if not 0 <= a.swing_cross_lag <= 0.6:
+        ap.error(f"--swing-cross-lag must be in [0, 0.6], got {a.swing_cross_lag}")
     m = load_model()
     B = len(forces)
     pushes = jax.tree.map(lambda *x: jnp.stack(x),
@@ -73,14 +91,18 @@ def main(argv=None):
     logs = {}
     pre = None  # (state at the push, log up to it): the baseline's, shared by both modes
     for mode in ("baseline", "parametrised"):
-        ctl = WalkingController(m, cfg=ControllerConfig(gate_theta=True))
-        sim = WalkingSim(m, ctl, SimConfig(mode=mode, log_every=10))
+        ctl = WalkingController(m, cfg=ControllerConfig(gate_theta=True,
+                                                         swing_cross_lag=a.swing_cross_lag))
+        sim = WalkingSim(m, ctl, SimConfig(mode=a.mode if mode == "parametrised" else mode,
+                                           log_every=10))
         runner = ChunkRunner(sim, chunk_s=0.5, batched=True)
         params = None
         if mode == "parametrised":
             pc = ctl.planner_cfg
-            params = StepParams(f_hz=jnp.full(B, pc.f_nom_hz, jnp.float32),
-                                r_ss=jnp.full(B, pc.r_ss_nom, jnp.float32),
+            f = pc.f_nom_hz if a.f_hz is None else a.f_hz
+            r = pc.r_ss_nom if a.r_ss is None else a.r_ss
+            params = StepParams(f_hz=jnp.full(B, f, jnp.float32),
+                                r_ss=jnp.full(B, r, jnp.float32),
                                 theta_rad=jnp.full(B, math.radians(a.theta_deg), jnp.float32))
         else:
             q0, v0 = sim.keyframe_state()
@@ -107,7 +129,9 @@ def main(argv=None):
             print(f"{mode:12s} {r['force_N']:5.0f} N: fell {r['fell']!s:5s} recovered "
                   f"{r['recovered']!s:5s} cross-over {r['cross_over']!s:5s} "
                   f"legs collided {r['self_collision']}", flush=True)
-    out = run_info(dir_deg=a.dir, t_push_s=a.t_push, theta_deg=a.theta_deg, results=results)
+    out = run_info(dir_deg=a.dir, t_push_s=a.t_push, theta_deg=a.theta_deg,
+                   swing_cross_lag=a.swing_cross_lag, mode=a.mode, f_hz=a.f_hz, r_ss=a.r_ss,
+                   results=results)
     write_json_atomic(a.out / "crossover.json", out)
     info = sim.info
     _figure(a.out / "crossover.png", logs, forces, results, a,

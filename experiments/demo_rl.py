@@ -66,8 +66,8 @@ def main(argv=None):
     print(f"demo_rl: baseline against the policy {pol.name} on a push of {a.push_tuple[0]:g} N "
           f"toward {a.push_tuple[1]:g} deg at {a.push_tuple[2]:g} s", flush=True)
     for name in ("baseline", "policy"):
-        sim = WalkingSim(cfg=SimConfig(mode="baseline" if name == "baseline"
-                                       else pol.sim_mode, max_pushes=1))
+        sim = (WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)) if name == "baseline"
+               else pol.make_sim(max_pushes=1))
         driver = None if name == "baseline" else PolicyDriver(sim, pol)
         runner = ChunkRunner(sim, chunk_s=1.0, driver=driver)
         s0 = sim.reset() if driver is None else driver.init(sim.reset())

@@ -72,8 +72,8 @@ def quarter_windows(vref_mps: float, policy=None, t_after_s: float = 3.0) -> dic
     from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
     from kangaroo_mjx.policy import PolicyDriver
 
-    sim = WalkingSim(cfg=SimConfig(mode="baseline" if policy is None else policy.sim_mode,
-                                   max_pushes=1))
+    sim = (WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)) if policy is None
+           else policy.make_sim(max_pushes=1))
     driver = None if policy is None else PolicyDriver(sim, policy)
     s0 = sim.reset() if driver is None else driver.init(sim.reset())
     _, lg, _ = ChunkRunner(sim, chunk_s=0.5, driver=driver).run(

@@ -141,7 +141,7 @@ def main(argv=None) -> int:
         bank_cfg = dict(pol.config["bank"], n_robots=a.bank_robots)
         bank = record_bank(base, v_ref_mps=cfg.v_ref_mps, **bank_cfg)
         log.info("state bank: %d walking states in %.0f s", bank.size, time.perf_counter() - t0)
-    sim_rl = WalkingSim(base.m, cfg=SimConfig(mode=pol.sim_mode))
+    sim_rl = pol.make_sim(base.m)
     dt_step = cfg.ticks_per_step * base.dt_s
     n_steps = int(round(a.seconds / dt_step))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)

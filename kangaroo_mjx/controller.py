@@ -96,12 +96,18 @@ class ControllerConfig:
     com_height_ref_m: float | None = struct.field(pytree_node=False, default=None)
     touchdown_min_frac: float = struct.field(pytree_node=False, default=0.5)
     gate_theta: bool = struct.field(pytree_node=False, default=False)
+    swing_cross_lag: float = struct.field(pytree_node=False, default=0.0)
+    swing_cross_clear_m: float = struct.field(pytree_node=False, default=0.15)
+    swing_cross_ramp_m: float = struct.field(pytree_node=False, default=0.05)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
 
     def __post_init__(self):
         check_range("swing_apex_m", self.swing_apex_m, 0.0, 0.5, unit="m")
         check_range("com_height_ref_m", self.com_height_ref_m, 0.3, 1.5, unit="m")
         check_range("touchdown_min_frac", self.touchdown_min_frac, 0.0, 1.0)
+        check_range("swing_cross_lag", self.swing_cross_lag, 0.0, 0.6)
+        check_range("swing_cross_clear_m", self.swing_cross_clear_m, -0.5, 0.5, unit="m")
+        check_range("swing_cross_ramp_m", self.swing_cross_ramp_m, 1e-3, 0.5, unit="m")
         qp_jax.check_matmul_precision("matmul_precision", self.matmul_precision)
 
 
@@ -137,6 +143,15 @@ class StepParams:
     theta_rad: jax.Array
 
 
+def _quintic(s, T_s):
+    """The rest-to-rest quintic ``h(s) = 10 s^3 - 15 s^4 + 6 s^5`` and its derivatives in time
+    for ``s = t / T`` (``s`` clipped to [0, 1] by the caller)."""
+    h = 10 * s**3 - 15 * s**4 + 6 * s**5
+    dh = (30 * s**2 - 60 * s**3 + 30 * s**4) / T_s
+    ddh = (60 * s - 180 * s**2 + 120 * s**3) / T_s**2
+    return h, dh, ddh
+
+
 def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
     """Swing sole position, velocity and acceleration from p0 to p1 over T.
 
@@ -154,15 +169,70 @@ def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
       (p_W [3], v_W [3], a_W [3]).
     """
     s = jnp.clip(t_s / T_s, 0.0, 1.0)
-    h = 10 * s**3 - 15 * s**4 + 6 * s**5
-    dh = (30 * s**2 - 60 * s**3 + 30 * s**4) / T_s
-    ddh = (60 * s - 180 * s**2 + 120 * s**3) / T_s**2
-    z = apex_m * 16 * s**2 * (1 - s) ** 2
-    dz = apex_m * 16 * (2 * s * (1 - s) ** 2 - 2 * s**2 * (1 - s)) / T_s
-    ddz = apex_m * 16 * (2 * (1 - s) ** 2 - 8 * s * (1 - s) + 2 * s**2) / T_s**2
+    h, dh, ddh = _quintic(s, T_s)
+    z, dz, ddz = _apex_profile(s, T_s, apex_m)
     dp = p1_W - p0_W
     return (jnp.concatenate([p0_W + dp * h, z[None]]), jnp.concatenate([dp * dh, dz[None]]),
             jnp.concatenate([dp * ddh, ddz[None]]))
+
+
+def _apex_profile(s, T_s, apex_m):
+    z = apex_m * 16 * s**2 * (1 - s) ** 2
+    dz = apex_m * 16 * (2 * s * (1 - s) ** 2 - 2 * s**2 * (1 - s)) / T_s
+    ddz = apex_m * 16 * (2 * (1 - s) ** 2 - 8 * s * (1 - s) + 2 * s**2) / T_s**2
+    return z, dz, ddz
+
+
+def crossing_lag(p1_W, p_stance_W, swing_left, yaw_rad, lag_max, clear_m, ramp_m):
+    """[] lag fraction of the lateral swing motion for a target at or across the stance foot.
+
+    ``y = sigma (p1 - p_stance) . e_y`` is the target's lateral offset from the stance foot in
+    the heading frame toward the swing foot's own side (sigma = +1 for a left swing). The lag
+    is 0 for ``y >= clear_m`` (a step on the swing foot's side) and rises linearly to
+    ``lag_max`` at ``y <= clear_m - ramp_m`` (a cross-over target), so a re-planned target that
+    moves across the stance foot changes the reference continuously.
+    """
+    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    d = p1_W - p_stance_W
+    sigma = jnp.where(swing_left, 1.0, -1.0).astype(d.dtype)
+    y = sigma * (-s * d[0] + c * d[1])
+    return lag_max * jnp.clip((clear_m - y) / ramp_m, 0.0, 1.0)
+
+
+def swing_reference_lagged(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, lag):
+    """``swing_reference`` with the lateral motion (heading frame) lagging the forward one.
+
+    In the heading frame, the forward component runs the quintic over ``s / (1 - lag)`` (done at
+    ``s = 1 - lag``), the lateral one over ``(s - lag) / (1 - lag)`` (starting at ``s = lag``),
+    so a swing foot stepping across the stance foot passes it ahead (or behind) before it
+    moves across; the vertical profile is unchanged. ``lag = 0`` is ``swing_reference``.
+    ``T`` and ``lag`` are treated as fixed within the tick.
+
+    Args:
+      p0_W, p1_W: [2] lift-off and target sole positions (horizontal) [m].
+      t_s: [] time since lift-off [s].
+      T_s: [] swing duration [s] (> 0).
+      apex_m: apex height above the floor [m].
+      yaw_rad: [] heading [rad].
+      lag: [] lag fraction in [0, 1).
+
+    Returns:
+      (p_W [3], v_W [3], a_W [3]).
+    """
+    s = jnp.clip(t_s / T_s, 0.0, 1.0)
+    span = 1.0 - lag
+    hx, dhx, ddhx = _quintic(jnp.clip(s / span, 0.0, 1.0), span * T_s)
+    hy, dhy, ddhy = _quintic(jnp.clip((s - lag) / span, 0.0, 1.0), span * T_s)
+    z, dz, ddz = _apex_profile(s, T_s, apex_m)
+    c, sn = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    ex, ey = jnp.stack([c, sn]), jnp.stack([-sn, c])
+    dp = p1_W - p0_W
+    dx, dy = dp @ ex, dp @ ey
+    p = p0_W + dx * hx * ex + dy * hy * ey
+    v = dx * dhx * ex + dy * dhy * ey
+    a = dx * ddhx * ex + dy * ddhy * ey
+    return (jnp.concatenate([p, z[None]]), jnp.concatenate([v, dz[None]]),
+            jnp.concatenate([a, ddz[None]]))
 
 
 @struct.dataclass
@@ -294,8 +364,17 @@ class WalkingController:
         v_cmd = P.dcm_tracking_vrp(xi, refs.xi_ref_W, refs.v_ref_W, b, pcfg.K_xi)
         in_contact = jnp.where(ps.in_ss, jnp.stack([~ps.swing_left, ps.swing_left]),
                                jnp.array([True, True]))
-        p, v, a = swing_reference(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
-                                  ps.t_phase_s + refs.T_rem_s, self.cfg.swing_apex_m)
+        T_swing = ps.t_phase_s + refs.T_rem_s
+        p, v, a = swing_reference(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s, T_swing,
+                                  self.cfg.swing_apex_m)
+        if self.cfg.swing_cross_lag > 0.0:  # static: the default graph stays the straight one
+            lag = crossing_lag(refs.footsteps_W[0], ps.p_stance_W, ps.swing_left, ps.yaw_rad,
+                               self.cfg.swing_cross_lag, self.cfg.swing_cross_clear_m,
+                               self.cfg.swing_cross_ramp_m)
+            lagged = swing_reference_lagged(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
+                                            T_swing, self.cfg.swing_apex_m, ps.yaw_rad, lag)
+            p, v, a = (jnp.where(lag > 0.0, y, x) for x, y in zip((p, v, a), lagged,
+                                                                    strict=True))
         # the swing reference applies to whichever foot is out of contact
         tgt = wbc_jax.WBCTargets(
             v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.com_height_ref_m, dtype),

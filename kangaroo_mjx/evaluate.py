@@ -250,8 +250,9 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         raise ValueError(f"mode must be 'baseline' or 'rl', got {mode!r}")
     if (mode == "rl") != (policy is not None):
         raise ValueError("a policy is given with mode 'rl' and only then")
-    cfg = SimConfig(mode=policy.sim_mode if mode == "rl" else "baseline", max_pushes=1)
-    sim = WalkingSim(cfg=cfg)
+    sim = (policy.make_sim(max_pushes=1) if mode == "rl"
+           else WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)))
+    cfg = sim.cfg
     driver = PolicyDriver(sim, policy) if policy is not None else None
     window = cfg.recovery_window_s
     v_ref = jnp.asarray([vref_mps, 0.0], jnp.result_type(float))

@@ -5,7 +5,9 @@ A policy folder (``assets/policies/<name>/``, written by ``training.export``) ho
   - ``policy.msgpack``: the observation normaliser and the actor's parameters (the leaves of
     the pytree ``(normalizer, policy_params)`` and a JSON header), ``flax.serialization``
     msgpack, written atomically;
-  - ``config.json``: the resolved training configuration (sections ppo, env, bank, run);
+  - ``config.json``: the resolved training configuration (sections ppo, env, bank, run, and
+    controller: the ``controller.ControllerConfig`` it was trained with; a folder without that
+    section was trained with the defaults);
   - ``metrics.json``: what the run reached (policy steps, wall time, device, commit, date);
   - ``training_curve.png`` and a ``README.md``.
 
@@ -17,8 +19,10 @@ deterministic action (the tanh of the Gaussian mean), ``[..., 25] -> [..., 3]`` 
 observation, action map and eta gating, 20 ticks of 1 ms per action), but with a given push
 schedule (``envs.pushes.Pushes``, any number of slots) and keeping a ``TickLog`` sample every
 ``SimConfig.log_every`` ticks, so ``simulate`` and ``evaluate`` read an RL run as they read a
-baseline one. A policy needs a tick's log to observe: the first policy step of a run (20 ms)
-applies the nominal action 0, then the policy acts every 20 ms.
+baseline one. ``Policy.make_sim`` builds the simulation a policy acts through (its controller
+mode and controller settings); ``PolicyDriver`` refuses any other. A policy needs a tick's log
+to observe: the first policy step of a run (20 ms) applies the nominal action 0, then the
+policy acts every 20 ms.
 """
 
 from __future__ import annotations
@@ -34,10 +38,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from kangaroo_mjx.controller import StepParams
+from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
 from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PushRecoveryConfig, PushRecoveryEnv
 from kangaroo_mjx.envs.pushes import Pushes
-from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
+from kangaroo_mjx.envs.walking_sim import SimConfig, SimState, TickLog, WalkingSim
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 POLICY_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
@@ -98,6 +102,7 @@ class Policy:
       env_cfg: the environment settings it was trained with (``PushRecoveryConfig``).
       metrics: its ``metrics.json``.
       sim_mode: the ``SimConfig.mode`` it acts through (``env_cfg.controller_mode``).
+      controller_cfg: the ``ControllerConfig`` it acts through (section ``controller``).
     """
 
     def __init__(self, path, normalizer, params, networks, config: dict, metrics: dict):
@@ -108,6 +113,7 @@ class Policy:
         self.metrics = metrics
         self.env_cfg = PushRecoveryConfig(**config["env"])
         self.sim_mode = self.env_cfg.controller_mode
+        self.controller_cfg = ControllerConfig(**config.get("controller", {}))
         self._normalizer, self._params = normalizer, params
         self._infer = ppo_networks.make_inference_fn(networks)((normalizer, params),
                                                                deterministic=True)
@@ -149,6 +155,19 @@ class Policy:
             treedef, [jnp.asarray(a, jnp.asarray(r).dtype) for a, r in
                       zip(leaves, ref, strict=True)])
         return cls(path, normalizer, params, networks, config, metrics)
+
+    def make_sim(self, m=None, **sim_kw) -> WalkingSim:
+        """A ``WalkingSim`` this policy acts through: its controller mode and settings.
+
+        Args:
+          m: MuJoCo model (default: ``robot.load_model()``).
+          **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
+        """
+        from kangaroo_mjx.robot import load_model
+
+        m = m if m is not None else load_model()
+        return WalkingSim(m, WalkingController(m, cfg=self.controller_cfg),
+                          SimConfig(mode=self.sim_mode, **sim_kw))
 
     @property
     def name(self) -> str:
@@ -196,7 +215,8 @@ class PolicyDriver:
         step).
 
     Raises:
-      ValueError: if the simulation is not in the policy's mode, or its ``log_every`` does not
+      ValueError: if the simulation is not in the policy's mode or does not use its controller
+        settings (``Policy.make_sim`` builds one that does), or its ``log_every`` does not
         divide the policy's ticks per step.
     """
 
@@ -204,6 +224,10 @@ class PolicyDriver:
         if sim.cfg.mode != policy.sim_mode:
             raise ValueError(f"the policy {policy.path} acts through a {policy.sim_mode!r} "
                              f"simulation (SimConfig.mode), got {sim.cfg.mode!r}")
+        if sim.ctl.cfg != policy.controller_cfg:
+            raise ValueError(f"the policy {policy.path} acts through a controller with "
+                             f"{policy.controller_cfg}, the simulation's has {sim.ctl.cfg} "
+                             f"(build it with Policy.make_sim)")
         self.env = PushRecoveryEnv(sim, None, policy.env_cfg)  # observation and action map
         self.sim = sim
         self.policy = policy

@@ -126,9 +126,12 @@ def main(argv=None) -> int:
             pol = Policy.load(args.policy or DEFAULT_POLICY)
         except (FileNotFoundError, ValueError) as e:
             parser.error(str(e))
-    cfg = SimConfig(mode=pol.sim_mode if args.mode == "rl" else args.mode,
-                    push_duration_s=args.push_duration, max_pushes=max_pushes)
-    sim = WalkingSim(cfg=cfg)
+    if pol is not None:
+        sim = pol.make_sim(push_duration_s=args.push_duration, max_pushes=max_pushes)
+    else:
+        sim = WalkingSim(cfg=SimConfig(mode=args.mode, push_duration_s=args.push_duration,
+                                       max_pushes=max_pushes))
+    cfg = sim.cfg
     pcfg = sim.ctl.planner_cfg
     params = None
     if fixed:

@@ -9,10 +9,13 @@ import pytest
 from kangaroo_mjx import planner_jax
 from kangaroo_mjx.controller import (
     WALKING_GAIT,
+    ControllerConfig,
     WalkingController,
+    crossing_lag,
     default_planner_config,
     default_wbc_config,
     swing_reference,
+    swing_reference_lagged,
 )
 from kangaroo_mjx.robot import RobotInfo, load_model
 
@@ -34,6 +37,87 @@ def test_swing_reference_endpoints_and_derivatives():
         _, v, a = swing_reference(p0, p1, t, T, apex)
         np.testing.assert_allclose(v, (pp - pm) / (2 * h), atol=1e-6)
         np.testing.assert_allclose(a, (vp - vm) / (2 * h), atol=1e-4)
+
+
+def test_lagged_swing_reference():
+    """The lagged swing: lag 0 is the straight reference; with a lag the lateral (heading
+    frame) motion has not started at s < lag and the forward one is done at s > 1 - lag; the
+    endpoints, the apex and the derivatives (central differences) hold at any heading."""
+    yaw = 0.7
+    c, s = np.cos(yaw), np.sin(yaw)
+    ex, ey = np.array([c, s]), np.array([-s, c])
+    p0 = jnp.asarray(np.array([0.3, -0.2]) - 0.15 * ex + 0.2 * ey)
+    p1 = jnp.asarray(np.array([0.3, -0.2]) + 0.25 * ex - 0.1 * ey)
+    T, apex = 0.4, 0.06
+    for t in (0.0, 0.05, 0.2, 0.33, T):
+        for x, y in zip(swing_reference(p0, p1, t, T, apex),
+                        swing_reference_lagged(p0, p1, t, T, apex, yaw, 0.0), strict=True):
+            np.testing.assert_allclose(y, x, atol=1e-12)
+    lag = 0.4
+    p, v, _ = swing_reference_lagged(p0, p1, 0.0, T, apex, yaw, lag)
+    np.testing.assert_allclose(p, [*p0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    p, v, _ = swing_reference_lagged(p0, p1, T, T, apex, yaw, lag)
+    np.testing.assert_allclose(p, [*p1, 0.0], atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    assert float(swing_reference_lagged(p0, p1, T / 2, T, apex, yaw, lag)[0][2]) == (
+        pytest.approx(apex))
+    d = np.asarray(p1 - p0)
+    for t in (0.05, 0.15):  # s < lag: no lateral motion yet
+        p = np.asarray(swing_reference_lagged(p0, p1, t, T, apex, yaw, lag)[0][:2])
+        assert abs((p - np.asarray(p0)) @ ey) < 1e-12
+        assert (p - np.asarray(p0)) @ ex > 0.0
+    p = np.asarray(swing_reference_lagged(p0, p1, 0.25, T, apex, yaw, lag)[0][:2])
+    assert (p - np.asarray(p0)) @ ex == pytest.approx(d @ ex, abs=1e-12)  # forward done
+    h = 1e-6
+    for t in (0.1, 0.17, 0.27, 0.35):
+        pp, vp, _ = swing_reference_lagged(p0, p1, t + h, T, apex, yaw, lag)
+        pm, vm, _ = swing_reference_lagged(p0, p1, t - h, T, apex, yaw, lag)
+        _, v, a = swing_reference_lagged(p0, p1, t, T, apex, yaw, lag)
+        np.testing.assert_allclose(v, (pp - pm) / (2 * h), atol=1e-6)
+        np.testing.assert_allclose(a, (vp - vm) / (2 * h), atol=2e-4)
+
+
+def test_crossing_lag_ramps_with_the_target_across_the_stance_foot():
+    """0 for a target on the swing foot's side beyond clear, lag_max across it, linear
+    between, mirrored for the two swing feet, in the heading frame."""
+    yaw = -0.5
+    ey = np.array([-np.sin(yaw), np.cos(yaw)])
+    p_st = jnp.array([1.0, 2.0])
+    kw = dict(lag_max=0.4, clear_m=0.15, ramp_m=0.05)
+    for swing_left, sigma in ((True, 1.0), (False, -1.0)):
+        for y, want in ((0.3, 0.0), (0.15, 0.0), (0.125, 0.2), (0.1, 0.4), (-0.2, 0.4)):
+            p1 = p_st + jnp.asarray(sigma * y * ey + 0.2 * np.array([np.cos(yaw),
+                                                                     np.sin(yaw)]))
+            got = float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw))
+            assert got == pytest.approx(want, abs=1e-9), (swing_left, y)
+
+
+def test_crossing_lag_is_zero_in_the_unrotated_region():
+    """With the default settings the lag never touches a step of the unrotated region (the
+    baseline's): every corner of footstep 1's box gives 0, for either swing foot and any
+    heading; the region turned by 90 deg toward the stance foot holds targets with the full
+    lag."""
+    pcfg = default_planner_config(RobotInfo.from_model(load_model()))
+    cc = ControllerConfig()
+    kw = dict(lag_max=0.4, clear_m=cc.swing_cross_clear_m, ramp_m=cc.swing_cross_ramp_m)
+    p_st = jnp.array([0.4, -0.3])
+    for swing_left in (True, False):
+        lb, ub = planner_jax.region_bounds(pcfg, jnp.asarray(swing_left), jnp.float64)
+        corners = [(x, y) for x in (lb[0, 0], ub[0, 0]) for y in (lb[0, 1], ub[0, 1])]
+        for yaw in (0.0, 0.8, -2.0):
+            c, s = np.cos(yaw), np.sin(yaw)
+            R = np.array([[c, -s], [s, c]])
+            for d in corners:
+                p1 = p_st + jnp.asarray(R @ np.asarray(d, float))
+                assert float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw)) == 0.0
+            # turned by 90 deg toward the stance foot: the far outer corner lies across it
+            sign = 1.0 if swing_left else -1.0
+            Rt = R @ np.array([[0.0, sign], [-sign, 0.0]])
+            d = (float(ub[0, 0]), float(ub[0, 1] if swing_left else lb[0, 1]))
+            p1 = p_st + jnp.asarray(Rt @ np.asarray(d))
+            assert float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw)) == (
+                pytest.approx(0.4))
 
 
 def test_walks_forward_in_plain_mujoco():

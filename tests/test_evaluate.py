@@ -105,11 +105,10 @@ def test_policy_in_the_loop_mjx_against_mujoco():
     actions path (the base within 5 mm) and the same phases, for each robot."""
     from kangaroo_mjx.envs.pushes import Pushes
     from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco_batch
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 
     pol = Policy.load(DEFAULT_POLICY)
-    sim = WalkingSim(cfg=SimConfig(mode=pol.sim_mode))
+    sim = pol.make_sim()
     driver = PolicyDriver(sim, pol)
     v = jnp.asarray([0.3, 0.0])
     pushes = Pushes.make([])

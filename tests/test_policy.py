@@ -86,3 +86,30 @@ def test_driver_refuses_a_simulation_in_another_mode(committed):
     with pytest.raises(ValueError, match=f"acts through a '{committed.sim_mode}'"):
         P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=other)), committed)
     P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=committed.sim_mode)), committed)
+
+
+def test_controller_settings_travel_with_the_policy(committed, tmp_path):
+    """A policy folder's ``controller`` section sets the controller it acts through (a folder
+    without it, like the committed one, the defaults); ``make_sim`` builds that simulation and
+    the driver refuses one with other controller settings."""
+    import shutil
+
+    from kangaroo_mjx.controller import ControllerConfig
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+
+    assert "controller" not in committed.config
+    assert committed.controller_cfg == ControllerConfig()
+    folder = tmp_path / "lagged"
+    shutil.copytree(P.DEFAULT_POLICY, folder)
+    cfg = json.loads((folder / "config.json").read_text())
+    cfg["controller"] = {"swing_cross_lag": 0.4}
+    (folder / "config.json").write_text(json.dumps(cfg))
+    pol = P.Policy.load(folder)
+    assert pol.controller_cfg.swing_cross_lag == 0.4
+    assert pol.fingerprint != committed.fingerprint
+    sim = pol.make_sim(max_pushes=2)
+    assert sim.ctl.cfg == pol.controller_cfg and sim.cfg.mode == pol.sim_mode
+    assert sim.cfg.max_pushes == 2
+    P.PolicyDriver(sim, pol)
+    with pytest.raises(ValueError, match="acts through a controller with"):
+        P.PolicyDriver(WalkingSim(sim.m, cfg=SimConfig(mode=pol.sim_mode)), pol)

@@ -6,6 +6,7 @@ The runs go in subprocesses: a fresh interpreter for the resume, and JAX's float
 (the test conftest turns float64 on), as in a real run.
 """
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -14,6 +15,8 @@ import textwrap
 import numpy as np
 import pytest
 from toy_envs import TOY, checkpoint_leaves
+
+from kangaroo_mjx.training import train
 
 
 def _python(code, timeout_s=600):
@@ -99,6 +102,21 @@ def test_changed_configuration_is_refused(tmp_path):
     assert "ppo.learning_rate: 0.003 -> 0.0001" in r.stderr
 
 
+def test_controller_section_resolves_and_validates():
+    """The ``controller`` section: ControllerConfig's fields with the training defaults over
+    them; --set reaches it, and a value out of range names the field and its range."""
+    from kangaroo_mjx.controller import ControllerConfig
+
+    cfg = train.resolve_config("cpu", [])
+    assert set(cfg["controller"]) == {f.name for f in dataclasses.fields(ControllerConfig)}
+    assert cfg["controller"]["swing_cross_lag"] == train.CONTROLLER_DEFAULTS["swing_cross_lag"]
+    assert cfg["controller"]["gate_theta"] is ControllerConfig().gate_theta
+    cfg = train.resolve_config("gpu", ["controller.swing_cross_lag=0"])
+    assert cfg["controller"]["swing_cross_lag"] == 0.0
+    with pytest.raises(ValueError, match=r"swing_cross_lag must lie in \[0.0, 0.6\]"):
+        train.resolve_config("cpu", ["controller.swing_cross_lag=0.9"])
+
+
 @pytest.mark.slow
 def test_command_line_trains_the_push_recovery_env(tmp_path):
     """``make train``'s command on the push-recovery environment, made small: one iteration,
@@ -121,6 +139,9 @@ def test_command_line_trains_the_push_recovery_env(tmp_path):
     assert meta["iteration"] == 1 and meta["env_steps"] == 2 * 2 * 3
     assert (run / "training_curve.png").is_file() and (run / "config.json").is_file()
     assert len((run / "progress.csv").read_text().splitlines()) == 2
+    # the run records the controller it trains through (exported with the policy)
+    ctl = json.loads((run / "config.json").read_text())["controller"]
+    assert ctl["swing_cross_lag"] == train.CONTROLLER_DEFAULTS["swing_cross_lag"] > 0
     # a second fresh start in the same folder is refused
     r = subprocess.run(base + ["--preset", "cpu", "--out", str(run)] + small,
                        capture_output=True, text=True, timeout=300, env=env)

@@ -10,7 +10,12 @@ Usage::
 ``cpu``. A preset is one ``RunConfig``: the PPO settings (``ppo.PPOConfig``), the environment's
 (``envs.push_recovery.PushRecoveryConfig``), the state bank's (``BankConfig``) and the run's
 length and checkpoint period. ``--set ppo.learning_rate=1e-4`` overrides one setting (sections
-``ppo``, ``env``, ``bank``, ``run``).
+``ppo``, ``env``, ``bank``, ``run``, ``controller``). The ``controller`` section is the walking
+controller's ``controller.ControllerConfig``; training turns on the swing path that passes the
+stance foot before it steps across (``CONTROLLER_DEFAULTS``: ``swing_cross_lag`` 0.4, which
+keeps the legs apart in cross-over steps that the straight path makes collide; it changes no
+step of the unrotated region, so the baseline is the same). A run folder without that section
+(older runs) trains with the controller's own defaults.
 
 Every ``run.checkpoint_every`` iterations, and on SIGINT or SIGTERM (after the iteration in
 progress), the whole training state is written atomically to ``DIR/checkpoint.msgpack``
@@ -76,6 +81,9 @@ class RunLength:
     checkpoint_env_state: bool = True
 
 
+# the controller settings of a training run, over ControllerConfig's defaults (see the docstring)
+CONTROLLER_DEFAULTS = dict(swing_cross_lag=0.4)
+
 PRESETS = {
     # the 2-core CPU: 64 environments (one CPU group, see cpu_batch), 5 120 steps per iteration
     "cpu": dict(ppo=dict(num_envs=64, unroll_length=20, batch_size=64, num_minibatches=4,
@@ -90,20 +98,25 @@ PRESETS = {
 
 
 def resolve_config(preset: str, overrides: list[str]) -> dict:
-    """The resolved configuration (a JSON-able dict with sections ppo, env, bank, run).
+    """The resolved configuration (a JSON-able dict with sections ppo, env, bank, run,
+    controller).
 
     Raises:
       ValueError: for an unknown preset, section or key, or a value of the wrong type.
     """
+    from kangaroo_mjx.controller import ControllerConfig
     from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig
     from kangaroo_mjx.training.ppo import PPOConfig
 
     if preset not in PRESETS:
         raise ValueError(f"--preset must be one of {tuple(PRESETS)} or auto, got {preset!r}")
-    classes = dict(ppo=PPOConfig, env=PushRecoveryConfig, bank=BankConfig, run=RunLength)
+    classes = dict(ppo=PPOConfig, env=PushRecoveryConfig, bank=BankConfig, run=RunLength,
+                   controller=ControllerConfig)
     cfg = {}
     for sec, cls in classes.items():
         base = {f.name: f.default for f in dataclasses.fields(cls)}
+        if sec == "controller":
+            base.update(CONTROLLER_DEFAULTS)
         base.update(PRESETS[preset].get(sec, {}))
         cfg[sec] = base
     for text in overrides:
@@ -138,6 +151,7 @@ def build(cfg: dict, run_dir=None):
     where an earlier start of the same run left it (a resume on the same machine skips the
     recording); a newly recorded bank is saved there.
     """
+    from kangaroo_mjx.controller import ControllerConfig, WalkingController
     from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig, PushRecoveryEnv
     from kangaroo_mjx.envs.state_bank import StateBank, record_bank
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
@@ -167,7 +181,8 @@ def build(cfg: dict, run_dir=None):
         if cached is not None and is_primary():
             bank.save(cached)
             write_json_atomic(cached.with_suffix(".json"), bank_key)
-    sim = WalkingSim(base.m, cfg=SimConfig(mode=env_cfg.controller_mode))
+    ctl = WalkingController(base.m, cfg=ControllerConfig(**cfg.get("controller", {})))
+    sim = WalkingSim(base.m, ctl, SimConfig(mode=env_cfg.controller_mode))
     env = PushRecoveryEnv(sim, bank, env_cfg)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
