@@ -200,7 +200,8 @@ def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
         kept.append(s0)
         times.append(0.0)
     _, lg, _ = runner.run(s0, t_to_s, v_ref_W, Pushes.make([], sim.cfg.max_pushes), None,
-                          label="walk for branching", on_chunk=keep)
+                          label="walk for branching", on_chunk=keep,
+                          progress_every=max(1, round(0.5 / dt_chunk)))  # a line per 0.5 s
     if not kept:
         raise ValueError(f"no state kept: t_from_s = {t_from_s:g} s is after the walk's end "
                          f"{t_to_s:g} s")

@@ -152,6 +152,30 @@ def test_chunk_callback_and_progress_see_every_chunk(walk_2s):
     assert _CHUNK_CALLS[-1][2] == pytest.approx(float(s.ctl.t_s))
 
 
+def test_progress_every_thins_the_progress_lines(sim, runner, walk_2s):
+    """``progress_every=3`` over 5 chunks: lines after the first, the third and the last chunk
+    only (the runner compiled by walk_2s); a bad value names the argument."""
+    lines = []
+
+    class _Local(logging.Handler):
+        def emit(self, record):
+            lines.append(record.getMessage())
+
+    logger = logging.getLogger("kangaroo_mjx.envs.runners")
+    handler, level = _Local(), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        runner.run(walk_2s[0], 2.5, jnp.asarray(V_REF), Pushes.make([]), label="thin",
+                   progress_every=3)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    assert [line.split("chunk ")[1].split()[0] for line in lines] == ["1/5", "3/5", "5/5"]
+    with pytest.raises(ValueError, match="progress_every must be an int"):
+        runner.run(walk_2s[0], 0.5, jnp.asarray(V_REF), Pushes.make([]), progress_every=0)
+
+
 def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
     """The same controller driven by plain MuJoCo and by MJX for 1 s: base trajectories within
     5 mm and the same stance phases (see docs/benchmarks.md for the measured difference)."""

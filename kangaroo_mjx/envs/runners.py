@@ -24,7 +24,7 @@ from kangaroo_mjx.controller import StepParams
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.envs.pushes import Pushes, push_force_W
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim, tick_log
-from kangaroo_mjx.validation import check_range
+from kangaroo_mjx.validation import check_int, check_range
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +58,8 @@ class ChunkRunner:
 
     def run(self, s: SimState, seconds: float, v_ref_W, pushes: Pushes,
             params: StepParams | None = None, *, label: str = "sim",
-            on_chunk=None, until=None) -> tuple[SimState, TickLog, dict]:
+            on_chunk=None, until=None, progress_every: int = 1
+            ) -> tuple[SimState, TickLog, dict]:
         """Simulate ``seconds`` (rounded up to whole chunks); returns (state, log, timing).
 
         ``s`` is a SimState, or a ``PolicyCarry`` when the runner has a driver.
@@ -66,12 +67,14 @@ class ChunkRunner:
         The log's time axis is the last (batched) or first axis. ``timing`` holds
         ``first_chunk_s`` (the first chunk's wall time, its compile included), ``wall_s`` and
         ``ticks``. After each chunk a progress line goes to this module's logger (INFO, with
-        ``label``), and ``on_chunk(i, n_chunks, state)``, if given, is called with the chunk
+        ``label``; with ``progress_every`` = k > 1 only after the first, every k-th and the
+        last chunk), and ``on_chunk(i, n_chunks, state)``, if given, is called with the chunk
         number ``i`` (1-based) and the state reached, e.g. to save partial results.
         ``until(state) -> bool``, if given, ends the run early after the first chunk at which
         it returns True (e.g. once every robot of a batch has fallen); the log then ends there.
         """
         check_range("seconds", seconds, 0.0, 3600.0, lo_open=True, unit="s")
+        check_int("progress_every", progress_every, 1, 10**9)
         n_chunks = int(math.ceil(seconds / (self.n_ticks * self.sim.dt_s) - 1e-9))
         logs, t0 = [], time.perf_counter()
         first = None
@@ -85,7 +88,8 @@ class ChunkRunner:
                 first = time.perf_counter() - tc
             if on_chunk is not None:
                 on_chunk(i + 1, n_chunks, s)
-            if log.isEnabledFor(logging.INFO):
+            if log.isEnabledFor(logging.INFO) and (i == 0 or i + 1 == n_chunks
+                                                   or (i + 1) % progress_every == 0):
                 fell = np.asarray(sim_s.fell)
                 log.info("[%s] t = %6.2f s  chunk %d/%d  fallen %d/%d  wall %7.1f s", label,
                          float(np.max(np.asarray(sim_s.ctl.t_s))), i + 1, n_chunks,
