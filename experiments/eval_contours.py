@@ -3,8 +3,8 @@
 Usage::
 
     python -m experiments.eval_contours [--preset {cpu,gpu}] [--trials-per-quarter N]
-        [--methods baseline,rl] [--policy DIR] [--n-boot B] [--engine-check K] [--seed 0]
-        [--out results/contours]
+        [--methods baseline,rl] [--policy DIR] [--n-boot B] [--engine-check K]
+        [--engine-check-only] [--batch N] [--seed 0] [--out results/contours]
 
 The paper's protocol (section "Experiments"): walking at 0.3 m/s, one push of 0.1 s per
 robot at a uniformly random time within a phase quarter (DS1, DS2, SS1, SS2: the halves of a
@@ -32,7 +32,11 @@ made on one machine (a GPU) are reused on another (a CPU), where ``--engine-chec
 random trials of them per method with plain MuJoCo and reports how many end the same way.
 While a method runs, each finished batch is added to ``OUT/records_<method>.partial.json``; a
 re-run with the same settings takes it up and simulates only the batches not in it (the
-batches are cut the same way every time, so the records equal an uninterrupted run's).
+batches are cut the same way every time, so the records equal an uninterrupted run's). The
+engine check keeps its MuJoCo records per method the same way (``OUT/engine_<method>.json``,
+``.partial.json`` while it runs), and ``--engine-check-only`` runs just that check, so it can
+run in a process of its own beside the MJX trials of the same ``OUT``; a later run reuses its
+records, and ``OUT/engine_check.json`` holds the comparison.
 
 Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
 cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
@@ -242,12 +246,94 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
                                                         r["max_force_N"][::3]) + " |")
     if meta.get("engine_check"):
         lines += ["", "## Engine check (plain MuJoCo against MJX, the same trials)", ""]
+        lines += ["The MuJoCo trials walk from rest to the onset; the MJX trials branch from a "
+                  "recorded walk (module docstring).", ""]
         for m, e in meta["engine_check"].items():
             lines.append(f"- {m}: {e['same']} of {e['n']} trials end the same way (fall or "
-                         f"not); differing: {e['differing']}")
+                         f"not), {len(e['differing'])} differ")
+        diff = [(m, d) for m, e in meta["engine_check"].items() for d in e["differing"]]
+        if diff:
+            lines += ["", "| method | row | quarter | force [N] | direction [deg] | MJX fall "
+                      "[s] | MuJoCo fall [s] |", "|---|---|---|---|---|---|---|"]
+            for m, d in diff:
+                cells = [d.get(k) for k in ("row", "quarter", "force_N", "direction_deg",
+                                            "mjx_fall_time_s", "mujoco_fall_time_s")]
+                lines.append(f"| {m} | " + " | ".join(
+                    "-" if c is None else f"{c:.2f}" if isinstance(c, float) else str(c)
+                    for c in cells) + " |")
     text = "\n".join(lines) + "\n"
     (out_dir / "report.md").write_text(text)
     return text
+
+
+def engine_records(rows: np.ndarray, pick: np.ndarray, *, mode: str, policy,
+                   out_dir: pathlib.Path, key: dict, batch: int = 64) -> list:
+    """The trial records of ``rows[pick]`` of one method re-run with plain MuJoCo.
+
+    The MuJoCo records are kept in ``out_dir/engine_<mode>.json`` under ``key`` (the check's
+    size and seed, the method's quarter windows, the policy's fingerprint) and reused by a
+    re-run with the same key; while they run, each finished batch of ``batch`` robots is
+    added to ``engine_<mode>.partial.json``, which a re-run takes up. So the check of one
+    method can run in its own process (``--methods baseline``) and be reused by a run of both.
+
+    Args:
+      rows: [N, 3] the method's trials (force_N, direction_deg, onset_s).
+      pick: [K] the row indices to check.
+
+    Returns:
+      The K MuJoCo trial records, in the order of ``pick``.
+    """
+    from kangaroo_mjx import evaluate
+
+    key = json.loads(json_text(dict(key, pick=[int(i) for i in pick], batch=batch)))
+    path, part_path = out_dir / f"engine_{mode}.json", out_dir / f"engine_{mode}.partial.json"
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    if old.get("key") == key:
+        mj = old["trials"]
+        log.info("engine check %s: %d MuJoCo records reused from %s", mode, len(mj), path)
+    else:
+        part = json.loads(part_path.read_text()) if part_path.is_file() else {}
+        done = ({int(i): r for i, r in part["trials"].items()} if part.get("key") == key
+                else {})
+        if done:
+            log.info("engine check %s: %d MuJoCo records of an interrupted run taken up "
+                     "from %s", mode, len(done), part_path)
+
+        def save_partial(idx, recs):
+            done.update({int(i): r for i, r in zip(idx, recs, strict=True)})
+            write_json_atomic(part_path, dict(key=key, trials={str(i): r
+                                                              for i, r in done.items()}))
+
+        t0 = time.perf_counter()
+        mj = evaluate.run_trials(rows[pick], mode=mode, policy=policy, engine="mujoco",
+                                 batch=batch, resume=done, on_batch=save_partial)
+        log.info("engine check %s: %d MuJoCo trials in %.0f s", mode, len(mj),
+                 time.perf_counter() - t0)
+        write_json_atomic(path, dict(key=key, trials=mj))
+        part_path.unlink(missing_ok=True)
+    return mj
+
+
+def compare_engines(rows: np.ndarray, records: list, pick: np.ndarray, planned: list,
+                    mj: list) -> dict:
+    """The engine check of one method: MJX records against the MuJoCo records ``mj``.
+
+    Args:
+      rows: [N, 3] the method's trials; records: their N MJX records; pick: [K] the checked
+        rows; planned: the N planned quarters; mj: the K MuJoCo records (``engine_records``).
+
+    Returns:
+      ``n``, ``same`` (trials ending the same way: fall or not) and ``differing`` (per
+      disagreeing trial: row, quarter, force_N, direction_deg and both engines' fall times,
+      None where the robot did not fall).
+    """
+    diff = [dict(row=int(i), quarter=planned[i], force_N=round(float(rows[i, 0]), 1),
+                 direction_deg=round(float(rows[i, 1]), 1),
+                 mjx_fell=records[i]["fell"], mujoco_fell=r["fell"],
+                 mjx_fall_time_s=records[i].get("fall_time_s"),
+                 mujoco_fall_time_s=r.get("fall_time_s"))
+            for i, r in zip(pick, mj, strict=True) if r["fell"] != records[i]["fell"]]
+    return dict(n=len(pick), same=len(pick) - len(diff), differing=diff)
 
 
 def _shown_path(path: pathlib.Path) -> str:
@@ -270,6 +356,9 @@ def main(argv=None) -> int:
     ap.add_argument("--policy", type=pathlib.Path, default=None)
     ap.add_argument("--n-boot", type=int, default=None)
     ap.add_argument("--engine-check", type=int, default=None)
+    ap.add_argument("--engine-check-only", action="store_true",
+                    help="run only the plain-MuJoCo check of --methods and keep its records "
+                         "(e.g. beside the MJX trials of the same --out in another process)")
     ap.add_argument("--batch", type=int, default=None,
                     help="robots per batched MJX run (default: the preset's)")
     ap.add_argument("--seed", type=int, default=0)
@@ -295,6 +384,10 @@ def main(argv=None) -> int:
         ap.error(f"--trials-per-quarter must be in [6, 100000], got {n}")
     if not 1 <= n_boot <= 10000:
         ap.error(f"--n-boot must be in [1, 10000], got {n_boot}")
+    if not 0 <= k_check <= 100000:
+        ap.error(f"--engine-check must be in [0, 100000], got {k_check}")
+    if a.engine_check_only and k_check == 0:
+        ap.error("--engine-check-only needs --engine-check K with K >= 1 (this preset's is 0)")
     pol = None
     if "rl" in a.methods:
         try:
@@ -338,6 +431,8 @@ def main(argv=None) -> int:
             done = {}
         rows_q = make_rows(windows[m], n, a.seed)
         rows[m] = np.concatenate([rows_q[q] for q in QUARTERS])
+        if a.engine_check_only:
+            continue
         key = json.loads(json_text(dict(ident, windows=windows[m])))
 
         def save_partial(idx, recs, done=done, key=key, part_path=part_path):
@@ -355,23 +450,21 @@ def main(argv=None) -> int:
         part_path.unlink(missing_ok=True)
         records[m] = recs
     engine = {}
-    eng_path = a.out / "engine_check.json"
-    eng_key = json.loads(json_text(dict(k=k_check, seed=a.seed, windows=windows,
-                                        policy=fp)))
-    if k_check > 0 and eng_path.is_file() and json.loads(eng_path.read_text())["key"] == eng_key:
-        engine = json.loads(eng_path.read_text())["engine"]
-        log.info("engine check reused from %s", eng_path)
-    elif k_check > 0:
+    if k_check > 0:
         rng = np.random.default_rng(a.seed + 1)
         pick = rng.choice(len(planned), size=min(k_check, len(planned)), replace=False)
         for m in a.methods:
-            mj = run_trials(rows[m][pick], mode=m, policy=pol if m == "rl" else None,
-                            engine="mujoco")
-            diff = [dict(row=int(i), mjx_fell=records[m][i]["fell"], mujoco_fell=r["fell"],
-                         force_N=round(float(rows[m][i, 0]), 1))
-                    for i, r in zip(pick, mj, strict=True) if r["fell"] != records[m][i]["fell"]]
-            engine[m] = dict(n=len(pick), same=len(pick) - len(diff), differing=diff)
-        write_json_atomic(eng_path, dict(key=eng_key, engine=engine))
+            mj = engine_records(rows[m], pick, mode=m, policy=pol if m == "rl" else None,
+                                out_dir=a.out, key=dict(k=k_check, seed=a.seed,
+                                                        windows=windows[m],
+                                                        policy=fp if m == "rl" else None))
+            if not a.engine_check_only:
+                engine[m] = compare_engines(rows[m], records[m], pick, planned, mj)
+        if a.engine_check_only:
+            print(f"wrote the MuJoCo records of {', '.join(a.methods)} to "
+                  f"{a.out}/engine_<method>.json")
+            return 0
+        write_json_atomic(a.out / "engine_check.json", dict(engine=engine))
     res = analyse(records, n_boot=n_boot, seed=a.seed)
     info = run_info()
     meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,

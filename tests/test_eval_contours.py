@@ -119,3 +119,95 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
     a, b = (json.loads((d / "contours.json").read_text())["quarters"]
             for d in (out, tmp_path / "straight"))
     assert a == b
+
+
+def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_path,
+                                                                         monkeypatch):
+    """The plain-MuJoCo check keeps its records per method: an interrupted check is taken up
+    batch by batch, a check run alone (``--engine-check-only``) is reused by a later full run
+    (which checks only the policy), and a disagreement is listed with both fall times. The
+    simulation is a stand-in with run_trials' batching contract, as above."""
+    from kangaroo_mjx import evaluate
+
+    calls = dict(mujoco=[])
+    stop_after = [None]
+
+    def outcome(f, d, engine):  # MuJoCo disagrees above 600 N
+        fell = bool(f > 300 + 100 * np.cos(np.deg2rad(d)))
+        return (not fell) if (engine == "mujoco" and f > 600) else fell
+
+    def run_trials(rows, *, mode, policy=None, engine="mjx", batch, resume=None,
+                   on_batch=None, **kw):
+        order = np.argsort(rows[:, 2], kind="stable")
+        out = [None] * len(rows)
+        for b0 in range(0, len(rows), batch):
+            idx = order[b0:b0 + batch]
+            if all(int(i) in (resume or {}) for i in idx):
+                for i in idx:
+                    out[i] = resume[int(i)]
+                continue
+            for i in idx:
+                f, d, t = rows[i]
+                fell = outcome(f, d, engine)
+                out[i] = dict(force_N=float(f), direction_deg=float(d), onset_s=float(t),
+                              quarter="DS1", fell=fell, fall_time_s=t + 1.0 if fell else None,
+                              recovered=bool(f < 200), self_collision=False)
+            if engine == "mujoco":
+                calls["mujoco"].append((mode, b0 // batch))
+            if on_batch is not None:
+                on_batch(idx, [out[i] for i in idx])
+            if (engine == "mujoco" and stop_after[0] is not None
+                    and len(calls["mujoco"]) >= stop_after[0]):
+                raise KeyboardInterrupt
+        return out
+
+    class FakePolicy:
+        fingerprint = "f00d"
+        path = tmp_path / "policy"
+
+    monkeypatch.setattr(E, "quarter_windows", lambda vref_mps, policy=None: dict(
+        DS1=(3.0, 3.05), DS2=(3.05, 3.1), SS1=(3.1, 3.35), SS2=(3.35, 3.6)))
+    monkeypatch.setattr(evaluate, "run_trials", run_trials)
+    from kangaroo_mjx import policy as policy_mod
+    monkeypatch.setattr(policy_mod.Policy, "load", staticmethod(lambda path: FakePolicy()))
+    out = tmp_path / "run"
+    common = ["--trials-per-quarter", "40", "--batch", "160", "--n-boot", "3",
+              "--engine-check", "150", "--quiet", "--out", str(out)]
+    stop_after[0] = 2  # the baseline's check, alone, interrupted after two of three batches
+    with pytest.raises(KeyboardInterrupt):
+        E.main(["--methods", "baseline", "--engine-check-only"] + common)
+    part = json.loads((out / "engine_baseline.partial.json").read_text())
+    assert len(part["trials"]) == 128 and not (out / "engine_baseline.json").exists()
+    calls["mujoco"].clear()
+    stop_after[0] = None
+    assert E.main(["--methods", "baseline", "--engine-check-only"] + common) == 0
+    assert calls["mujoco"] == [("baseline", 2)]
+    assert not (out / "engine_baseline.partial.json").exists()
+    assert not (out / "records_baseline.json").exists()  # no MJX trials were run
+    assert not (out / "contours.json").exists()
+    calls["mujoco"].clear()
+    assert E.main(["--methods", "baseline,rl"] + common) == 0
+    assert calls["mujoco"] == [("rl", 0), ("rl", 1), ("rl", 2)]
+    meta = json.loads((out / "contours.json").read_text())["meta"]
+    rows = np.array([[r["force_N"], r["direction_deg"]]
+                     for r in json.loads((out / "records_baseline.json").read_text())["trials"]])
+    for m in ("baseline", "rl"):
+        e = meta["engine_check"][m]
+        assert e["n"] == 150 and e["same"] + len(e["differing"]) == 150
+        assert len(e["differing"]) > 0
+        for d in e["differing"]:
+            assert d["force_N"] > 600 and d["mjx_fell"] != d["mujoco_fell"]
+            assert d["force_N"] == pytest.approx(rows[d["row"], 0], abs=0.1)
+            assert d["quarter"] == E.QUARTERS[d["row"] // 40]
+            assert (d["mjx_fall_time_s"] is None) == (not d["mjx_fell"])
+    text = (out / "report.md").read_text()
+    assert "| baseline |" in text and "MuJoCo fall [s]" in text
+
+
+def test_engine_check_only_needs_a_check(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        E.main(["--engine-check-only", "--engine-check", "0", "--out", str(tmp_path)])
+    assert "--engine-check-only needs --engine-check K" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        E.main(["--engine-check", "-1", "--out", str(tmp_path)])
+    assert "--engine-check must be in [0, 100000], got -1" in capsys.readouterr().err
