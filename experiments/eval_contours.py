@@ -133,10 +133,74 @@ def analyse(records: dict, *, n_boot: int, seed: int) -> dict:
                                              out[q]["baseline"]["_areas"])
             out[q]["area_ratio_rl_over_baseline"] = dict(median=med, lo=lo, hi=hi,
                                                          resamples=n_ok)
+            out[q]["paired"] = paired_outcomes(
+                [r for r in records["baseline"] if r["planned_quarter"] == q],
+                [r for r in records["rl"] if r["planned_quarter"] == q])
+            out[q]["enclosure"] = enclosure(out[q]["baseline"], out[q]["rl"])
     for q in QUARTERS:
         for m in records:
             out[q][m].pop("_areas")
     return out
+
+
+def paired_outcomes(base: list, rl: list) -> dict:
+    """The two methods' outcomes (no fall within 3 s) trial by trial, on the same pushes.
+
+    Both methods' rows share forces, directions and relative onsets (``make_rows``), so trial
+    i of one is trial i of the other. Returns the counts of trials both survive, only one
+    survives, or neither, and the exact two-sided McNemar p-value (a binomial test of the
+    discordant pairs against 1/2; 1.0 where there are none).
+
+    Raises:
+      ValueError: if the records are not the same pushes (force, direction) in the same order.
+    """
+    from scipy.stats import binomtest
+
+    if len(base) != len(rl) or any(
+            abs(a["force_N"] - b["force_N"]) > 1e-6 or
+            abs(a["direction_deg"] - b["direction_deg"]) > 1e-6
+            for a, b in zip(base, rl, strict=True)):
+        raise ValueError("paired_outcomes: the baseline and rl records are not the same pushes "
+                         "in the same order")
+    ok_b = np.array([not r["fell"] for r in base])
+    ok_r = np.array([not r["fell"] for r in rl])
+    only_b, only_r = int(np.sum(ok_b & ~ok_r)), int(np.sum(ok_r & ~ok_b))
+    p = binomtest(only_r, only_b + only_r, 0.5).pvalue if only_b + only_r else 1.0
+    return dict(both=int(np.sum(ok_b & ok_r)), baseline_only=only_b, rl_only=only_r,
+                neither=int(np.sum(~ok_b & ~ok_r)), p_mcnemar=float(p))
+
+
+def enclosure(base: dict, rl: dict) -> dict:
+    """Where the RL contour lies inside the baseline's, per direction of ``DIRECTIONS``.
+
+    Returns ``encloses`` (RL's largest recovered force >= the baseline's in every direction),
+    ``below_deg`` (the directions where it is smaller), ``largest_shortfall_N`` (0 where none)
+    and ``below_beyond_band_deg`` (the directions where RL's upper band lies below the
+    baseline's lower band: smaller beyond both bootstrap bands).
+    """
+    rb, rr = np.asarray(base["max_force_N"]), np.asarray(rl["max_force_N"])
+    d = np.asarray(base["directions_deg"])
+    below = rr < rb
+    beyond = np.asarray(rl["band_hi_N"]) < np.asarray(base["band_lo_N"])
+    return dict(encloses=bool(not below.any()), below_deg=d[below].tolist(),
+                largest_shortfall_N=float(np.max(rb - rr, initial=0.0)),
+                below_beyond_band_deg=d[beyond].tolist())
+
+
+def _ranges(deg: list, step: float = 5.0) -> str:
+    """'30-45, 120' for [30, 35, 40, 45, 120] (runs of consecutive directions, wrapping)."""
+    if not deg:
+        return "none"
+    deg = sorted(deg)
+    runs = [[deg[0], deg[0]]]
+    for v in deg[1:]:
+        if v - runs[-1][1] <= step + 1e-9:
+            runs[-1][1] = v
+        else:
+            runs.append([v, v])
+    if len(runs) > 1 and runs[0][0] == 0.0 and runs[-1][1] >= 360.0 - step - 1e-9:
+        runs[0][0] = runs.pop()[0] - 360.0  # the run through 0 deg
+    return ", ".join(f"{a:.0f}" if a == b else f"{a:.0f} to {b:.0f}" for a, b in runs)
 
 
 def figures(res: dict, records: dict, out_dir: pathlib.Path):
@@ -215,7 +279,7 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
              "area [10^3 N^2] (95 % band) |", "|---|---|---|---|---|---|---|"]
     for q in QUARTERS:
         for m, r in res[q].items():
-            if m.startswith("area_ratio"):
+            if m not in ("baseline", "rl"):  # the per-quarter comparisons
                 continue
             s = r["svm"]
             svm = ("constant (one outcome only)" if s["constant"] is not None else
@@ -235,12 +299,32 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
             else:
                 lines.append(f"| {q} | {a['median']:.2f} | {a['lo']:.2f}-{a['hi']:.2f} | "
                              f"{a['resamples']} |")
+    if all("paired" in res[q] for q in QUARTERS):
+        lines += ["", "## The same pushes, trial by trial (no fall within 3 s)", "",
+                  "Both methods get the same forces, directions and relative onsets; McNemar's "
+                  "exact test on the trials only one of them survives.", "",
+                  "| quarter | both | baseline only | rl only | neither | p (McNemar) |",
+                  "|---|---|---|---|---|---|"]
+        for q in QUARTERS:
+            pr = res[q]["paired"]
+            lines.append(f"| {q} | {pr['both']} | {pr['baseline_only']} | {pr['rl_only']} | "
+                         f"{pr['neither']} | {pr['p_mcnemar']:.2g} |")
+        lines += ["", "## Does the RL contour enclose the baseline's?", "",
+                  "Directions in deg (0 forward, 90 left) where RL's largest recovered force "
+                  "is below the baseline's, and where it is below beyond both bootstrap bands.",
+                  "", "| quarter | encloses | RL below at | largest shortfall [N] | "
+                  "below beyond the bands at |", "|---|---|---|---|---|"]
+        for q in QUARTERS:
+            e = res[q]["enclosure"]
+            lines.append(f"| {q} | {'yes' if e['encloses'] else 'no'} | "
+                         f"{_ranges(e['below_deg'])} | {e['largest_shortfall_N']:.0f} | "
+                         f"{_ranges(e['below_beyond_band_deg'])} |")
     lines += ["", "## Largest recovered force every 15 deg [N]", "",
               "| quarter | method | " + " | ".join(f"{d:.0f}" for d in DIRECTIONS[::3]) + " |",
               "|---|---|" + "---|" * len(DIRECTIONS[::3])]
     for q in QUARTERS:
         for m, r in res[q].items():
-            if m.startswith("area_ratio"):
+            if m not in ("baseline", "rl"):  # the per-quarter comparisons
                 continue
             lines.append(f"| {q} | {m} | " + " | ".join(f"{v:.0f}" for v in
                                                         r["max_force_N"][::3]) + " |")

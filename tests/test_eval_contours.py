@@ -10,12 +10,15 @@ from experiments import eval_contours as E
 
 
 def _records(radius_N, n, seed):
+    """Records whose success region is the disc of ``radius_N`` (a number, or a function of
+    the direction in deg); the same seed gives the same pushes."""
     rng = np.random.default_rng(seed)
+    radius = radius_N if callable(radius_N) else (lambda d: radius_N)
     out = []
     for q in E.QUARTERS:
         for _ in range(n):
             f, d = rng.uniform(0, 800), rng.uniform(0, 360)
-            fell = bool(f > radius_N)
+            fell = bool(f > radius(d))
             out.append(dict(force_N=f, direction_deg=d, onset_s=3.0, quarter=q,
                             planned_quarter=q, fell=fell, recovered=not fell,
                             self_collision=False))
@@ -23,7 +26,7 @@ def _records(radius_N, n, seed):
 
 
 def test_analysis_report_and_figures(tmp_path):
-    records = dict(baseline=_records(250.0, 120, 0), rl=_records(400.0, 120, 1))
+    records = dict(baseline=_records(250.0, 120, 0), rl=_records(400.0, 120, 0))
     res = E.analyse(records, n_boot=10, seed=0)
     for q in E.QUARTERS:
         base, rl = res[q]["baseline"], res[q]["rl"]
@@ -33,6 +36,13 @@ def test_analysis_report_and_figures(tmp_path):
         assert ratio["lo"] <= ratio["median"] <= ratio["hi"]
         assert ratio["median"] == pytest.approx((400 / 250) ** 2, rel=0.35)
         assert base["n_trials"] == 120 and len(base["band_lo_N"]) == len(E.DIRECTIONS)
+        # the same pushes: the larger disc survives all the smaller one does, and more
+        f = np.array([r["force_N"] for r in records["baseline"] if r["planned_quarter"] == q])
+        assert res[q]["paired"] == dict(
+            both=int(np.sum(f <= 250)), baseline_only=0,
+            rl_only=int(np.sum((f > 250) & (f <= 400))), neither=int(np.sum(f > 400)),
+            p_mcnemar=pytest.approx(2 * 0.5 ** np.sum((f > 250) & (f <= 400))))
+        assert res[q]["enclosure"]["encloses"] and res[q]["enclosure"]["below_deg"] == []
     meta = dict(methods=["baseline", "rl"], command="test", commit="x", device="cpu",
                 platform="cpu", date="today", wall_s=1.0, policy="p", trials_per_quarter=120,
                 windows={m: {q: (3.0, 3.1) for q in E.QUARTERS} for m in ("baseline", "rl")},
@@ -211,3 +221,32 @@ def test_engine_check_only_needs_a_check(tmp_path, capsys):
     with pytest.raises(SystemExit):
         E.main(["--engine-check", "-1", "--out", str(tmp_path)])
     assert "--engine-check must be in [0, 100000], got -1" in capsys.readouterr().err
+
+
+def test_enclosure_names_the_directions_where_rl_is_smaller():
+    """RL's disc is 400 N in front (|direction| < 90 deg) and 150 N behind; the baseline's
+    250 N everywhere: RL's contour is below behind (in part beyond both bands) and not in
+    front; McNemar counts pushes each method alone survives."""
+    rl_radius = lambda d: 400.0 if (d < 90 or d > 270) else 150.0  # noqa: E731
+    records = dict(baseline=_records(250.0, 300, 0), rl=_records(rl_radius, 300, 0))
+    res = E.analyse(records, n_boot=20, seed=0)
+    for q in E.QUARTERS:
+        e = res[q]["enclosure"]
+        assert not e["encloses"]
+        assert 180.0 in e["below_deg"] and 0.0 not in e["below_deg"]
+        assert all(80 <= d <= 280 for d in e["below_deg"])  # the SVM smooths the step at 90
+        assert e["below_beyond_band_deg"]
+        assert set(e["below_beyond_band_deg"]) <= set(e["below_deg"])
+        assert e["largest_shortfall_N"] == pytest.approx(100, abs=60)
+        pr = res[q]["paired"]
+        assert pr["baseline_only"] > 0 and pr["rl_only"] > 0
+        assert pr["both"] + pr["baseline_only"] + pr["rl_only"] + pr["neither"] == 300
+    with pytest.raises(ValueError, match="not the same pushes"):
+        E.analyse(dict(baseline=_records(250.0, 20, 0), rl=_records(250.0, 20, 1)),
+                  n_boot=2, seed=0)
+
+
+def test_direction_ranges_are_written_as_runs():
+    assert E._ranges([]) == "none"
+    assert E._ranges([30.0, 35.0, 40.0, 120.0]) == "30 to 40, 120"
+    assert E._ranges([0.0, 5.0, 90.0, 350.0, 355.0]) == "-10 to 5, 90"
