@@ -339,12 +339,12 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
         if diff:
             lines += ["", "| method | row | quarter | force [N] | direction [deg] | MJX fall "
                       "[s] | MuJoCo fall [s] |", "|---|---|---|---|---|---|---|"]
+            cols = (("row", "{}"), ("quarter", "{}"), ("force_N", "{:.0f}"),
+                    ("direction_deg", "{:.0f}"), ("mjx_fall_time_s", "{:.2f}"),
+                    ("mujoco_fall_time_s", "{:.2f}"))
             for m, d in diff:
-                cells = [d.get(k) for k in ("row", "quarter", "force_N", "direction_deg",
-                                            "mjx_fall_time_s", "mujoco_fall_time_s")]
                 lines.append(f"| {m} | " + " | ".join(
-                    "-" if c is None else f"{c:.2f}" if isinstance(c, float) else str(c)
-                    for c in cells) + " |")
+                    "-" if d.get(k) is None else fmt.format(d[k]) for k, fmt in cols) + " |")
     text = "\n".join(lines) + "\n"
     (out_dir / "report.md").write_text(text)
     return text
