@@ -188,7 +188,8 @@ def enclosure(base: dict, rl: dict) -> dict:
 
 
 def _ranges(deg: list, step: float = 5.0) -> str:
-    """'30-45, 120' for [30, 35, 40, 45, 120] (runs of consecutive directions, wrapping)."""
+    """'30 to 45, 120' for [30, 35, 40, 45, 120]: runs of consecutive directions ``step``
+    apart, a run through 0 deg written from its negative start ('-10 to 5')."""
     if not deg:
         return "none"
     deg = sorted(deg)
@@ -357,8 +358,8 @@ def engine_records(rows: np.ndarray, pick: np.ndarray, *, mode: str, policy,
     The MuJoCo records are kept in ``out_dir/engine_<mode>.json`` under ``key`` (the check's
     size and seed, the method's quarter windows, the policy's fingerprint) and reused by a
     re-run with the same key; while they run, each finished batch of ``batch`` robots is
-    added to ``engine_<mode>.partial.json``, which a re-run takes up. So the check of one
-    method can run in its own process (``--methods baseline``) and be reused by a run of both.
+    added to ``engine_<mode>.partial.json``, which a re-run takes up. So the check can run in a
+    process of its own (``--engine-check-only``) and be reused by a later run.
 
     Args:
       rows: [N, 3] the method's trials (force_N, direction_deg, onset_s).
