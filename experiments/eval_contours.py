@@ -4,7 +4,7 @@ Usage::
 
     python -m experiments.eval_contours [--preset {cpu,gpu}] [--trials-per-quarter N]
         [--methods baseline,rl] [--policy DIR] [--n-boot B] [--engine-check K]
-        [--engine-check-only] [--batch N] [--seed 0] [--out results/contours]
+        [--engine-check-only] [--batch N] [--worker I/N] [--seed 0] [--out results/contours]
 
 The paper's protocol (section "Experiments"): walking at 0.3 m/s, one push of 0.1 s per
 robot at a uniformly random time within a phase quarter (DS1, DS2, SS1, SS2: the halves of a
@@ -36,7 +36,10 @@ batches are cut the same way every time, so the records equal an uninterrupted r
 engine check keeps its MuJoCo records per method the same way (``OUT/engine_<method>.json``,
 ``.partial.json`` while it runs), and ``--engine-check-only`` runs just that check, so it can
 run in a process of its own beside the MJX trials of the same ``OUT``; a later run reuses its
-records, and ``OUT/engine_check.json`` holds the comparison.
+records, and ``OUT/engine_check.json`` holds the comparison. ``--worker I/N`` shares the MJX
+batches among N processes (on a CPU of many cores, say): worker I simulates the batches b with
+b % N == I into ``records_<method>.partial.wIofN.json``, and a run without ``--worker`` takes
+up every partial file and assembles the records, the report and the engine check.
 
 Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
 cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
@@ -446,6 +449,9 @@ def main(argv=None) -> int:
                          "(e.g. beside the MJX trials of the same --out in another process)")
     ap.add_argument("--batch", type=int, default=None,
                     help="robots per batched MJX run (default: the preset's)")
+    ap.add_argument("--worker", default=None, metavar="I/N",
+                    help="simulate only the MJX batches b with b %% N == I (0 <= I < N), one "
+                         "of N processes sharing the same --out; a run without it assembles")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/contours"))
     ap.add_argument("--quiet", action="store_true")
@@ -473,6 +479,16 @@ def main(argv=None) -> int:
         ap.error(f"--engine-check must be in [0, 100000], got {k_check}")
     if a.engine_check_only and k_check == 0:
         ap.error("--engine-check-only needs --engine-check K with K >= 1 (this preset's is 0)")
+    worker = None
+    if a.worker is not None:
+        try:
+            worker = tuple(int(v) for v in a.worker.split("/"))
+            assert len(worker) == 2 and 0 <= worker[0] < worker[1] <= 1024
+        except (ValueError, AssertionError):
+            ap.error(f"--worker must be I/N with integers 0 <= I < N <= 1024, got {a.worker!r}")
+        if a.engine_check_only:
+            ap.error("--worker shares the MJX trials; it does not apply with "
+                     "--engine-check-only")
     pol = None
     if "rl" in a.methods:
         try:
@@ -502,38 +518,61 @@ def main(argv=None) -> int:
                                 for r in records[m]])
             log.info("%s: %d trial records reused from %s", m, len(records[m]), path)
             continue
-        # an interrupted run's batches (records_<m>.partial.json) are taken up again
-        part_path = a.out / f"records_{m}.partial.json"
-        part = json.loads(part_path.read_text()) if part_path.is_file() else {}
-        pkey = part.get("key", {})
-        if same_run(pkey, ident) and pkey.get("batch") == batch:
+        # the batches of interrupted runs and of workers (records_<m>.partial*.json) are
+        # taken up again, those of one walk's quarter windows
+        own = a.out / (f"records_{m}.partial.json" if worker is None
+                       else f"records_{m}.partial.w{worker[0]}of{worker[1]}.json")
+        parts, done = [], {}
+        for part_path in sorted(a.out.glob(f"records_{m}.partial*.json")):
+            pkey = json.loads(part_path.read_text()).get("key", {})
+            if not (same_run(pkey, ident) and pkey.get("batch") == batch):
+                continue
+            if m in windows and windows[m] != {q: tuple(w) for q, w in pkey["windows"].items()}:
+                log.warning("%s: %s has other quarter windows; not taken up", m, part_path)
+                continue
             windows[m] = {q: tuple(w) for q, w in pkey["windows"].items()}
-            done = {int(i): r for i, r in part["trials"].items()}
+            got = {int(i): r for i, r in json.loads(part_path.read_text())["trials"].items()}
+            done.update(got)
+            parts.append(part_path)
             log.info("%s: %d trial records of an interrupted run taken up from %s", m,
-                     len(done), part_path)
-        else:
+                     len(got), part_path)
+        if m not in windows:
             windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
-            done = {}
         rows_q = make_rows(windows[m], n, a.seed)
         rows[m] = np.concatenate([rows_q[q] for q in QUARTERS])
         if a.engine_check_only:
             continue
         key = json.loads(json_text(dict(ident, windows=windows[m])))
+        mine = {}  # what this process writes to its own partial file
 
-        def save_partial(idx, recs, done=done, key=key, part_path=part_path):
-            done.update({int(i): r for i, r in zip(idx, recs, strict=True)})
-            write_json_atomic(part_path, dict(key=dict(key, batch=batch),
-                                              trials={str(i): r for i, r in done.items()}))
+        def save_partial(idx, recs, mine=mine, key=key, own=own):
+            mine.update({int(i): r for i, r in zip(idx, recs, strict=True)})
+            write_json_atomic(own, dict(key=dict(key, batch=batch),
+                                        trials={str(i): r for i, r in mine.items()}))
 
+        if worker is None:  # the run's own partial file holds everything taken up
+            mine.update(done)
         t_m = time.perf_counter()
         recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None, start="branch",
-                          batch=batch, resume=done, on_batch=save_partial)
+                          batch=batch, resume=done, on_batch=save_partial,
+                          worker=worker or (0, 1))
+        if worker is not None:
+            missing = sum(r is None for r in recs)
+            log.info("%s: worker %d of %d done in %.0f s; %d of %d trials are other "
+                     "workers'", m, worker[0], worker[1], time.perf_counter() - t_m, missing,
+                     len(recs))
+            continue
         log.info("%s: %d trials in %.0f s", m, len(recs), time.perf_counter() - t_m)
         for r, q in zip(recs, planned, strict=True):
             r["planned_quarter"] = q
         write_json_atomic(path, dict(key=key, trials=recs))
-        part_path.unlink(missing_ok=True)
+        for part_path in {*parts, own}:
+            part_path.unlink(missing_ok=True)
         records[m] = recs
+    if worker is not None:
+        print(f"worker {worker[0]} of {worker[1]}: its batches are in {a.out}/records_<method>"
+              f".partial.w{worker[0]}of{worker[1]}.json; a run without --worker assembles them")
+        return 0
     engine = {}
     if k_check > 0:
         rng = np.random.default_rng(a.seed + 1)

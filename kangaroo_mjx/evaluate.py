@@ -211,7 +211,7 @@ def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
 def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5,
                devices=None, start: str = "rest", resume: dict | None = None,
-               on_batch=None) -> list:
+               on_batch=None, worker: tuple[int, int] = (0, 1)) -> list:
     """The trial records of ``rows`` ([N, 3] force_N, direction_deg, onset_s), in their order.
 
     Args:
@@ -236,6 +236,9 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         the other batches run as they ran before and the records equal an uninterrupted run's.
       on_batch: called as ``on_batch(idx, records)`` after each simulated batch, ``idx`` [b]
         the row indices, ``records`` their records (e.g. to write partial results).
+      worker: ``(i, n)``: simulate only the batches ``b`` with ``b % n == i`` (one of ``n``
+        processes sharing the work; the batches are cut as without it); the records of the
+        other batches come from ``resume`` or are None.
 
     Either way a batch stops once every robot has fallen or reached the end of its window.
     """
@@ -249,6 +252,9 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
 
     if mode not in ("baseline", "rl"):
         raise ValueError(f"mode must be 'baseline' or 'rl', got {mode!r}")
+    w_i, w_n = worker
+    if not (isinstance(w_n, int) and isinstance(w_i, int) and 0 <= w_i < w_n):
+        raise ValueError(f"worker must be (i, n) with integers 0 <= i < n, got {worker!r}")
     if (mode == "rl") != (policy is not None):
         raise ValueError("a policy is given with mode 'rl' and only then")
     sim = (policy.make_sim(max_pushes=1) if mode == "rl"
@@ -268,23 +274,35 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
             out[int(i)] = resume[int(i)]
         return True
 
-    def report(idx, done, engine_name):
+    def report(idx, done, total, engine_name):
         if on_batch is not None:
             on_batch(idx, [out[int(i)] for i in idx])
         el = time.perf_counter() - t0
         log.info("[evaluate %s%s] %d/%d trials  wall %.0f s  ETA %.0f s", engine_name, mode,
-                 done, len(rows), el, el / max(done - n_resumed, 1) * (len(rows) - done))
+                 done, total, el, el / max(done - n_resumed, 1) * (total - done))
+
+    if engine not in ("mjx", "mujoco"):
+        raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")
+    if batch is None:
+        batch = 1024 if jax.default_backend() == "gpu" else 64
+    if engine == "mjx":
+        if start not in STARTS:
+            raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+        devices = list(jax.local_devices() if devices is None else devices)
+        batch = -(-batch // len(devices)) * len(devices)
+    # the batches: rows sorted by onset, ``batch`` at a time, cut the same way every time;
+    # those all in ``resume`` are kept, this worker's share of the others is simulated
+    order = np.argsort(rows[:, 2], kind="stable")
+    batches = [order[b0:b0 + batch] for b0 in range(0, len(rows), batch)]
+    kept = [b for b, idx in enumerate(batches) if resumed(idx)]
+    todo = [b for b in range(len(batches)) if b not in kept and b % w_n == w_i]
+    n_resumed = sum(batches[b].size for b in kept)
+    total = n_resumed + sum(batches[b].size for b in todo)  # this worker's trials
+    done = n_resumed
 
     if engine == "mujoco":
-        if batch is None:
-            batch = 1024 if jax.default_backend() == "gpu" else 64
-        order = np.argsort(rows[:, 2], kind="stable")
-        n_resumed = 0
-        for b0 in range(0, len(rows), batch):
-            idx = order[b0:b0 + batch]
-            if resumed(idx):
-                n_resumed += idx.size
-                continue
+        for b in todo:
+            idx = batches[b]
             sub = rows[idx]
             pushes = Pushes(force_N=jnp.asarray(sub[:, :1], v_ref.dtype),
                             dir_deg=jnp.asarray(sub[:, 1:2], v_ref.dtype),
@@ -293,24 +311,13 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                                     label=f"evaluate mujoco {mode}")
             for j, lg in enumerate(logs):
                 out[idx[j]] = trial_result(lg, rows[idx[j]], cfg, vref_mps)
-            report(idx, b0 + idx.size, "mujoco ")
+            done += idx.size
+            report(idx, done, total, "mujoco ")
         return out
-    if engine != "mjx":
-        raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")
-    if start not in STARTS:
-        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
-    if batch is None:
-        batch = 1024 if jax.default_backend() == "gpu" else 64
-    devices = list(jax.local_devices() if devices is None else devices)
-    batch = -(-batch // len(devices)) * len(devices)
     # the robots of a batch sharded over the devices: the jitted chunks follow their inputs
     lanes = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("robots",)),
                                        jax.sharding.PartitionSpec("robots"))
-    order = np.argsort(rows[:, 2], kind="stable")
     runner = ChunkRunner(sim, chunk_s=chunk_s, batched=True, driver=driver)
-    batches = [order[b0:b0 + batch] for b0 in range(0, len(rows), batch)]
-    todo = [b for b, idx in enumerate(batches) if not resumed(idx)]
-    n_resumed = sum(batches[b].size for b in range(len(batches)) if b not in todo)
     if not todo:
         return out
     if start == "branch":
@@ -318,7 +325,6 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
             sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
             t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0))
         walk_one = jax.tree.map(np.asarray, walk_log)
-    done = n_resumed
     for b in todo:
         idx = batches[b]
         n_real = idx.size
@@ -353,7 +359,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
             q = quarter_at(walk_one, float(row[2])) if start == "branch" else None
             out[idx[j]] = trial_result(one, row, cfg, vref_mps, quarter=q)
         done += n_real
-        report(idx, done, "")
+        report(idx, done, total, "")
     return out
 
 

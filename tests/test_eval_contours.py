@@ -84,7 +84,7 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
         return dict(DS1=(3.0, 3.05), DS2=(3.05, 3.1), SS1=(3.1, 3.35), SS2=(3.35, 3.6))
 
     def run_trials(rows, *, mode, policy=None, start, batch, resume=None, on_batch=None,
-                   **kw):
+                   worker=(0, 1), **kw):
         order = np.argsort(rows[:, 2], kind="stable")
         out = [None] * len(rows)
         for b0 in range(0, len(rows), batch):
@@ -92,6 +92,8 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
             if all(int(i) in (resume or {}) for i in idx):
                 for i in idx:
                     out[i] = resume[int(i)]
+                continue
+            if (b0 // batch) % worker[1] != worker[0]:
                 continue
             for i in idx:
                 f, d, t = rows[i]
@@ -129,6 +131,28 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
     a, b = (json.loads((d / "contours.json").read_text())["quarters"]
             for d in (out, tmp_path / "straight"))
     assert a == b
+
+    # two workers share the batches of an interrupted run, a run without --worker assembles
+    calls.update(windows=0, batches=[])
+    stop_after[0] = 1
+    out = tmp_path / "workers"
+    with pytest.raises(KeyboardInterrupt):
+        E.main(args + [str(out)])
+    stop_after[0] = None
+    calls["batches"].clear()
+    assert E.main(["--worker", "1/2"] + args + [str(out)]) == 0
+    assert calls["batches"] == [1] and not (out / "contours.json").exists()
+    assert E.main(["--worker", "0/2"] + args + [str(out)]) == 0
+    assert calls["batches"] == [1, 2]
+    assert sorted(f.name for f in out.glob("records_baseline.partial*.json")) == [
+        "records_baseline.partial.json", "records_baseline.partial.w0of2.json",
+        "records_baseline.partial.w1of2.json"]
+    assert E.main(args + [str(out)]) == 0
+    assert calls["batches"] == [1, 2] and calls["windows"] == 1
+    assert not list(out.glob("records_baseline.partial*.json"))
+    assert (json.loads((out / "records_baseline.json").read_text()) ==
+            json.loads((tmp_path / "straight" / "records_baseline.json").read_text()))
+    assert json.loads((out / "contours.json").read_text())["quarters"] == b
 
 
 def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_path,
@@ -212,6 +236,17 @@ def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_pat
             assert (d["mjx_fall_time_s"] is None) == (not d["mjx_fell"])
     text = (out / "report.md").read_text()
     assert "| baseline |" in text and "MuJoCo fall [s]" in text
+
+
+def test_bad_worker_arguments(tmp_path, capsys):
+    for bad in ("2/2", "1", "a/b", "-1/2"):
+        with pytest.raises(SystemExit):
+            E.main([f"--worker={bad}", "--out", str(tmp_path)])
+        assert "--worker must be I/N with integers 0 <= I < N" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        E.main(["--worker", "0/2", "--engine-check-only", "--engine-check", "4", "--out",
+                str(tmp_path)])
+    assert "does not apply with --engine-check-only" in capsys.readouterr().err
 
 
 def test_engine_check_only_needs_a_check(tmp_path, capsys):
