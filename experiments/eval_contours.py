@@ -338,7 +338,8 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
                   "recorded walk (module docstring).", ""]
         for m, e in meta["engine_check"].items():
             lines.append(f"- {m}: {e['same']} of {e['n']} trials end the same way (fall or "
-                         f"not), {len(e['differing'])} differ")
+                         f"not), {len(e['differing'])} "
+                         f"{'differs' if len(e['differing']) == 1 else 'differ'}")
         diff = [(m, d) for m, e in meta["engine_check"].items() for d in e["differing"]]
         if diff:
             lines += ["", "| method | row | quarter | force [N] | direction [deg] | MJX fall "
@@ -562,7 +563,8 @@ def main(argv=None) -> int:
                      "workers'", m, worker[0], worker[1], time.perf_counter() - t_m, missing,
                      len(recs))
             continue
-        log.info("%s: %d trials in %.0f s", m, len(recs), time.perf_counter() - t_m)
+        log.info("%s: %d trials (%d simulated now) in %.0f s", m, len(recs),
+                 len(recs) - len(done), time.perf_counter() - t_m)
         for r, q in zip(recs, planned, strict=True):
             r["planned_quarter"] = q
         write_json_atomic(path, dict(key=key, trials=recs))
