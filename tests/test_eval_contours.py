@@ -25,6 +25,20 @@ def _records(radius_N, n, seed):
     return out
 
 
+def _todo(rows, batch, resume, out, worker=(0, 1)):
+    """run_trials' batching contract for the stand-ins below: the rows sorted by onset,
+    ``batch`` at a time; a batch all in ``resume`` fills ``out`` from it, the worker's share of
+    the others is yielded as (batch number, row indices) to simulate."""
+    order = np.argsort(rows[:, 2], kind="stable")
+    for b0 in range(0, len(rows), batch):
+        idx = order[b0:b0 + batch]
+        if all(int(i) in (resume or {}) for i in idx):
+            for i in idx:
+                out[i] = resume[int(i)]
+        elif (b0 // batch) % worker[1] == worker[0]:
+            yield b0 // batch, idx
+
+
 def test_analysis_report_and_figures(tmp_path):
     records = dict(baseline=_records(250.0, 120, 0), rl=_records(400.0, 120, 0))
     res = E.analyse(records, n_boot=10, seed=0)
@@ -85,22 +99,14 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
 
     def run_trials(rows, *, mode, policy=None, start, batch, resume=None, on_batch=None,
                    worker=(0, 1), **kw):
-        order = np.argsort(rows[:, 2], kind="stable")
         out = [None] * len(rows)
-        for b0 in range(0, len(rows), batch):
-            idx = order[b0:b0 + batch]
-            if all(int(i) in (resume or {}) for i in idx):
-                for i in idx:
-                    out[i] = resume[int(i)]
-                continue
-            if (b0 // batch) % worker[1] != worker[0]:
-                continue
+        for b, idx in _todo(rows, batch, resume, out, worker):
             for i in idx:
                 f, d, t = rows[i]
                 out[i] = dict(force_N=float(f), direction_deg=float(d), onset_s=float(t),
                               quarter="DS1", fell=bool(f > 300 + 100 * np.cos(np.deg2rad(d))),
                               recovered=bool(f < 200), self_collision=False)
-            calls["batches"].append(b0 // batch)
+            calls["batches"].append(b)
             on_batch(idx, [out[i] for i in idx])
             if stop_after[0] is not None and len(calls["batches"]) >= stop_after[0]:
                 raise KeyboardInterrupt
@@ -172,14 +178,8 @@ def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_pat
 
     def run_trials(rows, *, mode, policy=None, engine="mjx", batch, resume=None,
                    on_batch=None, **kw):
-        order = np.argsort(rows[:, 2], kind="stable")
         out = [None] * len(rows)
-        for b0 in range(0, len(rows), batch):
-            idx = order[b0:b0 + batch]
-            if all(int(i) in (resume or {}) for i in idx):
-                for i in idx:
-                    out[i] = resume[int(i)]
-                continue
+        for b, idx in _todo(rows, batch, resume, out):
             for i in idx:
                 f, d, t = rows[i]
                 fell = outcome(f, d, engine)
@@ -187,7 +187,7 @@ def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_pat
                               quarter="DS1", fell=fell, fall_time_s=t + 1.0 if fell else None,
                               recovered=bool(f < 200), self_collision=False)
             if engine == "mujoco":
-                calls["mujoco"].append((mode, b0 // batch))
+                calls["mujoco"].append((mode, b))
             if on_batch is not None:
                 on_batch(idx, [out[i] for i in idx])
             if (engine == "mujoco" and stop_after[0] is not None
