@@ -4,14 +4,16 @@ Usage::
 
     python -m experiments.train_episodes [--policy DIR] [--episodes 64] [--seconds 20]
         [--seed 0] [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
-        [--out results/train_episodes.json]
+        [--push-force MIN_N,MAX_N] [--out results/train_episodes.json]
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
 policy in parametrised mode, the baseline (model-based timing, theta = 0) in baseline mode.
 Episode ``i`` of both starts from the same state-bank entry and draws the same pushes (the
 bank entry, the first push time and the push key come from the same reset key; the push key is
-split once per step whatever the actions). An episode ends at a fall or a self-collision (the
+split once per step whatever the actions). ``--push-force 200,400`` sets the push force range
+[N] instead of the policy's, e.g. to compare a policy trained on other pushes on the paper's
+training distribution. An episode ends at a fall or a self-collision (the
 environment's ``done``) or after ``--seconds``. Reported per method: the fraction of episodes
 that survive, falls per push (falls / pushes started before the episode ended), the number of
 self-collisions, the mean time to the end. Episodes run in chunks of 1 s; the run stops once
@@ -23,6 +25,7 @@ every episode has ended. The state bank is recorded with the policy's bank setti
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import pathlib
 import time
@@ -31,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import choice_list, run_info, setup_logging
+from experiments.common import choice_list, float_list, run_info, setup_logging
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.results_io import write_json_atomic
 
@@ -111,8 +114,13 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", type=choice_list("--methods", ("baseline", "rl")),
                     default=["baseline", "rl"],
                     help="which methods to run (e.g. one per command on a time-limited machine)")
+    ap.add_argument("--push-force", type=float_list("--push-force", 0.0, 5000.0), default=None,
+                    help="MIN_N,MAX_N: the push force range [N] (default: the policy's)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    if a.push_force is not None and (len(a.push_force) != 2
+                                     or a.push_force[0] > a.push_force[1]):
+        ap.error(f"--push-force must be MIN_N,MAX_N with MIN_N <= MAX_N, got {a.push_force}")
     if not 1 <= a.episodes <= 100000:
         ap.error(f"--episodes must be in [1, 100000], got {a.episodes}")
     if not 0.02 <= a.seconds <= 600:
@@ -127,6 +135,9 @@ def main(argv=None) -> int:
     except (FileNotFoundError, ValueError) as e:
         ap.error(str(e))
     cfg = pol.env_cfg
+    if a.push_force is not None:
+        cfg = dataclasses.replace(cfg, push_force_min_N=a.push_force[0],
+                                  push_force_max_N=a.push_force[1])
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
     t0 = time.perf_counter()
     if a.bank is not None:
@@ -146,7 +157,9 @@ def main(argv=None) -> int:
     n_steps = int(round(a.seconds / dt_step))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
     out = run_info(policy=str(a.policy), episodes=a.episodes, seconds=a.seconds, seed=a.seed,
-                   bank=bank_cfg, bank_entries=bank.size, env=pol.config["env"])
+                   bank=bank_cfg, bank_entries=bank.size,
+                   env=dict(pol.config["env"], push_force_min_N=cfg.push_force_min_N,
+                            push_force_max_N=cfg.push_force_max_N))
     for name, sim, act in (
             ("baseline", base, lambda obs: jnp.zeros(3, obs.dtype)),
             ("rl", sim_rl, lambda obs: jnp.clip(pol.act(obs), -1.0, 1.0))):
