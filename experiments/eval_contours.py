@@ -214,6 +214,11 @@ def figures(res: dict, records: dict, out_dir: pathlib.Path):
 
     colors = dict(baseline="C0", rl="C3")
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.6), subplot_kw=dict(projection="polar"))
+    # one radial scale for the four panels: the largest upper band edge, rounded up to 100 N
+    # (at least 300 N, at most the protocol's 800 N), so that the contours fill the panels
+    top = max((float(np.max(res[q][m]["band_hi_N"])) for q in QUARTERS for m in colors
+               if m in res[q]), default=800.0)
+    r_max = float(np.clip(np.ceil(1.1 * top / 100.0) * 100.0, 300.0, 800.0))
     for ax, q in zip(axes, QUARTERS, strict=True):
         for m, c in colors.items():
             if m not in res[q]:
@@ -226,7 +231,12 @@ def figures(res: dict, records: dict, out_dir: pathlib.Path):
         ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, 200.0), "k:", lw=0.8,
                 label="200 N")
         ax.set_title(q)
-        ax.set_rmax(800)
+        ax.set_rmax(r_max)
+        ax.set_rticks(np.arange(100.0, r_max + 1.0, 100.0))
+        ax.set_rlabel_position(112.5)  # back left, where the contours are smallest
+        ax.tick_params(axis="y", labelsize=7)
+        for lab in ax.get_yticklabels():
+            lab.set_bbox(dict(facecolor="white", edgecolor="none", alpha=0.7, pad=0.5))
         ax.set_theta_zero_location("N")  # forward up, left to the left
     axes[0].legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.25, -0.2))
     fig.suptitle("largest recovered push per direction (0 deg forward, 90 deg left), "
