@@ -545,8 +545,11 @@ def main(argv=None) -> int:
             got = {int(i): r for i, r in json.loads(part_path.read_text())["trials"].items()}
             done.update(got)
             parts.append(part_path)
-            log.info("%s: %d trial records of an interrupted run taken up from %s", m,
-                     len(got), part_path)
+            if a.engine_check_only:  # only the quarter windows are needed
+                log.info("%s: quarter windows read from %s", m, part_path)
+            else:
+                log.info("%s: %d trial records of an interrupted run taken up from %s", m,
+                         len(got), part_path)
         if m not in windows:
             windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
         rows_q = make_rows(windows[m], n, a.seed)

@@ -257,12 +257,6 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         raise ValueError(f"worker must be (i, n) with integers 0 <= i < n, got {worker!r}")
     if (mode == "rl") != (policy is not None):
         raise ValueError("a policy is given with mode 'rl' and only then")
-    sim = (policy.make_sim(max_pushes=1) if mode == "rl"
-           else WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)))
-    cfg = sim.cfg
-    driver = PolicyDriver(sim, policy) if policy is not None else None
-    window = cfg.recovery_window_s
-    v_ref = jnp.asarray([vref_mps, 0.0], jnp.result_type(float))
     out = [None] * len(rows)
     resume = {} if resume is None else resume
     t0 = time.perf_counter()
@@ -299,6 +293,14 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     n_resumed = sum(batches[b].size for b in kept)
     total = n_resumed + sum(batches[b].size for b in todo)  # this worker's trials
     done = n_resumed
+    if not todo:  # everything taken from ``resume`` or left to other workers
+        return out
+    sim = (policy.make_sim(max_pushes=1) if mode == "rl"
+           else WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)))
+    cfg = sim.cfg
+    driver = PolicyDriver(sim, policy) if policy is not None else None
+    window = cfg.recovery_window_s
+    v_ref = jnp.asarray([vref_mps, 0.0], jnp.result_type(float))
 
     if engine == "mujoco":
         for b in todo:
@@ -318,8 +320,6 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     lanes = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("robots",)),
                                        jax.sharding.PartitionSpec("robots"))
     runner = ChunkRunner(sim, chunk_s=chunk_s, batched=True, driver=driver)
-    if not todo:
-        return out
     if start == "branch":
         walk_t, walk_s, walk_log = record_walk(
             sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,

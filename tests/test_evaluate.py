@@ -58,6 +58,26 @@ def test_quarter_from_phase_start_and_nominal_duration():
     assert evaluate.quarter_at(log, 0.38) == "SS2"
 
 
+
+def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
+    # 3 rows in batches of 2: both batches come from ``resume``, in the rows' order, and the
+    # simulator (whose construction would raise here) is never built
+    import kangaroo_mjx.envs.walking_sim as ws
+
+    def no_sim(*a, **k):
+        raise AssertionError("WalkingSim built although every batch was resumed")
+
+    monkeypatch.setattr(ws, "WalkingSim", no_sim)
+    rows = np.array([[300.0, 0.0, 3.2], [250.0, 90.0, 3.1], [400.0, 180.0, 3.3]])
+    resume = {i: dict(row=i) for i in range(3)}
+    out = evaluate.run_trials(rows, mode="baseline", batch=2, resume=resume)
+    assert out == [dict(row=0), dict(row=1), dict(row=2)]
+    # a worker whose batches are all someone else's simulates nothing either
+    out = evaluate.run_trials(rows, mode="baseline", batch=2, resume={1: dict(row=1),
+                                                                     0: dict(row=0)},
+                              worker=(0, 2))
+    assert out == [dict(row=0), dict(row=1), None]
+
 @pytest.mark.slow
 def test_one_trial_equals_simulate(tmp_path, capsys):
     """The same push through simulate (one robot) and through the batched evaluator, walked
