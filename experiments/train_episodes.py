@@ -16,10 +16,12 @@ split once per step whatever the actions). ``--push-force 200,400`` sets the pus
 training distribution. An episode ends at a fall or a self-collision (the
 environment's ``done``) or after ``--seconds``. Reported per method: the fraction of episodes
 that survive, falls per push (falls / pushes started before the episode ended), the number of
-self-collisions, the mean time to the end. Episodes run in chunks of 1 s; the run stops once
-every episode has ended. The state bank is recorded with the policy's bank settings and
-``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a training run's cached
-``bank.npz`` (the bank the policy was trained from).
+self-collisions, the mean time to the end; with both methods, the episode-by-episode
+comparison (``paired``: how many RL episodes last longer and shorter, the mean difference with
+a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Episodes run in chunks of 1 s;
+the run stops once every episode has ended. The state bank is recorded with the policy's bank
+settings and ``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a training run's
+cached ``bank.npz`` (the bank the policy was trained from).
 """
 
 from __future__ import annotations
@@ -92,6 +94,40 @@ def summarize(r: dict, n_steps: int, dt_step_s: float) -> dict:
                 falls=int(r["fell"].sum()), self_collisions=int(r["self_collision"].sum()),
                 pushes=int(pushes), falls_per_push=float(r["fell"].sum() / max(pushes, 1.0)),
                 mean_time_s=float(end.mean() * dt_step_s), wall_s=float(r["wall_s"]))
+
+
+def paired(end_base_s, end_rl_s, *, tie_s: float = 0.01, n_boot: int = 10000,
+           seed: int = 0) -> dict:
+    """Episode-by-episode comparison of two methods run from the same starts and pushes.
+
+    Args:
+      end_base_s, end_rl_s: [E] the time [s] at which each episode ended (its length if it
+        survived), episode i of both from the same bank entry and pushes.
+      tie_s: episodes whose ends differ by at most this [s] count as the same.
+      n_boot: bootstrap resamples of the episodes for the interval of the mean difference.
+      seed: seed of the bootstrap.
+
+    Returns:
+      ``rl_longer``, ``rl_shorter``, ``same``: episode counts; ``mean_diff_s``: mean of RL's
+      end minus the baseline's [s]; ``ci95_s``: its bootstrap 95 % interval (percentiles);
+      ``wilcoxon_p``: two-sided Wilcoxon signed-rank p-value of the differences (ties within
+      ``tie_s`` dropped; 1.0 when every episode is a tie).
+    """
+    from scipy.stats import wilcoxon
+
+    b, r = np.asarray(end_base_s, float), np.asarray(end_rl_s, float)
+    if b.ndim != 1 or b.shape != r.shape or b.size == 0:
+        raise ValueError(f"end_base_s and end_rl_s must be two [E] arrays of the same length, "
+                         f"E >= 1, got shapes {b.shape} and {r.shape}")
+    d = r - b
+    rng = np.random.default_rng(seed)
+    boot = d[rng.integers(0, d.size, size=(n_boot, d.size))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    moved = d[np.abs(d) > tie_s]
+    p = float(wilcoxon(moved).pvalue) if moved.size else 1.0
+    return dict(rl_longer=int((d > tie_s).sum()), rl_shorter=int((d < -tie_s).sum()),
+                same=int((np.abs(d) <= tie_s).sum()), mean_diff_s=float(d.mean()),
+                ci95_s=[float(lo), float(hi)], wilcoxon_p=p)
 
 
 def main(argv=None) -> int:
@@ -170,6 +206,10 @@ def main(argv=None) -> int:
         out[name] = summarize(r, n_steps, dt_step)
         out[name]["end_time_s"] = (r["end_step"] * dt_step).round(2).tolist()
         log.info("%s: %s", name, {k: v for k, v in out[name].items() if k != "end_time_s"})
+        write_json_atomic(a.out, out)
+    if "baseline" in out and "rl" in out:
+        out["paired"] = paired(out["baseline"]["end_time_s"], out["rl"]["end_time_s"])
+        log.info("episode by episode, RL against the baseline: %s", out["paired"])
         write_json_atomic(a.out, out)
     print(f"wrote {a.out}")
     return 0

@@ -33,3 +33,19 @@ def test_usage_errors(argv, needle, capsys):
         train_episodes.main(argv)
     assert e.value.code == 2
     assert needle in capsys.readouterr().err
+
+
+def test_paired_comparison_against_scipy_and_by_hand():
+    from scipy.stats import wilcoxon
+    base = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    rl = np.array([1.5, 2.0, 2.5, 4.8, 5.004, 7.1])  # +0.5, 0, -0.5, +0.8, +0.004 (tie), +1.1
+    c = train_episodes.paired(base, rl)
+    assert (c["rl_longer"], c["rl_shorter"], c["same"]) == (3, 1, 2)
+    assert c["mean_diff_s"] == pytest.approx((0.5 - 0.5 + 0.8 + 0.004 + 1.1) / 6)
+    assert c["wilcoxon_p"] == pytest.approx(wilcoxon([0.5, -0.5, 0.8, 1.1]).pvalue)
+    lo, hi = c["ci95_s"]
+    assert min(rl - base) <= lo < c["mean_diff_s"] < hi <= max(rl - base)
+    same = train_episodes.paired(base, base)
+    assert same["same"] == 6 and same["wilcoxon_p"] == 1.0 and same["ci95_s"] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="same length"):
+        train_episodes.paired(base, rl[:3])
