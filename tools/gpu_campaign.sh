@@ -30,7 +30,8 @@
 #   rleval: RL against the baseline with the policy of TRAIN_RUN (exported to OUT_DIR/policy):
 #           EVAL_EPISODES (default 1000) 20 s episodes of the training distribution from the
 #           run's state bank (experiments.train_episodes, the methods EVAL_METHODS, default
-#           baseline,rl), then EVAL_TRIALS (default 500) trials of the paper's protocol per
+#           baseline,rl; EVAL_PUSH_FORCE=MIN_N,MAX_N, e.g. 200,400, the push range instead of
+#           the policy's), then EVAL_TRIALS (default 500) trials of the paper's protocol per
 #           method (experiments.make_trials, kangaroo_mjx.evaluate); EVAL_WHAT = episodes,
 #           trials or both (default); EVAL_TIMEOUT (s per command, default 240). On an H100,
 #           1000 baseline episodes ran at about 15 s per simulated second after a 57 s
@@ -121,7 +122,7 @@ if [ "$PART" = rleval ]; then
   if [ "$WHAT" != trials ]; then
     run "$ET" -m experiments.train_episodes --policy "$OUT/policy" --bank "$RUN_DIR/bank.npz" \
       --episodes "${EVAL_EPISODES:-1000}" --methods "${EVAL_METHODS:-baseline,rl}" \
-      --out "$OUT/train_episodes.json"
+      ${EVAL_PUSH_FORCE:+--push-force "$EVAL_PUSH_FORCE"} --out "$OUT/train_episodes.json"
   fi
   [ "$WHAT" != episodes ] && run 60 -m experiments.make_trials --n "${EVAL_TRIALS:-500}" \
     --out "$OUT/trials.csv"
