@@ -58,7 +58,6 @@ def test_quarter_from_phase_start_and_nominal_duration():
     assert evaluate.quarter_at(log, 0.38) == "SS2"
 
 
-
 def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
     # 3 rows in batches of 2: both batches come from ``resume``, in the rows' order, and the
     # simulator (whose construction would raise here) is never built
@@ -77,6 +76,7 @@ def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
                                                                      0: dict(row=0)},
                               worker=(0, 2))
     assert out == [dict(row=0), dict(row=1), None]
+
 
 @pytest.mark.slow
 def test_one_trial_equals_simulate(tmp_path, capsys):
