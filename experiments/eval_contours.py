@@ -535,14 +535,15 @@ def main(argv=None) -> int:
                        else f"records_{m}.partial.w{worker[0]}of{worker[1]}.json")
         parts, done = [], {}
         for part_path in sorted(a.out.glob(f"records_{m}.partial*.json")):
-            pkey = json.loads(part_path.read_text()).get("key", {})
+            part = json.loads(part_path.read_text())
+            pkey = part.get("key", {})
             if not (same_run(pkey, ident) and pkey.get("batch") == batch):
                 continue
             if m in windows and windows[m] != {q: tuple(w) for q, w in pkey["windows"].items()}:
                 log.warning("%s: %s has other quarter windows; not taken up", m, part_path)
                 continue
             windows[m] = {q: tuple(w) for q, w in pkey["windows"].items()}
-            got = {int(i): r for i, r in json.loads(part_path.read_text())["trials"].items()}
+            got = {int(i): r for i, r in part["trials"].items()}
             done.update(got)
             parts.append(part_path)
             if a.engine_check_only:  # only the quarter windows are needed

@@ -150,13 +150,12 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", type=choice_list("--methods", ("baseline", "rl")),
                     default=["baseline", "rl"],
                     help="which methods to run (e.g. one per command on a time-limited machine)")
-    ap.add_argument("--push-force", type=float_list("--push-force", 0.0, 5000.0), default=None,
+    ap.add_argument("--push-force", type=float_list("--push-force"), default=None,
                     help="MIN_N,MAX_N: the push force range [N] (default: the policy's)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    if a.push_force is not None and (len(a.push_force) != 2
-                                     or a.push_force[0] > a.push_force[1]):
-        ap.error(f"--push-force must be MIN_N,MAX_N with MIN_N <= MAX_N, got {a.push_force}")
+    if a.push_force is not None and len(a.push_force) != 2:
+        ap.error(f"--push-force must be MIN_N,MAX_N, got {a.push_force}")
     if not 1 <= a.episodes <= 100000:
         ap.error(f"--episodes must be in [1, 100000], got {a.episodes}")
     if not 0.02 <= a.seconds <= 600:
@@ -171,9 +170,12 @@ def main(argv=None) -> int:
     except (FileNotFoundError, ValueError) as e:
         ap.error(str(e))
     cfg = pol.env_cfg
-    if a.push_force is not None:
-        cfg = dataclasses.replace(cfg, push_force_min_N=a.push_force[0],
-                                  push_force_max_N=a.push_force[1])
+    if a.push_force is not None:  # EnvConfig's own checks give the allowed range
+        try:
+            cfg = dataclasses.replace(cfg, push_force_min_N=a.push_force[0],
+                                      push_force_max_N=a.push_force[1])
+        except ValueError as e:
+            ap.error(f"--push-force: {e}")
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
     t0 = time.perf_counter()
     if a.bank is not None:

@@ -24,9 +24,9 @@ def test_summary_counts_by_hand():
     (["--seconds", "0"], "--seconds must be in [0.02, 600] s"),
     (["--methods", "baseline,foo"], "--methods entries must be among"),
     (["--bank", "/nonexistent/bank.npz"], "--bank: no such file"),
-    (["--push-force", "400,200"], "--push-force must be MIN_N,MAX_N with MIN_N <= MAX_N"),
+    (["--push-force", "400,200"], "--push-force: push_force_max_N must lie in [400.0, 5000.0]"),
     (["--push-force", "200"], "--push-force must be MIN_N,MAX_N"),
-    (["--push-force=-5,200"], "--push-force values must lie in [0.0, 5000.0]"),
+    (["--push-force=-5,200"], "--push-force: push_force_min_N must lie in [0.0, 5000.0]"),
 ])
 def test_usage_errors(argv, needle, capsys):
     with pytest.raises(SystemExit) as e:
