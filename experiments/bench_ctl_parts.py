@@ -60,6 +60,9 @@ from kangaroo_mjx.robot import load_model
 VARIANTS = {
     "structured": dict(qp_loop="while", qp_newton="structured"),
     "structured_map": dict(qp_loop="while", qp_newton="structured_map"),
+    # the interior point started inside the bounds (qp_start="bounds"), not at the default
+    # least-squares point
+    "structured_bounds_start": dict(qp_loop="while", qp_newton="structured", qp_start="bounds"),
     "structured_stacked": dict(qp_loop="while", qp_newton="structured_stacked"),
     "dense": dict(qp_loop="while", qp_newton="dense"),
     "structured_fixed": dict(qp_loop="fixed", qp_newton="structured"),

@@ -9,7 +9,9 @@ robots walk at 0.3 m/s). The controlled step is timed once per combination of a 
 entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``loop``:
 ``while``, the default, stops when every lane has converged, ``fixed`` always runs
 ``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve:
-``structured``, the default, ``structured_map`` or ``dense``; ``wbc_jax.WBCConfig.qp_newton``).
+``structured``, the default, ``structured_map`` or ``dense``; ``wbc_jax.WBCConfig.qp_newton``)
+and a ``--wbc-start`` entry (the WBC interior point's starting point, ``lsq``, the default, or
+``bounds``; ``wbc_jax.WBCConfig.qp_start``).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 one warm-up), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput
 (the goal in docs/benchmarks.md: >= 0.5).
@@ -45,19 +47,22 @@ from experiments.common import (
 from kangaroo_mjx.controller import WalkingController
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.walking_sim import WalkingSim
-from kangaroo_mjx.qp_jax import LOOPS
+from kangaroo_mjx.qp_jax import LOOPS, STARTS
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.wbc_jax import NEWTON_MODES
 
 
-def sim_with_qp(base: WalkingSim, loop: str, newton: str) -> WalkingSim:
+def sim_with_qp(base: WalkingSim, loop: str, newton: str, start: str | None = None
+                ) -> WalkingSim:
     """A copy of ``base`` whose planner and WBC QPs use the iteration loop ``loop`` and whose
-    WBC QP uses the Newton solve ``newton`` (``wbc_jax.NEWTON_MODES``)."""
+    WBC QP uses the Newton solve ``newton`` (``wbc_jax.NEWTON_MODES``) and the starting point
+    ``start`` (``qp_jax.STARTS``; None keeps the config's)."""
     c = base.ctl
+    wbc_cfg = c.wbc_cfg.replace(qp_loop=loop, qp_newton=newton,
+                                qp_start=start or c.wbc_cfg.qp_start)
     ctl = WalkingController(base.m, planner_cfg=c.planner_cfg.replace(qp_loop=loop),
-                            wbc_cfg=c.wbc_cfg.replace(qp_loop=loop, qp_newton=newton),
-                            cfg=c.cfg)
+                            wbc_cfg=wbc_cfg, cfg=c.cfg)
     return WalkingSim(base.m, ctl, base.cfg)
 
 
@@ -72,10 +77,12 @@ def shard_robots(tree, devices):
     return jax.device_put(tree, lanes)
 
 
-def bench(sizes, ticks, repeats, loops, newtons=None):
+def bench(sizes, ticks, repeats, loops, newtons=None, starts=None):
     base = WalkingSim()
     newtons = newtons or [base.ctl.wbc_cfg.qp_newton]
-    sims = {(lp, nt): sim_with_qp(base, lp, nt) for lp in loops for nt in newtons}
+    starts = starts or [base.ctl.wbc_cfg.qp_start]
+    sims = {(lp, nt, st): sim_with_qp(base, lp, nt, st) for lp in loops for nt in newtons
+            for st in starts}
     mx = base.mx
     devices = jax.devices()
     rows = []
@@ -91,7 +98,7 @@ def bench(sizes, ticks, repeats, loops, newtons=None):
         pushes = shard_robots(tile(Pushes.make([]), B), devices)
         v = shard_robots(tile(jnp.asarray([0.3, 0.0], jnp.float32), B), devices)
         c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
-        for (lp, nt), sim in sims.items():
+        for (lp, nt, st), sim in sims.items():
 
             def ctl(s, v, p, sim=sim):
                 return sim.rollout(s, ticks, v, p)[0].data.qpos
@@ -99,6 +106,7 @@ def bench(sizes, ticks, repeats, loops, newtons=None):
             ctl_fn = jax.jit(jax.vmap(ctl))
             c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
             row = dict(B=B, devices=len(devices), ticks=ticks, qp_loop=lp, wbc_newton=nt,
+                       wbc_start=st,
                        bare_compile_s=c_bare,
                        bare_call_s=t_bare,
                        bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl,
@@ -107,6 +115,7 @@ def bench(sizes, ticks, repeats, loops, newtons=None):
             rows.append(row)
             print(f"B={B:5d}: bare {row['bare_steps_per_s']:10.0f} steps/s (compile "
                   f"{c_bare:5.1f} s) | controlled, QP loop {lp:5s}, WBC Newton {nt:10s} "
+                  f"start {st:6s} "
                   f"{row['ctl_steps_per_s']:10.0f} steps/s (compile {c_ctl:5.1f} s) | "
                   f"ratio {row['ratio']:.3f}", flush=True)
     return rows
@@ -124,6 +133,8 @@ def main(argv=None):
     ap.add_argument("--wbc-newton", type=choice_list("--wbc-newton", NEWTON_MODES),
                     default=["structured"],
                     help=f"comma-separated WBC Newton solves among {','.join(NEWTON_MODES)}")
+    ap.add_argument("--wbc-start", type=choice_list("--wbc-start", STARTS), default=["lsq"],
+                    help=f"comma-separated WBC starting points among {','.join(STARTS)}")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
@@ -139,7 +150,7 @@ def main(argv=None):
         ap.error("--ticks and --repeats must be >= 1")
     info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
-    rows = bench(sizes, a.ticks, a.repeats, a.qp_loops, a.wbc_newton)
+    rows = bench(sizes, a.ticks, a.repeats, a.qp_loops, a.wbc_newton, a.wbc_start)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")
     return 0

@@ -22,7 +22,9 @@ them:
 2. ``_jacobi_scale``: ``x = D x~`` with a unit diagonal of the scaled Hessian, undone on output;
 3. ``_Inequalities``: the operators ``C x``, ``C' v`` and ``|C|' |v|`` over the live rows
    (``C`` itself is never formed);
-4. ``_starting_point``: ``x`` inside the finite bounds, unit slacks and duals;
+4. ``_starting_point``: ``start="bounds"``, ``x`` inside the finite bounds with unit slacks
+   and duals, or ``start="lsq"``, the least-squares point of one Newton system with unit
+   weights, slacks and duals shifted into the positive orthant (below);
 5. ``_convergence``: residuals measured against the magnitudes of their summed terms (``|Cx|``,
    ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet the
    tolerances above its rounding floor;
@@ -71,6 +73,14 @@ active two-sided general rows the structured path is less accurate than the dens
 float32 (tests/test_qp_jax.py checks it in float64; the WBC's own float32 accuracy is checked
 in tests/test_wbc_jax.py).
 
+Starting point ``start="lsq"`` (the cold start of CVXOPT's ``coneqp``): one Newton solve with
+unit weights ``w = 1`` on every live row gives the ``x`` that minimises ``1/2 x'Hx + g'x +
+1/2 ||C x - d||^2`` subject to ``A_eq x = b_eq``; then ``s = d - C x`` and ``z = -s``, and each
+of the two is shifted by ``1 + max(-v)`` where it has a non-positive entry, so that both lie
+inside the positive orthant. It costs one factorisation and solve (about half an iteration)
+and on the whole-body controller's QPs it saves about a third of the iterations
+(docs/benchmarks.md). A lane whose least-squares point is not finite starts as ``"bounds"``.
+
 Why interior point: within 10-20 iterations it reaches 1e-6 relative accuracy against PIQP
 on problems with condition number 1e4 and active bounds, where projected-gradient methods need
 hundreds to thousands of iterations.
@@ -111,6 +121,7 @@ from flax import struct
 from kangaroo_mjx import qp_linalg
 
 LOOPS = ("while", "fixed")
+STARTS = ("bounds", "lsq")
 KKT_FORMS = ("factor", "map", "stacked")
 # jax.default_matmul_precision names accepted by ``matmul_precision``
 MATMUL_PRECISIONS = ("highest", "high", "default")
@@ -190,6 +201,7 @@ class SolverOptions:
       matmul_precision: one of ``MATMUL_PRECISIONS``.
       unroll_max_n: factorisations of size <= this are unrolled (``qp_linalg.chol_inv``).
       chunk_cpu_lapack: factorise vmapped batches in inline-sized chunks on the CPU.
+      start: ``"bounds"`` or ``"lsq"`` (the starting point, module docstring).
     """
 
     max_iter: int = 30
@@ -202,6 +214,7 @@ class SolverOptions:
     matmul_precision: str = "highest"
     unroll_max_n: int = qp_linalg.UNROLL_MAX_N
     chunk_cpu_lapack: bool = True
+    start: str = "bounds"
 
     def resolve(self, n: int, dtype) -> SolverOptions:
         """These options with the dtype defaults filled in, checked for ``n`` variables.
@@ -217,6 +230,8 @@ class SolverOptions:
         k = self.dense_head
         if k is not None and (isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= n):
             raise ValueError(f"dense_head must be None or an int in [0, {n}], got {k!r}")
+        if self.start not in STARTS:
+            raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
         if self.kkt_form not in KKT_FORMS:
             raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {self.kkt_form!r}")
         check_matmul_precision("matmul_precision", self.matmul_precision)
@@ -272,7 +287,10 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         ``matmul_precision``: one of ``MATMUL_PRECISIONS``, the precision of every float32
         matrix product in the solve; ``"default"`` leaves it to the platform (TF32 on recent
         NVIDIA GPUs);
-        ``unroll_max_n``, ``chunk_cpu_lapack``: how factorisations run (``qp_linalg``).
+        ``unroll_max_n``, ``chunk_cpu_lapack``: how factorisations run (``qp_linalg``);
+        ``start``: ``"bounds"`` (default: x inside the bounds, unit slacks and duals) or
+        ``"lsq"`` (the least-squares point of a unit-weight Newton system, shifted; module
+        docstring).
 
     Returns:
       QPResult.
@@ -474,8 +492,8 @@ class _Iterate(NamedTuple):
 
 
 def _starting_point(prob: QP, ineq: _Inequalities, valid) -> _Iterate:
-    """x at the middle of two finite bounds (else the bound nearest 0), slacks at least 1 and
-    unit duals on the live rows."""
+    """``start="bounds"``: x at the middle of two finite bounds (else the bound nearest 0),
+    slacks at least 1 and unit duals on the live rows."""
     dtype = prob.g.dtype
     n, p = prob.g.shape[0], prob.A_eq.shape[0]
     lb_f = jnp.where(jnp.isfinite(prob.lb) & valid, prob.lb, -_BIG)
@@ -485,6 +503,30 @@ def _starting_point(prob: QP, ineq: _Inequalities, valid) -> _Iterate:
     x0 = jnp.where(valid, x0, 0.0)
     s0 = jnp.where(ineq.on, jnp.maximum(ineq.d - ineq.C_mul(x0), 1.0), 1.0)
     return _Iterate(x0, s0, ineq.onf, jnp.zeros((p,), dtype))
+
+
+def _lsq_starting_point(prob: QP, ineq: _Inequalities, valid, factory, opts: SolverOptions
+                        ) -> _Iterate:
+    """``start="lsq"``: x from the Newton system with unit weights on the live rows,
+    ``[H + C'C, E'; E, -reg] [x; y] = [-g + C'd; b_eq]``, then ``s = d - C x`` and ``z = -s``,
+    each shifted by ``1 + max(-v)`` over the live rows where that is >= 0. A lane whose x is not
+    finite takes ``_starting_point``'s iterate."""
+    n, m = prob.g.shape[0], prob.A.shape[0]
+    on, onf = ineq.on, ineq.onf
+    kkt, _ = factory(onf[:n] + onf[n:2 * n] + opts.reg, onf[2 * n:2 * n + m] + onf[2 * n + m:])
+    x, _, _ = kkt(-prob.g + ineq.CT_mul(ineq.d), prob.b_eq)
+    ok = valid & jnp.all(jnp.isfinite(x))
+    x = jnp.where(ok, x, 0.0)
+    s = (ineq.d - ineq.C_mul(x)) * onf
+
+    def shift(v):
+        worst = jnp.max(jnp.where(on, -v, -jnp.inf), initial=-jnp.inf)
+        return jnp.where(worst >= 0.0, v + 1.0 + worst, v)
+
+    fallback = _starting_point(prob, ineq, valid)
+    it = _Iterate(x, jnp.where(on, shift(s), 1.0), jnp.where(on, shift(-s), 0.0),
+                  jnp.zeros_like(prob.b_eq))
+    return jax.tree.map(lambda a, b: jnp.where(ok, a, b), it, fallback)
 
 
 # ---------------------------------------------------------------------------- convergence
@@ -793,7 +835,10 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
         iters_n = iters + jnp.where(done, 0, 1).astype(jnp.int32)
         return it_n, done | conv_n | ~valid, iters_n, res_n
 
-    it0 = _starting_point(prob, ineq, valid)
+    if opts.start == "lsq":
+        it0 = _lsq_starting_point(prob, ineq, valid, factory, opts)
+    else:
+        it0 = _starting_point(prob, ineq, valid)
     conv0, _, _, _, res0 = _convergence(prob, ineq, it0, opts)
     carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0)
     if opts.loop == "while":

@@ -96,6 +96,10 @@ class WBCConfig:
     # cuSOLVER above; on the CPU vmapped batches factorised in inline-sized chunks
     qp_unroll_max_n: int = struct.field(pytree_node=False, default=qp_linalg.UNROLL_MAX_N)
     qp_chunk_cpu_lapack: bool = struct.field(pytree_node=False, default=True)
+    # the interior point's starting point (qp_jax.STARTS): "lsq", the least-squares point of a
+    # unit-weight Newton system (about a third fewer iterations on this QP, docs/benchmarks.md),
+    # or "bounds", the middle of the bounds with unit slacks and duals
+    qp_start: str = struct.field(pytree_node=False, default="lsq")
 
     def __post_init__(self):
         missing = [n for n in MODEL_FIELDS if getattr(self, n) is None]
@@ -106,6 +110,7 @@ class WBCConfig:
         check_int("qp_unroll_max_n", self.qp_unroll_max_n, 0, 256)
         check_choice("qp_loop", self.qp_loop, qp_jax.LOOPS)
         check_choice("qp_newton", self.qp_newton, NEWTON_MODES)
+        check_choice("qp_start", self.qp_start, qp_jax.STARTS)
         qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:
@@ -328,7 +333,7 @@ def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
                            eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel,
                            matmul_precision=cfg.qp_matmul_precision,
                            unroll_max_n=cfg.qp_unroll_max_n,
-                           chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack)
+                           chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack, start=cfg.qp_start)
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:

@@ -130,6 +130,58 @@ def test_structured_newton_matches_piqp_and_dense(cond, form):
     assert n_active > 0
 
 
+STRUCT64_LSQ = {form: jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be, form=form: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=form, start="lsq"))
+    for form in (None, K_HEAD)}
+
+
+@pytest.mark.parametrize("cond", [10.0, 1e3, 1e5])
+def test_lsq_start_matches_piqp_dense_and_structured(cond):
+    """start="lsq": the same PIQP solution as the default start, on the dense and the
+    structured Newton solves, which again take the same iterations."""
+    rng = np.random.default_rng(51 + int(cond))
+    for _ in range(5):
+        prob = random_structured_qp(rng, K_HEAD, 32, cond, m=12, p=6)
+        x_ref = piqp_solve(*prob)
+        dense, struct = STRUCT64_LSQ[None](*prob), STRUCT64_LSQ[K_HEAD](*prob)
+        for res in (dense, struct):
+            assert int(res.status) == qp_jax.SOLVED
+            assert rel_err(res.x, x_ref) <= 1e-6
+        assert abs(int(struct.iterations) - int(dense.iterations)) <= 2
+
+
+def test_lsq_starting_point_is_the_shifted_least_squares_point():
+    """_lsq_starting_point against the formula in numpy: [H + C'C + reg I, E'; E, -reg I]
+    [x; y] = [-g + C'd; b_eq] over the finite rows, s = d - Cx and z = -s, each shifted by
+    1 + max(-v) where it has a non-positive entry."""
+    rng = np.random.default_rng(8)
+    H, g, lb, ub, A, l, u, Ae, be = random_qp(rng, 9, 1e2, m=4, p=2)
+    lb[0], ub[1], l[2] = -np.inf, np.inf, -np.inf  # a dropped side of each kind
+    prob, opts = qp_jax._problem(H, g, lb, ub, A, l, u, Ae, be, qp_jax.SolverOptions())
+    ineq = qp_jax._Inequalities.build(prob, jnp.asarray(True))
+    factory = qp_jax._kkt_factory(prob, opts, 1e-150)
+    it = qp_jax._lsq_starting_point(prob, ineq, jnp.asarray(True), factory, opts)
+    n = 9
+    C = np.concatenate([np.eye(n), -np.eye(n), A, -A])
+    d = np.concatenate([ub, -lb, u, -l])
+    live = np.isfinite(d)
+    C, d = C[live], d[live]
+    p = Ae.shape[0]
+    K = np.block([[H + C.T @ C + opts.reg * np.eye(n), Ae.T], [Ae, -opts.reg * np.eye(p)]])
+    x = np.linalg.solve(K, np.concatenate([-g + C.T @ d, be]))[:n]
+    s = d - C @ x
+    assert min(s) < 0 and min(-s) < 0  # both shifts are exercised
+
+    def shift(v):
+        return v + 1.0 + max(-v) if max(-v) >= 0 else v
+
+    np.testing.assert_allclose(it.x, x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(it.s)[live], shift(s), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(it.z)[live], shift(-s), rtol=1e-9, atol=1e-9)
+    assert np.all(np.asarray(it.s)[live] > 0) and np.all(np.asarray(it.z)[live] > 0)
+    assert np.all(np.asarray(it.z)[~live] == 0)
+
+
 def test_structured_newton_checks_the_structure():
     rng = np.random.default_rng(4)
     prob = list(random_structured_qp(rng, 5, 7, 10.0, m=3, p=1))
@@ -196,6 +248,8 @@ def test_static_argument_errors():
     with pytest.raises(ValueError, match="matmul_precision must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2),
                             matmul_precision="tf32")
+    with pytest.raises(ValueError, match="start must be one of"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), start="warm")
 
 
 def _dot_precisions(jaxpr):

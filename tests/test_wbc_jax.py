@@ -126,6 +126,8 @@ def test_config_errors_name_the_argument():
         CFG.replace(qp_newton="sparse")
     with pytest.raises(ValueError, match="qp_matmul_precision must be one of"):
         CFG.replace(qp_matmul_precision="fast")
+    with pytest.raises(ValueError, match="qp_start must be one of"):
+        CFG.replace(qp_start="warm")
     with pytest.raises(ValueError, match="qp_unroll_max_n"):
         CFG.replace(qp_unroll_max_n=-1)
     # the model's figures have no defaults: a config without them names them
@@ -150,6 +152,29 @@ def test_wbc_float32_matches_piqp(rig, newton):
             assert res.x.dtype == jnp.float32 and int(res.status) == qp_jax.SOLVED
             worst = max(worst, rel_err(res.x, piqp_solve(*args)))
     assert worst <= 3e-3, worst
+
+
+def test_wbc_lsq_start_same_solution_fewer_iterations(rig):
+    """The WBC's default start ("lsq") against the bounds start, float32, on captured states:
+    both reach PIQP's solution, the lsq start in fewer iterations over all of them."""
+    m, dm, control, _ = rig
+    solve = {s: jax.jit(lambda q, s=s: wbc.solve_wbc_qp(CFG.replace(qp_start=s), q))
+             for s in qp_jax.STARTS}
+    iters = {s: [] for s in qp_jax.STARTS}
+    for contact in [(True, True), (True, False)]:
+        for d in captured_states(m, n=4, seed=3):
+            _, qp, _ = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), feet(m, dm, d),
+                               jnp.asarray(contact))
+            x_ref = piqp_solve(*(np.asarray(a) for a in (qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l,
+                                                       qp.u, qp.A_eq, qp.b_eq)))
+            qp32 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), qp)
+            for s in qp_jax.STARTS:
+                res = solve[s](qp32)
+                assert int(res.status) == qp_jax.SOLVED
+                assert rel_err(res.x, x_ref) <= 3e-3
+                iters[s].append(int(res.iterations))
+    assert CFG.qp_start == "lsq"
+    assert sum(iters["lsq"]) < sum(iters["bounds"]), iters
 
 
 def test_wbc_solves_under_gpu_tf32_products(rig):
