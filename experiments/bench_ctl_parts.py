@@ -63,6 +63,12 @@ VARIANTS = {
     # the interior point started inside the bounds (qp_start="bounds"), not at the default
     # least-squares point
     "structured_bounds_start": dict(qp_loop="while", qp_newton="structured", qp_start="bounds"),
+    # iterative refinement of the corrector's Newton solve only, or of neither
+    "structured_refine_corrector": dict(qp_loop="while", qp_newton="structured",
+                                        qp_refine="corrector"),
+    "structured_refine_none": dict(qp_loop="while", qp_newton="structured", qp_refine="none"),
+    "structured_stacked_refine_none": dict(qp_loop="while", qp_newton="structured_stacked",
+                                           qp_refine="none"),
     "structured_stacked": dict(qp_loop="while", qp_newton="structured_stacked"),
     "dense": dict(qp_loop="while", qp_newton="dense"),
     "structured_fixed": dict(qp_loop="fixed", qp_newton="structured"),

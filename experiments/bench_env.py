@@ -9,7 +9,8 @@ robots walk at 0.3 m/s). The controlled step is timed once per combination of a 
 entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``loop``:
 ``while``, the default, stops when every lane has converged, ``fixed`` always runs
 ``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve:
-``structured``, the default, ``structured_map`` or ``dense``; ``wbc_jax.WBCConfig.qp_newton``)
+``structured_stacked``, the default, ``structured``, ``structured_map`` or ``dense``;
+``wbc_jax.WBCConfig.qp_newton``)
 and a ``--wbc-start`` entry (the WBC interior point's starting point, ``lsq``, the default, or
 ``bounds``; ``wbc_jax.WBCConfig.qp_start``).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
@@ -50,7 +51,7 @@ from kangaroo_mjx.envs.walking_sim import WalkingSim
 from kangaroo_mjx.qp_jax import LOOPS, STARTS
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
-from kangaroo_mjx.wbc_jax import NEWTON_MODES
+from kangaroo_mjx.wbc_jax import DEFAULT_NEWTON, NEWTON_MODES
 
 
 def sim_with_qp(base: WalkingSim, loop: str, newton: str, start: str | None = None
@@ -131,7 +132,7 @@ def main(argv=None):
     ap.add_argument("--qp-loops", type=choice_list("--qp-loops", LOOPS), default=["while"],
                     help="comma-separated QP loops among while,fixed (default: while)")
     ap.add_argument("--wbc-newton", type=choice_list("--wbc-newton", NEWTON_MODES),
-                    default=["structured"],
+                    default=[DEFAULT_NEWTON],
                     help=f"comma-separated WBC Newton solves among {','.join(NEWTON_MODES)}")
     ap.add_argument("--wbc-start", type=choice_list("--wbc-start", STARTS), default=["lsq"],
                     help=f"comma-separated WBC starting points among {','.join(STARTS)}")

@@ -54,7 +54,7 @@ def _parse(argv):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk-s", type=float, default=2.0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/robustness.json"))
-    ap.add_argument("--wbc-newton", choices=wbc_jax.NEWTON_MODES, default="structured",
+    ap.add_argument("--wbc-newton", choices=wbc_jax.NEWTON_MODES, default=wbc_jax.DEFAULT_NEWTON,
                     help="the WBC QP's Newton solve (WBCConfig.qp_newton)")
     ap.add_argument("--matmul-precision", choices=qp_jax.MATMUL_PRECISIONS, default="highest",
                     help="float32 matmul precision of the controller and its QPs "

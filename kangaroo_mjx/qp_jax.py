@@ -122,6 +122,8 @@ from kangaroo_mjx import qp_linalg
 
 LOOPS = ("while", "fixed")
 STARTS = ("bounds", "lsq")
+# which of an iteration's two Newton solves get one step of iterative refinement
+REFINES = ("both", "corrector", "none")
 KKT_FORMS = ("factor", "map", "stacked")
 # jax.default_matmul_precision names accepted by ``matmul_precision``
 MATMUL_PRECISIONS = ("highest", "high", "default")
@@ -202,6 +204,8 @@ class SolverOptions:
       unroll_max_n: factorisations of size <= this are unrolled (``qp_linalg.chol_inv``).
       chunk_cpu_lapack: factorise vmapped batches in inline-sized chunks on the CPU.
       start: ``"bounds"`` or ``"lsq"`` (the starting point, module docstring).
+      refine: ``"both"``, ``"corrector"`` or ``"none"``: the Newton solves of an iteration
+        (predictor, corrector) that get one step of iterative refinement.
     """
 
     max_iter: int = 30
@@ -215,6 +219,7 @@ class SolverOptions:
     unroll_max_n: int = qp_linalg.UNROLL_MAX_N
     chunk_cpu_lapack: bool = True
     start: str = "bounds"
+    refine: str = "both"
 
     def resolve(self, n: int, dtype) -> SolverOptions:
         """These options with the dtype defaults filled in, checked for ``n`` variables.
@@ -230,6 +235,8 @@ class SolverOptions:
         k = self.dense_head
         if k is not None and (isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= n):
             raise ValueError(f"dense_head must be None or an int in [0, {n}], got {k!r}")
+        if self.refine not in REFINES:
+            raise ValueError(f"refine must be one of {REFINES}, got {self.refine!r}")
         if self.start not in STARTS:
             raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
         if self.kkt_form not in KKT_FORMS:
@@ -290,7 +297,10 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         ``unroll_max_n``, ``chunk_cpu_lapack``: how factorisations run (``qp_linalg``);
         ``start``: ``"bounds"`` (default: x inside the bounds, unit slacks and duals) or
         ``"lsq"`` (the least-squares point of a unit-weight Newton system, shifted; module
-        docstring).
+        docstring);
+        ``refine``: ``"both"`` (default), ``"corrector"`` or ``"none"``, the Newton solves of
+        an iteration that get one step of iterative refinement (the predictor's direction only
+        sets the centring and the second-order term, the corrector's is the step taken).
 
     Returns:
       QPResult.
@@ -781,27 +791,27 @@ def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
     s_inv = jnp.where(on, 1.0 / s, 0.0)
     n_on = jnp.maximum(jnp.sum(onf), 1.0)
 
-    def newton(r_c):
+    def newton(r_c, refine: bool):
         rhs_x = -r_d - ineq.CT_mul(w * r_p - s_inv * r_c)
         dx, dy, Adx = kkt(rhs_x, -r_e)
-        # one step of iterative refinement
-        ex, ey = kkt_residual(rhs_x, -r_e, dx, dy, Adx)
-        cx, cy, cA = kkt(ex, ey)
-        dx, dy, Adx = dx + cx, dy + cy, Adx + cA
+        if refine:  # one step of iterative refinement
+            ex, ey = kkt_residual(rhs_x, -r_e, dx, dy, Adx)
+            cx, cy, cA = kkt(ex, ey)
+            dx, dy, Adx = dx + cx, dy + cy, Adx + cA
         Cdx = ineq.C_mul_given(dx, Adx)
         dz = (w * (Cdx + r_p) - s_inv * r_c) * onf
         ds = (-r_p - Cdx) * onf
         return dx, ds, dz, dy
 
     # predictor (affine scaling)
-    dx_a, ds_a, dz_a, _ = newton(s * z * onf)
+    dx_a, ds_a, dz_a, _ = newton(s * z * onf, opts.refine == "both")
     a_aff = jnp.minimum(ineq.max_step(s, ds_a), ineq.max_step(z, dz_a))
     mu_aff = jnp.sum((s + a_aff * ds_a) * (z + a_aff * dz_a) * onf) / n_on
     sigma = jnp.clip((mu_aff / jnp.maximum(mu, tiny)) ** 3, 0.0, 1.0)
     # corrector; the centring target never drops below eps_abs / 100 (keeps z / s bounded)
     mu_floor = 1e-2 * opts.eps_abs
     r_c = (s * z + ds_a * dz_a - jnp.maximum(sigma * mu, mu_floor)) * onf
-    dx, ds, dz, dy = newton(r_c)
+    dx, ds, dz, dy = newton(r_c, opts.refine != "none")
     alpha = 0.99 * jnp.minimum(ineq.max_step(s, ds), ineq.max_step(z, dz))
     alpha = jnp.where(frozen, 0.0, alpha)
     step_ok = jnp.all(jnp.isfinite(dx)) & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dy))

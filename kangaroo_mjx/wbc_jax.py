@@ -46,6 +46,7 @@ from kangaroo_mjx.validation import check_choice, check_int, check_range
 N_CORNERS = 4
 N_EDGES = 4
 NEWTON_MODES = ("structured", "structured_map", "structured_stacked", "dense")
+DEFAULT_NEWTON = "structured_stacked"  # WBCConfig.qp_newton's default
 MODEL_FIELDS = ("foot_half_length_m", "foot_half_width_m", "com_height_m", "gravity_mps2")
 
 
@@ -79,13 +80,14 @@ class WBCConfig:
     # QP iteration loop (qp_jax.solve_qp): "while" stops when every lane has converged,
     # "fixed" always runs qp_max_iter iterations
     qp_loop: str = struct.field(pytree_node=False, default="while")
-    # Newton systems of the QP: "structured" (qp_jax's dense_head = nv: the task Hessian lives
-    # on qdd alone, the generators carry a diagonal regularisation, so each iteration factorises
-    # the 12 x 12 torque-row Schur complement), "structured_map" (the same, with the solution
-    # map formed as one matrix: kkt_form="map"), "structured_stacked" (one 18 x 18 Schur complement
-    # over the torque and the floating-base rows: kkt_form="stacked") or "dense" (a 50 x 50
-    # Cholesky per iteration)
-    qp_newton: str = struct.field(pytree_node=False, default="structured")
+    # Newton systems of the QP: "structured_stacked" (the default; qp_jax's dense_head = nv:
+    # the task Hessian lives on qdd alone, the generators carry a diagonal regularisation, so
+    # each iteration factorises one 18 x 18 Schur complement over the torque and the
+    # floating-base rows: kkt_form="stacked"), "structured" (the 12 x 12 torque-row Schur
+    # complement, then a 6 x 6 one for the floating-base rows), "structured_map" (that, with
+    # the solution map formed as one matrix: kkt_form="map") or "dense" (a 50 x 50 Cholesky
+    # per iteration)
+    qp_newton: str = struct.field(pytree_node=False, default=DEFAULT_NEWTON)
     # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
     qp_eps_abs: float | None = struct.field(pytree_node=False, default=None)
     qp_eps_rel: float | None = struct.field(pytree_node=False, default=None)
@@ -100,6 +102,10 @@ class WBCConfig:
     # unit-weight Newton system (about a third fewer iterations on this QP, docs/benchmarks.md),
     # or "bounds", the middle of the bounds with unit slacks and duals
     qp_start: str = struct.field(pytree_node=False, default="lsq")
+    # the Newton solves of an iteration refined by one step (qp_jax.REFINES): "none" by
+    # default, which changed neither the iterations nor, by more than 0.003 Nm, the torques of
+    # this QP (docs/benchmarks.md)
+    qp_refine: str = struct.field(pytree_node=False, default="none")
 
     def __post_init__(self):
         missing = [n for n in MODEL_FIELDS if getattr(self, n) is None]
@@ -111,6 +117,7 @@ class WBCConfig:
         check_choice("qp_loop", self.qp_loop, qp_jax.LOOPS)
         check_choice("qp_newton", self.qp_newton, NEWTON_MODES)
         check_choice("qp_start", self.qp_start, qp_jax.STARTS)
+        check_choice("qp_refine", self.qp_refine, qp_jax.REFINES)
         qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:
@@ -333,7 +340,8 @@ def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
                            eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel,
                            matmul_precision=cfg.qp_matmul_precision,
                            unroll_max_n=cfg.qp_unroll_max_n,
-                           chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack, start=cfg.qp_start)
+                           chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack, start=cfg.qp_start,
+                           refine=cfg.qp_refine)
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:

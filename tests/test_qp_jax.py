@@ -150,6 +150,22 @@ def test_lsq_start_matches_piqp_dense_and_structured(cond):
         assert abs(int(struct.iterations) - int(dense.iterations)) <= 2
 
 
+@pytest.mark.parametrize("refine", qp_jax.REFINES)
+def test_refine_modes_match_piqp(refine):
+    """Iterative refinement of both, one or neither Newton solve: the same PIQP solution in
+    float64 on the WBC's structure (stacked). The float32 accuracy of the WBC's own QPs with
+    its default refine is checked in tests/test_wbc_jax.py."""
+    rng = np.random.default_rng(61)
+    solve = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], dense_head=K_HEAD,
+                                               kkt_form="stacked", start="lsq", refine=refine))
+    for _ in range(4):
+        prob = random_structured_qp(rng, K_HEAD, 32, 1e3, m=12, p=6)
+        x_ref = piqp_solve(*prob)
+        res = solve(*prob)
+        assert int(res.status) == qp_jax.SOLVED
+        assert rel_err(res.x, x_ref) <= 1e-6
+
+
 def test_lsq_starting_point_is_the_shifted_least_squares_point():
     """_lsq_starting_point against the formula in numpy: [H + C'C + reg I, E'; E, -reg I]
     [x; y] = [-g + C'd; b_eq] over the finite rows, s = d - Cx and z = -s, each shifted by
@@ -248,6 +264,8 @@ def test_static_argument_errors():
     with pytest.raises(ValueError, match="matmul_precision must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2),
                             matmul_precision="tf32")
+    with pytest.raises(ValueError, match="refine must be one of"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), refine="twice")
     with pytest.raises(ValueError, match="start must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), start="warm")
 

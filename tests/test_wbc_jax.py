@@ -128,6 +128,8 @@ def test_config_errors_name_the_argument():
         CFG.replace(qp_matmul_precision="fast")
     with pytest.raises(ValueError, match="qp_start must be one of"):
         CFG.replace(qp_start="warm")
+    with pytest.raises(ValueError, match="qp_refine must be one of"):
+        CFG.replace(qp_refine="twice")
     with pytest.raises(ValueError, match="qp_unroll_max_n"):
         CFG.replace(qp_unroll_max_n=-1)
     # the model's figures have no defaults: a config without them names them

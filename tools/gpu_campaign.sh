@@ -10,13 +10,13 @@
 #
 # Run from the repository root. Environment variables set the parts' options:
 #   env:    the controlled vs bare step benchmark (experiments.bench_env); ENV_SIZES (batch
-#           sizes, default 1024,4096,8192), ENV_NEWTON (WBC Newton solves, default structured),
-#           ENV_START (WBC starting points, default lsq,bounds), ENV_TAG (suffix of the
+#           sizes, default 1024,4096,8192), ENV_NEWTON (WBC Newton solves, default
+#           structured_stacked), ENV_START (WBC starting points, default lsq,bounds), ENV_TAG (suffix of the
 #           output name), ENV_TIMEOUT (s, default 540);
 #   diag:   the WBC QP's status per Newton solve and matmul precision on 8 walking states
 #           (tools.wbc_status); DIAG_TIMEOUT (default 150);
 #   robust: 1000 robots walking 20 s (experiments.robustness); ROBUST_NEWTON (default
-#           structured), ROBUST_TIMEOUT (default 540);
+#           structured_stacked), ROBUST_TIMEOUT (default 540);
 #   parts:  where the controlled step's time goes (experiments.bench_ctl_parts, B = 1024);
 #           PARTS_VARIANTS (names of its VARIANTS), PARTS_SETTLE, PARTS_TIMEOUT (default 300);
 #   train:  PPO with the gpu preset in TRAIN_RUN (default /tmp/ppo-gpu, which lives as long as
@@ -81,16 +81,16 @@ if [ "$PART" = diag ]; then
 fi
 if [ "$PART" = all ] || [ "$PART" = env ]; then
   run "${ENV_TIMEOUT:-540}" -m experiments.bench_env --qp-loops while \
-    --sizes "${ENV_SIZES:-1024,4096,8192}" --wbc-newton "${ENV_NEWTON:-structured}" \
+    --sizes "${ENV_SIZES:-1024,4096,8192}" --wbc-newton "${ENV_NEWTON:-structured_stacked}" \
     --wbc-start "${ENV_START:-lsq,bounds}" --out "$OUT/bench_env_gpu${ENV_TAG:-}.json"
 fi
 if [ "$PART" = all ] || [ "$PART" = robust ]; then
   run "${ROBUST_TIMEOUT:-540}" -m experiments.robustness --n-envs 1000 --seconds 20 \
-    --chunk-s 2 --wbc-newton "${ROBUST_NEWTON:-structured}" --out "$OUT/robustness_gpu.json"
+    --chunk-s 2 --wbc-newton "${ROBUST_NEWTON:-structured_stacked}" --out "$OUT/robustness_gpu.json"
 fi
 if [ "$PART" = all ] || [ "$PART" = parts ]; then
   run "${PARTS_TIMEOUT:-300}" -m experiments.bench_ctl_parts --settle "${PARTS_SETTLE:-0}" \
-    --wbc-variants "${PARTS_VARIANTS:-structured,structured_map,dense}" \
+    --wbc-variants "${PARTS_VARIANTS:-structured_stacked,structured,structured_map,dense}" \
     --out "$OUT/bench_ctl_parts_gpu.json"
 fi
 if [ "$PART" = train ]; then
