@@ -58,19 +58,21 @@ from kangaroo_mjx.robot import load_model
 # factorisation, see kangaroo_mjx/cpu_batch.py); the "_unrolled_chol" ones factorise unrolled
 # up to the given size
 VARIANTS = {
+    # the WBC's defaults: qp_start="lsq", qp_refine="none"
     "structured": dict(qp_loop="while", qp_newton="structured"),
     "structured_map": dict(qp_loop="while", qp_newton="structured_map"),
-    # the interior point started inside the bounds (qp_start="bounds"), not at the default
-    # least-squares point
-    "structured_bounds_start": dict(qp_loop="while", qp_newton="structured", qp_start="bounds"),
-    # iterative refinement of the corrector's Newton solve only, or of neither
-    "structured_refine_corrector": dict(qp_loop="while", qp_newton="structured",
-                                        qp_refine="corrector"),
-    "structured_refine_none": dict(qp_loop="while", qp_newton="structured", qp_refine="none"),
-    "structured_stacked_refine_none": dict(qp_loop="while", qp_newton="structured_stacked",
-                                           qp_refine="none"),
     "structured_stacked": dict(qp_loop="while", qp_newton="structured_stacked"),
     "dense": dict(qp_loop="while", qp_newton="dense"),
+    # one step of iterative refinement after both Newton solves of an iteration, or after the
+    # corrector's only
+    "structured_refined": dict(qp_loop="while", qp_newton="structured", qp_refine="both"),
+    "structured_refine_corrector": dict(qp_loop="while", qp_newton="structured",
+                                        qp_refine="corrector"),
+    "structured_stacked_refined": dict(qp_loop="while", qp_newton="structured_stacked",
+                                       qp_refine="both"),
+    # the WBC solve before the lsq start (commit 193d803): started inside the bounds, refined
+    "structured_bounds_refined": dict(qp_loop="while", qp_newton="structured", qp_start="bounds",
+                                      qp_refine="both"),
     "structured_fixed": dict(qp_loop="fixed", qp_newton="structured"),
     "dense_fixed": dict(qp_loop="fixed", qp_newton="dense"),
     "dense_unrolled_chol": dict(qp_loop="while", qp_newton="dense", qp_unroll_max_n=64),
