@@ -10,9 +10,8 @@ entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``lo
 ``while``, the default, stops when every lane has converged, ``fixed`` always runs
 ``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve:
 ``structured_stacked``, the default, ``structured``, ``structured_map`` or ``dense``;
-``wbc_jax.WBCConfig.qp_newton``)
-and a ``--wbc-start`` entry (the WBC interior point's starting point, ``lsq``, the default, or
-``bounds``; ``wbc_jax.WBCConfig.qp_start``).
+``wbc_jax.WBCConfig.qp_newton``) and a ``--wbc-start`` entry (the WBC interior point's
+starting point, ``lsq``, the default, or ``bounds``; ``wbc_jax.WBCConfig.qp_start``).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 one warm-up), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput
 (the goal in docs/benchmarks.md: >= 0.5).
@@ -134,8 +133,9 @@ def main(argv=None):
     ap.add_argument("--wbc-newton", type=choice_list("--wbc-newton", NEWTON_MODES),
                     default=[DEFAULT_NEWTON],
                     help=f"comma-separated WBC Newton solves among {','.join(NEWTON_MODES)}")
-    ap.add_argument("--wbc-start", type=choice_list("--wbc-start", STARTS), default=["lsq"],
-                    help=f"comma-separated WBC starting points among {','.join(STARTS)}")
+    ap.add_argument("--wbc-start", type=choice_list("--wbc-start", STARTS), default=None,
+                    help=f"comma-separated WBC starting points among {','.join(STARTS)} "
+                         "(default: the WBC config's)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
