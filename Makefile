@@ -5,11 +5,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-# make train [PRESET=auto|cpu|gpu] [RUN=DIR] [ITERATIONS=N] | make train RESUME=DIR [ITERATIONS=N]
+# make train [PRESET=auto|cpu|gpu] [RUN=DIR] [ITERATIONS=N] [SET="SECTION.KEY=VALUE ..."]
+#   | make train RESUME=DIR [ITERATIONS=N]
 PRESET     ?= auto
 RUN        ?=
 RESUME     ?=
 ITERATIONS ?=
+SET        ?=
 
 # compiled XLA code kept between runs of demo, train and eval-contours (a second run skips most
 # of the compile); `make bench` measures compile times and runs without it
@@ -41,7 +43,8 @@ bench: $(STAMP)
 
 train: $(STAMP)
 	$(CACHED) $(PY) -m kangaroo_mjx.training.train \
-	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) $(if $(RUN),--out $(RUN))) \
+	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) $(if $(RUN),--out $(RUN)) \
+	    $(foreach s,$(SET),--set $(s))) \
 	  $(if $(ITERATIONS),--iterations $(ITERATIONS))
 
 # make eval-contours [CONTOURS_ARGS="--preset gpu"]: baseline against RL, report in results/contours

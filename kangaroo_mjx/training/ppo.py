@@ -122,6 +122,9 @@ class PPOConfig:
     # last layer's mean weights (0.01: the initial mean action is close to 0, i.e. nominal)
     init_action_std: float = 0.15
     init_mean_scale: float = 0.01
+    # a policy folder (``policy.save_policy``, e.g. from ``training.imitation``) whose actor and
+    # observation normaliser start the run instead (``train.start_from_policy``); "" = none
+    init_policy: str = ""
     seed: int = 0
 
     def __post_init__(self):
@@ -141,6 +144,9 @@ class PPOConfig:
         check_range("max_grad_norm", self.max_grad_norm, 0.0, 1e6, lo_open=True)
         check_range("init_action_std", self.init_action_std, 0.01, 2.0)
         check_range("init_mean_scale", self.init_mean_scale, 0.0, 1.0)
+        if not isinstance(self.init_policy, str):
+            raise ValueError(f"init_policy must be a policy folder's path (a string) or '', "
+                             f"got {self.init_policy!r}")
 
     @property
     def steps_per_iteration(self) -> int:

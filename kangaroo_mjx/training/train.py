@@ -17,6 +17,10 @@ keeps the legs apart in cross-over steps that the straight path makes collide; i
 step of the unrotated region, so the baseline is the same). A run folder without that section
 (older runs) trains with the controller's own defaults.
 
+``--set ppo.init_policy=DIR`` starts the actor and the observation normaliser from a policy
+folder (``start_from_policy``; e.g. ``training.imitation``'s clone of the capture-region rule)
+instead of the near-nominal initial actor; the critic and the optimiser start fresh.
+
 Every ``run.checkpoint_every`` iterations, and on SIGINT or SIGTERM (after the iteration in
 progress), the whole training state is written atomically to ``DIR/checkpoint.msgpack``
 (``checkpoint.py``), with the resolved configuration in ``DIR/config.json``. ``--resume DIR``
@@ -242,6 +246,8 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
         checkpoint.check_config(run_dir, train_cfg)  # before the (long) build
     env, trainer = (build_fn(cfg) if build_fn else build(cfg, run_dir))
     ts = trainer.init()
+    if not resume and cfg["ppo"].get("init_policy"):
+        ts = start_from_policy(trainer, ts, cfg)
     wall_before = 0.0
     keep_env = bool(cfg["run"].get("checkpoint_env_state", True))
     if resume:
@@ -307,6 +313,38 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                 log.warning("stopped at iteration %d; continue with --resume %s", it, run_dir)
                 break
     return row
+
+
+def start_from_policy(trainer, ts, cfg: dict):
+    """``ts`` with the actor and the observation normaliser of the policy folder
+    ``cfg["ppo"]["init_policy"]``, and a fresh optimiser state (the critic stays fresh).
+
+    Raises:
+      ValueError: if the folder is not a policy, or was made for other networks, another
+        controller mode or other controller settings than ``cfg``'s.
+    """
+    from kangaroo_mjx.policy import Policy
+
+    path = cfg["ppo"]["init_policy"]
+    try:
+        pol = Policy.load(path)
+    except FileNotFoundError as e:
+        raise ValueError(f"ppo.init_policy: {e}") from None
+    for sec, key in (("ppo", "policy_hidden_layer_sizes"), ("ppo", "normalize_observations"),
+                     ("env", "controller_mode"), ("env", "theta_max_rad")):
+        mine, theirs = cfg[sec][key], pol.config[sec].get(key)
+        if (list(mine) if isinstance(mine, (list, tuple)) else mine) != (
+                list(theirs) if isinstance(theirs, (list, tuple)) else theirs):
+            raise ValueError(f"ppo.init_policy {path}: the policy has {sec}.{key} = {theirs!r}, "
+                             f"this run {mine!r}")
+    if pol.config.get("controller", {}) != cfg.get("controller", {}):
+        raise ValueError(f"ppo.init_policy {path}: the policy acts through the controller "
+                         f"settings {pol.config.get('controller', {})}, this run through "
+                         f"{cfg.get('controller', {})}")
+    params = ts.params.replace(policy=pol._params)
+    log.info("actor and normaliser from %s (fingerprint %s)", path, pol.fingerprint)
+    return trainer.place(ts.replace(params=params, normalizer=pol._normalizer,
+                                    opt_state=trainer.optimizer.init(params)))
 
 
 def _log_line(row, n_iter, dt):

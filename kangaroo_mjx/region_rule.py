@@ -1,0 +1,173 @@
+"""A model-based rule for the region angle: turn footstep 1's region toward the capture point.
+
+The baseline keeps theta = 0, so after a push toward the stance foot's side, or a strong push
+forward, the capture point lies outside the footstep region (``docs/benchmarks.md``, "Why the
+baseline falls"). ``CaptureRegionRule`` sets theta from the policy observation
+(``envs.push_recovery.OBS_NAMES``) alone, so it acts through the same ``policy.PolicyDriver``
+and the same tools as a trained policy, and it is the teacher that ``training.imitation``
+fits the PPO actor to before PPO.
+
+In the heading frame, relative to the stance foot, with ``b = sqrt(z_c / g)``:
+
+    d = (c + b v) exp(T / b)        the DCM at the end of the phase (linear inverted pendulum)
+
+with c the CoM and v the base velocity (horizontal, observed), T the remaining time
+``T_rem`` of a single support, or ``T_rem + r_nom / f_nom`` in double support (the single
+support still to come). The region of footstep 1 is the box ``x in [x_min, x_max]``,
+``y in s [y_in, y_out]`` (``s`` = +1 for a left swing foot, -1 for a right one; the planner's
+``region_bounds``), turned by theta about the stance foot. The rule takes the angle of a grid
+over ``[-theta_max, theta_max]`` that minimises
+
+    dist(R(-theta) d, box) + w_theta |theta|          [m, with w_theta in m/rad]
+
+so theta = 0 whenever the unturned box holds d, and otherwise the smallest turn that brings
+the box closest to it. The action's f and r stay nominal (0): through the
+``parametrised_qp`` controller mode the step QP's model-based timing adaptation stays on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import pathlib
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from kangaroo_mjx.controller import ControllerConfig
+from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PushRecoveryConfig
+from kangaroo_mjx.validation import check_int, check_range
+
+_I = {n: i for i, n in enumerate(OBS_NAMES)}
+
+
+@struct.dataclass
+class RegionRuleConfig:
+    """Settings of the capture-point region rule (module docstring).
+
+    Attributes:
+      n_angles: angles of the grid over [-theta_max, theta_max] (odd, so that 0 is on it).
+      w_theta_m_per_rad: cost of turning the region [m/rad]: the distance to the capture
+        point that one radian of turn must save.
+      margin_m: the box is shrunk by this much on every side before the distance is taken [m]
+        (a capture point just inside the unturned box's edge already turns it).
+    """
+
+    n_angles: int = struct.field(pytree_node=False, default=25)
+    w_theta_m_per_rad: float = struct.field(pytree_node=False, default=0.1)
+    margin_m: float = struct.field(pytree_node=False, default=0.0)
+
+    def __post_init__(self):
+        check_int("n_angles", self.n_angles, 3, 1001)
+        if self.n_angles % 2 == 0:
+            raise ValueError(f"n_angles must be odd (0 on the grid), got {self.n_angles}")
+        check_range("w_theta_m_per_rad", self.w_theta_m_per_rad, 0.0, 10.0, unit="m/rad")
+        check_range("margin_m", self.margin_m, 0.0, 0.1, unit="m")
+
+
+def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig):
+    """The rule's region angle [rad] for observations ``[..., 25]`` (``OBS_NAMES``).
+
+    Args:
+      obs: [..., 25] observations.
+      planner_cfg: the ``planner_jax.PlannerConfig`` of the controller (b, region, timing).
+      theta_max_rad: the largest |theta| [rad].
+      cfg: RegionRuleConfig.
+
+    Returns:
+      [...] theta [rad] in [-theta_max_rad, theta_max_rad].
+    """
+    obs = jnp.asarray(obs)
+    pc = planner_cfg
+    b = pc.b_s
+    s = jnp.sign(obs[..., _I["swing_left"]])
+    in_ss = obs[..., _I["in_ss"]] > 0
+    T = obs[..., _I["T_rem_s"]] + jnp.where(in_ss, 0.0, pc.r_ss_nom / pc.f_nom_hz)
+    c = jnp.stack([obs[..., _I["com_x_H"]], obs[..., _I["com_y_H"]]], -1)
+    v = jnp.stack([obs[..., _I["v_base_x_H"]], obs[..., _I["v_base_y_H"]]], -1)
+    d = (c + b * v) * jnp.exp(jnp.clip(T, 0.0, 2.0) / b)[..., None]            # [..., 2]
+    n = cfg.n_angles
+    th = (theta_max_rad * (jnp.arange(n) - n // 2) / (n // 2)).astype(d.dtype)  # [A], 0 exact
+    ct, st = jnp.cos(th), jnp.sin(th)
+    # d in each turned region's frame: R(-theta) d
+    x = ct * d[..., :1] + st * d[..., 1:]                                        # [..., A]
+    y = -st * d[..., :1] + ct * d[..., 1:]
+    m = cfg.margin_m
+    x_lo, x_hi = pc.step_x_min_m + m, pc.step_x_max_m - m
+    y_in, y_out = pc.step_y_in_m + m, pc.step_y_out_m - m
+    sy = s[..., None] * y                                   # the swing side's y made positive
+    dx = jnp.maximum(jnp.maximum(x_lo - x, x - x_hi), 0.0)
+    dy = jnp.maximum(jnp.maximum(y_in - sy, sy - y_out), 0.0)
+    cost = jnp.hypot(dx, dy) + cfg.w_theta_m_per_rad * jnp.abs(th)
+    return th[jnp.argmin(cost, axis=-1)]
+
+
+class CaptureRegionRule:
+    """The rule as a policy: ``act(obs) -> [..., 3]`` with f and r nominal (0) and
+    ``theta / theta_max`` (module docstring). It quacks like ``policy.Policy`` for
+    ``PolicyDriver``, ``evaluate.run_trials`` and ``training.imitation``.
+
+    Args:
+      cfg: RegionRuleConfig.
+      env_cfg: the environment settings it acts with (default: ``parametrised_qp`` mode,
+        otherwise ``PushRecoveryConfig``'s defaults).
+      controller_cfg: the controller settings (default: the training default, the lagged swing
+        path of ``training.train.CONTROLLER_DEFAULTS``).
+      planner_cfg: the planner configuration of that controller (default: the walking
+        controller's, ``controller.default_planner_config`` of the Kangaroo model).
+    """
+
+    def __init__(self, cfg: RegionRuleConfig | None = None,
+                 env_cfg: PushRecoveryConfig | None = None,
+                 controller_cfg: ControllerConfig | None = None, planner_cfg=None):
+        from kangaroo_mjx.training.train import CONTROLLER_DEFAULTS
+
+        self.cfg = cfg or RegionRuleConfig()
+        self.env_cfg = env_cfg or PushRecoveryConfig(controller_mode="parametrised_qp")
+        self.sim_mode = self.env_cfg.controller_mode
+        self.controller_cfg = controller_cfg or ControllerConfig(**CONTROLLER_DEFAULTS)
+        if planner_cfg is None:
+            from kangaroo_mjx.controller import default_planner_config
+            from kangaroo_mjx.robot import RobotInfo, load_model
+
+            planner_cfg = default_planner_config(RobotInfo.from_model(load_model()))
+        self.planner_cfg = planner_cfg
+        self.path = pathlib.Path("rule:capture-region")
+        self.config = dict(rule=dict(n_angles=self.cfg.n_angles,
+                                     w_theta_m_per_rad=self.cfg.w_theta_m_per_rad,
+                                     margin_m=self.cfg.margin_m))
+        self.metrics = {}
+
+    @property
+    def name(self) -> str:
+        return "capture-region-rule"
+
+    @property
+    def fingerprint(self) -> str:
+        return hashlib.sha256(repr(sorted(self.config["rule"].items())).encode()).hexdigest()[:16]
+
+    def make_sim(self, m=None, **sim_kw):
+        """A ``WalkingSim`` the rule acts through (as ``Policy.make_sim``)."""
+        from kangaroo_mjx.controller import WalkingController
+        from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+        from kangaroo_mjx.robot import load_model
+
+        m = m if m is not None else load_model()
+        return WalkingSim(m, WalkingController(m, cfg=self.controller_cfg),
+                          SimConfig(mode=self.sim_mode, **sim_kw))
+
+    def act(self, obs):
+        """[..., 3] actions in [-1, 1] for observations [..., 25]."""
+        obs = jnp.asarray(obs)
+        th = rule_theta(obs, planner_cfg=self.planner_cfg,
+                        theta_max_rad=self.env_cfg.theta_max_rad, cfg=self.cfg)
+        tmax = max(self.env_cfg.theta_max_rad, 1e-9)
+        zero = jnp.zeros_like(th)
+        return jnp.stack([zero, zero, th / tmax], -1).astype(obs.dtype)
+
+
+def theta_grid_deg(cfg: RegionRuleConfig, theta_max_rad: float = math.pi / 2) -> np.ndarray:
+    """The rule's angle grid [deg] (for reports)."""
+    n = cfg.n_angles
+    return np.degrees(theta_max_rad * (np.arange(n) - n // 2) / (n // 2))

@@ -1,0 +1,128 @@
+"""region_rule: the capture-region rule against a direct geometric reference (the distance of a
+point to the turned rectangle's four edges, in the world of the heading frame), its theta = 0
+case, and its errors."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from kangaroo_mjx.envs.push_recovery import OBS_NAMES
+from kangaroo_mjx.planner_jax import PlannerConfig
+from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig, rule_theta
+
+I = {n: i for i, n in enumerate(OBS_NAMES)}
+PC = PlannerConfig()
+
+
+def _obs(swing_left, in_ss, T_rem, com_xy, v_xy):
+    o = np.zeros(len(OBS_NAMES))
+    o[I["swing_left"]] = 1.0 if swing_left else -1.0
+    o[I["in_ss"]] = 1.0 if in_ss else -1.0
+    o[I["T_rem_s"]] = T_rem
+    o[I["com_x_H"]], o[I["com_y_H"]] = com_xy
+    o[I["v_base_x_H"]], o[I["v_base_y_H"]] = v_xy
+    return o
+
+
+def _capture_point(o):
+    """The DCM at the phase's end by integrating the pendulum's DCM ODE dxi/dt = xi / b
+    (relative to the stance foot) with small explicit steps."""
+    b = math.sqrt(PC.com_height_m / PC.gravity_mps2)
+    xi = np.array([o[I["com_x_H"]] + b * o[I["v_base_x_H"]],
+                   o[I["com_y_H"]] + b * o[I["v_base_y_H"]]])
+    T = o[I["T_rem_s"]] + (0.0 if o[I["in_ss"]] > 0 else PC.r_ss_nom / PC.f_nom_hz)
+    n = 20000
+    for _ in range(n):
+        xi = xi + (T / n) * xi / b
+    return xi
+
+
+def _dist_to_turned_box(p, theta, left):
+    """Distance of p to the rectangle of footstep offsets turned by theta (0 inside)."""
+    y0, y1 = (PC.step_y_in_m, PC.step_y_out_m) if left else (-PC.step_y_out_m, -PC.step_y_in_m)
+    c = np.array([[PC.step_x_min_m, y0], [PC.step_x_max_m, y0], [PC.step_x_max_m, y1],
+                  [PC.step_x_min_m, y1]])
+    R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    c = c @ R.T
+    inside = True
+    best = np.inf
+    for k in range(4):
+        a, e = c[k], c[(k + 1) % 4]
+        t = np.clip(np.dot(p - a, e - a) / np.dot(e - a, e - a), 0.0, 1.0)
+        best = min(best, np.linalg.norm(p - (a + t * (e - a))))
+        cross = (e - a)[0] * (p - a)[1] - (e - a)[1] * (p - a)[0]
+        inside &= cross >= 0  # the corners run counter-clockwise
+    return 0.0 if inside else best
+
+
+def test_capture_point_inside_the_region_keeps_theta_zero():
+    # left swing, CoM just ahead and to the left of the right stance foot, walking pace
+    o = _obs(True, True, 0.1, (0.05, 0.12), (0.3, 0.1))
+    cp = _capture_point(o)
+    assert _dist_to_turned_box(cp, 0.0, True) == 0.0, cp
+    th = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
+                          cfg=RegionRuleConfig()))
+    assert th == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rule_equals_the_grid_minimum_of_the_geometric_reference(seed):
+    rng = np.random.default_rng(seed)
+    cfg = RegionRuleConfig(n_angles=25, w_theta_m_per_rad=0.1)
+    grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
+    obs = []
+    for _ in range(40):
+        left = bool(rng.integers(2))
+        s = 1.0 if left else -1.0  # the CoM lies toward the swing foot's side
+        obs.append(_obs(left, bool(rng.integers(2)), rng.uniform(0, 0.3),
+                        (rng.uniform(-0.05, 0.15), s * rng.uniform(0.1, 0.3)),
+                        rng.uniform(-0.6, 0.6, 2)))
+    obs = np.stack(obs)
+    th = np.asarray(rule_theta(jnp.asarray(obs), planner_cfg=PC, theta_max_rad=math.pi / 2,
+                               cfg=cfg))
+    turned = 0
+    for o, t in zip(obs, th, strict=True):
+        cp = _capture_point(o)
+        left = o[I["swing_left"]] > 0
+        cost = np.array([_dist_to_turned_box(cp, g, left) + cfg.w_theta_m_per_rad * abs(g)
+                         for g in grid])
+        # the rule's angle is a minimiser of the reference cost (ties within 1e-6 m)
+        assert cost[np.argmin(np.abs(grid - t))] <= cost.min() + 1e-6, (o, t, grid[cost.argmin()])
+        turned += t != 0.0
+    assert 0 < turned < len(obs)  # the draws cover both cases
+
+
+def test_a_push_toward_the_stance_side_turns_the_region_across():
+    # left swing (right foot in stance), the DCM heading to the right of the stance foot
+    o = _obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6))
+    th = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
+                          cfg=RegionRuleConfig()))
+    assert th < -math.radians(30)
+    assert _dist_to_turned_box(_capture_point(o), th, True) < _dist_to_turned_box(
+        _capture_point(o), 0.0, True) - 0.1
+    # mirrored: right swing, DCM heading left
+    o2 = _obs(False, True, 0.2, (0.05, 0.05), (0.3, 0.6))
+    th2 = float(rule_theta(jnp.asarray(o2), planner_cfg=PC, theta_max_rad=math.pi / 2,
+                           cfg=RegionRuleConfig()))
+    assert th2 == pytest.approx(-th)
+
+
+def test_act_keeps_f_and_r_nominal_and_scales_theta():
+    rule = CaptureRegionRule(planner_cfg=PC)
+    o = np.stack([_obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6)),
+                  _obs(True, True, 0.1, (0.05, 0.12), (0.3, 0.1))])
+    a = np.asarray(rule.act(jnp.asarray(o)))
+    assert a.shape == (2, 3)
+    assert np.all(a[:, :2] == 0.0)
+    assert -1.0 <= a[0, 2] < -1 / 3 and a[1, 2] == 0.0
+    assert rule.sim_mode == "parametrised_qp"
+
+
+@pytest.mark.parametrize("kw, msg", [(dict(n_angles=24), "odd"), (dict(n_angles=1), "n_angles"),
+                                     (dict(w_theta_m_per_rad=-1.0), "w_theta_m_per_rad"),
+                                     (dict(margin_m=0.5), "margin_m")])
+def test_bad_settings_are_refused(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        RegionRuleConfig(**kw)
