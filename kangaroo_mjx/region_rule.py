@@ -47,16 +47,20 @@ class RegionRuleConfig:
     """Settings of the capture-point region rule (module docstring).
 
     Attributes:
-      n_angles: angles of the grid over [-theta_max, theta_max] (odd, so that 0 is on it).
+      n_angles: angles of the grid over [-theta_limit, theta_limit] (odd, so that 0 is on it).
       w_theta_m_per_rad: cost of turning the region [m/rad]: the distance to the capture
         point that one radian of turn must save.
       margin_m: the box is shrunk by this much on every side before the distance is taken [m]
         (a capture point just inside the unturned box's edge already turns it).
+      theta_limit_rad: the grid's largest |theta| [rad], at most the action's theta_max.
+        A box turned by 90 deg admits footsteps ``step_y_in_m`` (0.18 m) ahead of the stance
+        foot and in line with it, less than a sole's length (0.21 m).
     """
 
     n_angles: int = struct.field(pytree_node=False, default=25)
     w_theta_m_per_rad: float = struct.field(pytree_node=False, default=0.1)
     margin_m: float = struct.field(pytree_node=False, default=0.0)
+    theta_limit_rad: float = struct.field(pytree_node=False, default=math.pi / 2)
 
     def __post_init__(self):
         check_int("n_angles", self.n_angles, 3, 1001)
@@ -64,6 +68,8 @@ class RegionRuleConfig:
             raise ValueError(f"n_angles must be odd (0 on the grid), got {self.n_angles}")
         check_range("w_theta_m_per_rad", self.w_theta_m_per_rad, 0.0, 10.0, unit="m/rad")
         check_range("margin_m", self.margin_m, 0.0, 0.1, unit="m")
+        check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi / 2, lo_open=True,
+                    unit="rad")
 
 
 def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig):
@@ -76,7 +82,7 @@ def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig)
       cfg: RegionRuleConfig.
 
     Returns:
-      [...] theta [rad] in [-theta_max_rad, theta_max_rad].
+      [...] theta [rad] in [-t, t], t = min(theta_max_rad, cfg.theta_limit_rad).
     """
     obs = jnp.asarray(obs)
     pc = planner_cfg
@@ -88,7 +94,8 @@ def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig)
     v = jnp.stack([obs[..., _I["v_base_x_H"]], obs[..., _I["v_base_y_H"]]], -1)
     d = (c + b * v) * jnp.exp(jnp.clip(T, 0.0, 2.0) / b)[..., None]            # [..., 2]
     n = cfg.n_angles
-    th = (theta_max_rad * (jnp.arange(n) - n // 2) / (n // 2)).astype(d.dtype)  # [A], 0 exact
+    t_lim = min(theta_max_rad, cfg.theta_limit_rad)
+    th = (t_lim * (jnp.arange(n) - n // 2) / (n // 2)).astype(d.dtype)  # [A], 0 exact
     ct, st = jnp.cos(th), jnp.sin(th)
     # d in each turned region's frame: R(-theta) d
     x = ct * d[..., :1] + st * d[..., 1:]                                        # [..., A]
@@ -136,7 +143,8 @@ class CaptureRegionRule:
         self.path = pathlib.Path("rule:capture-region")
         self.config = dict(rule=dict(n_angles=self.cfg.n_angles,
                                      w_theta_m_per_rad=self.cfg.w_theta_m_per_rad,
-                                     margin_m=self.cfg.margin_m))
+                                     margin_m=self.cfg.margin_m,
+                                     theta_limit_rad=self.cfg.theta_limit_rad))
         self.metrics = {}
 
     @property
@@ -170,4 +178,5 @@ class CaptureRegionRule:
 def theta_grid_deg(cfg: RegionRuleConfig, theta_max_rad: float = math.pi / 2) -> np.ndarray:
     """The rule's angle grid [deg] (for reports)."""
     n = cfg.n_angles
-    return np.degrees(theta_max_rad * (np.arange(n) - n // 2) / (n // 2))
+    t_lim = min(theta_max_rad, cfg.theta_limit_rad)
+    return np.degrees(t_lim * (np.arange(n) - n // 2) / (n // 2))

@@ -10,7 +10,7 @@ import pytest
 
 from kangaroo_mjx.envs.push_recovery import OBS_NAMES
 from kangaroo_mjx.planner_jax import PlannerConfig
-from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig, rule_theta
+from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig, rule_theta, theta_grid_deg
 
 I = {n: i for i, n in enumerate(OBS_NAMES)}
 PC = PlannerConfig()
@@ -122,7 +122,22 @@ def test_act_keeps_f_and_r_nominal_and_scales_theta():
 
 @pytest.mark.parametrize("kw, msg", [(dict(n_angles=24), "odd"), (dict(n_angles=1), "n_angles"),
                                      (dict(w_theta_m_per_rad=-1.0), "w_theta_m_per_rad"),
-                                     (dict(margin_m=0.5), "margin_m")])
+                                     (dict(margin_m=0.5), "margin_m"),
+                                     (dict(theta_limit_rad=2.0), "theta_limit_rad")])
 def test_bad_settings_are_refused(kw, msg):
     with pytest.raises(ValueError, match=msg):
         RegionRuleConfig(**kw)
+
+
+def test_theta_limit_caps_the_turn_and_stays_on_the_reference_minimum():
+    o = _obs(True, True, 0.25, (0.0, -0.05), (0.2, -0.9))  # the DCM far across: a full turn
+    full = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
+                            cfg=RegionRuleConfig()))
+    cfg = RegionRuleConfig(theta_limit_rad=math.radians(60))
+    capped = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
+                              cfg=cfg))
+    assert full < -math.radians(60) and capped == pytest.approx(-math.radians(60), abs=1e-6)
+    grid = np.radians(theta_grid_deg(cfg))
+    cp = _capture_point(o)
+    cost = [_dist_to_turned_box(cp, g, True) + cfg.w_theta_m_per_rad * abs(g) for g in grid]
+    assert grid[int(np.argmin(cost))] == pytest.approx(capped, abs=1e-6)

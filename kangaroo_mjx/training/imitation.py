@@ -3,7 +3,8 @@
 Usage::
 
     python -m kangaroo_mjx.training.imitation --out DIR [--envs 64] [--steps 400]
-        [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--set SECTION.KEY=VALUE ...]
+        [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--w-theta M_PER_RAD]
+        [--theta-limit-deg DEG] [--set SECTION.KEY=VALUE ...]
 
 PPO from a near-nominal actor (``ppo.initial_policy_params``) learns little in the policy
 steps a CPU run reaches (``docs/benchmarks.md``, the PPO sections). The teacher here is
@@ -146,7 +147,7 @@ def fit_actor(networks, params, obs, labels, *, std0: float, epochs: int, key,
 
 
 def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: float,
-        epochs: int, seed: int, commit: str | None = None) -> dict:
+        epochs: int, seed: int, commit: str | None = None, rule_cfg=None) -> dict:
     """Clone the capture-region rule into a policy folder ``out_dir`` (module docstring).
 
     Args:
@@ -159,6 +160,7 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
       epochs: fitting passes per round.
       seed: PRNG seed (gathering and fitting).
       commit: the source commit, for metrics.json.
+      rule_cfg: the teacher's ``region_rule.RegionRuleConfig`` (default: its defaults).
 
     Returns:
       The metrics written to ``out_dir/metrics.json``.
@@ -179,7 +181,7 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
     ctl_cfg = ControllerConfig(**cfg["controller"])
-    rule = CaptureRegionRule(RegionRuleConfig(**cfg.get("rule", {})), env_cfg=env_cfg,
+    rule = CaptureRegionRule(rule_cfg or RegionRuleConfig(), env_cfg=env_cfg,
                              controller_cfg=ctl_cfg)
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
     bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
@@ -251,6 +253,10 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", type=float, default=0.3)
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--w-theta", type=float, default=None,
+                    help="the rule's cost of turning [m/rad] (RegionRuleConfig default)")
+    ap.add_argument("--theta-limit-deg", type=float, default=None,
+                    help="the rule's largest |theta| [deg] (RegionRuleConfig default: 90)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a = ap.parse_args(argv)
     for name, v, lo, hi in (("--envs", a.envs, 1, 65536), ("--steps", a.steps, 1, 100000),
@@ -261,13 +267,23 @@ def main(argv=None) -> int:
         ap.error(f"--noise must be in [0, 2], got {a.noise:g}")
     if (a.out / "policy.msgpack").exists():
         ap.error(f"--out {a.out} already holds a policy; choose another folder")
+    import math
+
+    from kangaroo_mjx.region_rule import RegionRuleConfig
+
+    rule_kw = {}
+    if a.w_theta is not None:
+        rule_kw["w_theta_m_per_rad"] = a.w_theta
+    if a.theta_limit_deg is not None:
+        rule_kw["theta_limit_rad"] = math.radians(a.theta_limit_deg)
     try:
         cfg = resolve_config(a.preset, ["env.controller_mode=parametrised_qp", *a.set])
+        rule_cfg = RegionRuleConfig(**rule_kw)
     except ValueError as e:
         ap.error(str(e))
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     run(cfg, a.out, n_envs=a.envs, n_steps=a.steps, rounds=a.rounds, noise=a.noise,
-        epochs=a.epochs, seed=a.seed, commit=_commit())
+        epochs=a.epochs, seed=a.seed, commit=_commit(), rule_cfg=rule_cfg)
     print(f"wrote {a.out}")
     return 0
 
