@@ -16,7 +16,7 @@ with c the CoM and v the base velocity (horizontal, observed), T the remaining t
 support still to come). The region of footstep 1 is the box ``x in [x_min, x_max]``,
 ``y in s [y_in, y_out]`` (``s`` = +1 for a left swing foot, -1 for a right one; the planner's
 ``region_bounds``), turned by theta about the stance foot. The rule takes the angle of a grid
-over ``[-theta_max, theta_max]`` that minimises
+over ``[-theta_limit, theta_limit]`` (at most the action's ``theta_max``) that minimises
 
     dist(R(-theta) d, box) + w_theta |theta|          [m, with w_theta in m/rad]
 

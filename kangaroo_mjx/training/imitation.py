@@ -28,8 +28,10 @@ where ``x`` is the observation normalised by Brax's running statistics of all ga
 (the normaliser that goes into the folder), ``loc`` and ``std`` Brax's tanh-normal head, and
 ``std_0`` = ``ppo.init_action_std`` (PPO's exploration noise at its start). Adam, minibatches
 of 256, ``epochs`` passes per round. The value network is not fitted (PPO starts it fresh).
-Progress: one line per round and per 10 epochs; ``DIR/imitation.json`` holds the losses and
-the agreement with the teacher (mean |d theta| [deg]) per round.
+Progress: one line per 50 gathered steps, per round and per 10 epochs; ``DIR/imitation.json``
+holds the losses and the agreement with the teacher (mean |d theta| [deg]) per round. The
+folder is written once, atomically, at the end (a run is about half an hour of the 2-core CPU
+with the defaults; an interrupted run leaves no folder and is started again).
 """
 
 from __future__ import annotations
