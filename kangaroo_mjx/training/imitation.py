@@ -267,6 +267,8 @@ def main(argv=None) -> int:
             ap.error(f"{name} must be in [{lo}, {hi}], got {v}")
     if not 0.0 <= a.noise <= 2.0:
         ap.error(f"--noise must be in [0, 2], got {a.noise:g}")
+    if a.theta_limit_deg is not None and not 0.0 < a.theta_limit_deg <= 90.0:
+        ap.error(f"--theta-limit-deg must be in (0, 90] deg, got {a.theta_limit_deg:g}")
     if (a.out / "policy.msgpack").exists():
         ap.error(f"--out {a.out} already holds a policy; choose another folder")
     import math
