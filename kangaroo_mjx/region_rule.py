@@ -66,7 +66,9 @@ class RegionRuleConfig:
         check_int("n_angles", self.n_angles, 3, 1001)
         if self.n_angles % 2 == 0:
             raise ValueError(f"n_angles must be odd (0 on the grid), got {self.n_angles}")
-        check_range("w_theta_m_per_rad", self.w_theta_m_per_rad, 0.0, 10.0, unit="m/rad")
+        # > 0: the turn cost breaks ties toward theta = 0 (argmin takes the first minimum)
+        check_range("w_theta_m_per_rad", self.w_theta_m_per_rad, 0.0, 10.0, lo_open=True,
+                    unit="m/rad")
         check_range("margin_m", self.margin_m, 0.0, 0.1, unit="m")
         check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi / 2, lo_open=True,
                     unit="rad")
@@ -92,7 +94,7 @@ def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig)
     T = obs[..., _I["T_rem_s"]] + jnp.where(in_ss, 0.0, pc.r_ss_nom / pc.f_nom_hz)
     c = jnp.stack([obs[..., _I["com_x_H"]], obs[..., _I["com_y_H"]]], -1)
     v = jnp.stack([obs[..., _I["v_base_x_H"]], obs[..., _I["v_base_y_H"]]], -1)
-    d = (c + b * v) * jnp.exp(jnp.clip(T, 0.0, 2.0) / b)[..., None]            # [..., 2]
+    d = (c + b * v) * jnp.exp(jnp.clip(T, 0.0, 2.0) / b)[..., None]  # [..., 2]; T in [0, 2] s
     n = cfg.n_angles
     t_lim = min(theta_max_rad, cfg.theta_limit_rad)
     th = (t_lim * (jnp.arange(n) - n // 2) / (n // 2)).astype(d.dtype)  # [A], 0 exact

@@ -121,7 +121,7 @@ def test_act_keeps_f_and_r_nominal_and_scales_theta():
 
 
 @pytest.mark.parametrize("kw, msg", [(dict(n_angles=24), "odd"), (dict(n_angles=1), "n_angles"),
-                                     (dict(w_theta_m_per_rad=-1.0), "w_theta_m_per_rad"),
+                                     (dict(w_theta_m_per_rad=0.0), "w_theta_m_per_rad"),
                                      (dict(margin_m=0.5), "margin_m"),
                                      (dict(theta_limit_rad=2.0), "theta_limit_rad")])
 def test_bad_settings_are_refused(kw, msg):
