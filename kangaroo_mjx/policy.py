@@ -93,6 +93,23 @@ def save_policy(path, normalizer, policy_params, config: dict, metrics: dict) ->
     return path
 
 
+def make_policy_sim(controller_cfg: ControllerConfig, sim_mode: str, m=None,
+                    **sim_kw) -> WalkingSim:
+    """The ``WalkingSim`` a policy acts through: its controller settings and mode.
+
+    Args:
+      controller_cfg: the controller settings.
+      sim_mode: the ``SimConfig.mode``.
+      m: MuJoCo model (default: ``robot.load_model()``).
+      **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
+    """
+    from kangaroo_mjx.robot import load_model
+
+    m = m if m is not None else load_model()
+    return WalkingSim(m, WalkingController(m, cfg=controller_cfg),
+                      SimConfig(mode=sim_mode, **sim_kw))
+
+
 class Policy:
     """A trained actor: ``act(obs) -> action`` (deterministic), with its training config.
 
@@ -163,11 +180,7 @@ class Policy:
           m: MuJoCo model (default: ``robot.load_model()``).
           **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
         """
-        from kangaroo_mjx.robot import load_model
-
-        m = m if m is not None else load_model()
-        return WalkingSim(m, WalkingController(m, cfg=self.controller_cfg),
-                          SimConfig(mode=self.sim_mode, **sim_kw))
+        return make_policy_sim(self.controller_cfg, self.sim_mode, m, **sim_kw)
 
     @property
     def name(self) -> str:

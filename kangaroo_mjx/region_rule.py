@@ -159,13 +159,9 @@ class CaptureRegionRule:
 
     def make_sim(self, m=None, **sim_kw):
         """A ``WalkingSim`` the rule acts through (as ``Policy.make_sim``)."""
-        from kangaroo_mjx.controller import WalkingController
-        from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-        from kangaroo_mjx.robot import load_model
+        from kangaroo_mjx.policy import make_policy_sim
 
-        m = m if m is not None else load_model()
-        return WalkingSim(m, WalkingController(m, cfg=self.controller_cfg),
-                          SimConfig(mode=self.sim_mode, **sim_kw))
+        return make_policy_sim(self.controller_cfg, self.sim_mode, m, **sim_kw)
 
     def act(self, obs):
         """[..., 3] actions in [-1, 1] for observations [..., 25]."""

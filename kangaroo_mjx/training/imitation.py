@@ -169,27 +169,19 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
     """
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from kangaroo_mjx.controller import ControllerConfig
-    from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig, PushRecoveryEnv
-    from kangaroo_mjx.envs.state_bank import record_bank
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import save_policy
     from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
     from kangaroo_mjx.results_io import write_json_atomic
-    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer, initial_policy_params
+    from kangaroo_mjx.training.ppo import initial_policy_params
+    from kangaroo_mjx.training.train import build
 
     t_start = time.perf_counter()
-    env_cfg = PushRecoveryConfig(**cfg["env"])
-    ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
-                           for k, v in cfg["ppo"].items()})
-    ctl_cfg = ControllerConfig(**cfg["controller"])
+    # the training run's environment and networks (state bank, controller mode and settings)
+    env, trainer = build(cfg)
+    env_cfg, ppo_cfg = env.cfg, trainer.cfg
     rule = CaptureRegionRule(rule_cfg or RegionRuleConfig(), env_cfg=env_cfg,
-                             controller_cfg=ctl_cfg)
-    base = WalkingSim(cfg=SimConfig(mode="baseline"))
-    bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
-    sim = rule.make_sim(base.m)
-    env = PushRecoveryEnv(sim, bank, env_cfg)
-    trainer = PPOTrainer(env, ppo_cfg, env_cfg.episode_length, devices=jax.devices()[:1])
+                             controller_cfg=env.sim.ctl.cfg,
+                             planner_cfg=env.sim.ctl.planner_cfg)
     networks = trainer.networks
     key = jax.random.PRNGKey(seed)
     key, k_init = jax.random.split(key)
