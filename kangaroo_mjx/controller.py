@@ -85,6 +85,19 @@ class ControllerConfig:
       gate_theta: parametrised mode only: apply the region angle theta only while the step
         strategy is active (the eta of the paper's f, r gating applied to theta too). Off by
         default, as in the paper, where the policy itself keeps theta at 0 when it is not needed.
+      swing_cross_lag: largest lag fraction of the swing foot's lateral motion behind its
+        forward one (``crossing_lag``, ``swing_reference_lagged``), reached for a target at
+        least ``swing_cross_ramp_m`` across ``swing_cross_clear_m``; 0 = the straight path.
+      swing_cross_clear_m: a point whose lateral offset from the stance foot, toward the swing
+        foot's side in the heading frame, is at least this counts as clear of the stance
+        leg [m].
+      swing_cross_ramp_m: the lag and the raised apex grow linearly over this much offset
+        below ``swing_cross_clear_m`` [m].
+      swing_cross_apex_m: apex height [m] of a swing whose target or lift-off point is not
+        clear of the stance leg (a cross-over step, or the step back out of one), blended
+        from ``swing_apex_m`` by ``crossing_fraction`` of the less clear of the two, so the
+        swing foot passes over the stance foot's sole and ankle cap instead of into them.
+        None: ``swing_apex_m`` for every swing.
       matmul_precision: precision of the tick's float32 matrix products (dynamics quantities,
         planner, DCM tracking), one of ``qp_jax.MATMUL_PRECISIONS``. ``"highest"`` (the
         default) is full float32; ``"default"`` leaves it to the platform, which on recent
@@ -99,6 +112,7 @@ class ControllerConfig:
     swing_cross_lag: float = struct.field(pytree_node=False, default=0.0)
     swing_cross_clear_m: float = struct.field(pytree_node=False, default=0.15)
     swing_cross_ramp_m: float = struct.field(pytree_node=False, default=0.05)
+    swing_cross_apex_m: float | None = struct.field(pytree_node=False, default=None)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
 
     def __post_init__(self):
@@ -108,6 +122,8 @@ class ControllerConfig:
         check_range("swing_cross_lag", self.swing_cross_lag, 0.0, 0.6)
         check_range("swing_cross_clear_m", self.swing_cross_clear_m, -0.5, 0.5, unit="m")
         check_range("swing_cross_ramp_m", self.swing_cross_ramp_m, 1e-3, 0.5, unit="m")
+        if self.swing_cross_apex_m is not None:
+            check_range("swing_cross_apex_m", self.swing_cross_apex_m, 0.0, 0.5, unit="m")
         qp_jax.check_matmul_precision("matmul_precision", self.matmul_precision)
 
 
@@ -183,20 +199,40 @@ def _apex_profile(s, T_s, apex_m):
     return z, dz, ddz
 
 
-def crossing_lag(p1_W, p_stance_W, swing_left, yaw_rad, lag_max, clear_m, ramp_m):
-    """[] lag fraction of the lateral swing motion for a target at or across the stance foot.
+def crossing_fraction(p_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
+    """[] in [0, 1]: how far the horizontal point ``p_W`` [2] lies toward or across the stance
+    foot's line.
 
-    ``y = sigma (p1 - p_stance) . e_y`` is the target's lateral offset from the stance foot in
-    the heading frame toward the swing foot's own side (sigma = +1 for a left swing). The lag
-    is 0 for ``y >= clear_m`` (a step on the swing foot's side) and rises linearly to
-    ``lag_max`` at ``y <= clear_m - ramp_m`` (a cross-over target), so a re-planned target that
-    moves across the stance foot changes the reference continuously.
+    ``y = sigma (p - p_stance) . e_y`` is the point's lateral offset from the stance foot in
+    the heading frame toward the swing foot's own side (sigma = +1 for a left swing). The
+    fraction is 0 for ``y >= clear_m`` (on the swing foot's side) and rises linearly to 1 at
+    ``y <= clear_m - ramp_m`` (across), so a re-planned target that moves across the stance
+    foot changes the reference continuously.
     """
     c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
-    d = p1_W - p_stance_W
+    d = p_W - p_stance_W
     sigma = jnp.where(swing_left, 1.0, -1.0).astype(d.dtype)
     y = sigma * (-s * d[0] + c * d[1])
-    return lag_max * jnp.clip((clear_m - y) / ramp_m, 0.0, 1.0)
+    return jnp.clip((clear_m - y) / ramp_m, 0.0, 1.0)
+
+
+def swing_apex(cfg: ControllerConfig, p0_W, p1_W, p_stance_W, swing_left, yaw_rad):
+    """The swing foot's apex height [m]: ``cfg.swing_apex_m``, raised toward
+    ``cfg.swing_cross_apex_m`` (if set) by the larger ``crossing_fraction`` of the lift-off
+    point ``p0_W`` [2] and the target ``p1_W`` [2] (a Python float when it is not set)."""
+    if cfg.swing_cross_apex_m is None:  # static: the default graph keeps a fixed apex
+        return cfg.swing_apex_m
+    w = jnp.maximum(*(crossing_fraction(p, p_stance_W, swing_left, yaw_rad,
+                                        cfg.swing_cross_clear_m, cfg.swing_cross_ramp_m)
+                      for p in (p0_W, p1_W)))
+    return cfg.swing_apex_m + (cfg.swing_cross_apex_m - cfg.swing_apex_m) * w
+
+
+def crossing_lag(p1_W, p_stance_W, swing_left, yaw_rad, lag_max, clear_m, ramp_m):
+    """[] lag fraction of the lateral swing motion for a target at or across the stance foot:
+    ``lag_max`` times the target's ``crossing_fraction`` (0 for a step on the swing foot's
+    side, ``lag_max`` for a cross-over target)."""
+    return lag_max * crossing_fraction(p1_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
 
 
 def swing_reference_lagged(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, lag):
@@ -365,14 +401,17 @@ class WalkingController:
         in_contact = jnp.where(ps.in_ss, jnp.stack([~ps.swing_left, ps.swing_left]),
                                jnp.array([True, True]))
         T_swing = ps.t_phase_s + refs.T_rem_s
+        cc = self.cfg
+        apex = swing_apex(cc, ps.p_trail_W, refs.footsteps_W[0], ps.p_stance_W, ps.swing_left,
+                          ps.yaw_rad)
         p, v, a = swing_reference(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s, T_swing,
-                                  self.cfg.swing_apex_m)
-        if self.cfg.swing_cross_lag > 0.0:  # static: the default graph stays the straight one
+                                  apex)
+        if cc.swing_cross_lag > 0.0:  # static: the default graph stays the straight one
             lag = crossing_lag(refs.footsteps_W[0], ps.p_stance_W, ps.swing_left, ps.yaw_rad,
-                               self.cfg.swing_cross_lag, self.cfg.swing_cross_clear_m,
-                               self.cfg.swing_cross_ramp_m)
+                               cc.swing_cross_lag, cc.swing_cross_clear_m,
+                               cc.swing_cross_ramp_m)
             lagged = swing_reference_lagged(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
-                                            T_swing, self.cfg.swing_apex_m, ps.yaw_rad, lag)
+                                            T_swing, apex, ps.yaw_rad, lag)
             p, v, a = (jnp.where(lag > 0.0, y, x) for x, y in zip((p, v, a), lagged,
                                                                     strict=True))
         # the swing reference applies to whichever foot is out of contact

@@ -21,8 +21,14 @@ over ``[-theta_limit, theta_limit]`` (at most the action's ``theta_max``) that m
     dist(R(-theta) d, box) + w_theta |theta|          [m, with w_theta in m/rad]
 
 so theta = 0 whenever the unturned box holds d, and otherwise the smallest turn that brings
-the box closest to it. The action's f and r stay nominal (0): through the
-``parametrised_qp`` controller mode the step QP's model-based timing adaptation stays on.
+the box closest to it. With a keep-out (``keep_out_x_m``, ``keep_out_y_m``), a turn is left
+out when the point of its box nearest d (where the step QP will roughly place footstep 1)
+lies in the rectangle ``|x| < keep_out_x``, ``s y < keep_out_y`` about the stance foot: a
+cross-over target so close ahead of or behind the stance foot that the swing leg meets the
+stance leg on its way there. theta = 0 is always allowed.
+
+The action's f and r stay nominal (0): through the ``parametrised_qp`` controller mode the
+step QP's model-based timing adaptation stays on.
 """
 
 from __future__ import annotations
@@ -55,12 +61,19 @@ class RegionRuleConfig:
       theta_limit_rad: the grid's largest |theta| [rad], at most the action's theta_max.
         A box turned by 90 deg admits footsteps ``step_y_in_m`` (0.18 m) ahead of the stance
         foot and in line with it, less than a sole's length (0.21 m).
+      keep_out_x_m: half-length of the keep-out ahead of and behind the stance foot [m]
+        (module docstring); 0 = no keep-out. 1 m or more keeps every turned target on the
+        swing foot's side (no cross-over).
+      keep_out_y_m: lateral extent of the keep-out toward the swing foot's side [m]; a target
+        at least this far to that side is never kept out.
     """
 
     n_angles: int = struct.field(pytree_node=False, default=25)
     w_theta_m_per_rad: float = struct.field(pytree_node=False, default=0.1)
     margin_m: float = struct.field(pytree_node=False, default=0.0)
     theta_limit_rad: float = struct.field(pytree_node=False, default=math.pi / 2)
+    keep_out_x_m: float = struct.field(pytree_node=False, default=0.0)
+    keep_out_y_m: float = struct.field(pytree_node=False, default=0.15)
 
     def __post_init__(self):
         check_int("n_angles", self.n_angles, 3, 1001)
@@ -72,6 +85,8 @@ class RegionRuleConfig:
         check_range("margin_m", self.margin_m, 0.0, 0.1, unit="m")
         check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi / 2, lo_open=True,
                     unit="rad")
+        check_range("keep_out_x_m", self.keep_out_x_m, 0.0, 2.0, unit="m")
+        check_range("keep_out_y_m", self.keep_out_y_m, -0.5, 0.5, unit="m")
 
 
 def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig):
@@ -109,6 +124,13 @@ def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig)
     dx = jnp.maximum(jnp.maximum(x_lo - x, x - x_hi), 0.0)
     dy = jnp.maximum(jnp.maximum(y_in - sy, sy - y_out), 0.0)
     cost = jnp.hypot(dx, dy) + cfg.w_theta_m_per_rad * jnp.abs(th)
+    if cfg.keep_out_x_m > 0.0:  # static
+        # the nearest point of each turned box, back in the stance foot's heading frame
+        xn = jnp.clip(x, x_lo, x_hi)
+        yn = s[..., None] * jnp.clip(sy, y_in, y_out)
+        px, py = ct * xn - st * yn, st * xn + ct * yn
+        out = (jnp.abs(px) < cfg.keep_out_x_m) & (s[..., None] * py < cfg.keep_out_y_m)
+        cost = jnp.where(out & (th != 0.0), jnp.inf, cost)
     return th[jnp.argmin(cost, axis=-1)]
 
 
@@ -146,7 +168,9 @@ class CaptureRegionRule:
         self.config = dict(rule=dict(n_angles=self.cfg.n_angles,
                                      w_theta_m_per_rad=self.cfg.w_theta_m_per_rad,
                                      margin_m=self.cfg.margin_m,
-                                     theta_limit_rad=self.cfg.theta_limit_rad))
+                                     theta_limit_rad=self.cfg.theta_limit_rad,
+                                     keep_out_x_m=self.cfg.keep_out_x_m,
+                                     keep_out_y_m=self.cfg.keep_out_y_m))
         self.metrics = {}
 
     @property

@@ -11,9 +11,11 @@ from kangaroo_mjx.controller import (
     WALKING_GAIT,
     ControllerConfig,
     WalkingController,
+    crossing_fraction,
     crossing_lag,
     default_planner_config,
     default_wbc_config,
+    swing_apex,
     swing_reference,
     swing_reference_lagged,
 )
@@ -91,6 +93,38 @@ def test_crossing_lag_ramps_with_the_target_across_the_stance_foot():
                                                                      np.sin(yaw)]))
             got = float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw))
             assert got == pytest.approx(want, abs=1e-9), (swing_left, y)
+
+
+def test_swing_apex_rises_for_a_target_or_lift_off_at_the_stance_foot():
+    """The apex is swing_apex_m while both the lift-off point and the target are clear of the
+    stance foot's line, swing_cross_apex_m when either is across it, linear in between
+    (the less clear point counts), and swing_apex_m always when swing_cross_apex_m is None."""
+    yaw = 0.4
+    ex = np.array([np.cos(yaw), np.sin(yaw)])
+    ey = np.array([-np.sin(yaw), np.cos(yaw)])
+    p_st = np.array([0.2, -0.1])
+    cfg = ControllerConfig(swing_apex_m=0.06, swing_cross_apex_m=0.14, swing_cross_clear_m=0.15,
+                           swing_cross_ramp_m=0.05)
+    for swing_left, sigma in ((True, 1.0), (False, -1.0)):
+        def at(y, x=0.0, sigma=sigma):  # a point y to the swing side of the stance foot
+            return jnp.asarray(p_st + sigma * y * ey + x * ex)
+
+        def apex(p0, p1, cfg=cfg, swing_left=swing_left):
+            return float(swing_apex(cfg, p0, p1, jnp.asarray(p_st), jnp.asarray(swing_left),
+                                    yaw))
+
+        clear, across, half = at(0.29, -0.25), at(-0.2, 0.2), at(0.125, 0.2)
+        assert apex(clear, at(0.3, 0.25)) == pytest.approx(0.06)
+        assert apex(clear, across) == pytest.approx(0.14)
+        assert apex(across, at(0.3, 0.25)) == pytest.approx(0.14)  # the step back out
+        assert apex(clear, half) == pytest.approx(0.10)
+        assert apex(half, across) == pytest.approx(0.14)
+        assert float(crossing_fraction(half, jnp.asarray(p_st), jnp.asarray(swing_left), yaw,
+                                       0.15, 0.05)) == pytest.approx(0.5)
+        off = ControllerConfig(swing_apex_m=0.06)
+        assert apex(clear, across, cfg=off) == 0.06
+    with pytest.raises(ValueError, match="swing_cross_apex_m"):
+        ControllerConfig(swing_cross_apex_m=0.7)
 
 
 def test_crossing_lag_is_zero_in_the_unrotated_region():

@@ -1,6 +1,6 @@
 """training.imitation and ppo.init_policy: the actor fitted to a known teacher reproduces it,
 the fitted folder loads as a policy, and a PPO run started from it acts as that policy from its
-first step; a folder made for another controller mode is refused."""
+first step; a folder made for another controller mode or settings is refused."""
 
 import jax
 import jax.numpy as jnp
@@ -104,3 +104,24 @@ def test_a_folder_of_another_controller_mode_is_refused(fitted):
     cfg4 = train.resolve_config("cpu", SMALL + ["ppo.init_policy=/no/such/policy"])
     with pytest.raises(ValueError, match="init_policy"):
         train.start_from_policy(tr, tr.init(), cfg4)
+
+
+def test_controller_settings_are_compared_as_settings(fitted, tmp_path):
+    """Other controller settings are refused; a folder written before a ControllerConfig field
+    existed (its section lacks the key) counts at that field's default and is accepted."""
+    import json
+    import shutil
+
+    _, path, _ = fitted
+    cfg5 = train.resolve_config("cpu", SMALL + ["controller.swing_cross_lag=0.2",
+                                                f"ppo.init_policy={path}"])
+    tr = _trainer(cfg5)
+    with pytest.raises(ValueError, match="controller settings"):
+        train.start_from_policy(tr, tr.init(), cfg5)
+    old = tmp_path / "old"
+    shutil.copytree(path, old)
+    conf = json.loads((old / "config.json").read_text())
+    assert conf["controller"].pop("swing_cross_apex_m") is None
+    (old / "config.json").write_text(json.dumps(conf))
+    cfg6 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={old}"])
+    train.start_from_policy(tr, tr.init(), cfg6)  # no error

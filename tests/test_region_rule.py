@@ -123,7 +123,9 @@ def test_act_keeps_f_and_r_nominal_and_scales_theta():
 @pytest.mark.parametrize("kw, msg", [(dict(n_angles=24), "odd"), (dict(n_angles=1), "n_angles"),
                                      (dict(w_theta_m_per_rad=0.0), "w_theta_m_per_rad"),
                                      (dict(margin_m=0.5), "margin_m"),
-                                     (dict(theta_limit_rad=2.0), "theta_limit_rad")])
+                                     (dict(theta_limit_rad=2.0), "theta_limit_rad"),
+                                     (dict(keep_out_x_m=-0.1), "keep_out_x_m"),
+                                     (dict(keep_out_y_m=0.9), "keep_out_y_m")])
 def test_bad_settings_are_refused(kw, msg):
     with pytest.raises(ValueError, match=msg):
         RegionRuleConfig(**kw)
@@ -141,3 +143,62 @@ def test_theta_limit_caps_the_turn_and_stays_on_the_reference_minimum():
     cp = _capture_point(o)
     cost = [_dist_to_turned_box(cp, g, True) + cfg.w_theta_m_per_rad * abs(g) for g in grid]
     assert grid[int(np.argmin(cost))] == pytest.approx(capped, abs=1e-6)
+
+
+def _nearest_on_turned_box(p, theta, left):
+    """The point of the turned rectangle nearest p (p itself inside), from its edges."""
+    if _dist_to_turned_box(p, theta, left) == 0.0:
+        return np.asarray(p)
+    y0, y1 = (PC.step_y_in_m, PC.step_y_out_m) if left else (-PC.step_y_out_m, -PC.step_y_in_m)
+    c = np.array([[PC.step_x_min_m, y0], [PC.step_x_max_m, y0], [PC.step_x_max_m, y1],
+                  [PC.step_x_min_m, y1]])
+    R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    c = c @ R.T
+    best, q = np.inf, None
+    for k in range(4):
+        a, e = c[k], c[(k + 1) % 4]
+        t = np.clip(np.dot(p - a, e - a) / np.dot(e - a, e - a), 0.0, 1.0)
+        cand = a + t * (e - a)
+        if np.linalg.norm(p - cand) < best:
+            best, q = np.linalg.norm(p - cand), cand
+    return q
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot(seed):
+    """With a keep-out, the rule's angle minimises the reference cost over theta = 0 and the
+    turns whose nearest box point lies outside |x| < keep_out_x, s y < keep_out_y; the draws
+    include states where the keep-out changes the angle."""
+    rng = np.random.default_rng(seed)
+    cfg = RegionRuleConfig(keep_out_x_m=0.3, keep_out_y_m=0.15)
+    grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
+    obs = []
+    for _ in range(60):
+        left = bool(rng.integers(2))
+        obs.append(_obs(left, bool(rng.integers(2)), rng.uniform(0, 0.3),
+                        (rng.uniform(-0.05, 0.15), rng.uniform(-0.2, 0.2)),
+                        rng.uniform(-0.8, 0.8, 2)))
+    obs = np.stack(obs)
+    kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
+    th = np.asarray(rule_theta(jnp.asarray(obs), cfg=cfg, **kw))
+    free = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(), **kw))
+    for o, t in zip(obs, th, strict=True):
+        cp = _capture_point(o)
+        left = o[I["swing_left"]] > 0
+        s = 1.0 if left else -1.0
+        cost = []
+        for g in grid:
+            q = _nearest_on_turned_box(cp, g, left)
+            kept_out = abs(q[0]) < 0.3 and s * q[1] < 0.15 and g != 0.0
+            cost.append(np.inf if kept_out else _dist_to_turned_box(cp, g, left)
+                        + cfg.w_theta_m_per_rad * abs(g))
+        cost = np.array(cost)
+        assert cost[np.argmin(np.abs(grid - t))] <= cost.min() + 1e-6, (o, t, grid[cost.argmin()])
+    assert np.any(th != free) and np.any(th != 0.0)
+    # no cross-over at all with a keep-out longer than the region
+    none = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(keep_out_x_m=1.0),
+                                 **kw))
+    for o, t in zip(obs, none, strict=True):
+        left = o[I["swing_left"]] > 0
+        q = _nearest_on_turned_box(_capture_point(o), t, left)
+        assert t == 0.0 or (1.0 if left else -1.0) * q[1] >= 0.15 - 1e-9

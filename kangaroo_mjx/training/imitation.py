@@ -12,7 +12,7 @@ steps a CPU run reaches (``docs/benchmarks.md``, the PPO sections). The teacher 
 from the policy's own observation. Its action is cloned into the actor of the paper's
 networks (Brax's ``make_ppo_networks``, 2 x 256), and the result is a policy folder
 (``policy.save_policy``) that every tool loads, and that ``make train`` starts PPO from with
-``--set run.init_policy=DIR``.
+``--set ppo.init_policy=DIR``.
 
 The states come from the training environment (``envs.push_recovery.PushRecoveryEnv``, the
 training pushes, episodes restarted where they end), in ``rounds`` rounds of DAgger (Ross et

@@ -337,7 +337,11 @@ def start_from_policy(trainer, ts, cfg: dict):
                 list(theirs) if isinstance(theirs, (list, tuple)) else theirs):
             raise ValueError(f"ppo.init_policy {path}: the policy has {sec}.{key} = {theirs!r}, "
                              f"this run {mine!r}")
-    if pol.config.get("controller", {}) != cfg.get("controller", {}):
+    from kangaroo_mjx.controller import ControllerConfig
+
+    # compared as settings, so a field added to ControllerConfig since the folder was written
+    # counts at its default
+    if pol.controller_cfg != ControllerConfig(**cfg.get("controller", {})):
         raise ValueError(f"ppo.init_policy {path}: the policy acts through the controller "
                          f"settings {pol.config.get('controller', {})}, this run through "
                          f"{cfg.get('controller', {})}")
