@@ -25,7 +25,10 @@ the box closest to it. With a keep-out (``keep_out_x_m``, ``keep_out_y_m``), a t
 out when the point of its box nearest d (where the step QP will roughly place footstep 1)
 lies in the rectangle ``|x| < keep_out_x``, ``s y < keep_out_y`` about the stance foot: a
 cross-over target so close ahead of or behind the stance foot that the swing leg meets the
-stance leg on its way there. theta = 0 is always allowed.
+stance leg on its way there. theta = 0 is always allowed. With ``hold_T_rem_s`` > 0, once a
+single support has less than that left the rule keeps the previous action's theta (the
+observation's ``prev_theta``): footstep 1 no longer jumps to the other side of the stance foot
+while the swing foot is on its way.
 
 The action's f and r stay nominal (0): through the ``parametrised_qp`` controller mode the
 step QP's model-based timing adaptation stays on.
@@ -66,6 +69,9 @@ class RegionRuleConfig:
         swing foot's side (no cross-over).
       keep_out_y_m: lateral extent of the keep-out toward the swing foot's side [m]; a target
         at least this far to that side is never kept out.
+      hold_T_rem_s: in single support with ``T_rem`` below this [s], theta is the previous
+        action's (module docstring); 0 = never held. The nominal single support is
+        ``r_ss_nom / f_nom`` = 0.5 s.
     """
 
     n_angles: int = struct.field(pytree_node=False, default=25)
@@ -74,6 +80,7 @@ class RegionRuleConfig:
     theta_limit_rad: float = struct.field(pytree_node=False, default=math.pi / 2)
     keep_out_x_m: float = struct.field(pytree_node=False, default=0.0)
     keep_out_y_m: float = struct.field(pytree_node=False, default=0.15)
+    hold_T_rem_s: float = struct.field(pytree_node=False, default=0.0)
 
     def __post_init__(self):
         check_int("n_angles", self.n_angles, 3, 1001)
@@ -87,6 +94,7 @@ class RegionRuleConfig:
                     unit="rad")
         check_range("keep_out_x_m", self.keep_out_x_m, 0.0, 2.0, unit="m")
         check_range("keep_out_y_m", self.keep_out_y_m, -0.5, 0.5, unit="m")
+        check_range("hold_T_rem_s", self.hold_T_rem_s, 0.0, 2.0, unit="s")
 
 
 def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig):
@@ -131,7 +139,12 @@ def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig)
         px, py = ct * xn - st * yn, st * xn + ct * yn
         out = (jnp.abs(px) < cfg.keep_out_x_m) & (s[..., None] * py < cfg.keep_out_y_m)
         cost = jnp.where(out & (th != 0.0), jnp.inf, cost)
-    return th[jnp.argmin(cost, axis=-1)]
+    theta = th[jnp.argmin(cost, axis=-1)]
+    if cfg.hold_T_rem_s > 0.0:  # static
+        prev = jnp.clip(obs[..., _I["prev_theta"]], -1.0, 1.0) * theta_max_rad
+        hold = in_ss & (obs[..., _I["T_rem_s"]] < cfg.hold_T_rem_s)
+        theta = jnp.where(hold, jnp.clip(prev, -t_lim, t_lim), theta).astype(d.dtype)
+    return theta
 
 
 class CaptureRegionRule:
@@ -170,7 +183,8 @@ class CaptureRegionRule:
                                      margin_m=self.cfg.margin_m,
                                      theta_limit_rad=self.cfg.theta_limit_rad,
                                      keep_out_x_m=self.cfg.keep_out_x_m,
-                                     keep_out_y_m=self.cfg.keep_out_y_m))
+                                     keep_out_y_m=self.cfg.keep_out_y_m,
+                                     hold_T_rem_s=self.cfg.hold_T_rem_s))
         self.metrics = {}
 
     @property

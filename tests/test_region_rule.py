@@ -125,7 +125,8 @@ def test_act_keeps_f_and_r_nominal_and_scales_theta():
                                      (dict(margin_m=0.5), "margin_m"),
                                      (dict(theta_limit_rad=2.0), "theta_limit_rad"),
                                      (dict(keep_out_x_m=-0.1), "keep_out_x_m"),
-                                     (dict(keep_out_y_m=0.9), "keep_out_y_m")])
+                                     (dict(keep_out_y_m=0.9), "keep_out_y_m"),
+                                     (dict(hold_T_rem_s=-0.1), "hold_T_rem_s")])
 def test_bad_settings_are_refused(kw, msg):
     with pytest.raises(ValueError, match=msg):
         RegionRuleConfig(**kw)
@@ -202,3 +203,26 @@ def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot
         left = o[I["swing_left"]] > 0
         q = _nearest_on_turned_box(_capture_point(o), t, left)
         assert t == 0.0 or (1.0 if left else -1.0) * q[1] >= 0.15 - 1e-9
+
+
+def test_hold_keeps_the_previous_theta_late_in_a_single_support():
+    """With hold_T_rem_s, a single support with less time left keeps prev_theta (scaled by
+    theta_max, capped by theta_limit); earlier, and in double support, the rule chooses."""
+    cfg = RegionRuleConfig(hold_T_rem_s=0.3, theta_limit_rad=math.radians(60))
+    kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
+    late = _obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6))  # would turn across
+    free = float(rule_theta(jnp.asarray(late), cfg=RegionRuleConfig(
+        theta_limit_rad=math.radians(60)), **kw))
+    assert free < -math.radians(30)
+    for prev, want in ((0.0, 0.0), (0.25, math.pi / 8), (-0.9, -math.radians(60))):
+        o = late.copy()
+        o[I["prev_theta"]] = prev
+        assert float(rule_theta(jnp.asarray(o), cfg=cfg, **kw)) == pytest.approx(want, abs=1e-6)
+        early = o.copy()
+        early[I["T_rem_s"]] = 0.35
+        ds = o.copy()
+        ds[I["in_ss"]] = -1.0
+        for other in (early, ds):
+            ref = float(rule_theta(jnp.asarray(other), cfg=RegionRuleConfig(
+                theta_limit_rad=math.radians(60)), **kw))
+            assert float(rule_theta(jnp.asarray(other), cfg=cfg, **kw)) == pytest.approx(ref)
