@@ -178,13 +178,8 @@ class CaptureRegionRule:
             planner_cfg = default_planner_config(RobotInfo.from_model(load_model()))
         self.planner_cfg = planner_cfg
         self.path = pathlib.Path("rule:capture-region")
-        self.config = dict(rule=dict(n_angles=self.cfg.n_angles,
-                                     w_theta_m_per_rad=self.cfg.w_theta_m_per_rad,
-                                     margin_m=self.cfg.margin_m,
-                                     theta_limit_rad=self.cfg.theta_limit_rad,
-                                     keep_out_x_m=self.cfg.keep_out_x_m,
-                                     keep_out_y_m=self.cfg.keep_out_y_m,
-                                     hold_T_rem_s=self.cfg.hold_T_rem_s))
+        self.config = dict(rule={f: getattr(self.cfg, f)
+                                 for f in RegionRuleConfig.__dataclass_fields__})
         self.metrics = {}
 
     @property
