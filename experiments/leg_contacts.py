@@ -13,8 +13,8 @@ for 0.1 s. As ``evaluate --start branch``: one unpushed walk at ``--vref`` is re
 robot starts from its state at (or just before) its onset and runs 3 s. ``--method`` is the
 baseline, ``region_rule.CaptureRegionRule`` (``--rule`` sets ``RegionRuleConfig`` fields) or
 a policy folder. ``--controller`` sets ``controller.ControllerConfig`` fields over the
-method's own (the training defaults for the rule, the folder's for a policy, the
-controller's defaults for the baseline), e.g. ``--controller swing_cross_apex_m=0.12``.
+method's own (the training defaults for the rule, the controller's defaults for the
+baseline; a policy folder keeps its own), e.g. ``--controller swing_cross_apex_m=0.12``.
 
 The simulation is MJX, batched. The contact itself is found afterwards: the log sample
 (every 10 ticks) where the latched ``self_collision`` flag first turns on, and the samples
@@ -92,10 +92,16 @@ def build(method: str, rule_kw: dict, ctl_kw: dict):
         m = load_model()
         return WalkingSim(m, WalkingController(m, cfg=ControllerConfig(**ctl_kw)),
                           SimConfig(mode="baseline", max_pushes=1)), None
-    pol = (CaptureRegionRule(RegionRuleConfig(**rule_kw)) if method == "rule"
-           else Policy.load(method))
-    ctl = dataclasses.replace(pol.controller_cfg, **ctl_kw)
-    return make_policy_sim(ctl, pol.sim_mode, max_pushes=1), pol
+    if method == "rule":
+        rule = CaptureRegionRule(RegionRuleConfig(**rule_kw))
+        pol = CaptureRegionRule(rule.cfg, controller_cfg=dataclasses.replace(
+            rule.controller_cfg, **ctl_kw))
+    else:
+        if ctl_kw:
+            raise ValueError("--controller applies to baseline and rule only (a policy acts "
+                             "through the controller it was trained with)")
+        pol = Policy.load(method)
+    return make_policy_sim(pol.controller_cfg, pol.sim_mode, max_pushes=1), pol
 
 
 def first_contact(m, sensor, lg_i, row, sole_ids):

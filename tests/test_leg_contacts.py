@@ -68,7 +68,9 @@ def test_push_rows_cover_every_combination():
     (["--controller", "swing_cross_apex_m=high"], "not a number"),
     (["--method", "baseline", "--rule", "margin_m=0.01"], "only with --method rule"),
     (["--method", "no/such/folder"], "--method"),
-    (["--directions", "0"], "--directions")])
+    (["--directions", "0"], "--directions"),
+    (["--method", "assets/policies/capture-region-bc", "--controller", "swing_apex_m=0.1"],
+     "baseline and rule only")])
 def test_bad_arguments_are_refused(argv, msg, capsys):
     with pytest.raises(SystemExit):
         leg_contacts.main(argv)
