@@ -95,9 +95,10 @@ class ControllerConfig:
         below ``swing_cross_clear_m`` [m].
       swing_cross_apex_m: apex height [m] of a swing whose target or lift-off point is not
         clear of the stance leg (a cross-over step, or the step back out of one), blended
-        from ``swing_apex_m`` by ``crossing_fraction`` of the less clear of the two, so the
-        swing foot passes over the stance foot's sole and ankle cap instead of into them.
-        None: ``swing_apex_m`` for every swing.
+        from ``swing_apex_m`` by ``crossing_fraction`` of the less clear of the two, to lift
+        the swing foot over the stance foot's ankle cap. None: ``swing_apex_m`` for every
+        swing. (Measured in ``docs/benchmarks.md``, "Where the legs touch": it moved the first
+        leg contact from the ankle caps to the shanks and thighs, not fewer contacts.)
       matmul_precision: precision of the tick's float32 matrix products (dynamics quantities,
         planner, DCM tracking), one of ``qp_jax.MATMUL_PRECISIONS``. ``"highest"`` (the
         default) is full float32; ``"default"`` leaves it to the platform, which on recent
