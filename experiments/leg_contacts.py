@@ -47,6 +47,7 @@ import mujoco
 import numpy as np
 
 from experiments.common import float_list, run_info, setup_logging
+from kangaroo_mjx.frames import rot2d
 from kangaroo_mjx.results_io import write_json_atomic
 
 log = logging.getLogger("kangaroo_mjx.experiments.leg_contacts")
@@ -124,7 +125,7 @@ def first_contact(m, sensor, lg_i, row, sole_ids):
             break
     w, x, y, z = lg_i.qpos[j, 3:7]
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    R = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])  # W -> H
+    R = np.asarray(rot2d(-yaw))  # world -> heading frame
     left = bool(lg_i.swing_left[j])
     sg = 1.0 if left else -1.0
     stance, swing = (sole_ids[1], sole_ids[0]) if left else (sole_ids[0], sole_ids[1])
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
     from kangaroo_mjx.controller import ControllerConfig
     from kangaroo_mjx.envs.pushes import Pushes
     from kangaroo_mjx.envs.runners import ChunkRunner
-    from kangaroo_mjx.evaluate import record_walk
+    from kangaroo_mjx.evaluate import BRANCH_EVERY_S, branch_from, record_walk
     from kangaroo_mjx.policy import PolicyDriver
     from kangaroo_mjx.region_rule import RegionRuleConfig
 
@@ -188,14 +189,11 @@ def main(argv=None) -> int:
     v_ref = jnp.asarray([a.vref, 0.0], jnp.result_type(float))
     t0 = time.perf_counter()
     wt, ws, _ = record_walk(sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
-                            t_from_s=max(float(rows[:, 2].min()) - 0.02, 0.0))
-    k = np.clip(np.searchsorted(wt, rows[:, 2] + 1e-9) - 1, 0, len(wt) - 1)
-    s = jax.tree.map(lambda x: x[k], ws)
+                            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0))
+    s, seconds = branch_from(wt, ws, rows[:, 2], sim.cfg.recovery_window_s)
     pushes = Pushes(force_N=jnp.asarray(rows[:, :1], v_ref.dtype),
                     dir_deg=jnp.asarray(rows[:, 1:2], v_ref.dtype),
                     t_onset_s=jnp.asarray(rows[:, 2:3], v_ref.dtype))
-    window = sim.cfg.recovery_window_s
-    seconds = float(np.max(rows[:, 2] + window - wt[k]))
     runner = ChunkRunner(sim, chunk_s=0.5, batched=True, driver=driver)
     _, lg, _ = runner.run(s, seconds, jnp.tile(v_ref, (B, 1)), pushes, None,
                           label="leg_contacts")

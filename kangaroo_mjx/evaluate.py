@@ -208,6 +208,25 @@ def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
     return np.asarray(times), jax.tree.map(lambda *x: jnp.stack(x), *kept), lg
 
 
+def branch_from(walk_t, walk_s, onsets_s, window_s: float):
+    """The recorded walk's states to start robots pushed at ``onsets_s`` [N] from.
+
+    Args:
+      walk_t, walk_s: ``record_walk``'s kept times [K] [s] and states (leading [K] axis).
+      onsets_s: [N] push onsets [s]; window_s: how long each runs past its onset [s].
+
+    Returns:
+      (states with a leading [N] axis: each the last kept state at or before its onset,
+      seconds [s]: how long the batch must run for every robot to reach its onset + window).
+    """
+    import jax
+
+    onsets_s = np.asarray(onsets_s)
+    k = np.clip(np.searchsorted(walk_t, onsets_s + 1e-9) - 1, 0, len(walk_t) - 1)
+    return (jax.tree.map(lambda x: x[k], walk_s),
+            float(np.max(onsets_s + window_s - np.asarray(walk_t)[k])))
+
+
 def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5,
                devices=None, start: str = "rest", resume: dict | None = None,
@@ -334,9 +353,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                         dir_deg=jnp.asarray(sub[:, 1:2], v_ref.dtype),
                         t_onset_s=jnp.asarray(sub[:, 2:3], v_ref.dtype))
         if start == "branch":
-            k = np.clip(np.searchsorted(walk_t, sub[:, 2] + 1e-9) - 1, 0, len(walk_t) - 1)
-            s = jax.tree.map(lambda x, k=k: x[k], walk_s)
-            seconds = float(np.max(sub[:, 2] + window - walk_t[k]))
+            s, seconds = branch_from(walk_t, walk_s, sub[:, 2], window)
         else:
             s = sim.reset(np.tile(sim.keyframe_state()[0], (batch, 1)),
                           np.zeros((batch, sim.m.nv)))

@@ -26,6 +26,20 @@ def _obs(swing_left, in_ss, T_rem, com_xy, v_xy):
     return o
 
 
+def _random_obs(rng, n, *, com_y, toward_swing, v_max):
+    """[n, 25] observations: random swing foot and phase, T_rem in [0, 0.3] s, CoM x in
+    [-0.05, 0.15] m and y in ``com_y`` (signed toward the swing foot's side if
+    ``toward_swing``), base velocity in [-v_max, v_max]^2 m/s."""
+    obs = []
+    for _ in range(n):
+        left = bool(rng.integers(2))
+        sign = (1.0 if left else -1.0) if toward_swing else 1.0
+        obs.append(_obs(left, bool(rng.integers(2)), rng.uniform(0, 0.3),
+                        (rng.uniform(-0.05, 0.15), sign * rng.uniform(*com_y)),
+                        rng.uniform(-v_max, v_max, 2)))
+    return np.stack(obs)
+
+
 def _capture_point(o):
     """The DCM at the phase's end by integrating the pendulum's DCM ODE dxi/dt = xi / b
     (relative to the stance foot) with small explicit steps."""
@@ -39,22 +53,32 @@ def _capture_point(o):
     return xi
 
 
-def _dist_to_turned_box(p, theta, left):
-    """Distance of p to the rectangle of footstep offsets turned by theta (0 inside)."""
+def _turned_corners(theta, left):
+    """The corners (counter-clockwise) of the rectangle of footstep offsets turned by theta."""
     y0, y1 = (PC.step_y_in_m, PC.step_y_out_m) if left else (-PC.step_y_out_m, -PC.step_y_in_m)
     c = np.array([[PC.step_x_min_m, y0], [PC.step_x_max_m, y0], [PC.step_x_max_m, y1],
                   [PC.step_x_min_m, y1]])
     R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
-    c = c @ R.T
-    inside = True
-    best = np.inf
+    return c @ R.T
+
+
+def _nearest_on_turned_box(p, theta, left):
+    """The point of the turned rectangle nearest p (p itself inside), from its four edges."""
+    c = _turned_corners(theta, left)
+    inside, best, q = True, np.inf, None
     for k in range(4):
         a, e = c[k], c[(k + 1) % 4]
         t = np.clip(np.dot(p - a, e - a) / np.dot(e - a, e - a), 0.0, 1.0)
-        best = min(best, np.linalg.norm(p - (a + t * (e - a))))
-        cross = (e - a)[0] * (p - a)[1] - (e - a)[1] * (p - a)[0]
-        inside &= cross >= 0  # the corners run counter-clockwise
-    return 0.0 if inside else best
+        cand = a + t * (e - a)
+        if np.linalg.norm(p - cand) < best:
+            best, q = np.linalg.norm(p - cand), cand
+        inside &= (e - a)[0] * (p - a)[1] - (e - a)[1] * (p - a)[0] >= 0
+    return np.asarray(p) if inside else q
+
+
+def _dist_to_turned_box(p, theta, left):
+    """Distance of p to the rectangle of footstep offsets turned by theta (0 inside)."""
+    return float(np.linalg.norm(np.asarray(p) - _nearest_on_turned_box(p, theta, left)))
 
 
 def test_capture_point_inside_the_region_keeps_theta_zero():
@@ -72,14 +96,8 @@ def test_rule_equals_the_grid_minimum_of_the_geometric_reference(seed):
     rng = np.random.default_rng(seed)
     cfg = RegionRuleConfig(n_angles=25, w_theta_m_per_rad=0.1)
     grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
-    obs = []
-    for _ in range(40):
-        left = bool(rng.integers(2))
-        s = 1.0 if left else -1.0  # the CoM lies toward the swing foot's side
-        obs.append(_obs(left, bool(rng.integers(2)), rng.uniform(0, 0.3),
-                        (rng.uniform(-0.05, 0.15), s * rng.uniform(0.1, 0.3)),
-                        rng.uniform(-0.6, 0.6, 2)))
-    obs = np.stack(obs)
+    # the CoM toward the swing foot's side
+    obs = _random_obs(rng, 40, com_y=(0.1, 0.3), toward_swing=True, v_max=0.6)
     th = np.asarray(rule_theta(jnp.asarray(obs), planner_cfg=PC, theta_max_rad=math.pi / 2,
                                cfg=cfg))
     turned = 0
@@ -146,25 +164,6 @@ def test_theta_limit_caps_the_turn_and_stays_on_the_reference_minimum():
     assert grid[int(np.argmin(cost))] == pytest.approx(capped, abs=1e-6)
 
 
-def _nearest_on_turned_box(p, theta, left):
-    """The point of the turned rectangle nearest p (p itself inside), from its edges."""
-    if _dist_to_turned_box(p, theta, left) == 0.0:
-        return np.asarray(p)
-    y0, y1 = (PC.step_y_in_m, PC.step_y_out_m) if left else (-PC.step_y_out_m, -PC.step_y_in_m)
-    c = np.array([[PC.step_x_min_m, y0], [PC.step_x_max_m, y0], [PC.step_x_max_m, y1],
-                  [PC.step_x_min_m, y1]])
-    R = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
-    c = c @ R.T
-    best, q = np.inf, None
-    for k in range(4):
-        a, e = c[k], c[(k + 1) % 4]
-        t = np.clip(np.dot(p - a, e - a) / np.dot(e - a, e - a), 0.0, 1.0)
-        cand = a + t * (e - a)
-        if np.linalg.norm(p - cand) < best:
-            best, q = np.linalg.norm(p - cand), cand
-    return q
-
-
 @pytest.mark.parametrize("seed", [0, 1])
 def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot(seed):
     """With a keep-out, the rule's angle minimises the reference cost over theta = 0 and the
@@ -173,13 +172,7 @@ def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot
     rng = np.random.default_rng(seed)
     cfg = RegionRuleConfig(keep_out_x_m=0.3, keep_out_y_m=0.15)
     grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
-    obs = []
-    for _ in range(60):
-        left = bool(rng.integers(2))
-        obs.append(_obs(left, bool(rng.integers(2)), rng.uniform(0, 0.3),
-                        (rng.uniform(-0.05, 0.15), rng.uniform(-0.2, 0.2)),
-                        rng.uniform(-0.8, 0.8, 2)))
-    obs = np.stack(obs)
+    obs = _random_obs(rng, 60, com_y=(-0.2, 0.2), toward_swing=False, v_max=0.8)
     kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
     th = np.asarray(rule_theta(jnp.asarray(obs), cfg=cfg, **kw))
     free = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(), **kw))
