@@ -99,6 +99,11 @@ class ControllerConfig:
         the swing foot over the stance foot's ankle cap. None: ``swing_apex_m`` for every
         swing. (Measured in ``docs/benchmarks.md``, "Where the legs touch": it moved the first
         leg contact from the ankle caps to the shanks and thighs, not fewer contacts.)
+      leg_clearance_m: the smallest gap [m] between the surfaces of a left-leg and a
+        right-leg collision capsule that the WBC holds (``wbc_jax.WBCConfig.leg_clear_m``, its
+        leg-clearance rows; the dynamics then carry the leg capsules). None (the default): no
+        such rows, unless the WBC config given has them. A cross-over step then keeps the legs
+        apart in the WBC, whatever the planner and the swing reference ask.
       matmul_precision: precision of the tick's float32 matrix products (dynamics quantities,
         planner, DCM tracking), one of ``qp_jax.MATMUL_PRECISIONS``. ``"highest"`` (the
         default) is full float32; ``"default"`` leaves it to the platform, which on recent
@@ -114,6 +119,7 @@ class ControllerConfig:
     swing_cross_clear_m: float = struct.field(pytree_node=False, default=0.15)
     swing_cross_ramp_m: float = struct.field(pytree_node=False, default=0.05)
     swing_cross_apex_m: float | None = struct.field(pytree_node=False, default=None)
+    leg_clearance_m: float | None = struct.field(pytree_node=False, default=None)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
 
     def __post_init__(self):
@@ -125,6 +131,8 @@ class ControllerConfig:
         check_range("swing_cross_ramp_m", self.swing_cross_ramp_m, 1e-3, 0.5, unit="m")
         if self.swing_cross_apex_m is not None:
             check_range("swing_cross_apex_m", self.swing_cross_apex_m, 0.0, 0.5, unit="m")
+        if self.leg_clearance_m is not None:
+            check_range("leg_clearance_m", self.leg_clearance_m, 0.0, 0.2, unit="m")
         qp_jax.check_matmul_precision("matmul_precision", self.matmul_precision)
 
 
@@ -332,12 +340,19 @@ class WalkingController:
 
     def __init__(self, m: mujoco.MjModel, planner_cfg: P.PlannerConfig | None = None,
                  wbc_cfg: wbc_jax.WBCConfig | None = None, cfg: ControllerConfig | None = None):
-        self.dyn_model = DynamicsModel(m)
-        self.info = self.dyn_model.info
-        self.planner_cfg = planner_cfg or default_planner_config(self.info)
-        self.wbc_cfg = wbc_cfg or default_wbc_config(
-            self.info, com_height_m=self.planner_cfg.com_height_m)
         self.cfg = cfg or ControllerConfig()
+        info = RobotInfo.from_model(m)
+        self.planner_cfg = planner_cfg or default_planner_config(info)
+        self.wbc_cfg = wbc_cfg or default_wbc_config(
+            info, com_height_m=self.planner_cfg.com_height_m)
+        clear = self.cfg.leg_clearance_m
+        if clear is not None:
+            if self.wbc_cfg.leg_clear_m not in (None, clear):
+                raise ValueError(f"ControllerConfig.leg_clearance_m={clear} and the WBC "
+                                 f"config's leg_clear_m={self.wbc_cfg.leg_clear_m} disagree")
+            self.wbc_cfg = self.wbc_cfg.replace(leg_clear_m=clear)
+        self.dyn_model = DynamicsModel(m, leg_capsules=self.wbc_cfg.leg_clear_m is not None)
+        self.info = self.dyn_model.info
         self.com_height_ref_m = (self.planner_cfg.com_height_m if self.cfg.com_height_ref_m
                                  is None else self.cfg.com_height_ref_m)
         self.tau_max = jnp.asarray(self.info.tau_max)

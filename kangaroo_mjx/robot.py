@@ -9,10 +9,11 @@ limits, the posture), read from the model once: they are written nowhere else
 them).
 
 ``DynamicsModel`` computes ``DynamicsQuantities`` (mass matrix, bias forces, sole/CoM/base
-Jacobians and their Jdot qd) with MJX from (qpos, qvel); plain MuJoCo data goes through the
-same code, so the whole-body controller sees the same quantities on both engines. Jdot qd is
-the exact directional derivative of ``J(q) qd`` along the motion (``jax.jvp``), checked against
-finite differences in tests/test_robot.py.
+Jacobians and their Jdot qd; on request the end points of the leg-vs-leg collision capsules
+with their point Jacobians, for the WBC's leg-clearance rows) with MJX from (qpos, qvel); plain
+MuJoCo data goes through the same code, so the whole-body controller sees the same quantities
+on both engines. Jdot qd is the exact directional derivative of ``J(q) qd`` along the motion
+(``jax.jvp``), checked against finite differences in tests/test_robot.py.
 """
 
 from __future__ import annotations
@@ -178,6 +179,11 @@ class DynamicsQuantities:
       v_sole_W: [2, 6] sole twists (linear, angular).
       R_base_W: [3, 3] base orientation; w_base_W: [3] base angular velocity [rad/s].
       J_base_ang: [3, nv] base angular Jacobian (world); dJqd_base_ang: [3].
+      p_leg_W: [2 sides, 3 capsules, 2 ends, 3] end points of the leg collision capsules'
+        axes (left, right; thigh, shank, ankle cap: ``RobotInfo.leg_geom_ids``) [m], or None
+        (``DynamicsModel(leg_capsules=False)``, the default).
+      J_leg: [2, 3, 2, 3, nv] their point Jacobians (world, linear); dJqd_leg: [2, 3, 2, 3]
+        their Jdot qd [m/s^2]; r_leg_m: [2, 3] the capsules' radii [m]; None with ``p_leg_W``.
     """
 
     M: jax.Array
@@ -198,6 +204,10 @@ class DynamicsQuantities:
     w_base_W: jax.Array
     J_base_ang: jax.Array
     dJqd_base_ang: jax.Array
+    p_leg_W: jax.Array | None = None
+    J_leg: jax.Array | None = None
+    dJqd_leg: jax.Array | None = None
+    r_leg_m: jax.Array | None = None
 
 
 def _integrate_first_order(qpos, qvel, t):
@@ -219,10 +229,24 @@ class DynamicsModel:
 
     Plain MuJoCo data goes through the same code (``from_mujoco_data``), so the controller sees
     identical quantities on both engines. Static ids are resolved once at construction.
+
+    Args:
+      m: the model.
+      leg_capsules: also compute the leg collision capsules' axis end points and their point
+        Jacobians (``DynamicsQuantities.p_leg_W``, ``J_leg``, ``dJqd_leg``); off, the graph has
+        none of it.
     """
 
-    def __init__(self, m: mujoco.MjModel):
+    def __init__(self, m: mujoco.MjModel, leg_capsules: bool = False):
         self.info = RobotInfo.from_model(m)
+        self.leg_capsules = bool(leg_capsules)
+        leg = np.array([self.info.leg_geom_ids[s] for s in SIDES])  # [2, 3]
+        if np.any(m.geom_type[leg] != mujoco.mjtGeom.mjGEOM_CAPSULE):
+            raise ValueError("the leg collision geoms (RobotInfo.leg_geom_ids) must be capsules")
+        self._leg_geoms = leg
+        self._leg_bodies = m.geom_bodyid[leg]
+        self._leg_half_len = jnp.asarray(m.geom_size[leg, 1])
+        self.leg_radius_m = np.asarray(m.geom_size[leg, 0], float)  # [2, 3]
         self.mx = mjx.put_model(m)
         self._d0 = mjx.make_data(self.mx)
         self._sole_sites = np.array([self.info.sole_site_ids[s] for s in SIDES])
@@ -248,7 +272,20 @@ class DynamicsModel:
         jps = [mjx.jac(self.mx, d, d.xipos[b], b)[0].T for b in self._bodies]
         J_com = jnp.einsum("b,bij->ij", self._masses, jnp.stack(jps)) / self._total_mass
         _, jr_base = mjx.jac(self.mx, d, d.xpos[self.info.base_body_id], self.info.base_body_id)
-        return J_sole, J_com, jr_base.T
+        if not self.leg_capsules:
+            return J_sole, J_com, jr_base.T
+        p_leg = self._leg_ends(d)
+        J_leg = jnp.stack([jnp.stack([jnp.stack([
+            mjx.jac(self.mx, d, p_leg[i, j, e], int(self._leg_bodies[i, j]))[0].T
+            for e in range(2)]) for j in range(3)]) for i in range(2)])
+        return J_sole, J_com, jr_base.T, J_leg
+
+    def _leg_ends(self, d):
+        """[2, 3, 2, 3] end points of the leg capsules' axes at kinematics data d [m]."""
+        c = d.geom_xpos[self._leg_geoms]  # [2, 3, 3]
+        ax = d.geom_xmat[self._leg_geoms].reshape(2, 3, 3, 3)[..., 2]  # the capsule's z axis
+        h = (self._leg_half_len[..., None] * ax).astype(c.dtype)
+        return jnp.stack([c - h, c + h], axis=2)
 
     def __call__(self, qpos, qvel) -> DynamicsQuantities:
         """Dynamics quantities at (qpos [nq], qvel [nv])."""
@@ -261,8 +298,12 @@ class DynamicsModel:
         # kinematics are computed once
         (d, jacs), (_, djacs) = jax.jvp(kin_jacs, (jnp.zeros((), qvel.dtype),),
                                         (jnp.ones((), qvel.dtype),))
-        J_sole, J_com, J_ba = jacs
-        dJs, dJc, dJb = (dj @ qvel for dj in djacs)
+        J_sole, J_com, J_ba = jacs[:3]
+        dJs, dJc, dJb = (dj @ qvel for dj in djacs[:3])
+        leg = {}
+        if self.leg_capsules:
+            leg = dict(p_leg_W=self._leg_ends(d), J_leg=jacs[3], dJqd_leg=djacs[3] @ qvel,
+                       r_leg_m=jnp.asarray(self.leg_radius_m, qvel.dtype))
         d = d.replace(qvel=qvel)
         d = mjx.crb(self.mx, d)
         d = mjx.com_vel(self.mx, d)
@@ -276,7 +317,7 @@ class DynamicsModel:
             p_sole_W=d.site_xpos[self._sole_sites], R_sole_W=R_sole, J_sole=J_sole,
             dJqd_sole=dJs, v_sole_W=J_sole @ qvel,
             R_base_W=d.xmat[self.info.base_body_id].reshape(3, 3), w_base_W=J_ba @ qvel,
-            J_base_ang=J_ba, dJqd_base_ang=dJb)
+            J_base_ang=J_ba, dJqd_base_ang=dJb, **leg)
 
     def from_mujoco_data(self, d: mujoco.MjData) -> DynamicsQuantities:
         """The same quantities from plain MuJoCo data (its qpos, qvel through this code)."""

@@ -11,6 +11,20 @@ Constraints:
     (general rows),
   - ``0 <= rho <= rho_max`` (bounds). A foot out of contact has its generator columns zeroed
     (mask), so its coefficients carry no force; a unit linear cost holds them at zero.
+  - optional **leg clearance** (``WBCConfig.leg_clear_m``; off by default), one general row per
+    pair of a left-leg and a right-leg collision capsule (thigh, shank, ankle cap: 9 rows):
+    with ``h = gap - leg_clear_m`` the gap between the two capsules' surfaces less the
+    clearance to keep, ``h_dd >= -kp h - kd min(h_d, 0)`` (a second-order barrier: the legs
+    may approach no faster than a critically damped return to the clearance allows, and are
+    never braked while they part). ``h_dd`` is taken as ``n' (a_Q - a_P)`` at the closest
+    points P (left) and Q (right) of the capsules' axes, held fixed on their bodies, with
+    ``n`` from P to Q; the terms left out (the turning of ``n`` and the sliding of the
+    closest points along the axes) are second order in the legs' relative velocity. A pair
+    farther apart than ``leg_clear_act_m`` has its row off (infinite lower side).
+    ``leg_clearance_rows`` builds them; ``segment_closest_points`` is the closest-point
+    problem of two segments. The rows are hard: where the torque limits and the contacts
+    leave no way to meet them, the QP reports it (``status``) and the torques come from its
+    last iterate, as for any infeasible tick.
 
 Tasks (weighted least squares on ``J qdd + Jdot qd = a_des``, weights and gains in
 ``WBCConfig``), one function each returning a ``Task`` ``(J, Jdot qd, a_des, weight)``:
@@ -106,6 +120,13 @@ class WBCConfig:
     # default, which changed neither the iterations nor, by more than 0.003 Nm, the torques of
     # this QP (docs/benchmarks.md)
     qp_refine: str = struct.field(pytree_node=False, default="none")
+    # leg clearance (module docstring): the smallest gap [m] between a left-leg and a right-leg
+    # collision capsule that the QP's rows hold (None: no rows, the default), the gap [m] below
+    # which a pair's row is on, and the barrier's stiffness kp [1/s^2] (kd = 2 sqrt(kp));
+    # DynamicsModel(leg_capsules=True) supplies the capsules
+    leg_clear_m: float | None = struct.field(pytree_node=False, default=None)
+    leg_clear_act_m: float = struct.field(pytree_node=False, default=0.05)
+    kp_leg_clear: float = struct.field(pytree_node=False, default=400.0)
 
     def __post_init__(self):
         missing = [n for n in MODEL_FIELDS if getattr(self, n) is None]
@@ -132,6 +153,11 @@ class WBCConfig:
             check_range(n, getattr(self, n), 0.0, math.inf)
         for n in ("w_qdd", "w_rho"):
             check_range(n, getattr(self, n), 0.0, math.inf, lo_open=True)
+        if self.leg_clear_m is not None:
+            check_range("leg_clear_m", self.leg_clear_m, 0.0, 0.2, unit="m")
+            check_range("leg_clear_act_m", self.leg_clear_act_m, self.leg_clear_m, 0.5,
+                        lo_open=True, unit="m")
+        check_range("kp_leg_clear", self.kp_leg_clear, 0.0, 1e5, lo_open=True, unit="1/s^2")
 
     @property
     def b_s(self) -> float:
@@ -265,6 +291,71 @@ def posture_task(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets) -> Ta
     return Task(S, jnp.zeros(n_act, dtype), a, jnp.full((n_act,), cfg.w_posture, dtype))
 
 
+def segment_closest_points(p0, p1, q0, q1):
+    """Closest points of the segments ``P(s) = p0 + s (p1 - p0)`` and ``Q(t) = q0 + t (q1 -
+    q0)``, s, t in [0, 1], without branches (each segment of non-zero length).
+
+    Args:
+      p0, p1, q0, q1: [3] end points [m].
+
+    Returns:
+      (s [], t []) the parameters of a closest pair (for parallel segments, one of them).
+    """
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e, b = d1 @ d1, d2 @ d2, d1 @ d2
+    c, f = d1 @ r, d2 @ r
+    denom = a * e - b * b
+    parallel = denom <= 1e-9 * a * e
+    s = jnp.where(parallel, 0.0, jnp.clip((b * f - c * e) / jnp.where(parallel, 1.0, denom),
+                                          0.0, 1.0))
+    t = (b * s + f) / e
+    # t outside [0, 1]: clamp it and take the s closest to that end of Q
+    s = jnp.where(t < 0.0, jnp.clip(-c / a, 0.0, 1.0),
+                  jnp.where(t > 1.0, jnp.clip((b - c) / a, 0.0, 1.0), s))
+    return s, jnp.clip(t, 0.0, 1.0)
+
+
+def leg_clearance_rows(cfg: WBCConfig, dyn: DynamicsQuantities):
+    """The leg-clearance rows (module docstring) on the joint accelerations.
+
+    Args:
+      cfg: WBC configuration (``leg_clear_m`` set).
+      dyn: dynamics quantities with the leg capsules (``DynamicsModel(leg_capsules=True)``).
+
+    Returns:
+      (A [9, nv], l [9], gap_m [9]): ``A qdd >= l`` per (left capsule, right capsule) pair,
+      row-major over (left, right); ``l = -inf`` for a pair farther apart than
+      ``leg_clear_act_m``; ``gap_m`` the surface gaps [m].
+    """
+    if dyn.p_leg_W is None:
+        raise ValueError("WBCConfig.leg_clear_m needs the leg capsules: build the dynamics "
+                         "model as DynamicsModel(m, leg_capsules=True)")
+    dtype = dyn.M.dtype
+    kp = cfg.kp_leg_clear
+    rows, lows, gaps = [], [], []
+    for i in range(3):
+        for j in range(3):
+            pL, pR = dyn.p_leg_W[0, i], dyn.p_leg_W[1, j]
+            s, t = segment_closest_points(pL[0], pL[1], pR[0], pR[1])
+            P = (1 - s) * pL[0] + s * pL[1]
+            Q = (1 - t) * pR[0] + t * pR[1]
+            J_rel = ((1 - t) * dyn.J_leg[1, j, 0] + t * dyn.J_leg[1, j, 1]
+                     - (1 - s) * dyn.J_leg[0, i, 0] - s * dyn.J_leg[0, i, 1])
+            dJqd_rel = ((1 - t) * dyn.dJqd_leg[1, j, 0] + t * dyn.dJqd_leg[1, j, 1]
+                        - (1 - s) * dyn.dJqd_leg[0, i, 0] - s * dyn.dJqd_leg[0, i, 1])
+            dPQ = Q - P
+            dist = jnp.sqrt(dPQ @ dPQ + jnp.finfo(dtype).tiny)
+            n = dPQ / dist
+            gap = dist - dyn.r_leg_m[0, i] - dyn.r_leg_m[1, j]
+            h = gap - cfg.leg_clear_m
+            h_d = n @ (J_rel @ dyn.qvel)
+            low = -kp * h - 2.0 * math.sqrt(kp) * jnp.minimum(h_d, 0.0) - n @ dJqd_rel
+            rows.append(n @ J_rel)
+            lows.append(jnp.where(gap < cfg.leg_clear_act_m, low, -jnp.inf))
+            gaps.append(gap)
+    return jnp.stack(rows), jnp.stack(lows).astype(dtype), jnp.stack(gaps)
+
+
 def contact_generators(cfg: WBCConfig, dyn: DynamicsQuantities, in_contact):
     """[nv, 32] generalised force of each friction-pyramid generator (foot, corner, edge):
     ``J_corner' R e_k``, zeroed for a foot out of contact."""
@@ -292,7 +383,8 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
       tau_max: [12] effort limits of the actuated joints [Nm, N].
 
     Returns:
-      WBCQP with n = nv + 32 variables, 12 torque rows and 6 floating-base equality rows.
+      WBCQP with n = nv + 32 variables, 12 torque rows (then, with ``cfg.leg_clear_m``, the 9
+      leg-clearance rows) and 6 floating-base equality rows.
     """
     dtype = dyn.M.dtype
     nv = dyn.M.shape[0]
@@ -320,7 +412,14 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
     b_eq = -dyn.h[:6]
     A = jnp.concatenate([dyn.M[6:], -G[6:]], 1)
     tau_max = jnp.asarray(tau_max, dtype)
-    return WBCQP(H, g, lb, ub, A, -tau_max - dyn.h[6:], tau_max - dyn.h[6:], A_eq, b_eq, G)
+    l, u = -tau_max - dyn.h[6:], tau_max - dyn.h[6:]
+    if cfg.leg_clear_m is not None:  # static: without it the QP has the torque rows alone
+        A_c, l_c, _ = leg_clearance_rows(cfg, dyn)
+        A = jnp.concatenate([A, jnp.concatenate([A_c, jnp.zeros((A_c.shape[0], n_rho), dtype)],
+                                                1)], 0)
+        l = jnp.concatenate([l, l_c])
+        u = jnp.concatenate([u, jnp.full(l_c.shape, jnp.inf, dtype)])
+    return WBCQP(H, g, lb, ub, A, l, u, A_eq, b_eq, G)
 
 
 def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
