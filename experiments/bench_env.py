@@ -11,7 +11,11 @@ entry (the planner's and the WBC's QP iteration loop, ``qp_jax.solve_qp``'s ``lo
 ``qp_max_iter`` iterations) and a ``--wbc-newton`` entry (the WBC QP's Newton solve:
 ``structured_stacked``, the default, ``structured``, ``structured_map`` or ``dense``;
 ``wbc_jax.WBCConfig.qp_newton``) and a ``--wbc-start`` entry (the WBC interior point's
-starting point, ``lsq``, the default, or ``bounds``; ``wbc_jax.WBCConfig.qp_start``).
+starting point, ``lsq``, the default, or ``bounds``; ``wbc_jax.WBCConfig.qp_start``) and a
+``--leg-clearance`` entry (``off``, the default, or the clearance [m] of the WBC's
+leg-clearance rows, ``wbc_jax.WBCConfig.leg_clear_m``: its cost with the rows in the QP; the
+robots walk unpushed, so the rows stay off and the extra iterations of an active row are not
+in it).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 one warm-up), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput
 (the goal in docs/benchmarks.md: >= 0.5).
@@ -25,6 +29,7 @@ multiple of the device count.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import pathlib
 import sys
@@ -53,14 +58,15 @@ from kangaroo_mjx.robot import load_model
 from kangaroo_mjx.wbc_jax import DEFAULT_NEWTON, NEWTON_MODES
 
 
-def sim_with_qp(base: WalkingSim, loop: str, newton: str, start: str | None = None
-                ) -> WalkingSim:
+def sim_with_qp(base: WalkingSim, loop: str, newton: str, start: str | None = None,
+                leg_clear_m: float | None = None) -> WalkingSim:
     """A copy of ``base`` whose planner and WBC QPs use the iteration loop ``loop`` and whose
-    WBC QP uses the Newton solve ``newton`` (``wbc_jax.NEWTON_MODES``) and the starting point
-    ``start`` (``qp_jax.STARTS``; None keeps the config's)."""
+    WBC QP uses the Newton solve ``newton`` (``wbc_jax.NEWTON_MODES``), the starting point
+    ``start`` (``qp_jax.STARTS``; None keeps the config's) and the leg-clearance rows of
+    ``leg_clear_m`` [m] (None: none)."""
     c = base.ctl
     wbc_cfg = c.wbc_cfg.replace(qp_loop=loop, qp_newton=newton,
-                                qp_start=start or c.wbc_cfg.qp_start)
+                                qp_start=start or c.wbc_cfg.qp_start, leg_clear_m=leg_clear_m)
     ctl = WalkingController(base.m, planner_cfg=c.planner_cfg.replace(qp_loop=loop),
                             wbc_cfg=wbc_cfg, cfg=c.cfg)
     return WalkingSim(base.m, ctl, base.cfg)
@@ -77,12 +83,12 @@ def shard_robots(tree, devices):
     return jax.device_put(tree, lanes)
 
 
-def bench(sizes, ticks, repeats, loops, newtons=None, starts=None):
+def bench(sizes, ticks, repeats, loops, newtons=None, starts=None, clearances=(None,)):
     base = WalkingSim()
     newtons = newtons or [base.ctl.wbc_cfg.qp_newton]
     starts = starts or [base.ctl.wbc_cfg.qp_start]
-    sims = {(lp, nt, st): sim_with_qp(base, lp, nt, st) for lp in loops for nt in newtons
-            for st in starts}
+    sims = {(lp, nt, st, cl): sim_with_qp(base, lp, nt, st, cl) for lp in loops
+            for nt in newtons for st in starts for cl in clearances}
     mx = base.mx
     devices = jax.devices()
     rows = []
@@ -98,7 +104,7 @@ def bench(sizes, ticks, repeats, loops, newtons=None, starts=None):
         pushes = shard_robots(tile(Pushes.make([]), B), devices)
         v = shard_robots(tile(jnp.asarray([0.3, 0.0], jnp.float32), B), devices)
         c_bare, t_bare = _time_calls(bare_fn, (d0,), repeats)
-        for (lp, nt, st), sim in sims.items():
+        for (lp, nt, st, cl), sim in sims.items():
 
             def ctl(s, v, p, sim=sim):
                 return sim.rollout(s, ticks, v, p)[0].data.qpos
@@ -106,7 +112,7 @@ def bench(sizes, ticks, repeats, loops, newtons=None, starts=None):
             ctl_fn = jax.jit(jax.vmap(ctl))
             c_ctl, t_ctl = _time_calls(ctl_fn, (s0, v, pushes), repeats)
             row = dict(B=B, devices=len(devices), ticks=ticks, qp_loop=lp, wbc_newton=nt,
-                       wbc_start=st,
+                       wbc_start=st, leg_clear_m=cl,
                        bare_compile_s=c_bare,
                        bare_call_s=t_bare,
                        bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl,
@@ -115,10 +121,28 @@ def bench(sizes, ticks, repeats, loops, newtons=None, starts=None):
             rows.append(row)
             print(f"B={B:5d}: bare {row['bare_steps_per_s']:10.0f} steps/s (compile "
                   f"{c_bare:5.1f} s) | controlled, QP loop {lp:5s}, WBC Newton {nt:10s} "
-                  f"start {st:6s} "
+                  f"start {st:6s} leg clearance {'off' if cl is None else f'{cl} m'} "
                   f"{row['ctl_steps_per_s']:10.0f} steps/s (compile {c_ctl:5.1f} s) | "
                   f"ratio {row['ratio']:.3f}", flush=True)
     return rows
+
+
+def _clearance_list(text: str) -> list:
+    """``--leg-clearance``: comma-separated ``off`` or clearances in [0, 0.2] m."""
+    out = []
+    for item in text.split(","):
+        if item.strip() == "off":
+            out.append(None)
+            continue
+        try:
+            v = float(item)
+        except ValueError:
+            v = math.nan
+        if not 0.0 <= v <= 0.2:
+            raise argparse.ArgumentTypeError(
+                f"--leg-clearance entries must be off or a clearance in [0, 0.2] m, got {item!r}")
+        out.append(v)
+    return out
 
 
 def main(argv=None):
@@ -136,6 +160,9 @@ def main(argv=None):
     ap.add_argument("--wbc-start", type=choice_list("--wbc-start", STARTS), default=None,
                     help=f"comma-separated WBC starting points among {','.join(STARTS)} "
                          "(default: the WBC config's)")
+    ap.add_argument("--leg-clearance", type=_clearance_list, default=[None],
+                    help="comma-separated WBC leg clearances [m] in [0, 0.2], or off "
+                         "(default: off)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
@@ -151,7 +178,8 @@ def main(argv=None):
         ap.error("--ticks and --repeats must be >= 1")
     info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
-    rows = bench(sizes, a.ticks, a.repeats, a.qp_loops, a.wbc_newton, a.wbc_start)
+    rows = bench(sizes, a.ticks, a.repeats, a.qp_loops, a.wbc_newton, a.wbc_start,
+                 a.leg_clearance)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")
     return 0
