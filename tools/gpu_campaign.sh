@@ -11,7 +11,8 @@
 # Run from the repository root. Environment variables set the parts' options:
 #   env:    the controlled vs bare step benchmark (experiments.bench_env); ENV_SIZES (batch
 #           sizes, default 1024,4096,8192), ENV_NEWTON (WBC Newton solves, default
-#           structured_stacked), ENV_START (WBC starting points, default lsq,bounds), ENV_TAG (suffix of the
+#           structured_stacked), ENV_START (WBC starting points, default lsq,bounds), ENV_CLEAR (WBC
+#           leg clearances, e.g. off,0.02; default off), ENV_TAG (suffix of the
 #           output name), ENV_TIMEOUT (s, default 540);
 #   diag:   the WBC QP's status per Newton solve and matmul precision on 8 walking states
 #           (tools.wbc_status); DIAG_TIMEOUT (default 150);
@@ -82,7 +83,8 @@ fi
 if [ "$PART" = all ] || [ "$PART" = env ]; then
   run "${ENV_TIMEOUT:-540}" -m experiments.bench_env --qp-loops while \
     --sizes "${ENV_SIZES:-1024,4096,8192}" --wbc-newton "${ENV_NEWTON:-structured_stacked}" \
-    --wbc-start "${ENV_START:-lsq,bounds}" --out "$OUT/bench_env_gpu${ENV_TAG:-}.json"
+    --wbc-start "${ENV_START:-lsq,bounds}" --leg-clearance "${ENV_CLEAR:-off}" \
+    --out "$OUT/bench_env_gpu${ENV_TAG:-}.json"
 fi
 if [ "$PART" = all ] || [ "$PART" = robust ]; then
   run "${ROBUST_TIMEOUT:-540}" -m experiments.robustness --n-envs 1000 --seconds 20 \
