@@ -29,7 +29,6 @@ multiple of the device count.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import pathlib
 import sys
@@ -44,6 +43,7 @@ from experiments.common import (
     choice_list,
     cpu_batch_error,
     first_call,
+    float_list,
     int_list,
     run_info,
     tile,
@@ -128,21 +128,9 @@ def bench(sizes, ticks, repeats, loops, newtons=None, starts=None, clearances=(N
 
 
 def _clearance_list(text: str) -> list:
-    """``--leg-clearance``: comma-separated ``off`` or clearances in [0, 0.2] m."""
-    out = []
-    for item in text.split(","):
-        if item.strip() == "off":
-            out.append(None)
-            continue
-        try:
-            v = float(item)
-        except ValueError:
-            v = math.nan
-        if not 0.0 <= v <= 0.2:
-            raise argparse.ArgumentTypeError(
-                f"--leg-clearance entries must be off or a clearance in [0, 0.2] m, got {item!r}")
-        out.append(v)
-    return out
+    """``--leg-clearance``: comma-separated ``off`` (None) or clearances in [0, 0.2] m."""
+    one = float_list("--leg-clearance", 0.0, 0.2)
+    return [None if x.strip() == "off" else one(x)[0] for x in text.split(",")]
 
 
 def main(argv=None):

@@ -341,18 +341,18 @@ class WalkingController:
     def __init__(self, m: mujoco.MjModel, planner_cfg: P.PlannerConfig | None = None,
                  wbc_cfg: wbc_jax.WBCConfig | None = None, cfg: ControllerConfig | None = None):
         self.cfg = cfg or ControllerConfig()
-        info = RobotInfo.from_model(m)
-        self.planner_cfg = planner_cfg or default_planner_config(info)
-        self.wbc_cfg = wbc_cfg or default_wbc_config(
-            info, com_height_m=self.planner_cfg.com_height_m)
         clear = self.cfg.leg_clearance_m
-        if clear is not None:
-            if self.wbc_cfg.leg_clear_m not in (None, clear):
-                raise ValueError(f"ControllerConfig.leg_clearance_m={clear} and the WBC "
-                                 f"config's leg_clear_m={self.wbc_cfg.leg_clear_m} disagree")
-            self.wbc_cfg = self.wbc_cfg.replace(leg_clear_m=clear)
-        self.dyn_model = DynamicsModel(m, leg_capsules=self.wbc_cfg.leg_clear_m is not None)
+        given = None if wbc_cfg is None else wbc_cfg.leg_clear_m
+        if clear is not None and given not in (None, clear):
+            raise ValueError(f"ControllerConfig.leg_clearance_m={clear} and the WBC config's "
+                             f"leg_clear_m={given} disagree")
+        self.dyn_model = DynamicsModel(m, leg_capsules=clear is not None or given is not None)
         self.info = self.dyn_model.info
+        self.planner_cfg = planner_cfg or default_planner_config(self.info)
+        self.wbc_cfg = wbc_cfg or default_wbc_config(
+            self.info, com_height_m=self.planner_cfg.com_height_m)
+        if clear is not None:
+            self.wbc_cfg = self.wbc_cfg.replace(leg_clear_m=clear)
         self.com_height_ref_m = (self.planner_cfg.com_height_m if self.cfg.com_height_ref_m
                                  is None else self.cfg.com_height_ref_m)
         self.tau_max = jnp.asarray(self.info.tau_max)

@@ -263,7 +263,8 @@ class DynamicsModel:
         return d
 
     def _jacs(self, d):
-        """(J_sole [2, 6, nv], J_com [3, nv], J_base_ang [3, nv]) at kinematics data d."""
+        """(J_sole [2, 6, nv], J_com [3, nv], J_base_ang [3, nv]) at kinematics data d; with
+        ``leg_capsules`` also J_leg [2, 3, 2, 3, nv] and the end points p_leg [2, 3, 2, 3]."""
         def site_jac(site, body):
             jp, jr = mjx.jac(self.mx, d, d.site_xpos[site], body)
             return jnp.concatenate([jp.T, jr.T], 0)
@@ -278,7 +279,7 @@ class DynamicsModel:
         J_leg = jnp.stack([jnp.stack([jnp.stack([
             mjx.jac(self.mx, d, p_leg[i, j, e], int(self._leg_bodies[i, j]))[0].T
             for e in range(2)]) for j in range(3)]) for i in range(2)])
-        return J_sole, J_com, jr_base.T, J_leg
+        return J_sole, J_com, jr_base.T, J_leg, p_leg
 
     def _leg_ends(self, d):
         """[2, 3, 2, 3] end points of the leg capsules' axes at kinematics data d [m]."""
@@ -302,7 +303,7 @@ class DynamicsModel:
         dJs, dJc, dJb = (dj @ qvel for dj in djacs[:3])
         leg = {}
         if self.leg_capsules:
-            leg = dict(p_leg_W=self._leg_ends(d), J_leg=jacs[3], dJqd_leg=djacs[3] @ qvel,
+            leg = dict(p_leg_W=jacs[4], J_leg=jacs[3], dJqd_leg=djacs[3] @ qvel,
                        r_leg_m=jnp.asarray(self.leg_radius_m, qvel.dtype))
         d = d.replace(qvel=qvel)
         d = mjx.crb(self.mx, d)

@@ -332,23 +332,22 @@ def leg_clearance_rows(cfg: WBCConfig, dyn: DynamicsQuantities):
                          "model as DynamicsModel(m, leg_capsules=True)")
     dtype = dyn.M.dtype
     kp = cfg.kp_leg_clear
+    v_leg = jnp.einsum("...kn,n->...k", dyn.J_leg, dyn.qvel)  # [2, 3, 2, 3] end velocities
+
+    def along(x, side, k, u):  # x [2 sides, 3 capsules, 2 ends, ...] at u of capsule k's axis
+        return (1 - u) * x[side, k, 0] + u * x[side, k, 1]
+
     rows, lows, gaps = [], [], []
     for i in range(3):
         for j in range(3):
-            pL, pR = dyn.p_leg_W[0, i], dyn.p_leg_W[1, j]
-            s, t = segment_closest_points(pL[0], pL[1], pR[0], pR[1])
-            P = (1 - s) * pL[0] + s * pL[1]
-            Q = (1 - t) * pR[0] + t * pR[1]
-            J_rel = ((1 - t) * dyn.J_leg[1, j, 0] + t * dyn.J_leg[1, j, 1]
-                     - (1 - s) * dyn.J_leg[0, i, 0] - s * dyn.J_leg[0, i, 1])
-            dJqd_rel = ((1 - t) * dyn.dJqd_leg[1, j, 0] + t * dyn.dJqd_leg[1, j, 1]
-                        - (1 - s) * dyn.dJqd_leg[0, i, 0] - s * dyn.dJqd_leg[0, i, 1])
-            dPQ = Q - P
+            s, t = segment_closest_points(*dyn.p_leg_W[0, i], *dyn.p_leg_W[1, j])
+            rel = [along(x, 1, j, t) - along(x, 0, i, s)
+                   for x in (dyn.p_leg_W, dyn.J_leg, v_leg, dyn.dJqd_leg)]
+            dPQ, J_rel, v_rel, dJqd_rel = rel  # Q - P and its Jacobian, velocity, Jdot qd
             dist = jnp.sqrt(dPQ @ dPQ + jnp.finfo(dtype).tiny)
             n = dPQ / dist
             gap = dist - dyn.r_leg_m[0, i] - dyn.r_leg_m[1, j]
-            h = gap - cfg.leg_clear_m
-            h_d = n @ (J_rel @ dyn.qvel)
+            h, h_d = gap - cfg.leg_clear_m, n @ v_rel
             low = -kp * h - 2.0 * math.sqrt(kp) * jnp.minimum(h_d, 0.0) - n @ dJqd_rel
             rows.append(n @ J_rel)
             lows.append(jnp.where(gap < cfg.leg_clear_act_m, low, -jnp.inf))

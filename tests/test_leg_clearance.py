@@ -105,7 +105,8 @@ def test_leg_capsules_match_mujoco(rig, seed):
 
 
 def test_default_dynamics_have_no_capsules():
-    q = DynamicsModel(load_model())(jnp.asarray(load_model().key_qpos[0]), jnp.zeros(18))
+    m = load_model()
+    q = DynamicsModel(m)(jnp.asarray(m.key_qpos[0]), jnp.zeros(m.nv))
     assert q.p_leg_W is None and q.J_leg is None
 
 
