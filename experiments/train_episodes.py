@@ -4,7 +4,7 @@ Usage::
 
     python -m experiments.train_episodes [--policy DIR] [--episodes 64] [--seconds 20]
         [--seed 0] [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
-        [--push-force MIN_N,MAX_N] [--out results/train_episodes.json]
+        [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--out results/train_episodes.json]
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
@@ -14,11 +14,16 @@ bank entry, the first push time and the push key come from the same reset key; t
 split once per step whatever the actions). ``--push-force 200,400`` sets the push force range
 [N] instead of the policy's, e.g. to compare a policy trained on other pushes on the paper's
 training distribution. An episode ends at a fall or a self-collision (the
-environment's ``done``) or after ``--seconds``. Reported per method: the fraction of episodes
+environment's ``done``) or after ``--seconds``; with ``--end-at fall`` a self-collision does not end
+it (only a fall or a non-finite state does), so that one sees whether the robots whose legs
+touch would have gone on walking. Reported per method: the fraction of episodes
 that survive, falls per push (falls / pushes started before the episode ended), the number of
 self-collisions, the mean time to the end; with both methods, the episode-by-episode
 comparison (``paired``: how many RL episodes last longer and shorter, the mean difference with
-a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Episodes run in chunks of 1 s;
+a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Per episode: ``end_time_s`` and
+``contact_time_s``, the time of the first leg-vs-leg contact (null if none); with ``--end-at
+fall`` also the summary's ``contact_then_fell`` (episodes with a contact that later fell) and
+``contact_to_fall_s`` (the median time from the contact to that fall). Episodes run in chunks of 1 s;
 the run stops once every episode has ended. The state bank is recorded with the policy's bank
 settings and ``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a training run's
 cached ``bank.npz`` (the bank the policy was trained from).
@@ -43,24 +48,35 @@ from kangaroo_mjx.results_io import write_json_atomic
 log = logging.getLogger("kangaroo_mjx.experiments.train_episodes")
 
 
-def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = ""):
-    """Per-episode (end_step, fell, self_collision, pushes) of ``len(keys)`` episodes.
+def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
+                 end_at: str = "done"):
+    """Per-episode (end_step, contact_step, fell, self_collision, pushes) of ``len(keys)``
+    episodes.
 
     ``act(obs) -> action`` ([25] -> [3]); an episode's end_step is the step whose ``done`` ended
-    it (``n_steps`` if none did).
+    it (``end_at="done"``) or the step of its fall (``end_at="fall"``: a self-collision does not
+    end it), ``n_steps`` if none did; contact_step is the step of its first leg-vs-leg contact
+    (``n_steps`` if none).
     """
+    if end_at not in ("done", "fall"):
+        raise ValueError(f"end_at must be 'done' or 'fall', got {end_at!r}")
     nv = env.sim.m.nv
     reset = jax.jit(group_vmap(env.reset, nv))
 
     def one_step(carry, _):
-        st, alive, end, pushes, k = carry
+        st, alive, end, contact, pushes, k = carry
         alive = alive & (k < n_steps)  # the last chunk may run past the episodes' length
         nst = env.step(st, act(st.obs))
         pushes = pushes + jnp.where(alive, nst.metrics["pushes"], 0.0)
-        ended = alive & (nst.done > 0)
+        coll = nst.pipeline_state.sim.self_collision
+        contact = jnp.where(alive & coll & (contact == n_steps), k + 1, contact)
+        stop = nst.done > 0
+        if end_at == "fall":  # the done of a contact alone does not stop the episode
+            stop = stop & (nst.pipeline_state.sim.fell | ~coll)
+        ended = alive & stop
         end = jnp.where(ended, k + 1, end)
         st = jax.tree.map(lambda a, b: jnp.where(alive, a, b), nst, st)
-        return (st, alive & ~ended, end, pushes, k + 1), None
+        return (st, alive & ~ended, end, contact, pushes, k + 1), None
 
     def run_chunk(carry):
         return jax.lax.scan(one_step, carry, None, length=chunk)[0]
@@ -68,8 +84,8 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "")
     chunk_fn = jax.jit(group_vmap(run_chunk, nv))
     st = reset(keys)
     n = len(keys)
-    carry = (st, jnp.ones(n, bool), jnp.full(n, n_steps, jnp.int32), jnp.zeros(n),
-             jnp.zeros(n, jnp.int32))
+    carry = (st, jnp.ones(n, bool), jnp.full(n, n_steps, jnp.int32),
+             jnp.full(n, n_steps, jnp.int32), jnp.zeros(n), jnp.zeros(n, jnp.int32))
     t0 = time.perf_counter()
     for c in range(0, n_steps, chunk):
         carry = chunk_fn(carry)
@@ -79,21 +95,34 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "")
                  time.perf_counter() - t0)
         if not alive.any():
             break
-    st, alive, end, pushes, _ = carry
+    st, alive, end, contact, pushes, _ = carry
     sim = st.pipeline_state.sim
-    return dict(end_step=np.minimum(np.asarray(end), n_steps), fell=np.asarray(sim.fell),
+    return dict(end_step=np.minimum(np.asarray(end), n_steps), contact_step=np.asarray(contact),
+                fell=np.asarray(sim.fell),
                 self_collision=np.asarray(sim.self_collision), pushes=np.asarray(pushes),
                 wall_s=time.perf_counter() - t0)
 
 
 def summarize(r: dict, n_steps: int, dt_step_s: float) -> dict:
+    """The per-method figures of ``run_episodes``' output (module docstring).
+
+    ``contact_then_fell``: episodes whose first leg contact came before their fall (only
+    possible where a contact does not end the episode); ``contact_to_fall_s``: the median time
+    [s] from that contact to that fall (None if there is none).
+    """
     end = r["end_step"]
     pushes = float(r["pushes"].sum())
+    contact = r.get("contact_step", np.full(end.shape, n_steps))
+    then_fell = r["fell"] & (contact < end)
     return dict(episodes=int(end.size), survived=int((end >= n_steps).sum()),
                 survival_rate=float((end >= n_steps).mean()),
                 falls=int(r["fell"].sum()), self_collisions=int(r["self_collision"].sum()),
                 pushes=int(pushes), falls_per_push=float(r["fell"].sum() / max(pushes, 1.0)),
-                mean_time_s=float(end.mean() * dt_step_s), wall_s=float(r["wall_s"]))
+                mean_time_s=float(end.mean() * dt_step_s),
+                contact_then_fell=int(then_fell.sum()),
+                contact_to_fall_s=(float(np.median(end[then_fell] - contact[then_fell])
+                                         * dt_step_s) if then_fell.any() else None),
+                wall_s=float(r["wall_s"]))
 
 
 def paired(end_base_s, end_rl_s, *, tie_s: float = 0.01, n_boot: int = 10000,
@@ -152,6 +181,9 @@ def main(argv=None) -> int:
                     help="which methods to run (e.g. one per command on a time-limited machine)")
     ap.add_argument("--push-force", type=float_list("--push-force"), default=None,
                     help="MIN_N,MAX_N: the push force range [N] (default: the policy's)")
+    ap.add_argument("--end-at", choices=("done", "fall"), default="done",
+                    help="what ends an episode: the environment's done (a fall or a "
+                         "self-collision), or a fall alone")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.push_force is not None and len(a.push_force) != 2:
@@ -195,6 +227,7 @@ def main(argv=None) -> int:
     n_steps = int(round(a.seconds / dt_step))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
     out = run_info(policy=str(a.policy), episodes=a.episodes, seconds=a.seconds, seed=a.seed,
+                   end_at=a.end_at,
                    bank=bank_cfg, bank_entries=bank.size,
                    env=dict(pol.config["env"], push_force_min_N=cfg.push_force_min_N,
                             push_force_max_N=cfg.push_force_max_N))
@@ -204,10 +237,13 @@ def main(argv=None) -> int:
         if name not in a.methods:
             continue
         env = PushRecoveryEnv(sim, bank, cfg)
-        r = run_episodes(env, act, keys, n_steps, label=name)
+        r = run_episodes(env, act, keys, n_steps, label=name, end_at=a.end_at)
         out[name] = summarize(r, n_steps, dt_step)
         out[name]["end_time_s"] = (r["end_step"] * dt_step).round(2).tolist()
-        log.info("%s: %s", name, {k: v for k, v in out[name].items() if k != "end_time_s"})
+        out[name]["contact_time_s"] = [round(c * dt_step, 2) if c < n_steps else None
+                                       for c in r["contact_step"].tolist()]
+        log.info("%s: %s", name, {k: v for k, v in out[name].items()
+                                  if k not in ("end_time_s", "contact_time_s")})
         write_json_atomic(a.out, out)
     if "baseline" in out and "rl" in out:
         out["paired"] = paired(out["baseline"]["end_time_s"], out["rl"]["end_time_s"])

@@ -1,8 +1,11 @@
 """experiments.train_episodes: the per-method figures from hand-made episode ends, and its
 usage errors."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
 from experiments import train_episodes
 
@@ -49,3 +52,68 @@ def test_paired_comparison_against_scipy_and_by_hand():
     assert same["same"] == 6 and same["wilcoxon_p"] == 1.0 and same["ci95_s"] == [0.0, 0.0]
     with pytest.raises(ValueError, match="same length"):
         train_episodes.paired(base, rl[:3])
+
+
+class _Scripted:
+    """An environment whose episodes follow a script: a contact from step ``contact`` on and a
+    fall from step ``fall`` on (the key's first word picks the script), one push every 5 steps;
+    ``done`` as PushRecoveryEnv's (a fall or a contact)."""
+
+    SCRIPTS = ((3, 6), (4, 99), (99, 2), (99, 99))  # (contact step, fall step) of each episode
+
+    def __init__(self):
+        import types
+        self.sim = types.SimpleNamespace(m=types.SimpleNamespace(nv=6), dt_s=0.001)
+        self.cfg = types.SimpleNamespace(ticks_per_step=20)
+
+    def reset(self, key):
+        from brax.envs.base import State
+        c, f = jnp.asarray(self.SCRIPTS)[key[1] % 4]
+        ps = _Pipeline(k=jnp.int32(0), contact=c, fall=f, sim=_sim(False, False))
+        return State(pipeline_state=ps, obs=jnp.zeros(25), reward=jnp.zeros(()),
+                     done=jnp.zeros(()), metrics=dict(pushes=jnp.zeros(())), info={})
+
+    def step(self, st, action):
+        ps = st.pipeline_state
+        k = ps.k + 1
+        coll, fell = k >= ps.contact, k >= ps.fall
+        ps = ps.replace(k=k, sim=_sim(coll, fell))
+        return st.replace(pipeline_state=ps, done=(coll | fell).astype(jnp.float32),
+                          metrics=dict(pushes=(k % 5 == 1).astype(jnp.float32)))
+
+
+@struct.dataclass
+class _Sim:  # the two flags of walking_sim.SimState that run_episodes reads
+    self_collision: jax.Array
+    fell: jax.Array
+
+
+@struct.dataclass
+class _Pipeline:  # the step counter, the script, the flags
+    k: jax.Array
+    contact: jax.Array
+    fall: jax.Array
+    sim: _Sim
+
+
+def _sim(coll, fell):
+    return _Sim(self_collision=jnp.asarray(coll), fell=jnp.asarray(fell))
+
+
+@pytest.mark.parametrize("end_at, end, contact, fell", [
+    ("done", [3, 4, 2, 10], [3, 4, 10, 10], [False, False, True, False]),
+    ("fall", [6, 10, 2, 10], [3, 4, 10, 10], [True, False, True, False]),
+])
+def test_run_episodes_ends_at_done_or_fall(end_at, end, contact, fell):
+    keys = jnp.stack([jnp.array([0, i], jnp.uint32) for i in range(4)])
+    r = train_episodes.run_episodes(_Scripted(), lambda obs: jnp.zeros(3), keys, n_steps=10,
+                                    chunk=4, end_at=end_at)
+    assert r["end_step"].tolist() == end and r["contact_step"].tolist() == contact
+    assert r["fell"].tolist() == fell
+    s = train_episodes.summarize(r, n_steps=10, dt_step_s=0.02)
+    if end_at == "fall":  # episode 0 touched at step 3 and fell at step 6
+        assert s["contact_then_fell"] == 1 and s["contact_to_fall_s"] == pytest.approx(0.06)
+    else:
+        assert s["contact_then_fell"] == 0 and s["contact_to_fall_s"] is None
+    with pytest.raises(ValueError, match="end_at must be 'done' or 'fall'"):
+        train_episodes.run_episodes(_Scripted(), None, keys, 10, end_at="contact")
