@@ -23,13 +23,18 @@ one with a leg-vs-leg contact pair within 3 mm gives the geoms (the flag turned 
 the 10 ticks before that sample). At that sample the record gives, in the heading frame of
 the base relative to the stance foot's sole with y toward the swing foot's side: the swing
 sole's position [m] (x, y, and its height z above the floor), the planned footstep 1 [m],
-and the applied region angle theta [deg].
+and the applied region angle theta [deg]; ``wbc_failed`` counts the log samples among the
+``WBC_WINDOW`` (0.1 s) up to the flag's first sample in which the WBC QP did not solve (where
+the leg-clearance rows are on, a contact with every solve converged means the rows were not
+enough; one after failed solves, that the WBC could not hold them).
 
 Output (``--out``): the run header, the settings, one record per robot (``force_N``,
-``direction_deg``, ``onset_s``, ``fell``, ``leg_contact``, and for a contact ``contact``
-with ``dt_s`` after the onset, ``in_ss``, ``geoms``, ``swing_sole_m``, ``footstep_m``,
-``theta_deg``) and ``summary``: counts of falls, contacts, robots with neither, and of each
-geom pair among the first contacts. A progress line per simulated second.
+``direction_deg``, ``onset_s``, ``fell``, ``fall_dt_s`` (the fall's time after the onset
+[s], to the log sample; null if none), ``leg_contact``, and for a contact ``contact`` with
+``dt_s`` after the onset, ``in_ss``, ``geoms``, ``swing_sole_m``, ``footstep_m``,
+``theta_deg``, ``wbc_failed``) and ``summary``: counts of falls, contacts, robots with
+neither, contacts before a fall (``contact_then_fell``), contacts after a failed WBC solve
+(``contact_after_wbc_fail``), and of each geom pair among the first contacts. A progress line per simulated second.
 """
 
 from __future__ import annotations
@@ -53,6 +58,7 @@ from kangaroo_mjx.results_io import write_json_atomic
 log = logging.getLogger("kangaroo_mjx.experiments.leg_contacts")
 
 SEARCH_TOL_M = 0.003  # contact distance that counts when replaying a logged sample
+WBC_WINDOW = 10  # log samples up to the contact's whose WBC solve is looked at (0.1 s)
 
 
 def _key_values(items, name: str, fields: dict) -> dict:
@@ -137,7 +143,9 @@ def first_contact(m, sensor, lg_i, row, sole_ids):
                 swing_sole_m=[round(float(sw[0]), 3), round(float(sg * sw[1]), 3),
                               round(float(d.site_xpos[swing, 2]), 3)],
                 footstep_m=[round(float(fs[0]), 3), round(float(sg * fs[1]), 3)],
-                theta_deg=round(math.degrees(float(lg_i.theta_rad[j])), 1))
+                theta_deg=round(math.degrees(float(lg_i.theta_rad[j])), 1),
+                wbc_failed=int((~np.asarray(lg_i.wbc_ok[max(j0 - WBC_WINDOW + 1, 0):j0 + 1],
+                                            bool)).sum()))
 
 
 def main(argv=None) -> int:
@@ -203,8 +211,11 @@ def main(argv=None) -> int:
     trials, pairs = [], collections.Counter()
     for i in range(B):
         one = jax.tree.map(lambda x, i=i: x[i], lg)
+        fell = bool(one.fell[-1])
         rec = dict(force_N=float(rows[i, 0]), direction_deg=float(rows[i, 1]),
-                   onset_s=float(rows[i, 2]), fell=bool(one.fell[-1]),
+                   onset_s=float(rows[i, 2]), fell=fell,
+                   fall_dt_s=(round(float(one.t_s[int(np.argmax(one.fell))] - rows[i, 2]), 3)
+                              if fell else None),
                    leg_contact=bool(one.self_collision[-1]))
         c = first_contact(sim.m, sim.sensor, one, rows[i], sole_ids)
         if c is not None:
@@ -214,6 +225,11 @@ def main(argv=None) -> int:
     summary = dict(n=B, fell=sum(t["fell"] for t in trials),
                    leg_contact=sum(t["leg_contact"] for t in trials),
                    neither=sum(not t["fell"] and not t["leg_contact"] for t in trials),
+                   contact_then_fell=sum(t["fell"] and "contact" in t
+                                         and t["contact"]["dt_s"] <= t["fall_dt_s"]
+                                         for t in trials),
+                   contact_after_wbc_fail=sum("contact" in t and t["contact"]["wbc_failed"] > 0
+                                              for t in trials),
                    first_contact_geoms=dict(pairs.most_common()))
     out = run_info(method=a.method, rule=rule_kw, controller=ctl_kw, vref_mps=a.vref,
                    wall_s=round(time.perf_counter() - t0, 1), summary=summary, trials=trials)

@@ -44,7 +44,8 @@ def test_first_contact_names_the_geoms_and_gives_the_feet_in_the_heading_frame()
         qpos=np.stack([plain, plain, crossed, crossed]),
         swing_left=np.ones(4, bool), in_ss=np.ones(4, bool),
         footstep_W=np.tile(p_right + np.array([[c, -s], [s, c]]) @ step_H, (4, 1)),
-        theta_rad=np.full(4, math.radians(30.0)), t_s=np.array([3.00, 3.01, 3.02, 3.03]))
+        theta_rad=np.full(4, math.radians(30.0)), t_s=np.array([3.00, 3.01, 3.02, 3.03]),
+        wbc_ok=np.array([False, True, False, False]))
     rec = leg_contacts.first_contact(m, sensor, lg, np.array([200.0, 90.0, 2.9]), sole)
     assert ["leg_left_shank_col", "leg_right_shank_col"] in rec["geoms"]
     assert rec["dt_s"] == pytest.approx(0.12)
@@ -52,6 +53,7 @@ def test_first_contact_names_the_geoms_and_gives_the_feet_in_the_heading_frame()
     np.testing.assert_allclose(rec["swing_sole_m"][:2], [0.0, -2 * y0], atol=2e-3)
     np.testing.assert_allclose(rec["footstep_m"], step_H, atol=2e-3)
     assert rec["theta_deg"] == pytest.approx(30.0)
+    assert rec["wbc_failed"] == 2  # samples 0 and 2, up to the flag's first sample (2)
     lg.self_collision[:] = False
     assert leg_contacts.first_contact(m, sensor, lg, np.array([200.0, 90.0, 2.9]), sole) is None
 
