@@ -104,6 +104,12 @@ class ControllerConfig:
         leg-clearance rows; the dynamics then carry the leg capsules). None (the default): no
         such rows, unless the WBC config given has them. A cross-over step then keeps the legs
         apart in the WBC, whatever the planner and the swing reference ask.
+      leg_clearance_band_m: the gap [m] below which a pair's row is on
+        (``wbc_jax.WBCConfig.leg_clear_act_m``), in (``leg_clearance_m``, 0.5]; needs
+        ``leg_clearance_m``. None (the default): the WBC config's (0.05 m). A wider band
+        starts braking a closing leg earlier: the barrier's critically damped approach stops a
+        closing speed v within ``band - leg_clearance_m`` only for v below about
+        sqrt(kp) (band - leg_clearance_m), 20 1/s times that distance with the WBC's kp.
       matmul_precision: precision of the tick's float32 matrix products (dynamics quantities,
         planner, DCM tracking), one of ``qp_jax.MATMUL_PRECISIONS``. ``"highest"`` (the
         default) is full float32; ``"default"`` leaves it to the platform, which on recent
@@ -120,6 +126,7 @@ class ControllerConfig:
     swing_cross_ramp_m: float = struct.field(pytree_node=False, default=0.05)
     swing_cross_apex_m: float | None = struct.field(pytree_node=False, default=None)
     leg_clearance_m: float | None = struct.field(pytree_node=False, default=None)
+    leg_clearance_band_m: float | None = struct.field(pytree_node=False, default=None)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
 
     def __post_init__(self):
@@ -133,6 +140,12 @@ class ControllerConfig:
             check_range("swing_cross_apex_m", self.swing_cross_apex_m, 0.0, 0.5, unit="m")
         if self.leg_clearance_m is not None:
             check_range("leg_clearance_m", self.leg_clearance_m, 0.0, 0.2, unit="m")
+        if self.leg_clearance_band_m is not None:
+            if self.leg_clearance_m is None:
+                raise ValueError("leg_clearance_band_m needs leg_clearance_m (the clearance "
+                                 "whose rows the band switches on)")
+            check_range("leg_clearance_band_m", self.leg_clearance_band_m,
+                        self.leg_clearance_m, 0.5, lo_open=True, unit="m")
         qp_jax.check_matmul_precision("matmul_precision", self.matmul_precision)
 
 
@@ -351,8 +364,14 @@ class WalkingController:
         self.planner_cfg = planner_cfg or default_planner_config(self.info)
         self.wbc_cfg = wbc_cfg or default_wbc_config(
             self.info, com_height_m=self.planner_cfg.com_height_m)
+        band = self.cfg.leg_clearance_band_m
+        if (band is not None and given is not None and wbc_cfg.leg_clear_act_m != band):
+            raise ValueError(f"ControllerConfig.leg_clearance_band_m={band} and the WBC config's "
+                             f"leg_clear_act_m={wbc_cfg.leg_clear_act_m} disagree")
         if clear is not None:
             self.wbc_cfg = self.wbc_cfg.replace(leg_clear_m=clear)
+        if band is not None:
+            self.wbc_cfg = self.wbc_cfg.replace(leg_clear_act_m=band)
         self.com_height_ref_m = (self.planner_cfg.com_height_m if self.cfg.com_height_ref_m
                                  is None else self.cfg.com_height_ref_m)
         self.tau_max = jnp.asarray(self.info.tau_max)

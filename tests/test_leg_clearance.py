@@ -209,6 +209,19 @@ def test_controller_passes_the_clearance_to_the_wbc():
         WalkingController(m, wbc_cfg=wbc_cfg, cfg=ControllerConfig(leg_clearance_m=0.015))
     with pytest.raises(ValueError, match="leg_clearance_m"):
         ControllerConfig(leg_clearance_m=0.5)
+    # the band: passed on, refused without a clearance, at or below it, or against a WBC
+    # config whose rows have another band
+    wide = WalkingController(m, cfg=ControllerConfig(leg_clearance_m=0.02,
+                                                     leg_clearance_band_m=0.15))
+    assert (wide.wbc_cfg.leg_clear_m, wide.wbc_cfg.leg_clear_act_m) == (0.02, 0.15)
+    assert ctl.wbc_cfg.leg_clear_act_m == default_wbc_config(ctl.info).leg_clear_act_m
+    with pytest.raises(ValueError, match="leg_clearance_band_m needs leg_clearance_m"):
+        ControllerConfig(leg_clearance_band_m=0.15)
+    with pytest.raises(ValueError, match=r"leg_clearance_band_m.*\(0.02, 0.5\]"):
+        ControllerConfig(leg_clearance_m=0.02, leg_clearance_band_m=0.02)
+    with pytest.raises(ValueError, match="leg_clearance_band_m=0.15.*leg_clear_act_m=0.05"):
+        WalkingController(m, wbc_cfg=default_wbc_config(ctl.info, leg_clear_m=0.02),
+                          cfg=ControllerConfig(leg_clearance_m=0.02, leg_clearance_band_m=0.15))
     with pytest.raises(ValueError, match="leg_clear_act_m"):
         default_wbc_config(ctl.info, leg_clear_m=0.05, leg_clear_act_m=0.04)
     with pytest.raises(ValueError, match="leg_capsules=True"):
