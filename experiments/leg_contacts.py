@@ -34,7 +34,8 @@ Output (``--out``): the run header, the settings, one record per robot (``force_
 ``dt_s`` after the onset, ``in_ss``, ``geoms``, ``swing_sole_m``, ``footstep_m``,
 ``theta_deg``, ``wbc_failed``) and ``summary``: counts of falls, contacts, robots with
 neither, contacts before a fall (``contact_then_fell``), contacts after a failed WBC solve
-(``contact_after_wbc_fail``), and of each geom pair among the first contacts. A progress line per simulated second.
+(``contact_after_wbc_fail``), and of each geom pair among the first contacts. A progress
+line per simulated second.
 """
 
 from __future__ import annotations

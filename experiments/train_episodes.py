@@ -23,10 +23,10 @@ comparison (``paired``: how many RL episodes last longer and shorter, the mean d
 a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Per episode: ``end_time_s`` and
 ``contact_time_s``, the time of the first leg-vs-leg contact (null if none); with ``--end-at
 fall`` also the summary's ``contact_then_fell`` (episodes with a contact that later fell) and
-``contact_to_fall_s`` (the median time from the contact to that fall). Episodes run in chunks of 1 s;
-the run stops once every episode has ended. The state bank is recorded with the policy's bank
-settings and ``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a training run's
-cached ``bank.npz`` (the bank the policy was trained from).
+``contact_to_fall_s`` (the median time from the contact to that fall). Episodes run in chunks
+of 1 s; the run stops once every episode has ended. The state bank is recorded with the
+policy's bank settings and ``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a
+training run's cached ``bank.npz`` (the bank the policy was trained from).
 """
 
 from __future__ import annotations
