@@ -5,7 +5,8 @@ Usage::
 
     python -m experiments.leg_contacts [--method baseline | rule | POLICY_DIR]
         [--forces 150,250,350] [--directions 8] [--onsets 3.05,3.35] [--vref 0.3]
-        [--rule KEY=VALUE ...] [--controller KEY=VALUE ...] [--out results/leg_contacts.json]
+        [--rule KEY=VALUE ...] [--controller KEY=VALUE ...] [--wbc KEY=VALUE ...]
+        [--out results/leg_contacts.json]
 
 The pushes are every combination of ``--forces`` [N], ``--directions`` directions evenly over
 360 deg (heading frame, 0 forward, 90 left) and ``--onsets`` [s], one robot each, pushed once
@@ -14,7 +15,9 @@ robot starts from its state at (or just before) its onset and runs 3 s. ``--meth
 baseline, ``region_rule.CaptureRegionRule`` (``--rule`` sets ``RegionRuleConfig`` fields) or
 a policy folder. ``--controller`` sets ``controller.ControllerConfig`` fields over the
 method's own (the training defaults for the rule, the controller's defaults for the
-baseline; a policy folder keeps its own), e.g. ``--controller swing_cross_apex_m=0.12``.
+baseline; a policy folder keeps its own), e.g. ``--controller swing_cross_apex_m=0.12``;
+``--wbc`` sets ``wbc_jax.WBCConfig`` fields over the model's defaults in the same way, e.g.
+``--wbc qp_max_iter=100``.
 
 The simulation is MJX, batched. The contact itself is found afterwards: the log sample
 (every 10 ticks) where the latched ``self_collision`` flag first turns on, and the samples
@@ -30,18 +33,22 @@ enough; one after failed solves, that the WBC could not hold them).
 
 Output (``--out``): the run header, the settings, one record per robot (``force_N``,
 ``direction_deg``, ``onset_s``, ``fell``, ``fall_dt_s`` (the fall's time after the onset
-[s], to the log sample; null if none), ``leg_contact``, and for a contact ``contact`` with
-``dt_s`` after the onset, ``in_ss``, ``geoms``, ``swing_sole_m``, ``footstep_m``,
-``theta_deg``, ``wbc_failed``) and ``summary``: counts of falls, contacts, robots with
-neither, contacts before a fall (``contact_then_fell``), contacts after a failed WBC solve
-(``contact_after_wbc_fail``), and of each geom pair among the first contacts. A progress
-line per simulated second.
+[s], to the log sample; null if none), ``wbc_failed_frac`` (the fraction of the log samples
+from the onset to the fall or the end in which the WBC QP did not solve), ``leg_contact``,
+and for a contact ``contact`` with ``dt_s`` after the onset, ``in_ss``, ``geoms``,
+``swing_sole_m``, ``footstep_m``, ``theta_deg``, ``wbc_failed``) and ``summary``: counts of
+falls, contacts, robots with neither, contacts before a fall (``contact_then_fell``), contacts
+after a failed WBC solve (``contact_after_wbc_fail``), the mean ``wbc_failed_frac`` of the
+robots that touched, that fell without touching and that did neither
+(``wbc_failed_frac_mean``), and of each geom pair among the first contacts. A progress line
+per simulated second.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import logging
 import math
 import pathlib
@@ -86,30 +93,33 @@ def push_rows(forces, n_directions: int, onsets) -> np.ndarray:
     return np.array([(f, d, o) for f in forces for d in dirs for o in onsets], float)
 
 
-def build(method: str, rule_kw: dict, ctl_kw: dict):
-    """(sim, policy or None) for ``method`` with the controller overrides ``ctl_kw``."""
+def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
+    """(sim, policy or None) for ``method`` with the controller overrides ``ctl_kw`` and the
+    WBC overrides ``wbc_kw``."""
     import dataclasses
 
-    from kangaroo_mjx.controller import ControllerConfig, WalkingController
+    from kangaroo_mjx.controller import ControllerConfig, WalkingController, default_wbc_config
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.policy import Policy, make_policy_sim
+    from kangaroo_mjx.policy import Policy
     from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
-    from kangaroo_mjx.robot import load_model
+    from kangaroo_mjx.robot import RobotInfo, load_model
 
+    m = load_model()
+    wbc_cfg = default_wbc_config(RobotInfo.from_model(m), **wbc_kw) if wbc_kw else None
     if method == "baseline":
-        m = load_model()
-        return WalkingSim(m, WalkingController(m, cfg=ControllerConfig(**ctl_kw)),
+        return WalkingSim(m, WalkingController(m, wbc_cfg=wbc_cfg, cfg=ControllerConfig(**ctl_kw)),
                           SimConfig(mode="baseline", max_pushes=1)), None
     if method == "rule":
         rule = CaptureRegionRule(RegionRuleConfig(**rule_kw))
         pol = CaptureRegionRule(rule.cfg, controller_cfg=dataclasses.replace(
             rule.controller_cfg, **ctl_kw))
     else:
-        if ctl_kw:
-            raise ValueError("--controller applies to baseline and rule only (a policy acts "
-                             "through the controller it was trained with)")
+        if ctl_kw or wbc_kw:
+            raise ValueError("--controller and --wbc apply to baseline and rule only (a policy "
+                             "acts through the controller it was trained with)")
         pol = Policy.load(method)
-    return make_policy_sim(pol.controller_cfg, pol.sim_mode, max_pushes=1), pol
+    return WalkingSim(m, WalkingController(m, wbc_cfg=wbc_cfg, cfg=pol.controller_cfg),
+                      SimConfig(mode=pol.sim_mode, max_pushes=1)), pol
 
 
 def first_contact(m, sensor, lg_i, row, sole_ids):
@@ -171,6 +181,8 @@ def main(argv=None) -> int:
                     help="RegionRuleConfig fields (--method rule)")
     ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
                     help="ControllerConfig fields over the method's own")
+    ap.add_argument("--wbc", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="wbc_jax.WBCConfig fields over the model's defaults")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/leg_contacts.json"))
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
@@ -188,7 +200,12 @@ def main(argv=None) -> int:
         ctl_kw = _key_values(a.controller, "--controller", {
             f: (0.0 if getattr(ControllerConfig(), f) is None else getattr(ControllerConfig(), f))
             for f in ControllerConfig.__dataclass_fields__})
-        sim, pol = build(a.method, rule_kw, ctl_kw)
+        from kangaroo_mjx.wbc_jax import WBCConfig
+        wbc_fields = {f.name: f.default for f in dataclasses.fields(WBCConfig)}
+        wbc_kw = _key_values(a.wbc, "--wbc", {
+            k: (0.0 if v is None or v is dataclasses.MISSING else v)
+            for k, v in wbc_fields.items()})
+        sim, pol = build(a.method, rule_kw, ctl_kw, wbc_kw)
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     setup_logging(a.quiet)
@@ -213,11 +230,15 @@ def main(argv=None) -> int:
     for i in range(B):
         one = jax.tree.map(lambda x, i=i: x[i], lg)
         fell = bool(one.fell[-1])
+        after = np.asarray(one.t_s) >= rows[i, 2]
+        if fell:
+            after &= np.arange(after.size) <= int(np.argmax(one.fell))
+        wbc_fail = float((~np.asarray(one.wbc_ok, bool))[after].mean()) if after.any() else 0.0
         rec = dict(force_N=float(rows[i, 0]), direction_deg=float(rows[i, 1]),
                    onset_s=float(rows[i, 2]), fell=fell,
                    fall_dt_s=(round(float(one.t_s[int(np.argmax(one.fell))] - rows[i, 2]), 3)
                               if fell else None),
-                   leg_contact=bool(one.self_collision[-1]))
+                   wbc_failed_frac=round(wbc_fail, 3), leg_contact=bool(one.self_collision[-1]))
         c = first_contact(sim.m, sim.sensor, one, rows[i], sole_ids)
         if c is not None:
             rec["contact"] = c
@@ -231,8 +252,16 @@ def main(argv=None) -> int:
                                          for t in trials),
                    contact_after_wbc_fail=sum("contact" in t and t["contact"]["wbc_failed"] > 0
                                               for t in trials),
+                   wbc_failed_frac_mean={
+                       g: (round(float(np.mean(v)), 3) if v else None) for g, v in (
+                           ("touched", [t["wbc_failed_frac"] for t in trials
+                                        if t["leg_contact"]]),
+                           ("fell_untouched", [t["wbc_failed_frac"] for t in trials
+                                               if t["fell"] and not t["leg_contact"]]),
+                           ("neither", [t["wbc_failed_frac"] for t in trials
+                                        if not t["fell"] and not t["leg_contact"]]))},
                    first_contact_geoms=dict(pairs.most_common()))
-    out = run_info(method=a.method, rule=rule_kw, controller=ctl_kw, vref_mps=a.vref,
+    out = run_info(method=a.method, rule=rule_kw, controller=ctl_kw, wbc=wbc_kw, vref_mps=a.vref,
                    wall_s=round(time.perf_counter() - t0, 1), summary=summary, trials=trials)
     write_json_atomic(a.out, out)
     log.info("summary: %s", summary)

@@ -72,7 +72,11 @@ def test_push_rows_cover_every_combination():
     (["--method", "no/such/folder"], "--method"),
     (["--directions", "0"], "--directions"),
     (["--method", "assets/policies/capture-region-bc", "--controller", "swing_apex_m=0.1"],
-     "baseline and rule only")])
+     "baseline and rule only"),
+    (["--method", "assets/policies/capture-region-bc", "--wbc", "qp_max_iter=80"],
+     "baseline and rule only"),
+    (["--wbc", "qp_max_iter=0"], "qp_max_iter"),
+    (["--wbc", "no_such_field=1"], "--wbc: expected KEY=VALUE")])
 def test_bad_arguments_are_refused(argv, msg, capsys):
     with pytest.raises(SystemExit):
         leg_contacts.main(argv)
