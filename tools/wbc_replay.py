@@ -1,0 +1,182 @@
+"""The WBC QP at the ticks where it did not solve in a pushed robot, solved again by PIQP.
+
+Usage::
+
+    python -m tools.wbc_replay [--push 300,0,3.05] [--seconds 1.0] [--max-ticks 8]
+        [--controller KEY=VALUE ...] [--mode baseline] [--save QPS.npz]
+    python -m tools.wbc_replay --float64 QPS.npz
+
+One robot walks from rest at 0.3 m/s (``WalkingSim``, MJX, the mode ``--mode`` with nominal
+step parameters; ``--controller`` sets ``ControllerConfig`` fields, e.g.
+``leg_clearance_m=0.02``), is pushed once for 0.1 s (``--push FORCE_N,DIR_DEG,ONSET_S``) and
+runs tick by tick until the onset plus ``--seconds``. At the first ``--max-ticks`` ticks whose
+WBC QP did not report SOLVED, the same QP (``wbc_jax.build_wbc_qp`` of that tick's inputs,
+float32) is solved again by PIQP's dense solver in float64 (default settings, keyword
+arguments) and by ``qp_jax`` with 200 iterations. Printed per tick: the tick's status,
+iterations and residuals (scaled primal, dual, gap), PIQP's status, and the largest
+difference [Nm] between the tick's torques and PIQP's (the torques of both taken as the tick
+takes them: ``M_a qdd + h_a - G_a rho``, clipped to the limits). A small difference says the
+solve stopped near the solution (the residuals did not reach the float32 tolerances); a large
+one with PIQP solving says the interior point lost its way; PIQP failing too says the QP has
+no solution (or one PIQP cannot find either).
+
+``--save`` writes those QPs (the ``WBCQP`` arrays, stacked) to an npz file; ``--float64 FILE``
+then solves each with ``qp_jax`` in float64 (``jax_enable_x64``, the WBC's solver options,
+the float64 tolerances) and with PIQP, and prints both statuses and the largest difference of
+their solutions: whether the interior point fails in float32 only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def piqp_status_and_x(qp):
+    """(PIQP status name, x [n] float64 or None) of a ``wbc_jax.WBCQP``, dense solver."""
+    import piqp
+
+    f = lambda a: np.array(a, float)  # noqa: E731  (a writable float64 copy)
+    s = piqp.DenseSolver()
+    kw = dict(P=f(qp.H), c=f(qp.g), x_l=f(qp.lb), x_u=f(qp.ub), G=f(qp.A), h_l=f(qp.l),
+              h_u=f(qp.u), A=f(qp.A_eq), b=f(qp.b_eq))
+    for k in ("x_l", "h_l"):
+        kw[k][kw[k] < -1e19] = -np.inf
+    for k in ("x_u", "h_u"):
+        kw[k][kw[k] > 1e19] = np.inf
+    s.setup(**kw)
+    status = s.solve()
+    x = np.array(s.result.x) if status == piqp.PIQP_SOLVED else None
+    return str(status).split(".")[-1], x
+
+
+def torques(qp, dyn, x, tau_max):
+    """[na] torques of a QP solution x, as ``wbc_jax`` takes them, clipped to the limits."""
+    nv = np.asarray(dyn.M).shape[0]
+    qdd, rho = x[:nv], x[nv:]
+    tau = (np.asarray(dyn.M, float)[6:] @ qdd + np.asarray(dyn.h, float)[6:]
+           - np.asarray(qp.G, float)[6:] @ rho)
+    return np.clip(tau, -np.asarray(tau_max), np.asarray(tau_max))
+
+
+def float64_check(path) -> int:
+    """Solve the QPs saved by ``--save`` with qp_jax in float64 and with PIQP (docstring)."""
+    jax.config.update("jax_enable_x64", True)
+    from kangaroo_mjx import qp_jax, wbc_jax
+    from kangaroo_mjx.controller import default_wbc_config
+    from kangaroo_mjx.robot import RobotInfo, load_model
+
+    z = np.load(path)
+    cfg = default_wbc_config(RobotInfo.from_model(load_model()))
+    names = [f.name for f in dataclasses.fields(wbc_jax.WBCQP)]
+    for k in range(z["H"].shape[0]):
+        qp = wbc_jax.WBCQP(**{n: jnp.asarray(z[n][k], jnp.float64) for n in names})
+        r = jax.jit(wbc_jax.solve_wbc_qp, static_argnums=0)(cfg, qp)
+        st, x = piqp_status_and_x(qp)
+        dx = float(np.abs(np.asarray(r.x) - x).max()) if x is not None else float("nan")
+        print(f"QP {k} (t = {float(z['t_s'][k]):.3f} s): qp_jax float64 "
+              f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} iterations; "
+              f"PIQP {st}; max |x - x_PIQP| {dx:.3g}", flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    from experiments.common import float_list
+    from experiments.leg_contacts import _key_values
+    from kangaroo_mjx import wbc_jax
+    from kangaroo_mjx.controller import ControllerConfig, WalkingController
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+    from kangaroo_mjx.robot import load_model
+
+    ap = argparse.ArgumentParser(prog="python -m tools.wbc_replay",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--push", type=float_list("--push"), default=[300.0, 0.0, 3.05],
+                    help="FORCE_N,DIR_DEG,ONSET_S")
+    ap.add_argument("--seconds", type=float, default=1.0, help="run this long after the onset")
+    ap.add_argument("--max-ticks", type=int, default=8, help="failed ticks to solve again")
+    ap.add_argument("--mode", default="baseline", choices=("baseline", "parametrised_qp"))
+    ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--save", default=None, help="write the failed ticks' QPs to this npz")
+    ap.add_argument("--float64", default=None, metavar="QPS.npz",
+                    help="solve saved QPs in float64 instead of running the robot")
+    a = ap.parse_args(argv)
+    if a.float64 is not None:
+        return float64_check(a.float64)
+    if len(a.push) != 3:
+        ap.error(f"--push must be FORCE_N,DIR_DEG,ONSET_S, got {a.push}")
+    if not 0.0 < a.seconds <= 5.0:
+        ap.error(f"--seconds must be in (0, 5] s, got {a.seconds:g}")
+    if not 1 <= a.max_ticks <= 100:
+        ap.error(f"--max-ticks must be in [1, 100], got {a.max_ticks}")
+    try:
+        ctl_kw = _key_values(a.controller, "--controller", {
+            f.name: (0.0 if f.default is None else f.default)
+            for f in dataclasses.fields(ControllerConfig)})
+        m = load_model()
+        sim = WalkingSim(m, WalkingController(m, cfg=ControllerConfig(**ctl_kw)),
+                         SimConfig(mode=a.mode, max_pushes=1))
+    except ValueError as e:
+        ap.error(str(e))
+    ctl = sim.ctl
+    v_ref = jnp.asarray([0.3, 0.0], jnp.float32)
+    pushes = Pushes.make([tuple(a.push)], max_pushes=1)
+    params = None
+    if a.mode != "baseline":
+        from kangaroo_mjx.controller import StepParams
+        pc = ctl.planner_cfg
+        params = StepParams(f_hz=jnp.float32(pc.f_nom_hz), r_ss=jnp.float32(pc.r_ss_nom),
+                            theta_rad=jnp.float32(0.0))
+    step = jax.jit(lambda s: sim.step(s, v_ref, pushes, params))
+
+    def qp_of(s):
+        c, q, v = sim._controller_inputs(s)
+        dyn, tgt = ctl.wbc_targets(c, q, v, v_ref, mode=a.mode, params=params)
+        qp = wbc_jax.build_wbc_qp(ctl.wbc_cfg, dyn, tgt, ctl.tau_max)
+        out, res = wbc_jax.solve_wbc_with_result(ctl.wbc_cfg, dyn, tgt, ctl.tau_max)
+        long = wbc_jax.solve_wbc_qp(ctl.wbc_cfg.replace(qp_max_iter=200), qp)
+        return dyn, qp, out, res, long
+
+    qp_of = jax.jit(qp_of)
+    s = sim.reset()
+    n_ticks = int(round((a.push[2] + a.seconds) / sim.dt_s))
+    done, fails, saved = 0, 0, []
+    print("t [s]  status iters  primal    dual      gap       | 200 iters: status | PIQP status"
+          "          | max |tau - tau_PIQP| [Nm]")
+    for _ in range(n_ticks):
+        s_before = s
+        s, lg = step(s)
+        if bool(lg.wbc_ok) or bool(s.fell):
+            if bool(s.fell):
+                print(f"fell at {float(lg.t_s):.3f} s")
+                break
+            continue
+        fails += 1
+        if done >= a.max_ticks:
+            continue
+        dyn, qp, out, res, long = jax.tree.map(np.asarray, qp_of(s_before))
+        saved.append((float(lg.t_s), qp))
+        st, x = piqp_status_and_x(qp)
+        dtau = (float(np.abs(np.asarray(out.tau) - torques(qp, dyn, x, ctl.tau_max)).max())
+                if x is not None else float("nan"))
+        print(f"{float(lg.t_s):.3f}  {int(out.status)}      {int(out.iterations):3d}    "
+              f"{float(res.primal_residual):.2e}  {float(res.dual_residual):.2e}  "
+              f"{float(res.gap):.2e}  | {int(long.status)} ({int(long.iterations)})         "
+              f"| {st:20s} | {dtau:.3g}", flush=True)
+        done += 1
+    print(f"{fails} ticks of {n_ticks} with the WBC QP not solved")
+    if a.save and saved:
+        names = [f.name for f in dataclasses.fields(wbc_jax.WBCQP)]
+        np.savez(a.save, t_s=np.array([t for t, _ in saved]),
+                 **{n: np.stack([np.asarray(getattr(q, n)) for _, q in saved]) for n in names})
+        print(f"wrote {a.save}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
