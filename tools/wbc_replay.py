@@ -5,6 +5,7 @@ Usage::
     python -m tools.wbc_replay [--push 300,0,3.05] [--seconds 1.0] [--max-ticks 8]
         [--controller KEY=VALUE ...] [--mode baseline] [--save QPS.npz]
     python -m tools.wbc_replay --float64 QPS.npz
+    python -m tools.wbc_replay --sweep QPS.npz
 
 One robot walks from rest at 0.3 m/s (``WalkingSim``, MJX, the mode ``--mode`` with nominal
 step parameters; ``--controller`` sets ``ControllerConfig`` fields, e.g.
@@ -23,7 +24,10 @@ no solution (or one PIQP cannot find either).
 ``--save`` writes those QPs (the ``WBCQP`` arrays, stacked) to an npz file; ``--float64 FILE``
 then solves each with ``qp_jax`` in float64 (``jax_enable_x64``, the WBC's solver options,
 the float64 tolerances) and with PIQP, and prints both statuses and the largest difference of
-their solutions: whether the interior point fails in float32 only.
+their solutions: whether the interior point fails in float32 only. ``--sweep FILE`` solves
+them in float32 with each combination of ``WBCConfig.qp_start`` (lsq, bounds), ``qp_refine``
+(none, both), ``qp_newton`` (structured_stacked, dense) and ``qp_max_iter`` (40, 200), and
+prints how many each solves.
 """
 
 from __future__ import annotations
@@ -68,20 +72,46 @@ def float64_check(path) -> int:
     """Solve the QPs saved by ``--save`` with qp_jax in float64 and with PIQP (docstring)."""
     jax.config.update("jax_enable_x64", True)
     from kangaroo_mjx import qp_jax, wbc_jax
+
+    qps, t_s, cfg = _saved(path, jnp.float64)
+    for k in range(t_s.size):
+        qp = jax.tree.map(lambda a, k=k: a[k], qps)
+        r = jax.jit(wbc_jax.solve_wbc_qp, static_argnums=0)(cfg, qp)
+        st, x = piqp_status_and_x(qp)
+        dx = float(np.abs(np.asarray(r.x) - x).max()) if x is not None else float("nan")
+        print(f"QP {k} (t = {float(t_s[k]):.3f} s): qp_jax float64 "
+              f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} iterations; "
+              f"PIQP {st}; max |x - x_PIQP| {dx:.3g}", flush=True)
+    return 0
+
+
+def _saved(path, dtype):
+    """(the saved QPs as one batched ``WBCQP`` in ``dtype``, the default WBC config)."""
+    from kangaroo_mjx import wbc_jax
     from kangaroo_mjx.controller import default_wbc_config
     from kangaroo_mjx.robot import RobotInfo, load_model
 
     z = np.load(path)
-    cfg = default_wbc_config(RobotInfo.from_model(load_model()))
-    names = [f.name for f in dataclasses.fields(wbc_jax.WBCQP)]
-    for k in range(z["H"].shape[0]):
-        qp = wbc_jax.WBCQP(**{n: jnp.asarray(z[n][k], jnp.float64) for n in names})
-        r = jax.jit(wbc_jax.solve_wbc_qp, static_argnums=0)(cfg, qp)
-        st, x = piqp_status_and_x(qp)
-        dx = float(np.abs(np.asarray(r.x) - x).max()) if x is not None else float("nan")
-        print(f"QP {k} (t = {float(z['t_s'][k]):.3f} s): qp_jax float64 "
-              f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} iterations; "
-              f"PIQP {st}; max |x - x_PIQP| {dx:.3g}", flush=True)
+    qps = wbc_jax.WBCQP(**{f.name: jnp.asarray(z[f.name], dtype)
+                           for f in dataclasses.fields(wbc_jax.WBCQP)})
+    return qps, z["t_s"], default_wbc_config(RobotInfo.from_model(load_model()))
+
+
+def sweep(path) -> int:
+    """Solve the saved QPs in float32 with each combination of solver options (docstring)."""
+    import itertools
+
+    from kangaroo_mjx import wbc_jax
+
+    qps, _, base = _saved(path, jnp.float32)
+    for start, refine, newton, iters in itertools.product(
+            ("lsq", "bounds"), ("none", "both"), ("structured_stacked", "dense"), (40, 200)):
+        cfg = base.replace(qp_start=start, qp_refine=refine, qp_newton=newton,
+                           qp_max_iter=iters)
+        r = jax.jit(jax.vmap(lambda q, cfg=cfg: wbc_jax.solve_wbc_qp(cfg, q)))(qps)
+        st = np.asarray(r.status)
+        print(f"qp_start={start} qp_refine={refine} qp_newton={newton} qp_max_iter={iters}: "
+              f"{int((st == 0).sum())} of {st.size} solved", flush=True)
     return 0
 
 
@@ -105,9 +135,13 @@ def main(argv=None) -> int:
     ap.add_argument("--save", default=None, help="write the failed ticks' QPs to this npz")
     ap.add_argument("--float64", default=None, metavar="QPS.npz",
                     help="solve saved QPs in float64 instead of running the robot")
+    ap.add_argument("--sweep", default=None, metavar="QPS.npz",
+                    help="solve saved QPs with each combination of solver options")
     a = ap.parse_args(argv)
     if a.float64 is not None:
         return float64_check(a.float64)
+    if a.sweep is not None:
+        return sweep(a.sweep)
     if len(a.push) != 3:
         ap.error(f"--push must be FORCE_N,DIR_DEG,ONSET_S, got {a.push}")
     if not 0.0 < a.seconds <= 5.0:
