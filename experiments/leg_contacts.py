@@ -96,8 +96,6 @@ def push_rows(forces, n_directions: int, onsets) -> np.ndarray:
 def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
     """(sim, policy or None) for ``method`` with the controller overrides ``ctl_kw`` and the
     WBC overrides ``wbc_kw``."""
-    import dataclasses
-
     from kangaroo_mjx.controller import ControllerConfig, WalkingController, default_wbc_config
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import Policy
