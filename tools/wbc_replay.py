@@ -5,7 +5,7 @@ Usage::
     python -m tools.wbc_replay [--push 300,0,3.05] [--seconds 1.0] [--max-ticks 8]
         [--controller KEY=VALUE ...] [--mode baseline] [--save QPS.npz]
     python -m tools.wbc_replay --float64 QPS.npz
-    python -m tools.wbc_replay --sweep QPS.npz
+    python -m tools.wbc_replay --sweep QPS.npz [--w-rho 1e-5,1e-3,1e-1]
 
 One robot walks from rest at 0.3 m/s (``WalkingSim``, MJX, the mode ``--mode`` with nominal
 step parameters; ``--controller`` sets ``ControllerConfig`` fields, e.g.
@@ -27,7 +27,9 @@ the float64 tolerances) and with PIQP, and prints both statuses and the largest 
 their solutions: whether the interior point fails in float32 only. ``--sweep FILE`` solves
 them in float32 with each combination of ``WBCConfig.qp_start`` (lsq, bounds), ``qp_refine``
 (none, both), ``qp_newton`` (structured_stacked, dense) and ``qp_max_iter`` (40, 200), and
-prints how many each solves.
+prints how many each solves; then, with the default options, the same QPs with the contact
+coefficients' regularisation ``WBCConfig.w_rho`` (1e-5) raised to each ``--w-rho`` value (the
+rho block of H set to 2 w_rho I; this changes the QP, not only the solve).
 """
 
 from __future__ import annotations
@@ -97,8 +99,9 @@ def _saved(path, dtype):
     return qps, z["t_s"], default_wbc_config(RobotInfo.from_model(load_model()))
 
 
-def sweep(path) -> int:
-    """Solve the saved QPs in float32 with each combination of solver options (docstring)."""
+def sweep(path, w_rho=()) -> int:
+    """Solve the saved QPs in float32 with each combination of solver options, then with each
+    rho regularisation ``w_rho`` (docstring)."""
     import itertools
 
     from kangaroo_mjx import wbc_jax
@@ -112,6 +115,13 @@ def sweep(path) -> int:
         st = np.asarray(r.status)
         print(f"qp_start={start} qp_refine={refine} qp_newton={newton} qp_max_iter={iters}: "
               f"{int((st == 0).sum())} of {st.size} solved", flush=True)
+    n_rho = qps.G.shape[-1]
+    solve = jax.jit(jax.vmap(lambda q: wbc_jax.solve_wbc_qp(base, q)))
+    for w in w_rho:
+        d = np.zeros(qps.H.shape[-1], np.float32)
+        d[-n_rho:] = 2.0 * (w - base.w_rho)
+        st = np.asarray(solve(qps.replace(H=qps.H + jnp.diag(jnp.asarray(d)))).status)
+        print(f"w_rho={w:g}: {int((st == 0).sum())} of {st.size} solved", flush=True)
     return 0
 
 
@@ -137,11 +147,13 @@ def main(argv=None) -> int:
                     help="solve saved QPs in float64 instead of running the robot")
     ap.add_argument("--sweep", default=None, metavar="QPS.npz",
                     help="solve saved QPs with each combination of solver options")
+    ap.add_argument("--w-rho", type=float_list("--w-rho", 0.0, 10.0), default=[],
+                    help="with --sweep: rho regularisations to try")
     a = ap.parse_args(argv)
     if a.float64 is not None:
         return float64_check(a.float64)
     if a.sweep is not None:
-        return sweep(a.sweep)
+        return sweep(a.sweep, a.w_rho)
     if len(a.push) != 3:
         ap.error(f"--push must be FORCE_N,DIR_DEG,ONSET_S, got {a.push}")
     if not 0.0 < a.seconds <= 5.0:
