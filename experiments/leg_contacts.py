@@ -59,7 +59,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from experiments.common import float_list, run_info, setup_logging
+from experiments.common import float_list, key_values, run_info, setup_logging
 from kangaroo_mjx.frames import rot2d
 from kangaroo_mjx.results_io import write_json_atomic
 
@@ -67,24 +67,6 @@ log = logging.getLogger("kangaroo_mjx.experiments.leg_contacts")
 
 SEARCH_TOL_M = 0.003  # contact distance that counts when replaying a logged sample
 WBC_WINDOW = 10  # log samples up to the contact's whose WBC solve is looked at (0.1 s)
-
-
-def _key_values(items, name: str, fields: dict) -> dict:
-    """``KEY=VALUE`` strings as {field: value}, the value typed as the field's default."""
-    out = {}
-    for it in items:
-        k, sep, v = it.partition("=")
-        if not sep or k not in fields:
-            raise ValueError(f"{name}: expected KEY=VALUE with KEY one of {sorted(fields)}, "
-                             f"got {it!r}")
-        d = fields[k]
-        try:
-            out[k] = (v if isinstance(d, str)
-                      else v.lower() in ("1", "true", "yes") if isinstance(d, bool)
-                      else int(v) if isinstance(d, int) else float(v))
-        except ValueError:
-            raise ValueError(f"{name} {k}: not a number: {v!r}") from None
-    return out
 
 
 def push_rows(forces, n_directions: int, onsets) -> np.ndarray:
@@ -96,17 +78,16 @@ def push_rows(forces, n_directions: int, onsets) -> np.ndarray:
 def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
     """(sim, policy or None) for ``method`` with the controller overrides ``ctl_kw`` and the
     WBC overrides ``wbc_kw``."""
-    from kangaroo_mjx.controller import ControllerConfig, WalkingController, default_wbc_config
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.policy import Policy
+    from kangaroo_mjx.controller import ControllerConfig, default_wbc_config
+    from kangaroo_mjx.policy import Policy, make_policy_sim
     from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
     from kangaroo_mjx.robot import RobotInfo, load_model
 
     m = load_model()
     wbc_cfg = default_wbc_config(RobotInfo.from_model(m), **wbc_kw) if wbc_kw else None
     if method == "baseline":
-        return WalkingSim(m, WalkingController(m, wbc_cfg=wbc_cfg, cfg=ControllerConfig(**ctl_kw)),
-                          SimConfig(mode="baseline", max_pushes=1)), None
+        return make_policy_sim(ControllerConfig(**ctl_kw), "baseline", m, wbc_cfg=wbc_cfg,
+                               max_pushes=1), None
     if method == "rule":
         rule = CaptureRegionRule(RegionRuleConfig(**rule_kw))
         pol = CaptureRegionRule(rule.cfg, controller_cfg=dataclasses.replace(
@@ -116,8 +97,8 @@ def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
             raise ValueError("--controller and --wbc apply to baseline and rule only (a policy "
                              "acts through the controller it was trained with)")
         pol = Policy.load(method)
-    return WalkingSim(m, WalkingController(m, wbc_cfg=wbc_cfg, cfg=pol.controller_cfg),
-                      SimConfig(mode=pol.sim_mode, max_pushes=1)), pol
+    return make_policy_sim(pol.controller_cfg, pol.sim_mode, m, wbc_cfg=wbc_cfg,
+                           max_pushes=1), pol
 
 
 def first_contact(m, sensor, lg_i, row, sole_ids):
@@ -193,16 +174,10 @@ def main(argv=None) -> int:
     if a.method not in ("baseline", "rule") and not pathlib.Path(a.method).is_dir():
         ap.error(f"--method must be baseline, rule or a policy folder, got {a.method!r}")
     try:
-        rule_kw = _key_values(a.rule, "--rule", {
-            f: getattr(RegionRuleConfig(), f) for f in RegionRuleConfig.__dataclass_fields__})
-        ctl_kw = _key_values(a.controller, "--controller", {
-            f: (0.0 if getattr(ControllerConfig(), f) is None else getattr(ControllerConfig(), f))
-            for f in ControllerConfig.__dataclass_fields__})
         from kangaroo_mjx.wbc_jax import WBCConfig
-        wbc_fields = {f.name: f.default for f in dataclasses.fields(WBCConfig)}
-        wbc_kw = _key_values(a.wbc, "--wbc", {
-            k: (0.0 if v is None or v is dataclasses.MISSING else v)
-            for k, v in wbc_fields.items()})
+        rule_kw = key_values(a.rule, "--rule", RegionRuleConfig)
+        ctl_kw = key_values(a.controller, "--controller", ControllerConfig)
+        wbc_kw = key_values(a.wbc, "--wbc", WBCConfig)
         sim, pol = build(a.method, rule_kw, ctl_kw, wbc_kw)
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))

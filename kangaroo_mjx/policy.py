@@ -93,7 +93,7 @@ def save_policy(path, normalizer, policy_params, config: dict, metrics: dict) ->
     return path
 
 
-def make_policy_sim(controller_cfg: ControllerConfig, sim_mode: str, m=None,
+def make_policy_sim(controller_cfg: ControllerConfig, sim_mode: str, m=None, *, wbc_cfg=None,
                     **sim_kw) -> WalkingSim:
     """The ``WalkingSim`` a policy acts through: its controller settings and mode.
 
@@ -101,12 +101,14 @@ def make_policy_sim(controller_cfg: ControllerConfig, sim_mode: str, m=None,
       controller_cfg: the controller settings.
       sim_mode: the ``SimConfig.mode``.
       m: MuJoCo model (default: ``robot.load_model()``).
+      wbc_cfg: a ``wbc_jax.WBCConfig`` instead of the model's default one (diagnostics, e.g.
+        more QP iterations); None: the default.
       **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
     """
     from kangaroo_mjx.robot import load_model
 
     m = m if m is not None else load_model()
-    return WalkingSim(m, WalkingController(m, cfg=controller_cfg),
+    return WalkingSim(m, WalkingController(m, wbc_cfg=wbc_cfg, cfg=controller_cfg),
                       SimConfig(mode=sim_mode, **sim_kw))
 
 

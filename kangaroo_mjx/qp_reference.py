@@ -9,8 +9,44 @@ import numpy as np
 import piqp
 
 
+def piqp_result(H, g, lb, ub, A=None, l=None, u=None, A_eq=None, b_eq=None, *,
+                eps: float | None = 1e-12):
+    """Solve with PIQP's dense solver and return its status.
+
+    Args:
+      H, g, lb, ub, A, l, u, A_eq, b_eq: the problem (module docstring); sides beyond +-1e19
+        (``qp_jax``'s stand-ins for infinite ones) are passed as infinite.
+      eps: PIQP's absolute and relative residual and duality-gap tolerances; None: PIQP's
+        defaults.
+
+    Returns:
+      (status name, e.g. ``"PIQP_SOLVED"``; [n] solution (float64), or None unless solved).
+    """
+    def arr(a, side=False):
+        a = np.array(a, float)  # a float64 copy
+        if side:
+            a[a > 1e19], a[a < -1e19] = np.inf, -np.inf
+        return a
+
+    s = piqp.DenseSolver()
+    if eps is not None:
+        s.settings.eps_abs = eps
+        s.settings.eps_rel = eps
+        s.settings.eps_duality_gap_abs = eps
+        s.settings.eps_duality_gap_rel = eps
+    kw = dict(P=arr(H), c=arr(g), x_l=arr(lb, True), x_u=arr(ub, True))
+    if A is not None and len(A):
+        kw.update(G=arr(A), h_l=arr(l, True), h_u=arr(u, True))
+    if A_eq is not None and len(A_eq):
+        kw.update(A=arr(A_eq), b=arr(b_eq))
+    s.setup(**kw)
+    status = s.solve()
+    x = np.array(s.result.x) if status == piqp.PIQP_SOLVED else None
+    return str(status).split(".")[-1], x
+
+
 def piqp_solve(H, g, lb, ub, A=None, l=None, u=None, A_eq=None, b_eq=None):
-    """Solve with PIQP's dense solver at 1e-12 tolerances.
+    """Solve with PIQP's dense solver at 1e-12 tolerances (``piqp_result``).
 
     Returns:
       [n] solution (float64).
@@ -18,22 +54,10 @@ def piqp_solve(H, g, lb, ub, A=None, l=None, u=None, A_eq=None, b_eq=None):
     Raises:
       RuntimeError: if PIQP does not report PIQP_SOLVED.
     """
-    s = piqp.DenseSolver()
-    s.settings.eps_abs = 1e-12
-    s.settings.eps_rel = 1e-12
-    s.settings.eps_duality_gap_abs = 1e-12
-    s.settings.eps_duality_gap_rel = 1e-12
-    kw = dict(P=np.asarray(H, float), c=np.asarray(g, float), x_l=np.asarray(lb, float),
-              x_u=np.asarray(ub, float))
-    if A is not None and len(A):
-        kw.update(G=np.asarray(A, float), h_l=np.asarray(l, float), h_u=np.asarray(u, float))
-    if A_eq is not None and len(A_eq):
-        kw.update(A=np.asarray(A_eq, float), b=np.asarray(b_eq, float))
-    s.setup(**kw)
-    status = s.solve()
-    if status != piqp.PIQP_SOLVED:
+    status, x = piqp_result(H, g, lb, ub, A, l, u, A_eq, b_eq)
+    if x is None:
         raise RuntimeError(f"PIQP did not solve the problem: status {status}")
-    return np.array(s.result.x)
+    return x
 
 
 def random_qp(rng, n, cond, m=0, p=0):

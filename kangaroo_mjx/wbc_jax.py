@@ -460,14 +460,23 @@ def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTarge
         return _solve_wbc(cfg, dyn, tgt, tau_max)
 
 
+def joint_torques(dyn: DynamicsQuantities, G, x, tau_max):
+    """[na] joint torques of a WBC QP solution ``x = [qdd, rho]``: ``M_a qdd + h_a - G_a rho``
+    (the actuated rows of the dynamics, ``G`` [nv, 32] the generators of ``build_wbc_qp``),
+    clipped to the limits ``tau_max`` [na]."""
+    nv = dyn.M.shape[0]
+    qdd, rho = x[:nv], x[nv:]
+    tau = dyn.M[6:] @ qdd + dyn.h[6:] - G[6:] @ rho
+    return jnp.clip(tau, -jnp.asarray(tau_max), jnp.asarray(tau_max))
+
+
 def _solve_wbc(cfg, dyn, tgt, tau_max):
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
     nv = dyn.M.shape[0]
     res = solve_wbc_qp(cfg, qp)
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]
-    tau = dyn.M[6:] @ qdd + dyn.h[6:] - qp.G[6:] @ rho
-    tau = jnp.clip(tau, -jnp.asarray(tau_max), jnp.asarray(tau_max))
+    tau = joint_torques(dyn, qp.G, x, tau_max)
     corners, edges = generator_directions(cfg, dyn.M.dtype)
     rho_f = rho.reshape(2, N_CORNERS, N_EDGES)
     f_local = jnp.einsum("fck,kj->fj", rho_f, edges)

@@ -1,5 +1,7 @@
 """wbc_jax on states captured from plain MuJoCo: dynamics, limits, PIQP, and standing."""
 
+import types
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -198,3 +200,13 @@ def test_wbc_solves_under_gpu_tf32_products(rig):
     assert int(tf32.status) != qp_jax.SOLVED  # the emulation reproduces the failure
     assert int(fixed.status) == qp_jax.SOLVED
     np.testing.assert_array_equal(np.asarray(fixed.x), np.asarray(exact.x))
+
+
+def test_joint_torques_by_hand():
+    nv = 8  # 6 base + 2 actuated
+    dyn = types.SimpleNamespace(M=jnp.eye(nv) * 2.0, h=jnp.arange(nv, dtype=jnp.float32))
+    G = jnp.ones((nv, 3))
+    x = jnp.concatenate([jnp.ones(nv), jnp.array([1.0, 2.0, 3.0])])
+    tau = wbc.joint_torques(dyn, G, x, jnp.array([100.0, 3.0]))
+    # 2 * 1 + h - (1 + 2 + 3) = h - 4 for joints 6, 7: 2 and 3 (the second clipped at 3)
+    np.testing.assert_allclose(tau, [2.0, 3.0])

@@ -1,5 +1,5 @@
-"""tools.wbc_replay: its PIQP call against qp_reference's on random QPs, the torques of a
-solution by hand, and the saved QPs of a failing push solved again (PIQP solves them)."""
+"""tools.wbc_replay: its PIQP call against qp_reference's on random QPs, and the saved QPs of a
+failing push solved again (PIQP solves them)."""
 
 import pathlib
 import types
@@ -23,18 +23,6 @@ def test_piqp_call_matches_the_reference_with_infinite_sides():
     assert status == "PIQP_SOLVED"
     np.testing.assert_allclose(x, ref, atol=1e-6)
     assert lb[0] == -1e20  # the caller's arrays are left as they were
-
-
-def test_torques_by_hand():
-    nv = 8  # 6 base + 2 actuated
-    M = np.eye(nv) * 2.0
-    h = np.arange(nv, dtype=float)
-    G = np.ones((nv, 3))
-    x = np.concatenate([np.full(nv, 1.0), [1.0, 2.0, 3.0]])
-    tau = wbc_replay.torques(types.SimpleNamespace(G=G), types.SimpleNamespace(M=M, h=h), x,
-                             np.array([100.0, 3.0]))
-    # 2 * 1 + h - (1 + 2 + 3) = h - 4 for joints 6, 7: 2 and 3 (the second clipped at 3)
-    np.testing.assert_allclose(tau, [2.0, 3.0])
 
 
 def test_saved_failing_qps_are_solvable():

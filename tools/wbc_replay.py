@@ -16,7 +16,7 @@ float32) is solved again by PIQP's dense solver in float64 (default settings, ke
 arguments) and by ``qp_jax`` with 200 iterations. Printed per tick: the tick's status,
 iterations and residuals (scaled primal, dual, gap), PIQP's status, and the largest
 difference [Nm] between the tick's torques and PIQP's (the torques of both taken as the tick
-takes them: ``M_a qdd + h_a - G_a rho``, clipped to the limits). A small difference says the
+takes them, ``wbc_jax.joint_torques``). A small difference says the
 solve stopped near the solution (the residuals did not reach the float32 tolerances); a large
 one with PIQP solving says the interior point lost its way; PIQP failing too says the QP has
 no solution (or one PIQP cannot find either).
@@ -44,30 +44,11 @@ import numpy as np
 
 
 def piqp_status_and_x(qp):
-    """(PIQP status name, x [n] float64 or None) of a ``wbc_jax.WBCQP``, dense solver."""
-    import piqp
+    """(PIQP status name, x [n] float64 or None) of a ``wbc_jax.WBCQP``: PIQP's dense solver
+    at its default settings (``qp_reference.piqp_result``)."""
+    from kangaroo_mjx.qp_reference import piqp_result
 
-    f = lambda a: np.array(a, float)  # noqa: E731  (a writable float64 copy)
-    s = piqp.DenseSolver()
-    kw = dict(P=f(qp.H), c=f(qp.g), x_l=f(qp.lb), x_u=f(qp.ub), G=f(qp.A), h_l=f(qp.l),
-              h_u=f(qp.u), A=f(qp.A_eq), b=f(qp.b_eq))
-    for k in ("x_l", "h_l"):
-        kw[k][kw[k] < -1e19] = -np.inf
-    for k in ("x_u", "h_u"):
-        kw[k][kw[k] > 1e19] = np.inf
-    s.setup(**kw)
-    status = s.solve()
-    x = np.array(s.result.x) if status == piqp.PIQP_SOLVED else None
-    return str(status).split(".")[-1], x
-
-
-def torques(qp, dyn, x, tau_max):
-    """[na] torques of a QP solution x, as ``wbc_jax`` takes them, clipped to the limits."""
-    nv = np.asarray(dyn.M).shape[0]
-    qdd, rho = x[:nv], x[nv:]
-    tau = (np.asarray(dyn.M, float)[6:] @ qdd + np.asarray(dyn.h, float)[6:]
-           - np.asarray(qp.G, float)[6:] @ rho)
-    return np.clip(tau, -np.asarray(tau_max), np.asarray(tau_max))
+    return piqp_result(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, qp.A_eq, qp.b_eq, eps=None)
 
 
 def float64_check(path) -> int:
@@ -76,13 +57,12 @@ def float64_check(path) -> int:
     from kangaroo_mjx import qp_jax, wbc_jax
 
     qps, t_s, cfg = _saved(path, jnp.float64)
+    res = jax.tree.map(np.asarray, jax.jit(jax.vmap(lambda q: wbc_jax.solve_wbc_qp(cfg, q)))(qps))
     for k in range(t_s.size):
-        qp = jax.tree.map(lambda a, k=k: a[k], qps)
-        r = jax.jit(wbc_jax.solve_wbc_qp, static_argnums=0)(cfg, qp)
-        st, x = piqp_status_and_x(qp)
-        dx = float(np.abs(np.asarray(r.x) - x).max()) if x is not None else float("nan")
+        st, x = piqp_status_and_x(jax.tree.map(lambda a, k=k: np.asarray(a[k]), qps))
+        dx = float(np.abs(res.x[k] - x).max()) if x is not None else float("nan")
         print(f"QP {k} (t = {float(t_s[k]):.3f} s): qp_jax float64 "
-              f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} iterations; "
+              f"{qp_jax.STATUS_NAMES[int(res.status[k])]} in {int(res.iterations[k])} iterations; "
               f"PIQP {st}; max |x - x_PIQP| {dx:.3g}", flush=True)
     return 0
 
@@ -126,8 +106,7 @@ def sweep(path, w_rho=()) -> int:
 
 
 def main(argv=None) -> int:
-    from experiments.common import float_list
-    from experiments.leg_contacts import _key_values
+    from experiments.common import float_list, key_values
     from kangaroo_mjx import wbc_jax
     from kangaroo_mjx.controller import ControllerConfig, WalkingController
     from kangaroo_mjx.envs.pushes import Pushes
@@ -161,9 +140,7 @@ def main(argv=None) -> int:
     if not 1 <= a.max_ticks <= 100:
         ap.error(f"--max-ticks must be in [1, 100], got {a.max_ticks}")
     try:
-        ctl_kw = _key_values(a.controller, "--controller", {
-            f.name: (0.0 if f.default is None else f.default)
-            for f in dataclasses.fields(ControllerConfig)})
+        ctl_kw = key_values(a.controller, "--controller", ControllerConfig)
         m = load_model()
         sim = WalkingSim(m, WalkingController(m, cfg=ControllerConfig(**ctl_kw)),
                          SimConfig(mode=a.mode, max_pushes=1))
@@ -180,13 +157,16 @@ def main(argv=None) -> int:
                             theta_rad=jnp.float32(0.0))
     step = jax.jit(lambda s: sim.step(s, v_ref, pushes, params))
 
-    def qp_of(s):
+    def qp_of(s):  # the tick's QP, its solve and torques as in the tick, and a longer solve
         c, q, v = sim._controller_inputs(s)
         dyn, tgt = ctl.wbc_targets(c, q, v, v_ref, mode=a.mode, params=params)
-        qp = wbc_jax.build_wbc_qp(ctl.wbc_cfg, dyn, tgt, ctl.tau_max)
-        out, res = wbc_jax.solve_wbc_with_result(ctl.wbc_cfg, dyn, tgt, ctl.tau_max)
-        long = wbc_jax.solve_wbc_qp(ctl.wbc_cfg.replace(qp_max_iter=200), qp)
-        return dyn, qp, out, res, long
+        with jax.default_matmul_precision(ctl.wbc_cfg.qp_matmul_precision):
+            qp = wbc_jax.build_wbc_qp(ctl.wbc_cfg, dyn, tgt, ctl.tau_max)
+            res = wbc_jax.solve_wbc_qp(ctl.wbc_cfg, qp)
+            tau = wbc_jax.joint_torques(dyn, qp.G, jnp.where(jnp.isfinite(res.x), res.x, 0.0),
+                                        ctl.tau_max)
+            long = wbc_jax.solve_wbc_qp(ctl.wbc_cfg.replace(qp_max_iter=200), qp)
+        return dyn, qp, res, tau, long
 
     qp_of = jax.jit(qp_of)
     s = sim.reset()
@@ -205,12 +185,14 @@ def main(argv=None) -> int:
         fails += 1
         if done >= a.max_ticks:
             continue
-        dyn, qp, out, res, long = jax.tree.map(np.asarray, qp_of(s_before))
+        dyn, qp, res, tau, long = qp_of(s_before)
+        qp = jax.tree.map(np.asarray, qp)
         saved.append((float(lg.t_s), qp))
         st, x = piqp_status_and_x(qp)
-        dtau = (float(np.abs(np.asarray(out.tau) - torques(qp, dyn, x, ctl.tau_max)).max())
+        dtau = (float(np.abs(np.asarray(tau - wbc_jax.joint_torques(
+            dyn, qp.G, jnp.asarray(x, tau.dtype), ctl.tau_max))).max())
                 if x is not None else float("nan"))
-        print(f"{float(lg.t_s):.3f}  {int(out.status)}      {int(out.iterations):3d}    "
+        print(f"{float(lg.t_s):.3f}  {int(res.status)}      {int(res.iterations):3d}    "
               f"{float(res.primal_residual):.2e}  {float(res.dual_residual):.2e}  "
               f"{float(res.gap):.2e}  | {int(long.status)} ({int(long.iterations)})         "
               f"| {st:20s} | {dtau:.3g}", flush=True)
