@@ -57,12 +57,16 @@ def float64_check(path) -> int:
     from kangaroo_mjx import qp_jax, wbc_jax
 
     qps, t_s, cfg = _saved(path, jnp.float64)
-    res = jax.tree.map(np.asarray, jax.jit(jax.vmap(lambda q: wbc_jax.solve_wbc_qp(cfg, q)))(qps))
+    # one QP per solve, not vmapped: on these QPs a batched solve rounds differently and ends
+    # differently on some of them (docs/results/wbc_replay/README.md)
+    solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
     for k in range(t_s.size):
-        st, x = piqp_status_and_x(jax.tree.map(lambda a, k=k: np.asarray(a[k]), qps))
-        dx = float(np.abs(res.x[k] - x).max()) if x is not None else float("nan")
+        qp = jax.tree.map(lambda a, k=k: a[k], qps)
+        r = solve(qp)
+        st, x = piqp_status_and_x(jax.tree.map(np.asarray, qp))
+        dx = float(np.abs(np.asarray(r.x) - x).max()) if x is not None else float("nan")
         print(f"QP {k} (t = {float(t_s[k]):.3f} s): qp_jax float64 "
-              f"{qp_jax.STATUS_NAMES[int(res.status[k])]} in {int(res.iterations[k])} iterations; "
+              f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} iterations; "
               f"PIQP {st}; max |x - x_PIQP| {dx:.3g}", flush=True)
     return 0
 
