@@ -19,7 +19,11 @@ them:
 1. ``_problem``: static checks (shapes, options) and dtype; ``_input_status``: the value checks
    (finite data, consistent bounds, convexity, structure) as a status, since values may be
    traced;
-2. ``_jacobi_scale``: ``x = D x~`` with a unit diagonal of the scaled Hessian, undone on output;
+2. ``_jacobi_scale``: ``x = D x~`` with a unit diagonal of the scaled Hessian, undone on output
+   (``scaling="jacobi"``, the default); or ``_ruiz_scale`` (``scaling="ruiz"``): Ruiz
+   equilibration of the KKT matrix ``[H A' E'; A 0 0; E 0 0]``, the variables and the rows
+   scaled so that each of its columns has an infinity norm near 1, the multipliers unscaled on
+   output;
 3. ``_Inequalities``: the operators ``C x``, ``C' v`` and ``|C|' |v|`` over the live rows
    (``C`` itself is never formed);
 4. ``_starting_point``: ``start="bounds"``, ``x`` inside the finite bounds with unit slacks
@@ -27,14 +31,27 @@ them:
    weights, slacks and duals shifted into the positive orthant (below);
 5. ``_convergence``: residuals measured against the magnitudes of their summed terms (``|Cx|``,
    ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet the
-   tolerances above its rounding floor;
+   tolerances above its rounding floor. The mean complementarity must reach ``eps_abs``; with
+   ``gap_rel=True``, ``eps_abs + eps_rel * max(|x'Hx|, |g'x|, |d'z|, |b_eq'y|) / (live rows)``
+   instead, a duality-gap test relative to the objective's terms (as PIQP's). The absolute
+   test is the default: on the WBC's captured states in float64 it meets the 1e-5 relative
+   error against PIQP of tests/test_wbc_jax.py, the relative one (4.8e-5 at worst, in the
+   contact coefficients, variables of little curvature) does not;
+   but on QPs with multipliers of 1e4 and more the absolute one asks for slacks the Newton
+   solves can no longer resolve, and the iterates break down before it is met
+   (docs/benchmarks.md, "The WBC QP where it fails");
 6. one KKT factory per Newton mode (``_dense_kkt``, ``_structured_kkt_factor``,
    ``_structured_kkt_map``): each returns the Newton solve of one iteration and its residual for
    one step of iterative refinement;
 7. ``_mehrotra_step``: predictor, centring, corrector and the step to the boundary.
 
 A lane whose residuals meet the tolerances is frozen (it takes zero steps from then on), which
-keeps it away from the tiny slacks that would otherwise produce NaNs. ``loop`` chooses how the
+keeps it away from the tiny slacks that would otherwise produce NaNs. With ``keep_best=True``
+a lane that ends unsolved returns, instead of its last iterate, the one whose largest residual
+over its tolerance (primal, equality, dual, gap) was smallest: near a degenerate solution the
+iterates can come close and then break down (float32 Newton solves with weights ``z / s``
+spread over more than 1e16), and the last iterate may then be far worse than an earlier one.
+A converged lane returns its converged iterate either way (bit for bit). ``loop`` chooses how the
 iterations run: ``"while"`` (the default) is a ``lax.while_loop`` that stops once every lane is
 frozen or ``max_iter`` is reached, so under ``vmap`` it runs as long as the slowest lane;
 ``"fixed"`` always runs ``max_iter`` iterations (``lax.fori_loop`` with a static trip count),
@@ -125,6 +142,9 @@ STARTS = ("bounds", "lsq")
 # which of an iteration's two Newton solves get one step of iterative refinement
 REFINES = ("both", "corrector", "none")
 KKT_FORMS = ("factor", "map", "stacked")
+# variable (and row) scaling before the iterations: "jacobi" (unit Hessian diagonal) or "ruiz"
+SCALINGS = ("jacobi", "ruiz")
+RUIZ_PASSES = 10
 # jax.default_matmul_precision names accepted by ``matmul_precision``
 MATMUL_PRECISIONS = ("highest", "high", "default")
 
@@ -206,6 +226,9 @@ class SolverOptions:
       start: ``"bounds"`` or ``"lsq"`` (the starting point, module docstring).
       refine: ``"both"``, ``"corrector"`` or ``"none"``: the Newton solves of an iteration
         (predictor, corrector) that get one step of iterative refinement.
+      scaling: ``"jacobi"`` or ``"ruiz"`` (module docstring, step 2).
+      keep_best: return the best iterate of an unsolved lane instead of its last.
+      gap_rel: the duality-gap test relative to the objective's terms (step 5).
     """
 
     max_iter: int = 30
@@ -220,6 +243,9 @@ class SolverOptions:
     chunk_cpu_lapack: bool = True
     start: str = "bounds"
     refine: str = "both"
+    scaling: str = "jacobi"
+    keep_best: bool = False
+    gap_rel: bool = False
 
     def resolve(self, n: int, dtype) -> SolverOptions:
         """These options with the dtype defaults filled in, checked for ``n`` variables.
@@ -239,6 +265,11 @@ class SolverOptions:
             raise ValueError(f"refine must be one of {REFINES}, got {self.refine!r}")
         if self.start not in STARTS:
             raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
+        if self.scaling not in SCALINGS:
+            raise ValueError(f"scaling must be one of {SCALINGS}, got {self.scaling!r}")
+        for name in ("keep_best", "gap_rel"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.kkt_form not in KKT_FORMS:
             raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {self.kkt_form!r}")
         check_matmul_precision("matmul_precision", self.matmul_precision)
@@ -300,7 +331,11 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         docstring);
         ``refine``: ``"both"`` (default), ``"corrector"`` or ``"none"``, the Newton solves of
         an iteration that get one step of iterative refinement (the predictor's direction only
-        sets the centring and the second-order term, the corrector's is the step taken).
+        sets the centring and the second-order term, the corrector's is the step taken);
+        ``scaling``: ``"jacobi"`` (default) or ``"ruiz"`` (rows scaled too);
+        ``keep_best``: False (default) or True, an unsolved lane returns its best iterate;
+        ``gap_rel``: False (default: the mean complementarity below ``eps_abs``) or True (a
+        duality gap relative to the objective's terms).
 
     Returns:
       QPResult.
@@ -430,6 +465,41 @@ def _jacobi_scale(prob: QP, tiny) -> tuple[QP, jax.Array]:
     return scaled, Dv
 
 
+def _ruiz_scale(prob: QP, tiny) -> tuple[QP, jax.Array, jax.Array, jax.Array]:
+    """Ruiz equilibration of the KKT matrix ``[H A' E'; A 0 0; E 0 0]`` (``RUIZ_PASSES``
+    passes): ``x = Dv x~``, the general rows multiplied by ``Er``, the equality rows by ``Ee``,
+    so that every column and row of the scaled KKT matrix has an infinity norm near 1. Each
+    factor of a pass is ``1 / sqrt(norm)``, clipped to [1e-4, 1e4] (1 for an empty column or
+    row).
+
+    Returns:
+      (the scaled problem, Dv [n], Er [m], Ee [p]).
+    """
+    n, m, p = prob.g.shape[0], prob.A.shape[0], prob.A_eq.shape[0]
+    dtype = prob.g.dtype
+    H, A, E = prob.H, prob.A, prob.A_eq
+    Dv, Er, Ee = jnp.ones((n,), dtype), jnp.ones((m,), dtype), jnp.ones((p,), dtype)
+
+    def factor(norm):
+        return jnp.where(norm > tiny, jnp.clip(1.0 / jnp.sqrt(jnp.maximum(norm, tiny)),
+                                               1e-4, 1e4), 1.0)
+
+    for _ in range(RUIZ_PASSES):
+        col = jnp.maximum(jnp.max(jnp.abs(H), 0),
+                          jnp.maximum(jnp.max(jnp.abs(A), 0, initial=0.0),
+                                      jnp.max(jnp.abs(E), 0, initial=0.0)))
+        dv = factor(col)
+        er = factor(jnp.max(jnp.abs(A), 1, initial=0.0))
+        ee = factor(jnp.max(jnp.abs(E), 1, initial=0.0))
+        H = dv[:, None] * H * dv[None, :]
+        A = er[:, None] * A * dv[None, :]
+        E = ee[:, None] * E * dv[None, :]
+        Dv, Er, Ee = Dv * dv, Er * er, Ee * ee
+    scaled = prob.replace(H=H, g=Dv * prob.g, lb=prob.lb / Dv, ub=prob.ub / Dv, A=A,
+                          l=prob.l * Er, u=prob.u * Er, A_eq=E, b_eq=prob.b_eq * Ee)
+    return scaled, Dv, Er, Ee
+
+
 def _masked(prob: QP, valid) -> QP:
     """The problem an invalid lane iterates on instead (identity Hessian, zero data), so that
     its arithmetic stays finite; its result is replaced by the status anyway."""
@@ -548,6 +618,7 @@ class _Residuals(NamedTuple):
     r_p: jax.Array
     r_e: jax.Array
     mu: jax.Array
+    merit: jax.Array = None
 
 
 def _residuals(prob: QP, ineq: _Inequalities, it: _Iterate) -> _Residuals:
@@ -577,9 +648,21 @@ def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOption
     scale_p = jnp.maximum(scale_d, jnp.maximum(jnp.max(jnp.abs(Cx), initial=0.0),
                                                jnp.max(jnp.abs(it.s) * ineq.onf, initial=0.0)))
     eps_abs, eps_rel = opts.eps_abs, opts.eps_rel
-    ok = ((prim <= eps_abs + eps_rel * scale_p) & (eq <= eps_abs + eps_rel * scale_b)
-          & (dual <= eps_abs + eps_rel * scale_dual) & (res.mu <= eps_abs))
-    return ok, jnp.maximum(viol, eq), dual, res.mu, res
+    if opts.gap_rel:  # the summed complementarity against the objective's terms
+        n_on = jnp.maximum(jnp.sum(ineq.onf), 1.0)
+        scale_gap = jnp.max(jnp.abs(jnp.stack([
+            it.x @ (prob.H @ it.x), prob.g @ it.x, ineq.d @ (it.z * ineq.onf),
+            prob.b_eq @ it.y])))
+        tol_gap = eps_abs + eps_rel * scale_gap / n_on
+    else:
+        tol_gap = eps_abs
+    tol_p, tol_b = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_b
+    tol_d = eps_abs + eps_rel * scale_dual
+    ok = (prim <= tol_p) & (eq <= tol_b) & (dual <= tol_d) & (res.mu <= tol_gap)
+    # the largest residual over its tolerance (0 once converged): keep_best's measure
+    merit = jnp.max(jnp.stack([prim / tol_p, eq / tol_b, dual / tol_d, res.mu / tol_gap]))
+    merit = jnp.where(ok, 0.0, jnp.where(jnp.isfinite(merit), merit, jnp.inf))
+    return ok, jnp.maximum(viol, eq), dual, res.mu, res._replace(merit=merit)
 
 
 # ---------------------------------------------------------------------------- KKT factories
@@ -784,7 +867,7 @@ def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
     """One Mehrotra predictor-corrector step (zero for a ``frozen`` lane or a non-finite
     direction); slacks and duals stay >= tiny on the live rows."""
     x, s, z, y = it
-    r_d, r_p, r_e, mu = res
+    r_d, r_p, r_e, mu, _ = res
     on, onf = ineq.on, ineq.onf
     w, w_vars, w_rows = ineq.weights(s, z, opts.reg)
     kkt, kkt_residual = factory(w_vars, w_rows)
@@ -831,7 +914,11 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     prob = prob.replace(H=0.5 * (prob.H + prob.H.T))
     checks = _data_status(prob, opts.dense_head)
     prob = prob.replace(H=jnp.where(checks[0], prob.H, jnp.eye(n, dtype=dtype)))
-    prob, Dv = _jacobi_scale(prob, tiny)
+    if opts.scaling == "ruiz":
+        prob, Dv, Er, Ee = _ruiz_scale(prob, tiny)
+    else:
+        prob, Dv = _jacobi_scale(prob, tiny)
+        Er, Ee = jnp.ones((m,), dtype), jnp.ones((prob.A_eq.shape[0],), dtype)
     pre_status = _input_status(prob, checks, opts, tiny)
     valid = pre_status == SOLVED
     prob = _masked(prob, valid)
@@ -839,28 +926,36 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     factory = _kkt_factory(prob, opts, tiny)
 
     def body(carry):
-        it, done, iters, res = carry
+        it, done, iters, res, best = carry
         it_n = _mehrotra_step(prob, ineq, it, res, factory, opts, tiny, done)
         conv_n, _, _, _, res_n = _convergence(prob, ineq, it_n, opts)
         iters_n = iters + jnp.where(done, 0, 1).astype(jnp.int32)
-        return it_n, done | conv_n | ~valid, iters_n, res_n
+        if opts.keep_best:  # the iterate of the smallest merit so far
+            better = (res_n.merit < best[1]) | conv_n
+            best = (jax.tree.map(lambda a, b: jnp.where(better, a, b), it_n, best[0]),
+                    jnp.where(better, res_n.merit, best[1]))
+        return it_n, done | conv_n | ~valid, iters_n, res_n, best
 
     if opts.start == "lsq":
         it0 = _lsq_starting_point(prob, ineq, valid, factory, opts)
     else:
         it0 = _starting_point(prob, ineq, valid)
     conv0, _, _, _, res0 = _convergence(prob, ineq, it0, opts)
-    carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0)
+    best0 = (it0, res0.merit) if opts.keep_best else None
+    carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0, best0)
     if opts.loop == "while":
-        it, _, iters, _ = jax.lax.while_loop(
+        it, _, iters, _, best = jax.lax.while_loop(
             lambda c: ~c[1] & (c[2] < opts.max_iter), body, carry)
     else:
-        it, _, iters, _ = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c), carry)
+        it, _, iters, _, best = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c), carry)
+    if opts.keep_best:
+        it = best[0]
     conv, prim, dual, gap, _ = _convergence(prob, ineq, it, opts)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)
     x_out = jnp.where(valid, Dv * it.x, jnp.full((n,), jnp.nan, dtype))
     z = it.z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
-    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n], z_rows=z[2 * n:2 * n + m] - z[2 * n + m:],
-                    y_eq=it.y, status=status, converged=status == SOLVED, iterations=iters,
+    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n],
+                    z_rows=(z[2 * n:2 * n + m] - z[2 * n + m:]) * Er,
+                    y_eq=it.y * Ee, status=status, converged=status == SOLVED, iterations=iters,
                     primal_residual=prim, dual_residual=dual, gap=gap)

@@ -120,6 +120,12 @@ class WBCConfig:
     # default, which changed neither the iterations nor, by more than 0.003 Nm, the torques of
     # this QP (docs/benchmarks.md)
     qp_refine: str = struct.field(pytree_node=False, default="none")
+    # the interior point's variable scaling (qp_jax.SCALINGS: "jacobi" or "ruiz"), whether an
+    # unsolved QP returns its best iterate instead of its last (qp_jax's keep_best), and
+    # whether the gap test is relative to the objective's terms (qp_jax's gap_rel)
+    qp_scaling: str = struct.field(pytree_node=False, default="jacobi")
+    qp_keep_best: bool = struct.field(pytree_node=False, default=False)
+    qp_gap_rel: bool = struct.field(pytree_node=False, default=False)
     # leg clearance (module docstring): the smallest gap [m] between a left-leg and a right-leg
     # collision capsule that the QP's rows hold (None: no rows, the default), the gap [m] below
     # which a pair's row is on, and the barrier's stiffness kp [1/s^2] (kd = 2 sqrt(kp));
@@ -139,6 +145,10 @@ class WBCConfig:
         check_choice("qp_newton", self.qp_newton, NEWTON_MODES)
         check_choice("qp_start", self.qp_start, qp_jax.STARTS)
         check_choice("qp_refine", self.qp_refine, qp_jax.REFINES)
+        check_choice("qp_scaling", self.qp_scaling, qp_jax.SCALINGS)
+        for n in ("qp_keep_best", "qp_gap_rel"):
+            if not isinstance(getattr(self, n), bool):
+                raise ValueError(f"{n} must be a bool, got {getattr(self, n)!r}")
         qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:
@@ -439,7 +449,8 @@ def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
                            matmul_precision=cfg.qp_matmul_precision,
                            unroll_max_n=cfg.qp_unroll_max_n,
                            chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack, start=cfg.qp_start,
-                           refine=cfg.qp_refine)
+                           refine=cfg.qp_refine, scaling=cfg.qp_scaling,
+                           keep_best=cfg.qp_keep_best, gap_rel=cfg.qp_gap_rel)
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:

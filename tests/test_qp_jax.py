@@ -268,6 +268,64 @@ def test_static_argument_errors():
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), refine="twice")
     with pytest.raises(ValueError, match="start must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), start="warm")
+    with pytest.raises(ValueError, match="scaling must be one of"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), scaling="none")
+    with pytest.raises(ValueError, match="keep_best must be a bool"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), keep_best=1)
+    with pytest.raises(ValueError, match="gap_rel must be a bool"):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), gap_rel="yes")
+
+
+def _piqp_duals(H, g, lb, ub, A, l, u, A_eq, b_eq):
+    """PIQP's (x, z_rows = z_u - z_l, y) at 1e-12 tolerances (keyword arguments only)."""
+    import piqp
+
+    s = piqp.DenseSolver()
+    for k in ("eps_abs", "eps_rel", "eps_duality_gap_abs", "eps_duality_gap_rel"):
+        setattr(s.settings, k, 1e-12)
+    s.setup(P=H, c=g, A=A_eq, b=b_eq, G=A, h_l=l, h_u=u, x_l=lb, x_u=ub)
+    assert s.solve() == piqp.PIQP_SOLVED
+    r = s.result
+    return np.array(r.x), np.array(r.z_u) - np.array(r.z_l), np.array(r.y)
+
+
+@pytest.mark.parametrize("dense_head,form", [(None, "factor"), (K_HEAD, "stacked")])
+@pytest.mark.parametrize("gap_rel", [False, True])
+def test_ruiz_scaling_matches_piqp_with_multipliers(dense_head, form, gap_rel):
+    """scaling="ruiz" (rows scaled too): PIQP's solution and, unscaled, its row and
+    equality multipliers, on the WBC's structure with badly scaled rows and columns."""
+    rng = np.random.default_rng(71 + int(gap_rel))
+    solve = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], scaling="ruiz",
+                                               dense_head=dense_head, kkt_form=form,
+                                               gap_rel=gap_rel))
+    for _ in range(4):
+        H, g, lb, ub, A, l, u, Ae, be = random_structured_qp(rng, K_HEAD, 32, 1e3, m=12, p=6)
+        # rows and columns of very different sizes, as in the WBC (N against m/s^2)
+        r = 10.0 ** rng.uniform(-2, 2, 12)
+        c = np.concatenate([np.ones(K_HEAD), 10.0 ** rng.uniform(-2, 1, 32)])
+        H, g, A, Ae = c[:, None] * H * c[None, :], c * g, r[:, None] * A * c, Ae * c
+        lb, ub, l, u = lb / c, ub / c, l * r, u * r
+        x_ref, z_ref, y_ref = _piqp_duals(H, g, lb, ub, A, l, u, Ae, be)
+        res = solve(H, g, lb, ub, A, l, u, Ae, be)
+        assert int(res.status) == qp_jax.SOLVED
+        assert rel_err(res.x, x_ref) <= (1e-5 if gap_rel else 1e-6)
+        tol = 1e-4 * max(1.0, np.abs(z_ref).max(), np.abs(y_ref).max())
+        np.testing.assert_allclose(res.z_rows, z_ref, atol=tol)
+        np.testing.assert_allclose(res.y_eq, y_ref, atol=tol)
+
+
+def test_keep_best_changes_no_converged_solve():
+    """keep_best returns the converged iterate itself, bit for bit, in as many iterations
+    (what it does on unsolved QPs is checked against PIQP in tests/test_wbc_replay.py)."""
+    rng = np.random.default_rng(81)
+    plain = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8]))
+    best = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], keep_best=True))
+    for _ in range(4):
+        prob = random_qp(rng, 17, 1e3, m=6, p=2)
+        a, b = plain(*prob), best(*prob)
+        assert int(a.status) == int(b.status) == qp_jax.SOLVED
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.iterations, b.iterations)
 
 
 def _dot_precisions(jaxpr):

@@ -1,10 +1,13 @@
 """tools.wbc_replay: its PIQP call against qp_reference's on random QPs, and the saved QPs of a
-failing push solved again (PIQP solves them)."""
+failing push solved again (PIQP solves them; qp_jax's float64 variants against PIQP)."""
 
 import pathlib
 import types
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from kangaroo_mjx import qp_reference
 from tools import wbc_replay
@@ -34,3 +37,54 @@ def test_saved_failing_qps_are_solvable():
         assert status == "PIQP_SOLVED"
         assert np.abs(qp.A_eq.astype(float) @ x - qp.b_eq).max() < 1e-5 * max(
             1.0, np.abs(qp.b_eq).max())
+
+
+def _float64_solves(variant):
+    """(statuses, max |tau - tau_PIQP| [Nm] per QP) of the saved QPs solved in float64 (the
+    test-wide x64) by the WBC's solver under ``variant``, one QP per solve."""
+    from kangaroo_mjx import wbc_jax
+
+    qps, t_s, base = wbc_replay._saved(SAVED, jnp.float64)
+    cfg = wbc_replay.variant_config(base, variant)
+    solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
+    status, dtau = [], []
+    for k in range(t_s.size):
+        q = jax.tree.map(lambda a, k=k: a[k], qps)
+        _, x_ref = wbc_replay.piqp_status_and_x(jax.tree.map(np.asarray, q))
+        r = solve(q)
+        status.append(int(r.status))
+        dtau.append(np.abs(wbc_replay.applied_torques(q, np.asarray(r.x))
+                           - wbc_replay.applied_torques(q, x_ref)).max())
+    return np.array(status), np.array(dtau)
+
+
+@pytest.mark.parametrize("variant,n_solved,dtau_max", [
+    ("", 6, None),  # the defaults: the interior point loses its way on 13 of 19
+    ("qp_keep_best=true", None, 0.05),  # its best iterate is near PIQP's on every QP
+    ("qp_scaling=ruiz,qp_gap_rel=true", 19, 0.05),  # solved, all 19
+])
+def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
+    status, dtau = _float64_solves(variant)
+    if n_solved is not None:
+        assert int((status == 0).sum()) == n_solved
+    if dtau_max is not None:
+        assert dtau.max() <= dtau_max, dtau
+    if variant == "":  # where it failed, the last iterate's torques are far from PIQP's
+        assert dtau.max() > 10.0
+
+
+def test_applied_torques_match_the_wbc():
+    """applied_torques (from the QP's rows alone) equals wbc_jax.joint_torques of the same x
+    on a saved QP (both clip to the limits)."""
+    from kangaroo_mjx import wbc_jax
+
+    z = np.load(SAVED)
+    q = types.SimpleNamespace(**{n: z[n][3].astype(float) for n in z.files if n != "t_s"})
+    _, x = wbc_replay.piqp_status_and_x(q)
+    tau_max = 0.5 * (q.u - q.l)
+    h = np.concatenate([np.zeros(6), -0.5 * (q.l + q.u)])
+    M = np.concatenate([q.A_eq[:, :18], q.A[:, :18]], 0)
+    dyn = types.SimpleNamespace(M=jnp.asarray(M), h=jnp.asarray(h))
+    G = -np.concatenate([q.A_eq[:, 18:], q.A[:, 18:]], 0)
+    ref = wbc_jax.joint_torques(dyn, jnp.asarray(G), jnp.asarray(x), jnp.asarray(tau_max))
+    np.testing.assert_allclose(wbc_replay.applied_torques(q, x), np.asarray(ref), atol=1e-9)

@@ -5,7 +5,7 @@ Usage::
     python -m tools.wbc_replay [--push 300,0,3.05] [--seconds 1.0] [--max-ticks 8]
         [--controller KEY=VALUE ...] [--mode baseline] [--save QPS.npz]
     python -m tools.wbc_replay --float64 QPS.npz
-    python -m tools.wbc_replay --sweep QPS.npz [--w-rho 1e-5,1e-3,1e-1]
+    python -m tools.wbc_replay --sweep QPS.npz [--variants V ...] [--x64] [--w-rho 1e-3,1e-1]
 
 One robot walks from rest at 0.3 m/s (``WalkingSim``, MJX, the mode ``--mode`` with nominal
 step parameters; ``--controller`` sets ``ControllerConfig`` fields, e.g.
@@ -25,11 +25,14 @@ no solution (or one PIQP cannot find either).
 then solves each with ``qp_jax`` in float64 (``jax_enable_x64``, the WBC's solver options,
 the float64 tolerances) and with PIQP, and prints both statuses and the largest difference of
 their solutions: whether the interior point fails in float32 only. ``--sweep FILE`` solves
-them in float32 with each combination of ``WBCConfig.qp_start`` (lsq, bounds), ``qp_refine``
-(none, both), ``qp_newton`` (structured_stacked, dense) and ``qp_max_iter`` (40, 200), and
-prints how many each solves; then, with the default options, the same QPs with the contact
-coefficients' regularisation ``WBCConfig.w_rho`` (1e-5) raised to each ``--w-rho`` value (the
-rho block of H set to 2 w_rho I; this changes the QP, not only the solve).
+them, one QP per solve, under each WBC solver variant of ``--variants`` (each a
+comma-separated list of ``WBCConfig`` fields, ``KEY=VALUE``; "" = the defaults;
+``DEFAULT_VARIANTS`` if not given) in float32, or in float64 with ``--x64``, and prints per
+variant how many it solves, its iterations and the torques' largest difference from PIQP's
+(median and max over the QPs; both taken as applied, ``applied_torques``); then, with the
+defaults, the same QPs with the contact coefficients' regularisation ``WBCConfig.w_rho``
+(1e-5) raised to each ``--w-rho`` value (the rho block of H set to 2 w_rho I; this changes the
+QP, not only the solve, so the difference is from PIQP's solution of the saved QP).
 """
 
 from __future__ import annotations
@@ -83,29 +86,79 @@ def _saved(path, dtype):
     return qps, z["t_s"], default_wbc_config(RobotInfo.from_model(load_model()))
 
 
-def sweep(path, w_rho=()) -> int:
-    """Solve the saved QPs in float32 with each combination of solver options, then with each
-    rho regularisation ``w_rho`` (docstring)."""
-    import itertools
+DEFAULT_VARIANTS = (
+    "", "qp_keep_best=true", "qp_scaling=ruiz", "qp_scaling=ruiz,qp_keep_best=true",
+    "qp_gap_rel=true", "qp_scaling=ruiz,qp_gap_rel=true",
+    "qp_scaling=ruiz,qp_gap_rel=true,qp_keep_best=true",
+    "qp_newton=dense", "qp_newton=dense,qp_keep_best=true",
+    "qp_newton=dense,qp_scaling=ruiz,qp_gap_rel=true,qp_keep_best=true")
 
+
+def variant_config(base, variant: str):
+    """``base`` (a ``WBCConfig``) with the comma-separated ``KEY=VALUE`` fields of ``variant``
+    set ("" = the defaults)."""
+    from experiments.common import key_values
     from kangaroo_mjx import wbc_jax
 
-    qps, _, base = _saved(path, jnp.float32)
-    for start, refine, newton, iters in itertools.product(
-            ("lsq", "bounds"), ("none", "both"), ("structured_stacked", "dense"), (40, 200)):
-        cfg = base.replace(qp_start=start, qp_refine=refine, qp_newton=newton,
-                           qp_max_iter=iters)
-        r = jax.jit(jax.vmap(lambda q, cfg=cfg: wbc_jax.solve_wbc_qp(cfg, q)))(qps)
-        st = np.asarray(r.status)
-        print(f"qp_start={start} qp_refine={refine} qp_newton={newton} qp_max_iter={iters}: "
-              f"{int((st == 0).sum())} of {st.size} solved", flush=True)
+    items = [v for v in variant.split(",") if v]
+    return base.replace(**key_values(items, "--variants", wbc_jax.WBCConfig))
+
+
+def applied_torques(qp, x):
+    """[..., 12] the torques a WBC solution ``x`` applies, ``clip(A x + h_a, -tau_max,
+    tau_max)``, from the QP's torque rows alone (``l = -tau_max - h_a``, ``u = tau_max -
+    h_a``; the first 12 rows of ``A``), in float64 numpy."""
+    A = np.asarray(qp.A, float)[..., :12, :]
+    l, u = np.asarray(qp.l, float)[..., :12], np.asarray(qp.u, float)[..., :12]
+    tau_max, h_a = 0.5 * (u - l), -0.5 * (l + u)
+    tau = np.einsum("...ij,...j->...i", A, np.asarray(x, float)) + h_a
+    return np.clip(tau, -tau_max, tau_max)
+
+
+def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False) -> int:
+    """Solve the QPs saved by ``--save`` with ``qp_jax`` under each WBC solver variant, one
+    QP per solve, and compare the applied torques with PIQP's (docstring); then, with the
+    defaults, with each contact-coefficient regularisation ``w_rho``."""
+    if x64:
+        jax.config.update("jax_enable_x64", True)
+    from kangaroo_mjx import wbc_jax
+
+    dtype = jnp.float64 if x64 else jnp.float32
+    qps, t_s, base = _saved(path, dtype)
+    n = t_s.size
+    one = [jax.tree.map(lambda a, k=k: a[k], qps) for k in range(n)]
+    ref = []
+    for q in one:
+        st, x = piqp_status_and_x(jax.tree.map(np.asarray, q))
+        ref.append(applied_torques(q, x) if x is not None else None)
+
+    def report(label, cfg, qps_k):
+        solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
+        solved, iters, dtau = 0, [], []
+        for q, r_tau in zip(qps_k, ref, strict=True):
+            r = solve(q)
+            solved += int(r.status) == 0
+            iters.append(int(r.iterations))
+            if r_tau is not None:
+                x = np.where(np.isfinite(np.asarray(r.x)), np.asarray(r.x), 0.0)
+                dtau.append(float(np.abs(applied_torques(q, x) - r_tau).max()))
+        d = np.asarray(dtau)
+        print(f"{label or 'defaults'}: {solved} of {n} solved, iterations median "
+              f"{int(np.median(iters))} max {max(iters)}; max |tau - tau_PIQP| over the "
+              f"{d.size} PIQP solved: median {np.median(d):.3g} Nm, max {d.max():.3g} Nm",
+              flush=True)
+
+    print(f"{'float64' if x64 else 'float32'}, {n} QPs of {path}; PIQP solved "
+          f"{sum(r is not None for r in ref)}")
+    for v in variants:
+        report(v, variant_config(base, v), one)
     n_rho = qps.G.shape[-1]
-    solve = jax.jit(jax.vmap(lambda q: wbc_jax.solve_wbc_qp(base, q)))
     for w in w_rho:
-        d = np.zeros(qps.H.shape[-1], np.float32)
+        d = np.zeros(qps.H.shape[-1])
         d[-n_rho:] = 2.0 * (w - base.w_rho)
-        st = np.asarray(solve(qps.replace(H=qps.H + jnp.diag(jnp.asarray(d)))).status)
-        print(f"w_rho={w:g}: {int((st == 0).sum())} of {st.size} solved", flush=True)
+        bump = jnp.diag(jnp.asarray(d, dtype))
+        report(f"w_rho={w:g} (a different QP; PIQP's torques of the saved one)", base,
+               [q.replace(H=q.H + bump) for q in one])
     return 0
 
 
@@ -132,11 +185,18 @@ def main(argv=None) -> int:
                     help="solve saved QPs with each combination of solver options")
     ap.add_argument("--w-rho", type=float_list("--w-rho", 0.0, 10.0), default=[],
                     help="with --sweep: rho regularisations to try")
+    ap.add_argument("--variants", nargs="*", default=None, metavar="KEY=VALUE[,KEY=VALUE]",
+                    help="with --sweep: WBCConfig solver variants ('' = the defaults)")
+    ap.add_argument("--x64", action="store_true", help="with --sweep: solve in float64")
     a = ap.parse_args(argv)
     if a.float64 is not None:
         return float64_check(a.float64)
     if a.sweep is not None:
-        return sweep(a.sweep, a.w_rho)
+        try:
+            return sweep(a.sweep, DEFAULT_VARIANTS if a.variants is None else a.variants,
+                         a.w_rho, a.x64)
+        except ValueError as e:
+            ap.error(str(e))
     if len(a.push) != 3:
         ap.error(f"--push must be FORCE_N,DIR_DEG,ONSET_S, got {a.push}")
     if not 0.0 < a.seconds <= 5.0:
