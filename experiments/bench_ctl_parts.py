@@ -63,6 +63,12 @@ VARIANTS = {
     "structured_map": dict(qp_loop="while", qp_newton="structured_map"),
     "structured_stacked": dict(qp_loop="while", qp_newton="structured_stacked"),
     "dense": dict(qp_loop="while", qp_newton="dense"),
+    # an unsolved lane returns its last iterate (the default until WBCConfig.qp_keep_best) or
+    # its best (qp_jax's keep_best, now the default)
+    "structured_stacked_last": dict(qp_loop="while", qp_newton="structured_stacked",
+                                    qp_keep_best=False),
+    "structured_stacked_keep_best": dict(qp_loop="while", qp_newton="structured_stacked",
+                                         qp_keep_best=True),
     # one step of iterative refinement after both Newton solves of an iteration, or after the
     # corrector's only
     "structured_refined": dict(qp_loop="while", qp_newton="structured", qp_refine="both"),

@@ -121,10 +121,13 @@ class WBCConfig:
     # this QP (docs/benchmarks.md)
     qp_refine: str = struct.field(pytree_node=False, default="none")
     # the interior point's variable scaling (qp_jax.SCALINGS: "jacobi" or "ruiz"), whether an
-    # unsolved QP returns its best iterate instead of its last (qp_jax's keep_best), and
-    # whether the gap test is relative to the objective's terms (qp_jax's gap_rel)
+    # unsolved QP returns its best iterate instead of its last (qp_jax's keep_best; on by
+    # default: on the pushed robot's unsolved QPs of docs/results/wbc_replay/ it took the
+    # applied torques' largest difference from PIQP's from 1 020 Nm to 33 Nm, at no
+    # measurable cost where the QP solves, docs/benchmarks.md), and whether the gap test is
+    # relative to the objective's terms (qp_jax's gap_rel)
     qp_scaling: str = struct.field(pytree_node=False, default="jacobi")
-    qp_keep_best: bool = struct.field(pytree_node=False, default=False)
+    qp_keep_best: bool = struct.field(pytree_node=False, default=True)
     qp_gap_rel: bool = struct.field(pytree_node=False, default=False)
     # leg clearance (module docstring): the smallest gap [m] between a left-leg and a right-leg
     # collision capsule that the QP's rows hold (None: no rows, the default), the gap [m] below

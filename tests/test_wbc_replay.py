@@ -59,8 +59,8 @@ def _float64_solves(variant):
 
 
 @pytest.mark.parametrize("variant,n_solved,dtau_max", [
-    ("", 6, None),  # the defaults: the interior point loses its way on 13 of 19
-    ("qp_keep_best=true", None, 0.05),  # its best iterate is near PIQP's on every QP
+    ("qp_keep_best=false", 6, None),  # the last iterate: lost its way on 13 of 19
+    ("", None, 0.05),  # the defaults (keep_best): the best iterate, near PIQP's on every QP
     ("qp_scaling=ruiz,qp_gap_rel=true", 19, 0.05),  # solved, all 19
 ])
 def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
@@ -69,7 +69,7 @@ def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
         assert int((status == 0).sum()) == n_solved
     if dtau_max is not None:
         assert dtau.max() <= dtau_max, dtau
-    if variant == "":  # where it failed, the last iterate's torques are far from PIQP's
+    if variant == "qp_keep_best=false":  # where it failed, the last iterate is far off
         assert dtau.max() > 10.0
 
 

@@ -87,10 +87,11 @@ def _saved(path, dtype):
 
 
 DEFAULT_VARIANTS = (
-    "", "qp_keep_best=true", "qp_scaling=ruiz", "qp_scaling=ruiz,qp_keep_best=true",
-    "qp_gap_rel=true", "qp_scaling=ruiz,qp_gap_rel=true",
+    "qp_keep_best=false", "qp_keep_best=true", "qp_scaling=ruiz,qp_keep_best=false",
+    "qp_scaling=ruiz,qp_keep_best=true", "qp_gap_rel=true,qp_keep_best=false",
+    "qp_scaling=ruiz,qp_gap_rel=true,qp_keep_best=false",
     "qp_scaling=ruiz,qp_gap_rel=true,qp_keep_best=true",
-    "qp_newton=dense", "qp_newton=dense,qp_keep_best=true",
+    "qp_newton=dense,qp_keep_best=false", "qp_newton=dense,qp_keep_best=true",
     "qp_newton=dense,qp_scaling=ruiz,qp_gap_rel=true,qp_keep_best=true")
 
 
