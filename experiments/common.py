@@ -10,6 +10,7 @@ import argparse
 import datetime
 import logging
 import os
+import pathlib
 import platform
 import subprocess
 import sys
@@ -22,20 +23,47 @@ import numpy as np
 from kangaroo_mjx.cpu_batch import lapack_inline_max
 
 
-def run_info(**extra) -> dict:
-    """The header of a result file: date, device, platform, versions, commit, and ``extra``."""
-    dev = jax.devices()[0]
-    commit = os.environ.get("KANGAROO_COMMIT")  # where the tree's copy has no git history
+def tree_commit(repo=None) -> str | None:
+    """The short commit of the tree the code runs from, with ``-dirty`` appended where tracked
+    files differ from it; ``KANGAROO_COMMIT`` where set (a copy of the tree without git
+    history); None where git cannot tell.
+
+    Args:
+      repo: the repository folder (default: the one holding this package).
+    """
+    env = os.environ.get("KANGAROO_COMMIT")
+    if env:
+        return env
+    repo = repo or pathlib.Path(__file__).resolve().parents[1]
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True,
+                              timeout=10)
+
     try:
-        commit = commit or subprocess.run(["git", "rev-parse", "--short", "HEAD"],
-                                          capture_output=True, text=True,
-                                          timeout=10).stdout.strip() or None
+        head = git("rev-parse", "--short", "HEAD")
+        if head.returncode != 0 or not head.stdout.strip():
+            return None
+        dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
     except (OSError, subprocess.SubprocessError):
-        commit = None
+        return None
+    return head.stdout.strip() + ("-dirty" if dirty else "")
+
+
+# read once, when a script starts: a result names the tree its run began with, even where a
+# commit is made (or the checkout changes) while a long run is on its way
+START_COMMIT = tree_commit()
+
+
+def run_info(**extra) -> dict:
+    """The header of a result file: date, device, platform, versions, the commit the run
+    started from (``START_COMMIT``), and ``extra``."""
+    dev = jax.devices()[0]
     info = dict(date=datetime.date.today().isoformat(),
                 device=str(getattr(dev, "device_kind", dev)), platform=dev.platform,
                 jax=jax.__version__, python=platform.python_version(),
-                host_cpu=platform.processor() or platform.machine() or "unknown", commit=commit)
+                host_cpu=platform.processor() or platform.machine() or "unknown",
+                commit=START_COMMIT)
     info.update(extra)
     return info
 
