@@ -57,12 +57,14 @@ class StateBank:
         return self.take(jax.random.randint(key, (), 0, self.size))
 
     def save(self, path) -> pathlib.Path:
-        """Write the bank to ``path`` (.npz) atomically; returns the path."""
+        """Write the bank to ``path`` (.npz, compressed: a bank of 560 entries, 8 robots,
+        takes 4.4 MB instead of 14 MB, easier to bring to another machine) atomically;
+        returns the path."""
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         leaves = jax.tree.leaves(self)
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, meta=json.dumps(dict(n_leaves=len(leaves), size=self.size)),
+        np.savez_compressed(tmp, meta=json.dumps(dict(n_leaves=len(leaves), size=self.size)),
                  **{f"leaf_{k}": np.asarray(x) for k, x in enumerate(leaves)})
         os.replace(tmp, path)
         return path
