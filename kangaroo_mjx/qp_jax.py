@@ -35,11 +35,11 @@ them:
    ``gap_rel=True``, ``eps_abs + eps_rel * max(|x'Hx|, |g'x|, |d'z|, |b_eq'y|) / (live rows)``
    instead, a duality-gap test relative to the objective's terms (as PIQP's). The absolute
    test is the default: on the WBC's captured states in float64 it meets the 1e-5 relative
-   error against PIQP of tests/test_wbc_jax.py, the relative one (4.8e-5 at worst, in the
-   contact coefficients, variables of little curvature) does not;
-   but on QPs with multipliers of 1e4 and more the absolute one asks for slacks the Newton
-   solves can no longer resolve, and the iterates break down before it is met
-   (docs/benchmarks.md, "The WBC QP where it fails");
+   error against PIQP of tests/test_wbc_jax.py, where the relative one stops at 4.8e-5 (in
+   the contact coefficients, variables of little curvature). But on QPs with multipliers of
+   1e4 and more the absolute test asks for slacks that the Newton solves can no longer
+   resolve, and the iterates break down before it is met (docs/benchmarks.md, "The failed
+   WBC solves do not decide the falls");
 6. one KKT factory per Newton mode (``_dense_kkt``, ``_structured_kkt_factor``,
    ``_structured_kkt_map``): each returns the Newton solve of one iteration and its residual for
    one step of iterative refinement;

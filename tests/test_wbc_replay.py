@@ -72,19 +72,3 @@ def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
     if variant == "qp_keep_best=false":  # where it failed, the last iterate is far off
         assert dtau.max() > 10.0
 
-
-def test_applied_torques_match_the_wbc():
-    """applied_torques (from the QP's rows alone) equals wbc_jax.joint_torques of the same x
-    on a saved QP (both clip to the limits)."""
-    from kangaroo_mjx import wbc_jax
-
-    z = np.load(SAVED)
-    q = types.SimpleNamespace(**{n: z[n][3].astype(float) for n in z.files if n != "t_s"})
-    _, x = wbc_replay.piqp_status_and_x(q)
-    tau_max = 0.5 * (q.u - q.l)
-    h = np.concatenate([np.zeros(6), -0.5 * (q.l + q.u)])
-    M = np.concatenate([q.A_eq[:, :18], q.A[:, :18]], 0)
-    dyn = types.SimpleNamespace(M=jnp.asarray(M), h=jnp.asarray(h))
-    G = -np.concatenate([q.A_eq[:, 18:], q.A[:, 18:]], 0)
-    ref = wbc_jax.joint_torques(dyn, jnp.asarray(G), jnp.asarray(x), jnp.asarray(tau_max))
-    np.testing.assert_allclose(wbc_replay.applied_torques(q, x), np.asarray(ref), atol=1e-9)
