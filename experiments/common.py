@@ -9,10 +9,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import logging
-import os
-import pathlib
 import platform
-import subprocess
 import sys
 import time
 
@@ -21,34 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from kangaroo_mjx.cpu_batch import lapack_inline_max
-
-
-def tree_commit(repo=None) -> str | None:
-    """The short commit of the tree the code runs from, with ``-dirty`` appended where tracked
-    files differ from it; ``KANGAROO_COMMIT`` where set (a copy of the tree without git
-    history); None where git cannot tell.
-
-    Args:
-      repo: the repository folder (default: the one holding this package).
-    """
-    env = os.environ.get("KANGAROO_COMMIT")
-    if env:
-        return env
-    repo = repo or pathlib.Path(__file__).resolve().parents[1]
-
-    def git(*args):
-        return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True,
-                              timeout=10)
-
-    try:
-        head = git("rev-parse", "--short", "HEAD")
-        if head.returncode != 0 or not head.stdout.strip():
-            return None
-        dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head.stdout.strip() + ("-dirty" if dirty else "")
-
+from kangaroo_mjx.results_io import tree_commit
 
 # read once, when a script starts: a result names the tree its run began with, even where a
 # commit is made (or the checkout changes) while a long run is on its way

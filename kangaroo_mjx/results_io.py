@@ -8,6 +8,9 @@ it was.
 ``json_text`` is the one serialiser: strict JSON, with every non-finite float (NaN, +-inf,
 numpy scalars included) written as ``null``, since JSON has no NaN and a reader such as
 ``jq`` or JavaScript's ``JSON.parse`` rejects Python's ``NaN`` token.
+
+``tree_commit`` is the commit a result names: the tree's short commit, ``-dirty`` where
+tracked files differ from it.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import json
 import math
 import os
 import pathlib
+import subprocess
 
 import numpy as np
 
@@ -69,3 +73,30 @@ def write_json_atomic(path, obj, *, indent: int = 1) -> pathlib.Path:
     tmp.write_text(text)
     os.replace(tmp, path)
     return path
+
+
+def tree_commit(repo=None) -> str | None:
+    """The short commit of the tree the code runs from, with ``-dirty`` appended where tracked
+    files differ from it; ``KANGAROO_COMMIT`` where set (a copy of the tree without git
+    history); None where git cannot tell.
+
+    Args:
+      repo: the repository folder (default: the one holding the ``kangaroo_mjx`` package).
+    """
+    env = os.environ.get("KANGAROO_COMMIT")
+    if env:
+        return env
+    repo = repo or pathlib.Path(__file__).resolve().parents[1]
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True,
+                              timeout=10)
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        if head.returncode != 0 or not head.stdout.strip():
+            return None
+        dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("-dirty" if dirty else "")

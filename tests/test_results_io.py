@@ -1,10 +1,13 @@
-"""results_io: atomic JSON writes keep the old file on failure and leave no temporary file."""
+"""results_io: atomic JSON writes keep the old file on failure and leave no temporary file;
+tree_commit names HEAD and a dirty tree."""
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
 
+from kangaroo_mjx import results_io
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 
@@ -39,3 +42,28 @@ def test_non_finite_floats_are_written_as_null(tmp_path):
 
 def _refuse(token):
     raise ValueError(f"non-standard JSON token {token}")
+
+
+def _git(repo, *args):
+    subprocess.run(["git", *args], cwd=repo, check=True, capture_output=True,
+                   env={"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+                        "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t",
+                        "PATH": "/usr/bin:/bin:/usr/local/bin", "HOME": str(repo)})
+
+
+def test_tree_commit_names_head_and_a_dirty_tree(tmp_path, monkeypatch):
+    monkeypatch.delenv("KANGAROO_COMMIT", raising=False)
+    assert results_io.tree_commit(tmp_path) is None  # not a repository
+    _git(tmp_path, "init", "-q")
+    (tmp_path / "a.txt").write_text("1\n")
+    _git(tmp_path, "add", "a.txt")
+    _git(tmp_path, "commit", "-q", "-m", "one")
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tmp_path,
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert results_io.tree_commit(tmp_path) == head
+    (tmp_path / "b.txt").write_text("untracked\n")  # untracked files do not count
+    assert results_io.tree_commit(tmp_path) == head
+    (tmp_path / "a.txt").write_text("2\n")
+    assert results_io.tree_commit(tmp_path) == head + "-dirty"
+    monkeypatch.setenv("KANGAROO_COMMIT", "abc1234")
+    assert results_io.tree_commit(tmp_path) == "abc1234"

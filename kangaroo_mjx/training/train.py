@@ -462,17 +462,11 @@ def main(argv=None) -> int:
 
 
 def _commit():
-    """The source commit: ``KANGAROO_COMMIT`` if set (a machine whose copy of the tree has no
-    usable git history), else ``git rev-parse``."""
-    import os
-    import subprocess
-    if os.environ.get("KANGAROO_COMMIT"):
-        return os.environ["KANGAROO_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
+    """The source commit (``results_io.tree_commit``: ``KANGAROO_COMMIT`` if set, else the
+    tree's short commit, ``-dirty`` where tracked files differ)."""
+    from kangaroo_mjx.results_io import tree_commit
+
+    return tree_commit()
 
 
 if __name__ == "__main__":
