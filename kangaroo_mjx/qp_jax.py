@@ -136,6 +136,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from kangaroo_mjx import qp_linalg
+from kangaroo_mjx.validation import check_bool
 
 LOOPS = ("while", "fixed")
 STARTS = ("bounds", "lsq")
@@ -268,8 +269,7 @@ class SolverOptions:
         if self.scaling not in SCALINGS:
             raise ValueError(f"scaling must be one of {SCALINGS}, got {self.scaling!r}")
         for name in ("keep_best", "gap_rel"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+            check_bool(name, getattr(self, name))
         if self.kkt_form not in KKT_FORMS:
             raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {self.kkt_form!r}")
         check_matmul_precision("matmul_precision", self.matmul_precision)
@@ -618,7 +618,7 @@ class _Residuals(NamedTuple):
     r_p: jax.Array
     r_e: jax.Array
     mu: jax.Array
-    merit: jax.Array = None
+    merit: jax.Array | None = None  # with keep_best: the largest residual over its tolerance
 
 
 def _residuals(prob: QP, ineq: _Inequalities, it: _Iterate) -> _Residuals:
@@ -659,10 +659,11 @@ def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOption
     tol_p, tol_b = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_b
     tol_d = eps_abs + eps_rel * scale_dual
     ok = (prim <= tol_p) & (eq <= tol_b) & (dual <= tol_d) & (res.mu <= tol_gap)
-    # the largest residual over its tolerance (0 once converged): keep_best's measure
-    merit = jnp.max(jnp.stack([prim / tol_p, eq / tol_b, dual / tol_d, res.mu / tol_gap]))
-    merit = jnp.where(ok, 0.0, jnp.where(jnp.isfinite(merit), merit, jnp.inf))
-    return ok, jnp.maximum(viol, eq), dual, res.mu, res._replace(merit=merit)
+    if opts.keep_best:  # the largest residual over its tolerance (0 once converged)
+        merit = jnp.max(jnp.stack([prim / tol_p, eq / tol_b, dual / tol_d, res.mu / tol_gap]))
+        res = res._replace(merit=jnp.where(ok, 0.0, jnp.where(jnp.isfinite(merit), merit,
+                                                              jnp.inf)))
+    return ok, jnp.maximum(viol, eq), dual, res.mu, res
 
 
 # ---------------------------------------------------------------------------- KKT factories
@@ -918,7 +919,7 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
         prob, Dv, Er, Ee = _ruiz_scale(prob, tiny)
     else:
         prob, Dv = _jacobi_scale(prob, tiny)
-        Er, Ee = jnp.ones((m,), dtype), jnp.ones((prob.A_eq.shape[0],), dtype)
+        Er = Ee = None  # the rows are not scaled
     pre_status = _input_status(prob, checks, opts, tiny)
     valid = pre_status == SOLVED
     prob = _masked(prob, valid)
@@ -955,7 +956,9 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     status = status.astype(jnp.int32)
     x_out = jnp.where(valid, Dv * it.x, jnp.full((n,), jnp.nan, dtype))
     z = it.z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
-    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n],
-                    z_rows=(z[2 * n:2 * n + m] - z[2 * n + m:]) * Er,
-                    y_eq=it.y * Ee, status=status, converged=status == SOLVED, iterations=iters,
+    z_rows, y_eq = z[2 * n:2 * n + m] - z[2 * n + m:], it.y
+    if Er is not None:  # the row scaling undone
+        z_rows, y_eq = z_rows * Er, y_eq * Ee
+    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n], z_rows=z_rows,
+                    y_eq=y_eq, status=status, converged=status == SOLVED, iterations=iters,
                     primal_residual=prim, dual_residual=dual, gap=gap)

@@ -55,7 +55,7 @@ from flax import struct
 from kangaroo_mjx import qp_jax, qp_linalg
 from kangaroo_mjx.frames import skew, so3_log_vec
 from kangaroo_mjx.robot import DynamicsQuantities
-from kangaroo_mjx.validation import check_choice, check_int, check_range
+from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_range
 
 N_CORNERS = 4
 N_EDGES = 4
@@ -150,8 +150,7 @@ class WBCConfig:
         check_choice("qp_refine", self.qp_refine, qp_jax.REFINES)
         check_choice("qp_scaling", self.qp_scaling, qp_jax.SCALINGS)
         for n in ("qp_keep_best", "qp_gap_rel"):
-            if not isinstance(getattr(self, n), bool):
-                raise ValueError(f"{n} must be a bool, got {getattr(self, n)!r}")
+            check_bool(n, getattr(self, n))
         qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
         for n in ("qp_eps_abs", "qp_eps_rel"):
             if getattr(self, n) is not None:

@@ -210,3 +210,18 @@ def test_joint_torques_by_hand():
     tau = wbc.joint_torques(dyn, G, x, jnp.array([100.0, 3.0]))
     # 2 * 1 + h - (1 + 2 + 3) = h - 4 for joints 6, 7: 2 and 3 (the second clipped at 3)
     np.testing.assert_allclose(tau, [2.0, 3.0])
+
+
+def test_replay_tool_reads_the_applied_torques_back_from_the_qp(rig):
+    """tools.wbc_replay.applied_torques, from the saved QP's arrays alone, gives the torques
+    the WBC applied (its own dynamics quantities), on captured states in both contact cases."""
+    from tools.wbc_replay import applied_torques
+
+    m, dm, control, _ = rig
+    for contact in [(True, True), (True, False)]:
+        for d in captured_states(m, n=2):
+            out, qp, _ = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), feet(m, dm, d),
+                                 jnp.asarray(contact))
+            x = np.concatenate([np.asarray(out.qdd), np.asarray(out.rho)])
+            np.testing.assert_allclose(applied_torques(qp, x), np.asarray(out.tau),
+                                       rtol=0, atol=1e-9)

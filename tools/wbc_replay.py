@@ -23,8 +23,9 @@ no solution (or one PIQP cannot find either).
 
 ``--save`` writes those QPs (the ``WBCQP`` arrays, stacked) to an npz file; ``--float64 FILE``
 then solves each with ``qp_jax`` in float64 (``jax_enable_x64``, the WBC's solver options,
-the float64 tolerances) and with PIQP, and prints both statuses and the largest difference of
-their solutions: whether the interior point fails in float32 only. ``--sweep FILE`` solves
+the float64 tolerances) and with PIQP, and prints, one line per QP, both statuses and the
+largest difference of their applied torques: whether the interior point fails in float32
+only (``--sweep FILE --x64`` with the defaults, QP by QP). ``--sweep FILE`` solves
 them, one QP per solve, under each WBC solver variant of ``--variants`` (each a
 comma-separated list of ``WBCConfig`` fields, ``KEY=VALUE``; "" = the defaults;
 ``DEFAULT_VARIANTS`` if not given) in float32, or in float64 with ``--x64``, and prints per
@@ -55,23 +56,9 @@ def piqp_status_and_x(qp):
 
 
 def float64_check(path) -> int:
-    """Solve the QPs saved by ``--save`` with qp_jax in float64 and with PIQP (docstring)."""
-    jax.config.update("jax_enable_x64", True)
-    from kangaroo_mjx import qp_jax, wbc_jax
-
-    qps, t_s, cfg = _saved(path, jnp.float64)
-    # one QP per solve, not vmapped: on these QPs a batched solve rounds differently and ends
-    # differently on some of them (docs/results/wbc_replay/README.md)
-    solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
-    for k in range(t_s.size):
-        qp = jax.tree.map(lambda a, k=k: a[k], qps)
-        r = solve(qp)
-        st, x = piqp_status_and_x(jax.tree.map(np.asarray, qp))
-        dx = float(np.abs(np.asarray(r.x) - x).max()) if x is not None else float("nan")
-        print(f"QP {k} (t = {float(t_s[k]):.3f} s): qp_jax float64 "
-              f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} iterations; "
-              f"PIQP {st}; max |x - x_PIQP| {dx:.3g}", flush=True)
-    return 0
+    """Solve the QPs saved by ``--save`` with qp_jax in float64 (the WBC's defaults) and with
+    PIQP, one line per QP (docstring): ``sweep`` with ``x64`` and ``per_qp``."""
+    return sweep(path, ("",), x64=True, per_qp=True)
 
 
 def _saved(path, dtype):
@@ -106,43 +93,59 @@ def variant_config(base, variant: str):
 
 
 def applied_torques(qp, x):
-    """[..., 12] the torques a WBC solution ``x`` applies, ``clip(A x + h_a, -tau_max,
-    tau_max)``, from the QP's torque rows alone (``l = -tau_max - h_a``, ``u = tau_max -
-    h_a``; the first 12 rows of ``A``), in float64 numpy."""
-    A = np.asarray(qp.A, float)[..., :12, :]
-    l, u = np.asarray(qp.l, float)[..., :12], np.asarray(qp.u, float)[..., :12]
-    tau_max, h_a = 0.5 * (u - l), -0.5 * (l + u)
-    tau = np.einsum("...ij,...j->...i", A, np.asarray(x, float)) + h_a
-    return np.clip(tau, -tau_max, tau_max)
+    """[12] the torques a WBC solution ``x`` applies (``wbc_jax.joint_torques``), the dynamics'
+    rows read back from one saved ``WBCQP``: M from the equality and the first 12 general
+    rows' acceleration columns, ``h = (-b_eq, -(l + u) / 2)`` and ``tau_max = (u - l) / 2``
+    from ``l = -tau_max - h_a``, ``u = tau_max - h_a`` (``build_wbc_qp``); float64 numpy."""
+    import types
+
+    from kangaroo_mjx import wbc_jax
+
+    nv = np.asarray(qp.G).shape[0]
+    A_eq, b_eq = np.asarray(qp.A_eq, float), np.asarray(qp.b_eq, float)
+    A, l, u = (np.asarray(v, float)[:12] for v in (qp.A, qp.l, qp.u))
+    dyn = types.SimpleNamespace(M=np.concatenate([A_eq[:, :nv], A[:, :nv]]),
+                                h=np.concatenate([-b_eq, -0.5 * (l + u)]))
+    return np.asarray(wbc_jax.joint_torques(dyn, np.asarray(qp.G, float), np.asarray(x, float),
+                                            0.5 * (u - l)))
 
 
-def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False) -> int:
+def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False,
+          per_qp: bool = False) -> int:
     """Solve the QPs saved by ``--save`` with ``qp_jax`` under each WBC solver variant, one
     QP per solve, and compare the applied torques with PIQP's (docstring); then, with the
-    defaults, with each contact-coefficient regularisation ``w_rho``."""
+    defaults, with each contact-coefficient regularisation ``w_rho``. ``per_qp`` also prints
+    one line per QP."""
     if x64:
         jax.config.update("jax_enable_x64", True)
-    from kangaroo_mjx import wbc_jax
+    from kangaroo_mjx import qp_jax, wbc_jax
 
     dtype = jnp.float64 if x64 else jnp.float32
     qps, t_s, base = _saved(path, dtype)
     n = t_s.size
     one = [jax.tree.map(lambda a, k=k: a[k], qps) for k in range(n)]
-    ref = []
+    ref, ref_status = [], []
     for q in one:
         st, x = piqp_status_and_x(jax.tree.map(np.asarray, q))
         ref.append(applied_torques(q, x) if x is not None else None)
+        ref_status.append(st)
 
     def report(label, cfg, qps_k):
         solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
         solved, iters, dtau = 0, [], []
-        for q, r_tau in zip(qps_k, ref, strict=True):
+        for k, (q, r_tau) in enumerate(zip(qps_k, ref, strict=True)):
             r = solve(q)
             solved += int(r.status) == 0
             iters.append(int(r.iterations))
             if r_tau is not None:
                 x = np.where(np.isfinite(np.asarray(r.x)), np.asarray(r.x), 0.0)
                 dtau.append(float(np.abs(applied_torques(q, x) - r_tau).max()))
+            if per_qp:
+                print(f"QP {k} (t = {float(t_s[k]):.3f} s): qp_jax "
+                      f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} "
+                      f"iterations; PIQP {ref_status[k]}; "
+                      f"max |tau - tau_PIQP| {dtau[-1] if r_tau is not None else np.nan:.3g} Nm",
+                      flush=True)
         d = np.asarray(dtau)
         print(f"{label or 'defaults'}: {solved} of {n} solved, iterations median "
               f"{int(np.median(iters))} max {max(iters)}; max |tau - tau_PIQP| over the "
