@@ -93,6 +93,17 @@ class ControllerConfig:
         leg [m].
       swing_cross_ramp_m: the lag and the raised apex grow linearly over this much offset
         below ``swing_cross_clear_m`` [m].
+      swing_pass_x_m: the swing foot crosses the stance foot's line only at least this far
+        ahead of or behind it [m] (``swing_reference_around``, ``pass_point_x``): a swing
+        from one side of the stance foot to the other (a cross-over step, or the step back
+        out of one) first moves fore or aft to the pass point, then sideways, then to the
+        target, blended with the path it would take otherwise by how fully it passes
+        (``passing_weight``). None (the default): no such path. The ankle caps (capsules of
+        0.035 m radius along a 0.16 m axis) of two feet side by side clear each other fore
+        and aft beyond 0.23 m between the soles' centres.
+      swing_pass_window: the fraction of the swing that each of the three motions of the
+        path around (to the pass point, sideways, to the target) takes, in [0.2, 1]; 0.5
+        finishes the first as the third starts, 1 is the straight path.
       swing_cross_apex_m: apex height [m] of a swing whose target or lift-off point is not
         clear of the stance leg (a cross-over step, or the step back out of one), blended
         from ``swing_apex_m`` by ``crossing_fraction`` of the less clear of the two, to lift
@@ -127,6 +138,8 @@ class ControllerConfig:
     swing_cross_clear_m: float = struct.field(pytree_node=False, default=0.15)
     swing_cross_ramp_m: float = struct.field(pytree_node=False, default=0.05)
     swing_cross_apex_m: float | None = struct.field(pytree_node=False, default=None)
+    swing_pass_x_m: float | None = struct.field(pytree_node=False, default=None)
+    swing_pass_window: float = struct.field(pytree_node=False, default=0.5)
     leg_clearance_m: float | None = struct.field(pytree_node=False, default=None)
     leg_clearance_band_m: float | None = struct.field(pytree_node=False, default=None)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
@@ -140,6 +153,9 @@ class ControllerConfig:
         check_range("swing_cross_ramp_m", self.swing_cross_ramp_m, 1e-3, 0.5, unit="m")
         if self.swing_cross_apex_m is not None:
             check_range("swing_cross_apex_m", self.swing_cross_apex_m, 0.0, 0.5, unit="m")
+        if self.swing_pass_x_m is not None:
+            check_range("swing_pass_x_m", self.swing_pass_x_m, 0.0, 0.6, lo_open=True, unit="m")
+        check_range("swing_pass_window", self.swing_pass_window, 0.2, 1.0)
         if self.leg_clearance_m is not None:
             check_range("leg_clearance_m", self.leg_clearance_m, 0.0, 0.2, unit="m")
         if self.leg_clearance_band_m is not None:
@@ -291,6 +307,84 @@ def swing_reference_lagged(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, lag):
     p = p0_W + dx * hx * ex + dy * hy * ey
     v = dx * dhx * ex + dy * dhy * ey
     a = dx * ddhx * ex + dy * ddhy * ey
+    return (jnp.concatenate([p, z[None]]), jnp.concatenate([v, dz[None]]),
+            jnp.concatenate([a, ddz[None]]))
+
+
+def passing_weight(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
+    """[] in [0, 1]: how fully a swing from ``p0_W`` [2] to ``p1_W`` [2] passes from one side
+    of the stance foot to the other: ``|c1 - c0|`` with ``c`` the two points'
+    ``crossing_fraction`` (1 for a step from the swing foot's side to across, or back; 0 when
+    both points lie on one side)."""
+    c0, c1 = (crossing_fraction(p, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
+              for p in (p0_W, p1_W))
+    return jnp.abs(c1 - c0)
+
+
+def pass_point_x(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, pass_x_m, clear_m, ramp_m):
+    """[] the pass point's forward offset from the stance foot [m] (heading frame).
+
+    A step across (the target less clear than the lift-off point) passes on the target's
+    side fore or aft, a step back out on the lift-off point's side, each at least
+    ``pass_x_m`` from the stance foot: ``sign(x) max(|x|, pass_x_m)`` with x the target's
+    (or the lift-off point's) forward offset, ``sign(0) = +1``.
+    """
+    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    ex = jnp.stack([c, s])
+    x0, x1 = ((p - p_stance_W) @ ex for p in (p0_W, p1_W))
+    c0, c1 = (crossing_fraction(p, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
+              for p in (p0_W, p1_W))
+    x = jnp.where(c1 >= c0, x1, x0)
+    return jnp.where(x >= 0.0, 1.0, -1.0) * jnp.maximum(jnp.abs(x), pass_x_m)
+
+
+def swing_reference_around(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, x_pass_m, p_stance_W,
+                           window):
+    """A swing that passes the stance foot at a chosen forward offset (heading frame).
+
+    With ``X`` the forward and ``Y`` the lateral coordinate (heading frame, any origin) and
+    ``Xp`` the pass point (``x_pass_m`` ahead of the stance foot), three rest-to-rest quintics
+    of ``window`` of the swing each, starting at ``s = 0``, ``(1 - window) / 2`` and
+    ``1 - window``:
+
+        X(s) = X0 + (Xp - X0) h(s / w) + (X1 - Xp) h((s - 1 + w) / w)
+        Y(s) = Y0 + (Y1 - Y0) h((s - (1 - w) / 2) / w)
+
+    so with ``w = 0.5`` the foot is at ``Xp`` when half its sideways motion is done (and
+    within 1.2 % of the way to or from it while the middle 40 % of that motion happens);
+    ``w = 1`` is
+    ``swing_reference``. The vertical profile is ``swing_reference``'s; ``T``, ``x_pass_m``
+    and ``window`` are treated as fixed within the tick.
+
+    Args:
+      p0_W, p1_W: [2] lift-off and target sole positions (horizontal) [m].
+      t_s: [] time since lift-off [s].
+      T_s: [] swing duration [s] (> 0).
+      apex_m: apex height above the floor [m].
+      yaw_rad: [] heading [rad].
+      x_pass_m: [] the pass point's forward offset from the stance foot [m].
+      p_stance_W: [2] stance sole position [m].
+      window: fraction of the swing each motion takes, in (0, 1].
+
+    Returns:
+      (p_W [3], v_W [3], a_W [3]).
+    """
+    s = jnp.clip(t_s / T_s, 0.0, 1.0)
+    w = window
+    Tw = w * T_s
+    ha, dha, ddha = _quintic(jnp.clip(s / w, 0.0, 1.0), Tw)
+    hb, dhb, ddhb = _quintic(jnp.clip((s - (1.0 - w) / 2) / w, 0.0, 1.0), Tw)
+    hc, dhc, ddhc = _quintic(jnp.clip((s - 1.0 + w) / w, 0.0, 1.0), Tw)
+    z, dz, ddz = _apex_profile(s, T_s, apex_m)
+    c, sn = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    ex, ey = jnp.stack([c, sn]), jnp.stack([-sn, c])
+    x0, x1, xs = (p @ ex for p in (p0_W, p1_W, p_stance_W))
+    xp = xs + x_pass_m
+    dy = (p1_W - p0_W) @ ey
+    ua, uc = xp - x0, x1 - xp
+    p = p0_W + (ua * ha + uc * hc) * ex + dy * hb * ey
+    v = (ua * dha + uc * dhc) * ex + dy * dhb * ey
+    a = (ua * ddha + uc * ddhc) * ex + dy * ddhb * ey
     return (jnp.concatenate([p, z[None]]), jnp.concatenate([v, dz[None]]),
             jnp.concatenate([a, ddz[None]]))
 
@@ -451,6 +545,15 @@ class WalkingController:
                                             T_swing, apex, ps.yaw_rad, lag)
             p, v, a = (jnp.where(lag > 0.0, y, x) for x, y in zip((p, v, a), lagged,
                                                                     strict=True))
+        if cc.swing_pass_x_m is not None:  # static: the default graph has no path around
+            args = (ps.p_trail_W, refs.footsteps_W[0], ps.p_stance_W, ps.swing_left, ps.yaw_rad)
+            ramp = (cc.swing_cross_clear_m, cc.swing_cross_ramp_m)
+            wp = passing_weight(*args, *ramp)
+            x_pass = pass_point_x(*args, cc.swing_pass_x_m, *ramp)
+            around = swing_reference_around(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
+                                            T_swing, apex, ps.yaw_rad, x_pass, ps.p_stance_W,
+                                            cc.swing_pass_window)
+            p, v, a = (x + wp * (y - x) for x, y in zip((p, v, a), around, strict=True))
         # the swing reference applies to whichever foot is out of contact
         tgt = wbc_jax.WBCTargets(
             v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.com_height_ref_m, dtype),

@@ -15,8 +15,11 @@ from kangaroo_mjx.controller import (
     crossing_lag,
     default_planner_config,
     default_wbc_config,
+    pass_point_x,
+    passing_weight,
     swing_apex,
     swing_reference,
+    swing_reference_around,
     swing_reference_lagged,
 )
 from kangaroo_mjx.robot import RobotInfo, load_model
@@ -128,8 +131,9 @@ def test_swing_apex_rises_for_a_target_or_lift_off_at_the_stance_foot():
 
 
 def test_crossing_lag_is_zero_in_the_unrotated_region():
-    """With the default settings the lag never touches a step of the unrotated region (the
-    baseline's): every corner of footstep 1's box gives 0, for either swing foot and any
+    """With the default settings neither the lag nor the path around touches a step of the
+    unrotated region (the baseline's): every corner of footstep 1's box gives 0 (from a
+    lift-off point on the swing foot's side), for either swing foot and any
     heading; the region turned by 90 deg toward the stance foot holds targets with the full
     lag."""
     pcfg = default_planner_config(RobotInfo.from_model(load_model()))
@@ -142,9 +146,13 @@ def test_crossing_lag_is_zero_in_the_unrotated_region():
         for yaw in (0.0, 0.8, -2.0):
             c, s = np.cos(yaw), np.sin(yaw)
             R = np.array([[c, -s], [s, c]])
+            sign = 1.0 if swing_left else -1.0
+            p0 = p_st + jnp.asarray(R @ np.array([-0.25, sign * 0.29]))  # lift-off, own side
             for d in corners:
                 p1 = p_st + jnp.asarray(R @ np.asarray(d, float))
                 assert float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw)) == 0.0
+                assert float(passing_weight(p0, p1, p_st, jnp.asarray(swing_left), yaw,
+                                            kw["clear_m"], kw["ramp_m"])) == 0.0
             # turned by 90 deg toward the stance foot: the far outer corner lies across it
             sign = 1.0 if swing_left else -1.0
             Rt = R @ np.array([[0.0, sign], [-sign, 0.0]])
@@ -152,6 +160,131 @@ def test_crossing_lag_is_zero_in_the_unrotated_region():
             p1 = p_st + jnp.asarray(Rt @ np.asarray(d))
             assert float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw)) == (
                 pytest.approx(0.4))
+
+
+def test_swing_reference_around_endpoints_pass_point_and_derivatives():
+    """The path around: window 1 is the straight reference; with window 0.5 it starts and ends
+    at rest on the lift-off point and the target, reaches the pass point (heading frame, from
+    the stance foot) when half its sideways motion is done and stays within 1 % of the way
+    to it (1.2 %) while the middle 40 % of that motion happens; the derivatives are the time
+    derivatives (central differences) at any heading."""
+    yaw = -0.6
+    c, s = np.cos(yaw), np.sin(yaw)
+    ex, ey = np.array([c, s]), np.array([-s, c])
+    p_st = np.array([0.4, 0.1])
+    p0 = jnp.asarray(p_st - 0.25 * ex + 0.29 * ey)
+    p1 = jnp.asarray(p_st + 0.10 * ex - 0.20 * ey)
+    T, apex, x_pass = 0.3, 0.06, 0.26
+    args = (yaw, x_pass, jnp.asarray(p_st))
+    for t in (0.0, 0.04, 0.15, 0.22, T):
+        for x, y in zip(swing_reference(p0, p1, t, T, apex),
+                        swing_reference_around(p0, p1, t, T, apex, *args, 1.0), strict=True):
+            np.testing.assert_allclose(y, x, atol=1e-12)
+    w = 0.5
+    p, v, _ = swing_reference_around(p0, p1, 0.0, T, apex, *args, w)
+    np.testing.assert_allclose(p, [*p0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    p, v, _ = swing_reference_around(p0, p1, T, T, apex, *args, w)
+    np.testing.assert_allclose(p, [*p1, 0.0], atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    p = np.asarray(swing_reference_around(p0, p1, T / 2, T, apex, *args, w)[0])
+    assert (p[:2] - p_st) @ ex == pytest.approx(x_pass, abs=1e-12)
+    assert (p[:2] - np.asarray(p0)) @ ey == pytest.approx(-0.49 / 2, abs=1e-12)
+    assert p[2] == pytest.approx(apex)
+    way = max(x_pass - (-0.25), x_pass - 0.10)
+    for t in np.linspace(0.0, T, 301):
+        q = np.asarray(swing_reference_around(p0, p1, t, T, apex, *args, w)[0][:2]) - p_st
+        done = (0.29 - q @ ey) / 0.49  # fraction of the sideways motion
+        if 0.3 <= done <= 0.7:
+            assert abs(q @ ex - x_pass) <= 0.012 * way, t
+    h = 1e-6
+    for t in (0.03, 0.1, 0.16, 0.21, 0.27):
+        pp, vp, _ = swing_reference_around(p0, p1, t + h, T, apex, *args, w)
+        pm, vm, _ = swing_reference_around(p0, p1, t - h, T, apex, *args, w)
+        _, v, a = swing_reference_around(p0, p1, t, T, apex, *args, w)
+        np.testing.assert_allclose(v, (pp - pm) / (2 * h), atol=1e-6)
+        np.testing.assert_allclose(a, (vp - vm) / (2 * h), atol=5e-4)
+
+
+def test_pass_point_and_passing_weight():
+    """The pass point lies on the target's side fore or aft for a step across, on the lift-off
+    point's side for the step back out, at least pass_x from the stance foot; the weight is
+    1 for a swing from one side to the other, 0 with both points on one side, for either
+    swing foot at any heading."""
+    yaw = 0.9
+    ex = np.array([np.cos(yaw), np.sin(yaw)])
+    ey = np.array([-np.sin(yaw), np.cos(yaw)])
+    p_st = np.array([-0.3, 0.5])
+    kw = dict(clear_m=0.15, ramp_m=0.05)
+    for swing_left, sigma in ((True, 1.0), (False, -1.0)):
+        def at(x, y, sigma=sigma):  # x ahead, y toward the swing foot's side [m]
+            return jnp.asarray(p_st + x * ex + sigma * y * ey)
+
+        def both(p0, p1, swing_left=swing_left):
+            a = (p0, p1, jnp.asarray(p_st), jnp.asarray(swing_left), yaw)
+            return (float(pass_point_x(*a, 0.26, **kw)), float(passing_weight(*a, **kw)))
+
+        own, own_ahead = at(-0.25, 0.29), at(0.3, 0.3)
+        assert both(own, at(0.10, -0.2)) == pytest.approx((0.26, 1.0))   # across, close ahead
+        assert both(own, at(0.40, -0.2)) == pytest.approx((0.40, 1.0))   # across, far ahead
+        assert both(own, at(-0.1, -0.2)) == pytest.approx((-0.26, 1.0))  # across, behind
+        assert both(at(-0.12, -0.05), own_ahead) == pytest.approx((-0.26, 1.0))  # back out
+        assert both(at(0.35, -0.2), own) == pytest.approx((0.35, 1.0))  # back out, from ahead
+        assert both(own, own_ahead)[1] == 0.0
+        assert both(at(-0.2, -0.2), at(0.3, -0.25))[1] == 0.0
+        assert both(own, at(0.2, 0.125))[1] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="swing_pass_x_m"):
+        ControllerConfig(swing_pass_x_m=0.0)
+    with pytest.raises(ValueError, match="swing_pass_window"):
+        ControllerConfig(swing_pass_window=0.1)
+
+
+def _two_ankle_caps():
+    """A MuJoCo model of two mocap ankle caps shaped as the Kangaroo's, along x, and the cap
+    axis' height above the sole [m]."""
+    m = load_model()
+    gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "leg_left_foot_cap")
+    r, half = (float(x) for x in m.geom_size[gid, :2])
+    cap = (f'<geom type="capsule" size="{r} {half}" euler="0 90 0" '
+           'contype="0" conaffinity="0"/>')
+    xml = ('<mujoco><worldbody>'
+           f'<body name="a" mocap="true">{cap}</body><body name="b" mocap="true">{cap}</body>'
+           '</worldbody></mujoco>')
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    sole = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "leg_left_foot_col")
+    z_cap = float(d.geom_xpos[gid, 2] - (d.geom_xpos[sole, 2] - m.geom_size[sole, 2]))
+    mc = mujoco.MjModel.from_xml_string(xml)
+    return mc, mujoco.MjData(mc), z_cap
+
+
+def test_path_around_keeps_the_ankle_caps_apart_where_the_straight_path_does_not():
+    """A cross-over step to 0.1 m ahead of and 0.2 m across the stance foot: the ankle caps
+    (capsules of the model's size, along the feet, the swing one carried at the swing
+    reference's height) come within 1 mm of each other on the straight and the lagged paths
+    (MuJoCo's mj_geomDistance) and stay more than 3 cm apart on the path around."""
+    mc, dc, z_cap = _two_ankle_caps()
+    p_st = jnp.array([0.0, 0.0])
+    p0, p1 = jnp.array([-0.25, 0.29]), jnp.array([0.10, -0.20])
+    T, apex = 0.3, 0.06
+    x_pass = pass_point_x(p0, p1, p_st, jnp.asarray(True), 0.0, 0.26, 0.15, 0.05)
+
+    def closest(path):
+        dmin = np.inf
+        for t in np.linspace(0.0, T, 151):
+            p = np.asarray(path(t)[0])
+            dc.mocap_pos[0] = [0.0, 0.0, z_cap]
+            dc.mocap_pos[1] = [p[0], p[1], p[2] + z_cap]
+            mujoco.mj_forward(mc, dc)
+            dmin = min(dmin, mujoco.mj_geomDistance(mc, dc, 0, 1, 1.0, None))
+        return dmin
+
+    straight = closest(lambda t: swing_reference(p0, p1, t, T, apex))
+    lagged = closest(lambda t: swing_reference_lagged(p0, p1, t, T, apex, 0.0, 0.4))
+    around = closest(lambda t: swing_reference_around(p0, p1, t, T, apex, 0.0, x_pass, p_st,
+                                                      0.5))
+    assert straight < 1e-3 and lagged < 1e-3
+    assert around > 0.03, around
 
 
 def test_walks_forward_in_plain_mujoco():
