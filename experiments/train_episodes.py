@@ -2,8 +2,9 @@
 
 Usage::
 
-    python -m experiments.train_episodes [--policy DIR] [--episodes 64] [--seconds 20]
-        [--seed 0] [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
+    python -m experiments.train_episodes [--policy DIR | rule [--rule KEY=VALUE ...]
+        [--controller KEY=VALUE ...]] [--episodes 64] [--seconds 20] [--seed 0]
+        [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
         [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--out results/train_episodes.json]
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
@@ -27,6 +28,12 @@ fall`` also the summary's ``contact_then_fell`` (episodes with a contact that la
 of 1 s; the run stops once every episode has ended. The state bank is recorded with the
 policy's bank settings and ``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a
 training run's cached ``bank.npz`` (the bank the policy was trained from).
+
+``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
+folder: ``--rule`` sets its ``RegionRuleConfig`` fields, ``--controller`` the
+``controller.ControllerConfig`` fields over the training defaults it acts through (e.g.
+``--controller leg_clearance_m=0.02 swing_pass_x_m=0.26``), with the environment's defaults in
+``parametrised_qp`` mode and the cpu preset's bank settings.
 """
 
 from __future__ import annotations
@@ -159,11 +166,45 @@ def paired(end_base_s, end_rl_s, *, tie_s: float = 0.01, n_boot: int = 10000,
                 ci95_s=[float(lo), float(hi)], wilcoxon_p=p)
 
 
+def load_method(policy: pathlib.Path, rule_items=(), controller_items=()):
+    """The "rl" method: a policy folder, or (``policy`` = ``rule``) the capture-region rule with
+    the ``KEY=VALUE`` overrides of its config and its controller's, given a ``config`` with the
+    ``env`` and ``bank`` sections that ``main`` reads.
+
+    Raises:
+      ValueError: for overrides without the rule, or a bad override (naming it).
+      FileNotFoundError: for a policy folder that is not there.
+    """
+    if str(policy) != "rule":
+        from kangaroo_mjx.policy import Policy
+
+        if rule_items or controller_items:
+            raise ValueError("--rule and --controller apply to --policy rule only (a policy "
+                             "folder acts through the controller it was trained with)")
+        return Policy.load(policy)
+    from experiments.common import key_values
+    from kangaroo_mjx.controller import ControllerConfig
+    from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
+    from kangaroo_mjx.training.train import resolve_config
+
+    rule_kw = key_values(rule_items, "--rule", RegionRuleConfig)
+    ctl_kw = key_values(controller_items, "--controller", ControllerConfig)
+    rule = CaptureRegionRule(RegionRuleConfig(**rule_kw))
+    rule = CaptureRegionRule(rule.cfg, controller_cfg=dataclasses.replace(rule.controller_cfg,
+                                                                          **ctl_kw))
+    rule.config.update(
+        env={f.name: getattr(rule.env_cfg, f.name) for f in dataclasses.fields(rule.env_cfg)},
+        bank=resolve_config("cpu", [])["bank"],
+        controller={f.name: getattr(rule.controller_cfg, f.name)
+                    for f in dataclasses.fields(rule.controller_cfg)})
+    return rule
+
+
 def main(argv=None) -> int:
     from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
     from kangaroo_mjx.envs.state_bank import record_bank
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+    from kangaroo_mjx.policy import DEFAULT_POLICY
 
     ap = argparse.ArgumentParser(prog="python -m experiments.train_episodes",
                                  description=__doc__.split("\n\n")[0])
@@ -184,6 +225,10 @@ def main(argv=None) -> int:
     ap.add_argument("--end-at", choices=("done", "fall"), default="done",
                     help="what ends an episode: the environment's done (a fall or a "
                          "self-collision), or a fall alone")
+    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="RegionRuleConfig fields (--policy rule)")
+    ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="ControllerConfig fields over the rule's (--policy rule)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.push_force is not None and len(a.push_force) != 2:
@@ -198,7 +243,7 @@ def main(argv=None) -> int:
         ap.error(f"--bank: no such file {a.bank}")
     setup_logging(a.quiet)
     try:
-        pol = Policy.load(a.policy)
+        pol = load_method(a.policy, a.rule, a.controller)
     except (FileNotFoundError, ValueError) as e:
         ap.error(str(e))
     cfg = pol.env_cfg
@@ -226,8 +271,10 @@ def main(argv=None) -> int:
     dt_step = cfg.ticks_per_step * base.dt_s
     n_steps = int(round(a.seconds / dt_step))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
+    extra = ({k: pol.config[k] for k in ("rule", "controller")} if str(a.policy) == "rule"
+             else {})
     out = run_info(policy=str(a.policy), episodes=a.episodes, seconds=a.seconds, seed=a.seed,
-                   end_at=a.end_at,
+                   end_at=a.end_at, **extra,
                    bank=bank_cfg, bank_entries=bank.size,
                    env=dict(pol.config["env"], push_force_min_N=cfg.push_force_min_N,
                             push_force_max_N=cfg.push_force_max_N))

@@ -1,6 +1,8 @@
 """experiments.train_episodes: the per-method figures from hand-made episode ends, and its
 usage errors."""
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,12 +32,33 @@ def test_summary_counts_by_hand():
     (["--push-force", "400,200"], "--push-force: push_force_max_N must lie in [400.0, 5000.0]"),
     (["--push-force", "200"], "--push-force must be MIN_N,MAX_N"),
     (["--push-force=-5,200"], "--push-force: push_force_min_N must lie in [0.0, 5000.0]"),
+    (["--controller", "swing_pass_x_m=0.3"], "--rule and --controller apply to --policy rule"),
+    (["--policy", "rule", "--rule", "foo=1"], "--rule: expected KEY=VALUE with KEY one of"),
+    (["--policy", "rule", "--controller", "swing_pass_x_m=0.9"],
+     "swing_pass_x_m must lie in (0.0, 0.6]"),
 ])
 def test_usage_errors(argv, needle, capsys):
     with pytest.raises(SystemExit) as e:
         train_episodes.main(argv)
     assert e.value.code == 2
     assert needle in capsys.readouterr().err
+
+
+def test_the_rule_as_the_rl_method():
+    """--policy rule: the capture-region rule with its overrides, and the env and bank
+    sections main reads (the environment's defaults in parametrised_qp mode, the cpu
+    preset's bank)."""
+    from kangaroo_mjx.training.train import resolve_config
+
+    r = train_episodes.load_method(pathlib.Path("rule"), ["keep_out_x_m=0.3"],
+                                   ["leg_clearance_m=0.02", "swing_pass_x_m=0.26"])
+    assert r.cfg.keep_out_x_m == 0.3
+    assert r.controller_cfg.swing_pass_x_m == 0.26 and r.controller_cfg.leg_clearance_m == 0.02
+    assert r.controller_cfg.swing_cross_lag == 0.4  # the training default underneath
+    assert r.config["env"]["controller_mode"] == "parametrised_qp"
+    assert r.config["env"]["push_force_min_N"] == 200.0
+    assert r.config["bank"] == resolve_config("cpu", [])["bank"]
+    assert r.config["controller"]["swing_pass_x_m"] == 0.26
 
 
 def test_paired_comparison_against_scipy_and_by_hand():
