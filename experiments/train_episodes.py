@@ -5,7 +5,8 @@ Usage::
     python -m experiments.train_episodes [--policy DIR | rule [--rule KEY=VALUE ...]
         [--controller KEY=VALUE ...]] [--episodes 64] [--seconds 20] [--seed 0]
         [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
-        [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--out results/train_episodes.json]
+        [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--no-compact]
+        [--out results/train_episodes.json]
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
@@ -25,9 +26,11 @@ a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Per episode: ``end
 ``contact_time_s``, the time of the first leg-vs-leg contact (null if none); with ``--end-at
 fall`` also the summary's ``contact_then_fell`` (episodes with a contact that later fell) and
 ``contact_to_fall_s`` (the median time from the contact to that fall). Episodes run in chunks
-of 1 s; the run stops once every episode has ended. The state bank is recorded with the
-policy's bank settings and ``--bank-robots`` robots, or, with ``--bank FILE``, loaded from a
-training run's cached ``bank.npz`` (the bank the policy was trained from).
+of 1 s; on the CPU ended episodes leave the batch once it is half empty (``run_episodes``;
+off with ``--no-compact``), and the run stops once every episode has ended. The state bank is
+recorded with the policy's bank settings and ``--bank-robots`` robots, or, with ``--bank
+FILE``, loaded from a training run's cached ``bank.npz`` (the bank the policy was trained
+from).
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
 folder: ``--rule`` sets its ``RegionRuleConfig`` fields, ``--controller`` the
@@ -55,8 +58,22 @@ from kangaroo_mjx.results_io import write_json_atomic
 log = logging.getLogger("kangaroo_mjx.experiments.train_episodes")
 
 
+def compact_size(n_alive: int, n_lanes: int, min_lanes: int) -> int:
+    """The batch to go on with when ``n_alive`` of ``n_lanes`` episodes still run: the
+    smallest ``min_lanes * 2^k`` that holds them once they fill at most half the batch
+    (``n_lanes`` otherwise, and never below ``min_lanes``), so that a run compiles the chunk
+    for a handful of batch sizes only."""
+    if n_alive > n_lanes // 2 or n_lanes <= min_lanes:
+        return n_lanes
+    size = min_lanes
+    while size < n_alive:
+        size *= 2
+    return min(size, n_lanes)
+
+
 def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
-                 end_at: str = "done"):
+                 end_at: str = "done", compact: bool | None = None,
+                 min_lanes: int | None = None):
     """Per-episode (end_step, contact_step, fell, self_collision, pushes) of ``len(keys)``
     episodes.
 
@@ -64,10 +81,25 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
     it (``end_at="done"``) or the step of its fall (``end_at="fall"``: a self-collision does not
     end it), ``n_steps`` if none did; contact_step is the step of its first leg-vs-leg contact
     (``n_steps`` if none).
+
+    With ``compact`` the ended episodes leave the batch between chunks: once the running ones
+    fill at most half of it, they go on in a batch of ``compact_size`` lanes (padded with ended
+    ones, whose state no longer changes), so a run's cost follows the episodes still running
+    instead of the longest one. ``min_lanes`` (default: the CPU group of ``group_vmap``, so
+    that every group keeps its size and each lane computes as it would in the full batch; 64
+    elsewhere) is the smallest batch. ``compact=None`` (the default) compacts on the CPU only,
+    where a batch costs in proportion to its lanes; an accelerator runs a thousand lanes in
+    about the time of one, and each new batch size would cost a compile.
     """
     if end_at not in ("done", "fall"):
         raise ValueError(f"end_at must be 'done' or 'fall', got {end_at!r}")
     nv = env.sim.m.nv
+    if compact is None:
+        compact = jax.default_backend() == "cpu"
+    if min_lanes is None:
+        from kangaroo_mjx.cpu_batch import cpu_group_size
+
+        min_lanes = cpu_group_size(nv) if jax.default_backend() == "cpu" else 64
     reset = jax.jit(group_vmap(env.reset, nv))
 
     def one_step(carry, _):
@@ -93,21 +125,37 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
     n = len(keys)
     carry = (st, jnp.ones(n, bool), jnp.full(n, n_steps, jnp.int32),
              jnp.full(n, n_steps, jnp.int32), jnp.zeros(n), jnp.zeros(n, jnp.int32))
+    out = dict(end_step=np.zeros(n, np.int64), contact_step=np.zeros(n, np.int64),
+               fell=np.zeros(n, bool), self_collision=np.zeros(n, bool), pushes=np.zeros(n))
+    lanes = np.arange(n)  # the episode each lane of the batch runs
+
+    def record(carry):  # every lane's figures into its episode's slot
+        st, _, end, contact, pushes, _ = carry
+        sim = st.pipeline_state.sim
+        for k, v in (("end_step", np.minimum(np.asarray(end), n_steps)),
+                     ("contact_step", contact), ("fell", sim.fell),
+                     ("self_collision", sim.self_collision), ("pushes", pushes)):
+            out[k][lanes] = np.asarray(v)
+
     t0 = time.perf_counter()
     for c in range(0, n_steps, chunk):
         carry = chunk_fn(carry)
         alive = np.asarray(carry[1])
-        log.info("[%s] t = %5.1f s  alive %d/%d  wall %.0f s", label,
-                 (c + chunk) * env.cfg.ticks_per_step * env.sim.dt_s, alive.sum(), n,
-                 time.perf_counter() - t0)
+        log.info("[%s] t = %5.1f s  alive %d/%d  batch %d  wall %.0f s", label,
+                 (c + chunk) * env.cfg.ticks_per_step * env.sim.dt_s,
+                 alive.sum(), n, alive.size, time.perf_counter() - t0)
         if not alive.any():
             break
-    st, alive, end, contact, pushes, _ = carry
-    sim = st.pipeline_state.sim
-    return dict(end_step=np.minimum(np.asarray(end), n_steps), contact_step=np.asarray(contact),
-                fell=np.asarray(sim.fell),
-                self_collision=np.asarray(sim.self_collision), pushes=np.asarray(pushes),
-                wall_s=time.perf_counter() - t0)
+        size = compact_size(int(alive.sum()), alive.size, min_lanes) if compact else alive.size
+        if size < alive.size:
+            record(carry)
+            sel = np.concatenate([np.flatnonzero(alive),
+                                  np.flatnonzero(~alive)[:size - int(alive.sum())]])
+            carry = jax.tree.map(lambda x, sel=sel: x[sel], carry)
+            lanes = lanes[sel]
+    record(carry)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
 
 
 def summarize(r: dict, n_steps: int, dt_step_s: float) -> dict:
@@ -229,6 +277,9 @@ def main(argv=None) -> int:
                     help="RegionRuleConfig fields (--policy rule)")
     ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
                     help="ControllerConfig fields over the rule's (--policy rule)")
+    ap.add_argument("--no-compact", action="store_true",
+                    help="keep ended episodes in the batch on the CPU too (run_episodes' "
+                         "compact off)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.push_force is not None and len(a.push_force) != 2:
@@ -284,7 +335,8 @@ def main(argv=None) -> int:
         if name not in a.methods:
             continue
         env = PushRecoveryEnv(sim, bank, cfg)
-        r = run_episodes(env, act, keys, n_steps, label=name, end_at=a.end_at)
+        r = run_episodes(env, act, keys, n_steps, label=name, end_at=a.end_at,
+                         compact=False if a.no_compact else None)
         out[name] = summarize(r, n_steps, dt_step)
         out[name]["end_time_s"] = (r["end_step"] * dt_step).round(2).tolist()
         out[name]["contact_time_s"] = [round(c * dt_step, 2) if c < n_steps else None

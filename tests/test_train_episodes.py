@@ -140,3 +140,39 @@ def test_run_episodes_ends_at_done_or_fall(end_at, end, contact, fell):
         assert s["contact_then_fell"] == 0 and s["contact_to_fall_s"] is None
     with pytest.raises(ValueError, match="end_at must be 'done' or 'fall'"):
         train_episodes.run_episodes(_Scripted(), None, keys, 10, end_at="contact")
+
+
+@pytest.mark.parametrize("end_at", ["done", "fall"])
+def test_ended_episodes_leave_the_batch_and_every_episode_keeps_its_figures(end_at, caplog):
+    """40 scripted episodes in chunks of 2 steps with batches of at least 4 lanes: with the
+    compaction the batch shrinks (the progress lines' batch sizes) and every episode's end,
+    contact, fall, self-collision and pushes are those of the run without it, which are the
+    scripts' (the table of the test above, episode i running script i % 4)."""
+    import re
+
+    keys = jnp.stack([jnp.array([0, i], jnp.uint32) for i in range(40)])
+    runs, batches = {}, {}
+    for compact in (False, True):
+        caplog.clear()
+        with caplog.at_level("INFO", logger="kangaroo_mjx.experiments.train_episodes"):
+            runs[compact] = train_episodes.run_episodes(
+                _Scripted(), lambda obs: jnp.zeros(3), keys, n_steps=10, chunk=2,
+                end_at=end_at, compact=compact, min_lanes=4)
+        batches[compact] = [int(m) for m in re.findall(r"batch (\d+)", caplog.text)]
+    assert set(batches[False]) == {40}
+    assert batches[True][0] == 40 and min(batches[True]) < 40
+    want = {"done": [3, 4, 2, 10], "fall": [6, 10, 2, 10]}[end_at]
+    assert runs[True]["end_step"].tolist() == [want[i % 4] for i in range(40)]
+    for k in ("end_step", "contact_step", "fell", "self_collision", "pushes"):
+        np.testing.assert_array_equal(runs[True][k], runs[False][k], err_msg=k)
+
+
+def test_compact_size():
+    """Half full or less: the smallest min_lanes * 2^k holding the running episodes, never
+    above the batch; more than half full, or at min_lanes: the batch as it is."""
+    assert train_episodes.compact_size(600, 1000, 64) == 1000
+    assert train_episodes.compact_size(500, 1000, 64) == 512
+    assert train_episodes.compact_size(130, 512, 64) == 256
+    assert train_episodes.compact_size(3, 512, 64) == 64
+    assert train_episodes.compact_size(10, 64, 64) == 64
+    assert train_episodes.compact_size(1, 40, 64) == 40
