@@ -96,9 +96,11 @@ class ControllerConfig:
       swing_pass_x_m: the swing foot crosses the stance foot's line only at least this far
         ahead of or behind it [m] (``swing_reference_around``, ``pass_point_x``): a swing
         from one side of the stance foot to the other (a cross-over step, or the step back
-        out of one) first moves fore or aft to the pass point, then sideways, then to the
-        target, blended with the path it would take otherwise by how fully it passes
-        (``passing_weight``). None (the default): no such path. The ankle caps (capsules of
+        out of one), or from or to a point in line with it, first moves fore or aft to the
+        pass point, then sideways, then to the target, blended with the path it would take
+        otherwise by how much it passes (``passing_weight``). The sides and the band in line
+        with the stance foot are those of ``swing_cross_clear_m`` and ``swing_cross_ramp_m``
+        (``side_fractions``). None (the default): no such path. The ankle caps (capsules of
         0.035 m radius along a 0.16 m axis) of two feet side by side clear each other fore
         and aft beyond 0.23 m between the soles' centres.
       swing_pass_window: the fraction of the swing that each of the three motions of the
@@ -311,31 +313,51 @@ def swing_reference_lagged(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, lag):
             jnp.concatenate([a, ddz[None]]))
 
 
+def side_fractions(p_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
+    """([], []) in [0, 1]: how clearly the horizontal point ``p_W`` [2] lies on the swing
+    foot's own side of the stance foot, and on the far side.
+
+    With ``y`` the point's lateral offset from the stance foot toward the swing foot's side
+    (heading frame, as in ``crossing_fraction``): ``own = clip((y - clear_m + ramp_m) /
+    ramp_m, 0, 1)`` (1 - ``crossing_fraction``) and ``far`` the same of ``-y``. Both are 0 in
+    the band ``|y| <= clear_m - ramp_m`` about the stance foot's line, where a foot lies in
+    line with the stance foot, ahead of or behind it.
+    """
+    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
+    d = p_W - p_stance_W
+    sigma = jnp.where(swing_left, 1.0, -1.0).astype(d.dtype)
+    y = sigma * (-s * d[0] + c * d[1])
+    lo = clear_m - ramp_m
+    return jnp.clip((y - lo) / ramp_m, 0.0, 1.0), jnp.clip((-y - lo) / ramp_m, 0.0, 1.0)
+
+
 def passing_weight(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
-    """[] in [0, 1]: how fully a swing from ``p0_W`` [2] to ``p1_W`` [2] passes from one side
-    of the stance foot to the other: ``|c1 - c0|`` with ``c`` the two points'
-    ``crossing_fraction`` (1 for a step from the swing foot's side to across, or back; 0 when
-    both points lie on one side)."""
-    c0, c1 = (crossing_fraction(p, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
-              for p in (p0_W, p1_W))
-    return jnp.abs(c1 - c0)
+    """[] in [0, 1]: how much a swing from ``p0_W`` [2] to ``p1_W`` [2] has to pass the
+    stance foot's line: ``1 - max(own0 own1, far0 far1)`` (``side_fractions``), 0 when both
+    points lie clearly on one side, 1 for a step from one side to the other or from or to a
+    point in line with the stance foot."""
+    (o0, f0), (o1, f1) = (side_fractions(p, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
+                          for p in (p0_W, p1_W))
+    return 1.0 - jnp.maximum(o0 * o1, f0 * f1)
 
 
 def pass_point_x(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, pass_x_m, clear_m, ramp_m):
     """[] the pass point's forward offset from the stance foot [m] (heading frame).
 
-    A step across (the target less clear than the lift-off point) passes on the target's
-    side fore or aft, a step back out on the lift-off point's side, each at least
-    ``pass_x_m`` from the stance foot: ``sign(x) max(|x|, pass_x_m)`` with x the target's
-    (or the lift-off point's) forward offset, ``sign(0) = +1``.
+    From a lift-off point clearly on one side the swing passes on the target's side fore or
+    aft (it moves there along its side first); from a lift-off point in line with the stance
+    foot, on the lift-off point's side (it moves out sideways first). Each at least
+    ``pass_x_m`` from the stance foot: ``sign(x) max(|x|, pass_x_m)`` with x the target's or
+    the lift-off point's forward offset (``sign(0) = +1``), blended by how clearly the lift-off
+    point lies on a side (the larger of its ``side_fractions``).
     """
     c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
     ex = jnp.stack([c, s])
     x0, x1 = ((p - p_stance_W) @ ex for p in (p0_W, p1_W))
-    c0, c1 = (crossing_fraction(p, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
-              for p in (p0_W, p1_W))
-    x = jnp.where(c1 >= c0, x1, x0)
-    return jnp.where(x >= 0.0, 1.0, -1.0) * jnp.maximum(jnp.abs(x), pass_x_m)
+    w0 = jnp.maximum(*side_fractions(p0_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m))
+    at_target, at_lift_off = (jnp.where(x >= 0.0, 1.0, -1.0) * jnp.maximum(jnp.abs(x), pass_x_m)
+                              for x in (x1, x0))
+    return w0 * at_target + (1.0 - w0) * at_lift_off
 
 
 def swing_reference_around(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, x_pass_m, p_stance_W,

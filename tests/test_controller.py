@@ -207,10 +207,10 @@ def test_swing_reference_around_endpoints_pass_point_and_derivatives():
 
 
 def test_pass_point_and_passing_weight():
-    """The pass point lies on the target's side fore or aft for a step across, on the lift-off
-    point's side for the step back out, at least pass_x from the stance foot; the weight is
-    1 for a swing from one side to the other, 0 with both points on one side, for either
-    swing foot at any heading."""
+    """From a lift-off point clearly on one side the pass point lies on the target's side fore
+    or aft, from one in line with the stance foot on its own side, at least pass_x from the
+    stance foot; the weight is 1 for a swing from one side to the other or from or to a point
+    in line, 0 with both points clearly on one side, for either swing foot at any heading."""
     yaw = 0.9
     ex = np.array([np.cos(yaw), np.sin(yaw)])
     ey = np.array([-np.sin(yaw), np.cos(yaw)])
@@ -228,11 +228,16 @@ def test_pass_point_and_passing_weight():
         assert both(own, at(0.10, -0.2)) == pytest.approx((0.26, 1.0))   # across, close ahead
         assert both(own, at(0.40, -0.2)) == pytest.approx((0.40, 1.0))   # across, far ahead
         assert both(own, at(-0.1, -0.2)) == pytest.approx((-0.26, 1.0))  # across, behind
-        assert both(at(-0.12, -0.05), own_ahead) == pytest.approx((-0.26, 1.0))  # back out
-        assert both(at(0.35, -0.2), own) == pytest.approx((0.35, 1.0))  # back out, from ahead
+        assert both(own, at(0.18, 0.0)) == pytest.approx((0.26, 1.0))    # in line, ahead
+        assert both(at(0.35, -0.2), own) == pytest.approx((-0.26, 1.0))  # back out, from ahead
+        # from in line behind: out sideways first, to either side
+        assert both(at(-0.24, 0.02), own_ahead) == pytest.approx((-0.26, 1.0))
+        assert both(at(-0.3, -0.05), at(0.3, -0.3)) == pytest.approx((-0.3, 1.0))
         assert both(own, own_ahead)[1] == 0.0
-        assert both(at(-0.2, -0.2), at(0.3, -0.25))[1] == 0.0
+        assert both(at(-0.2, -0.2), at(0.3, -0.25))[1] == 0.0           # both across
         assert both(own, at(0.2, 0.125))[1] == pytest.approx(0.5)
+        # half clear of the band: halfway between the two pass points (0.26 and -0.26)
+        assert both(at(-0.25, 0.125), at(0.2, -0.3))[0] == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="swing_pass_x_m"):
         ControllerConfig(swing_pass_x_m=0.0)
     with pytest.raises(ValueError, match="swing_pass_window"):
@@ -259,15 +264,16 @@ def _two_ankle_caps():
 
 
 def test_path_around_keeps_the_ankle_caps_apart_where_the_straight_path_does_not():
-    """A cross-over step to 0.1 m ahead of and 0.2 m across the stance foot: the ankle caps
-    (capsules of the model's size, along the feet, the swing one carried at the swing
-    reference's height) come within 1 mm of each other on the straight and the lagged paths
-    (MuJoCo's mj_geomDistance) and stay more than 3 cm apart on the path around."""
+    """Two swings of a left foot past the stance foot at the origin: a cross-over step from
+    0.25 m behind to 0.1 m ahead and 0.2 m across, and a swing from in line 0.24 m behind the
+    stance foot (the caps 0.01 m apart end to end) to 0.3 m ahead and 0.3 m across. The ankle
+    caps (capsules of the model's size, along the feet, the swing one carried at the swing
+    reference's height) overlap on the straight and the lagged paths (MuJoCo's
+    mj_geomDistance) and stay apart on the path around: more than 3 cm in the first swing, at
+    least the gap they start with in the second."""
     mc, dc, z_cap = _two_ankle_caps()
-    p_st = jnp.array([0.0, 0.0])
-    p0, p1 = jnp.array([-0.25, 0.29]), jnp.array([0.10, -0.20])
+    p_st, left = jnp.array([0.0, 0.0]), jnp.asarray(True)
     T, apex = 0.3, 0.06
-    x_pass = pass_point_x(p0, p1, p_st, jnp.asarray(True), 0.0, 0.26, 0.15, 0.05)
 
     def closest(path):
         dmin = np.inf
@@ -279,12 +285,18 @@ def test_path_around_keeps_the_ankle_caps_apart_where_the_straight_path_does_not
             dmin = min(dmin, mujoco.mj_geomDistance(mc, dc, 0, 1, 1.0, None))
         return dmin
 
-    straight = closest(lambda t: swing_reference(p0, p1, t, T, apex))
-    lagged = closest(lambda t: swing_reference_lagged(p0, p1, t, T, apex, 0.0, 0.4))
-    around = closest(lambda t: swing_reference_around(p0, p1, t, T, apex, 0.0, x_pass, p_st,
-                                                      0.5))
-    assert straight < 1e-3 and lagged < 1e-3
-    assert around > 0.03, around
+    for p0, p1, want in (((-0.25, 0.29), (0.10, -0.20), 0.03), ((-0.24, 0.0), (0.3, -0.3), 0.009)):
+        p0, p1 = jnp.asarray(p0), jnp.asarray(p1)
+        assert float(passing_weight(p0, p1, p_st, left, 0.0, 0.15, 0.05)) == 1.0
+        x_pass = pass_point_x(p0, p1, p_st, left, 0.0, 0.26, 0.15, 0.05)
+        lag = crossing_lag(p1, p_st, left, 0.0, 0.4, 0.15, 0.05)
+        straight = closest(lambda t, p0=p0, p1=p1: swing_reference(p0, p1, t, T, apex))
+        lagged = closest(lambda t, p0=p0, p1=p1, lag=lag: swing_reference_lagged(
+            p0, p1, t, T, apex, 0.0, lag))
+        around = closest(lambda t, p0=p0, p1=p1, x_pass=x_pass: swing_reference_around(
+            p0, p1, t, T, apex, 0.0, x_pass, p_st, 0.5))
+        assert straight < 0.0 and lagged < 0.0, (straight, lagged)
+        assert around > want, around
 
 
 def test_walks_forward_in_plain_mujoco():
