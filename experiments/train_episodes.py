@@ -7,6 +7,7 @@ Usage::
         [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
         [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--no-compact]
         [--out results/train_episodes.json]
+    python -m experiments.train_episodes --merge BASELINE.json RL.json --out FILE.json
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
@@ -31,6 +32,10 @@ off with ``--no-compact``), and the run stops once every episode has ended. The 
 recorded with the policy's bank settings and ``--bank-robots`` robots, or, with ``--bank
 FILE``, loaded from a training run's cached ``bank.npz`` (the bank the policy was trained
 from).
+
+``--merge`` makes one result of two runs of one method each (``--methods baseline`` and
+``--methods rl`` of the same episodes, e.g. on a machine that allows one method per command),
+with the paired comparison.
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
 folder: ``--rule`` sets its ``RegionRuleConfig`` fields, ``--controller`` the
@@ -248,6 +253,38 @@ def load_method(policy: pathlib.Path, rule_items=(), controller_items=()):
     return rule
 
 
+# header keys that must agree for two runs to hold the same episodes
+SAME_EPISODES = ("episodes", "seconds", "seed", "end_at", "bank", "bank_entries")
+
+
+def merge(baseline: dict, rl: dict) -> dict:
+    """One result of two runs of one method each (``--methods baseline``, ``--methods rl``):
+    the rl run's header and both methods, with the ``paired`` comparison.
+
+    Raises:
+      ValueError: naming the method a run lacks, or the header key in which the two runs'
+        episodes differ (``SAME_EPISODES``, and the push force range).
+    """
+    for name, r in (("baseline", baseline), ("rl", rl)):
+        if name not in r:
+            raise ValueError(f"the {name} file holds no {name} run (methods: "
+                             f"{[k for k in ('baseline', 'rl') if k in r]})")
+    for k in SAME_EPISODES:
+        if baseline.get(k) != rl.get(k):
+            raise ValueError(f"the two runs differ in {k}: {baseline.get(k)!r} against "
+                             f"{rl.get(k)!r}, so they do not hold the same episodes")
+    for k in ("push_force_min_N", "push_force_max_N"):
+        b, r = baseline.get("env", {}).get(k), rl.get("env", {}).get(k)
+        if b != r:
+            raise ValueError(f"the two runs differ in env.{k}: {b!r} against {r!r}")
+    out = {k: v for k, v in rl.items() if k not in ("baseline", "paired")}
+    out["baseline_commit"] = baseline.get("commit")
+    out["baseline"] = baseline["baseline"]
+    out["rl"] = rl["rl"]
+    out["paired"] = paired(out["baseline"]["end_time_s"], out["rl"]["end_time_s"])
+    return out
+
+
 def main(argv=None) -> int:
     from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
     from kangaroo_mjx.envs.state_bank import record_bank
@@ -280,8 +317,22 @@ def main(argv=None) -> int:
     ap.add_argument("--no-compact", action="store_true",
                     help="keep ended episodes in the batch on the CPU too (run_episodes' "
                          "compact off)")
+    ap.add_argument("--merge", nargs=2, type=pathlib.Path, metavar=("BASELINE", "RL"),
+                    help="write one result (--out) of a baseline run and an rl run of the "
+                         "same episodes, with the paired comparison, and run nothing")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    if a.merge:
+        import json
+
+        try:
+            runs = [json.loads(f.read_text()) for f in a.merge]
+            out = merge(*runs)
+        except (OSError, ValueError) as e:
+            ap.error(f"--merge: {e}")
+        write_json_atomic(a.out, out)
+        print(f"wrote {a.out}: {out['paired']}")
+        return 0
     if a.push_force is not None and len(a.push_force) != 2:
         ap.error(f"--push-force must be MIN_N,MAX_N, got {a.push_force}")
     if not 1 <= a.episodes <= 100000:

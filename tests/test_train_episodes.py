@@ -176,3 +176,47 @@ def test_compact_size():
     assert train_episodes.compact_size(3, 512, 64) == 64
     assert train_episodes.compact_size(10, 64, 64) == 64
     assert train_episodes.compact_size(1, 40, 64) == 40
+
+
+def _run(method, ends, **hdr):
+    head = dict(commit="abc", episodes=len(ends), seconds=20.0, seed=0, end_at="done",
+                bank=dict(file="bank.npz"), bank_entries=560,
+                env=dict(push_force_min_N=200.0, push_force_max_N=400.0))
+    head.update(hdr)
+    return {**head, method: dict(end_time_s=list(ends))}
+
+
+def test_merge_pairs_two_single_method_runs(tmp_path):
+    """--merge: one result with both methods and the paired comparison of their end times (as
+    paired() gives it); runs of different episodes are refused, naming the key."""
+    import json
+
+    base, rl = [1.0, 2.0, 3.0, 4.0], [1.5, 2.0, 2.0, 6.0]
+    out = train_episodes.merge(_run("baseline", base, commit="b1"), _run("rl", rl))
+    assert out["baseline"]["end_time_s"] == base and out["rl"]["end_time_s"] == rl
+    assert out["paired"] == train_episodes.paired(base, rl)
+    assert out["commit"] == "abc" and out["baseline_commit"] == "b1"
+    with pytest.raises(ValueError, match="differ in seed"):
+        train_episodes.merge(_run("baseline", base, seed=1), _run("rl", rl))
+    with pytest.raises(ValueError, match="differ in env.push_force_max_N"):
+        train_episodes.merge(_run("baseline", base, env=dict(push_force_min_N=200.0,
+                                                              push_force_max_N=300.0)),
+                             _run("rl", rl))
+    with pytest.raises(ValueError, match="the baseline file holds no baseline run"):
+        train_episodes.merge(_run("rl", base), _run("rl", rl))
+    fb, fr, fo = tmp_path / "b.json", tmp_path / "r.json", tmp_path / "o.json"
+    fb.write_text(json.dumps(_run("baseline", base)))
+    fr.write_text(json.dumps(_run("rl", rl)))
+    assert train_episodes.main(["--merge", str(fb), str(fr), "--out", str(fo)]) == 0
+    assert json.loads(fo.read_text())["paired"]["rl_longer"] == 2
+
+
+def test_merge_usage_error(tmp_path, capsys):
+    import json
+
+    fb = tmp_path / "b.json"
+    fb.write_text(json.dumps(_run("baseline", [1.0, 2.0])))
+    with pytest.raises(SystemExit) as e:
+        train_episodes.main(["--merge", str(fb), str(tmp_path / "missing.json")])
+    assert e.value.code == 2
+    assert "--merge" in capsys.readouterr().err
