@@ -251,11 +251,17 @@ def crossing_fraction(p_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
     ``y <= clear_m - ramp_m`` (across), so a re-planned target that moves across the stance
     foot changes the reference continuously.
     """
+    y = _toward_swing_side(p_W, p_stance_W, swing_left, yaw_rad)
+    return jnp.clip((clear_m - y) / ramp_m, 0.0, 1.0)
+
+
+def _toward_swing_side(p_W, p_stance_W, swing_left, yaw_rad):
+    """[] lateral offset [m] of ``p_W`` [2] from the stance foot, heading frame, positive
+    toward the swing foot's own side."""
     c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
     d = p_W - p_stance_W
     sigma = jnp.where(swing_left, 1.0, -1.0).astype(d.dtype)
-    y = sigma * (-s * d[0] + c * d[1])
-    return jnp.clip((clear_m - y) / ramp_m, 0.0, 1.0)
+    return sigma * (-s * d[0] + c * d[1])
 
 
 def swing_apex(cfg: ControllerConfig, p0_W, p1_W, p_stance_W, swing_left, yaw_rad):
@@ -323,10 +329,7 @@ def side_fractions(p_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
     the band ``|y| <= clear_m - ramp_m`` about the stance foot's line, where a foot lies in
     line with the stance foot, ahead of or behind it.
     """
-    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
-    d = p_W - p_stance_W
-    sigma = jnp.where(swing_left, 1.0, -1.0).astype(d.dtype)
-    y = sigma * (-s * d[0] + c * d[1])
+    y = _toward_swing_side(p_W, p_stance_W, swing_left, yaw_rad)
     lo = clear_m - ramp_m
     return jnp.clip((y - lo) / ramp_m, 0.0, 1.0), jnp.clip((-y - lo) / ramp_m, 0.0, 1.0)
 
@@ -374,9 +377,8 @@ def swing_reference_around(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, x_pass_m, p_st
 
     so with ``w = 0.5`` the foot is at ``Xp`` when half its sideways motion is done (and
     within 1.2 % of the way to or from it while the middle 40 % of that motion happens);
-    ``w = 1`` is
-    ``swing_reference``. The vertical profile is ``swing_reference``'s; ``T``, ``x_pass_m``
-    and ``window`` are treated as fixed within the tick.
+    ``w = 1`` is ``swing_reference``. The vertical profile is ``swing_reference``'s; ``T``,
+    ``x_pass_m`` and ``window`` are treated as fixed within the tick.
 
     Args:
       p0_W, p1_W: [2] lift-off and target sole positions (horizontal) [m].
