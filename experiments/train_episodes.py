@@ -253,8 +253,11 @@ def load_method(policy: pathlib.Path, rule_items=(), controller_items=()):
     return rule
 
 
-# header keys that must agree for two runs to hold the same episodes
+# header keys, and keys of its env section, that must agree for two runs to hold the same
+# episodes (the env's rewards, action range and controller mode do not change them)
 SAME_EPISODES = ("episodes", "seconds", "seed", "end_at", "bank", "bank_entries")
+SAME_EPISODES_ENV = ("ticks_per_step", "episode_length", "v_ref_mps", "push_force_min_N",
+                     "push_force_max_N", "push_duration_s", "push_period_s", "first_push_min_s")
 
 
 def merge(baseline: dict, rl: dict) -> dict:
@@ -263,7 +266,7 @@ def merge(baseline: dict, rl: dict) -> dict:
 
     Raises:
       ValueError: naming the method a run lacks, or the header key in which the two runs'
-        episodes differ (``SAME_EPISODES``, and the push force range).
+        episodes differ (``SAME_EPISODES``, ``SAME_EPISODES_ENV``).
     """
     for name, r in (("baseline", baseline), ("rl", rl)):
         if name not in r:
@@ -273,7 +276,7 @@ def merge(baseline: dict, rl: dict) -> dict:
         if baseline.get(k) != rl.get(k):
             raise ValueError(f"the two runs differ in {k}: {baseline.get(k)!r} against "
                              f"{rl.get(k)!r}, so they do not hold the same episodes")
-    for k in ("push_force_min_N", "push_force_max_N"):
+    for k in SAME_EPISODES_ENV:
         b, r = baseline.get("env", {}).get(k), rl.get("env", {}).get(k)
         if b != r:
             raise ValueError(f"the two runs differ in env.{k}: {b!r} against {r!r}")

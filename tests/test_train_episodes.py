@@ -202,6 +202,11 @@ def test_merge_pairs_two_single_method_runs(tmp_path):
         train_episodes.merge(_run("baseline", base, env=dict(push_force_min_N=200.0,
                                                               push_force_max_N=300.0)),
                              _run("rl", rl))
+    env = dict(push_force_min_N=200.0, push_force_max_N=400.0, push_period_s=1.0)
+    with pytest.raises(ValueError, match="differ in env.push_period_s"):
+        train_episodes.merge(_run("baseline", base, env=env), _run("rl", rl))
+    env = dict(push_force_min_N=200.0, push_force_max_N=400.0, w_dcm=1.0)  # a reward weight
+    assert train_episodes.merge(_run("baseline", base, env=env), _run("rl", rl))["paired"]
     with pytest.raises(ValueError, match="the baseline file holds no baseline run"):
         train_episodes.merge(_run("rl", base), _run("rl", rl))
     fb, fr, fo = tmp_path / "b.json", tmp_path / "r.json", tmp_path / "o.json"
