@@ -22,99 +22,76 @@ from __future__ import annotations
 import argparse
 import logging
 import pathlib
-import re
 import time
 
 import jax
 import numpy as np
 
 from experiments.common import run_info, setup_logging
-from experiments.train_episodes import run_episodes
+from experiments.train_episodes import (
+    EPISODE_FIELDS,
+    add_episode_args,
+    check_episode_args,
+    episode_bank,
+    run_episodes,
+)
 from kangaroo_mjx.results_io import write_json_atomic
 
 log = logging.getLogger("kangaroo_mjx.experiments.bench_compact")
-
-
-class _BatchLog(logging.Handler):
-    """Collects the batch sizes of ``run_episodes``' progress lines."""
-
-    def __init__(self):
-        super().__init__()
-        self.sizes = []
-
-    def emit(self, record):
-        m = re.search(r"batch (\d+)", record.getMessage())
-        if m:
-            self.sizes.append(int(m.group(1)))
 
 
 def main(argv=None) -> int:
     import jax.numpy as jnp
 
     from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig, PushRecoveryEnv
-    from kangaroo_mjx.envs.state_bank import StateBank, record_bank
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.training.train import resolve_config
 
     ap = argparse.ArgumentParser(prog="python -m experiments.bench_compact",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--episodes", type=int, default=128)
-    ap.add_argument("--seconds", type=float, default=6.0)
-    ap.add_argument("--bank", type=pathlib.Path, default=None)
+    add_episode_args(ap, episodes=128, seconds=6.0)
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_compact.json"))
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    if not 1 <= a.episodes <= 100000:
-        ap.error(f"--episodes must be in [1, 100000], got {a.episodes}")
-    if not 0.02 <= a.seconds <= 600:
-        ap.error(f"--seconds must be in [0.02, 600] s, got {a.seconds:g}")
+    check_episode_args(ap, a)
     if not 1 <= a.repeats <= 20:
         ap.error(f"--repeats must be in [1, 20], got {a.repeats}")
-    if a.bank is not None and not a.bank.is_file():
-        ap.error(f"--bank: no such file {a.bank}")
     setup_logging(a.quiet)
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
     cfg = PushRecoveryConfig()
-    if a.bank is not None:
-        bank = StateBank.load_for(a.bank, base)
-    else:
-        bank = record_bank(base, v_ref_mps=cfg.v_ref_mps, **resolve_config("cpu", [])["bank"])
+    bank, bank_cfg = episode_bank(ap, a.bank, base, resolve_config("cpu", [])["bank"],
+                                  cfg.v_ref_mps)
     env = PushRecoveryEnv(base, bank, cfg)
     n_steps = int(round(a.seconds / (cfg.ticks_per_step * base.dt_s)))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
     act = lambda obs: jnp.zeros(3, obs.dtype)  # noqa: E731  (the baseline ignores it)
-    handler = _BatchLog()
-    logging.getLogger("kangaroo_mjx.experiments.train_episodes").addHandler(handler)
     # untimed: one chunk at the full batch, so that neither timed run pays its compile
     run_episodes(env, act, keys, 50, label="warm-up", compact=False)
     runs = {False: [], True: []}
-    sizes = {}
     for _ in range(a.repeats):
         for compact in (False, True):
-            handler.sizes = []
             t0 = time.perf_counter()
             r = run_episodes(env, act, keys, n_steps, label=f"compact={compact}",
                              compact=compact)
             runs[compact].append((time.perf_counter() - t0, r))
-            sizes[compact] = sorted(set(handler.sizes), reverse=True)
     t_full = float(np.median([t for t, _ in runs[False]]))
     t_comp = float(np.median([t for t, _ in runs[True]]))
     r0, r1 = runs[False][0][1], runs[True][0][1]
     same = np.ones(a.episodes, bool)
-    for k in ("end_step", "contact_step", "fell", "self_collision", "pushes"):
+    for k in EPISODE_FIELDS:
         same &= np.asarray(r0[k]) == np.asarray(r1[k])
+    sizes = sorted(set(r1["batch_sizes"]), reverse=True)
     out = run_info(bench="compact", episodes=a.episodes, seconds=a.seconds, seed=a.seed,
-                   repeats=a.repeats, bank=str(a.bank) if a.bank else "recorded",
+                   repeats=a.repeats, bank=bank_cfg,
                    wall_full_s=[round(t, 1) for t, _ in runs[False]],
                    wall_compact_s=[round(t, 1) for t, _ in runs[True]],
-                   speedup=round(t_full / t_comp, 2), batch_sizes_compact=sizes[True],
+                   speedup=round(t_full / t_comp, 2), batch_sizes_compact=sizes,
                    episodes_same=int(same.sum()),
                    mean_end_s=round(float(np.mean(r1["end_step"])) * cfg.ticks_per_step
                                     * base.dt_s, 3))
     log.info("full batch %.0f s, compacted %.0f s: %.2fx; batches %s; %d of %d episodes the "
-             "same", t_full, t_comp, t_full / t_comp, sizes[True], same.sum(), a.episodes)
+             "same", t_full, t_comp, t_full / t_comp, sizes, same.sum(), a.episodes)
     write_json_atomic(a.out, out)
     print(f"wrote {a.out}")
     return 0

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import dataclasses
 import logging
 import math
 import pathlib
@@ -80,7 +79,7 @@ def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
     WBC overrides ``wbc_kw``."""
     from kangaroo_mjx.controller import ControllerConfig, default_wbc_config
     from kangaroo_mjx.policy import Policy, make_policy_sim
-    from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
+    from kangaroo_mjx.region_rule import CaptureRegionRule
     from kangaroo_mjx.robot import RobotInfo, load_model
 
     m = load_model()
@@ -89,9 +88,7 @@ def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
         return make_policy_sim(ControllerConfig(**ctl_kw), "baseline", m, wbc_cfg=wbc_cfg,
                                max_pushes=1), None
     if method == "rule":
-        rule = CaptureRegionRule(RegionRuleConfig(**rule_kw))
-        pol = CaptureRegionRule(rule.cfg, controller_cfg=dataclasses.replace(
-            rule.controller_cfg, **ctl_kw))
+        pol = CaptureRegionRule.with_overrides(rule_kw, ctl_kw)
     else:
         if ctl_kw or wbc_kw:
             raise ValueError("--controller and --wbc apply to baseline and rule only (a policy "

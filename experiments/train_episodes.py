@@ -63,6 +63,10 @@ from kangaroo_mjx.results_io import write_json_atomic
 log = logging.getLogger("kangaroo_mjx.experiments.train_episodes")
 
 
+# run_episodes' per-episode figures
+EPISODE_FIELDS = ("end_step", "contact_step", "fell", "self_collision", "pushes")
+
+
 def compact_size(n_alive: int, n_lanes: int, min_lanes: int) -> int:
     """The batch to go on with when ``n_alive`` of ``n_lanes`` episodes still run: the
     smallest ``min_lanes * 2^k`` that holds them once they fill at most half the batch
@@ -79,8 +83,9 @@ def compact_size(n_alive: int, n_lanes: int, min_lanes: int) -> int:
 def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
                  end_at: str = "done", compact: bool | None = None,
                  min_lanes: int | None = None):
-    """Per-episode (end_step, contact_step, fell, self_collision, pushes) of ``len(keys)``
-    episodes.
+    """Per-episode figures (``EPISODE_FIELDS``: end_step, contact_step, fell, self_collision,
+    pushes) of ``len(keys)`` episodes, with ``batch_sizes`` (the batch of each chunk run) and
+    ``wall_s``.
 
     ``act(obs) -> action`` ([25] -> [3]); an episode's end_step is the step whose ``done`` ended
     it (``end_at="done"``) or the step of its fall (``end_at="fall"``: a self-collision does not
@@ -131,21 +136,22 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
     carry = (st, jnp.ones(n, bool), jnp.full(n, n_steps, jnp.int32),
              jnp.full(n, n_steps, jnp.int32), jnp.zeros(n), jnp.zeros(n, jnp.int32))
     out = dict(end_step=np.zeros(n, np.int64), contact_step=np.zeros(n, np.int64),
-               fell=np.zeros(n, bool), self_collision=np.zeros(n, bool), pushes=np.zeros(n))
+               fell=np.zeros(n, bool), self_collision=np.zeros(n, bool), pushes=np.zeros(n),
+               batch_sizes=[])
     lanes = np.arange(n)  # the episode each lane of the batch runs
 
     def record(carry):  # every lane's figures into its episode's slot
         st, _, end, contact, pushes, _ = carry
         sim = st.pipeline_state.sim
-        for k, v in (("end_step", np.minimum(np.asarray(end), n_steps)),
-                     ("contact_step", contact), ("fell", sim.fell),
-                     ("self_collision", sim.self_collision), ("pushes", pushes)):
+        for k, v in zip(EPISODE_FIELDS, (np.minimum(np.asarray(end), n_steps), contact,
+                                         sim.fell, sim.self_collision, pushes), strict=True):
             out[k][lanes] = np.asarray(v)
 
     t0 = time.perf_counter()
     for c in range(0, n_steps, chunk):
         carry = chunk_fn(carry)
         alive = np.asarray(carry[1])
+        out["batch_sizes"].append(int(alive.size))
         log.info("[%s] t = %5.1f s  alive %d/%d  batch %d  wall %.0f s", label,
                  (c + chunk) * env.cfg.ticks_per_step * env.sim.dt_s,
                  alive.sum(), n, alive.size, time.perf_counter() - t0)
@@ -240,11 +246,9 @@ def load_method(policy: pathlib.Path, rule_items=(), controller_items=()):
     from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
     from kangaroo_mjx.training.train import resolve_config
 
-    rule_kw = key_values(rule_items, "--rule", RegionRuleConfig)
-    ctl_kw = key_values(controller_items, "--controller", ControllerConfig)
-    rule = CaptureRegionRule(RegionRuleConfig(**rule_kw))
-    rule = CaptureRegionRule(rule.cfg, controller_cfg=dataclasses.replace(rule.controller_cfg,
-                                                                          **ctl_kw))
+    rule = CaptureRegionRule.with_overrides(
+        key_values(rule_items, "--rule", RegionRuleConfig),
+        key_values(controller_items, "--controller", ControllerConfig))
     rule.config.update(
         env={f.name: getattr(rule.env_cfg, f.name) for f in dataclasses.fields(rule.env_cfg)},
         bank=resolve_config("cpu", [])["bank"],
@@ -288,21 +292,55 @@ def merge(baseline: dict, rl: dict) -> dict:
     return out
 
 
+def add_episode_args(ap, *, episodes: int, seconds: float) -> None:
+    """The episode arguments ``main`` and ``experiments.bench_compact`` share: --episodes,
+    --seconds, --seed, --bank."""
+    ap.add_argument("--episodes", type=int, default=episodes)
+    ap.add_argument("--seconds", type=float, default=seconds)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--bank", type=pathlib.Path, default=None,
+                    help="a training run's bank.npz to load instead of recording a bank")
+
+
+def check_episode_args(ap, a) -> None:
+    """Usage errors (``ap.error``) for the arguments of ``add_episode_args``."""
+    if not 1 <= a.episodes <= 100000:
+        ap.error(f"--episodes must be in [1, 100000], got {a.episodes}")
+    if not 0.02 <= a.seconds <= 600:
+        ap.error(f"--seconds must be in [0.02, 600] s, got {a.seconds:g}")
+    if a.bank is not None and not a.bank.is_file():
+        ap.error(f"--bank: no such file {a.bank}")
+
+
+def episode_bank(ap, bank_file, base, bank_settings: dict, v_ref_mps: float):
+    """(state bank, its description for the result header): loaded from ``bank_file``
+    (``ap.error`` where it is not a bank of this model), or recorded with ``bank_settings``
+    (``BankConfig`` fields) on the baseline sim ``base``."""
+    from kangaroo_mjx.envs.state_bank import StateBank, record_bank
+
+    t0 = time.perf_counter()
+    if bank_file is not None:
+        try:
+            bank = StateBank.load_for(bank_file, base)
+        except (ValueError, KeyError, OSError) as e:
+            ap.error(f"--bank {bank_file}: not a state bank of this model ({e})")
+        log.info("state bank: %d walking states loaded from %s", bank.size, bank_file)
+        return bank, dict(file=str(bank_file))
+    bank = record_bank(base, v_ref_mps=v_ref_mps, **bank_settings)
+    log.info("state bank: %d walking states in %.0f s", bank.size, time.perf_counter() - t0)
+    return bank, dict(bank_settings)
+
+
 def main(argv=None) -> int:
     from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
-    from kangaroo_mjx.envs.state_bank import record_bank
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.policy import DEFAULT_POLICY
 
     ap = argparse.ArgumentParser(prog="python -m experiments.train_episodes",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", type=pathlib.Path, default=DEFAULT_POLICY)
-    ap.add_argument("--episodes", type=int, default=64)
-    ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--seed", type=int, default=0)
+    add_episode_args(ap, episodes=64, seconds=20.0)
     ap.add_argument("--bank-robots", type=int, default=8)
-    ap.add_argument("--bank", type=pathlib.Path, default=None,
-                    help="a training run's bank.npz to load instead of recording a bank")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path(
         "results/train_episodes.json"))
     ap.add_argument("--methods", type=choice_list("--methods", ("baseline", "rl")),
@@ -338,14 +376,9 @@ def main(argv=None) -> int:
         return 0
     if a.push_force is not None and len(a.push_force) != 2:
         ap.error(f"--push-force must be MIN_N,MAX_N, got {a.push_force}")
-    if not 1 <= a.episodes <= 100000:
-        ap.error(f"--episodes must be in [1, 100000], got {a.episodes}")
-    if not 0.02 <= a.seconds <= 600:
-        ap.error(f"--seconds must be in [0.02, 600] s, got {a.seconds:g}")
+    check_episode_args(ap, a)
     if not 1 <= a.bank_robots <= 4096:
         ap.error(f"--bank-robots must be in [1, 4096], got {a.bank_robots}")
-    if a.bank is not None and not a.bank.is_file():
-        ap.error(f"--bank: no such file {a.bank}")
     setup_logging(a.quiet)
     try:
         pol = load_method(a.policy, a.rule, a.controller)
@@ -359,19 +392,9 @@ def main(argv=None) -> int:
         except ValueError as e:
             ap.error(f"--push-force: {e}")
     base = WalkingSim(cfg=SimConfig(mode="baseline"))
-    t0 = time.perf_counter()
-    if a.bank is not None:
-        from kangaroo_mjx.envs.state_bank import StateBank
-        try:
-            bank = StateBank.load_for(a.bank, base)
-        except (ValueError, KeyError, OSError) as e:
-            ap.error(f"--bank {a.bank}: not a state bank of this model ({e})")
-        bank_cfg = dict(file=str(a.bank))
-        log.info("state bank: %d walking states loaded from %s", bank.size, a.bank)
-    else:
-        bank_cfg = dict(pol.config["bank"], n_robots=a.bank_robots)
-        bank = record_bank(base, v_ref_mps=cfg.v_ref_mps, **bank_cfg)
-        log.info("state bank: %d walking states in %.0f s", bank.size, time.perf_counter() - t0)
+    bank, bank_cfg = episode_bank(ap, a.bank, base,
+                                  dict(pol.config["bank"], n_robots=a.bank_robots),
+                                  cfg.v_ref_mps)
     sim_rl = pol.make_sim(base.m)
     dt_step = cfg.ticks_per_step * base.dt_s
     n_steps = int(round(a.seconds / dt_step))

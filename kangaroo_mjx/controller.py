@@ -94,11 +94,11 @@ class ControllerConfig:
       swing_cross_ramp_m: the lag and the raised apex grow linearly over this much offset
         below ``swing_cross_clear_m`` [m].
       swing_pass_x_m: the swing foot crosses the stance foot's line only at least this far
-        ahead of or behind it [m] (``swing_reference_around``, ``pass_point_x``): a swing
+        ahead of or behind it [m] (``swing_reference_around``, ``pass_plan``): a swing
         from one side of the stance foot to the other (a cross-over step, or the step back
         out of one), or from or to a point in line with it, first moves fore or aft to the
         pass point, then sideways, then to the target, blended with the path it would take
-        otherwise by how much it passes (``passing_weight``). The sides and the band in line
+        otherwise by how much it passes (``pass_plan``'s weight). The sides and the band in line
         with the stance foot are those of ``swing_cross_clear_m`` and ``swing_cross_ramp_m``
         (``side_fractions``). None (the default): no such path. The ankle caps (capsules of
         0.035 m radius along a 0.16 m axis) of two feet side by side clear each other fore
@@ -334,33 +334,29 @@ def side_fractions(p_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
     return jnp.clip((y - lo) / ramp_m, 0.0, 1.0), jnp.clip((-y - lo) / ramp_m, 0.0, 1.0)
 
 
-def passing_weight(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m):
-    """[] in [0, 1]: how much a swing from ``p0_W`` [2] to ``p1_W`` [2] has to pass the
-    stance foot's line: ``1 - max(own0 own1, far0 far1)`` (``side_fractions``), 0 when both
-    points lie clearly on one side, 1 for a step from one side to the other or from or to a
-    point in line with the stance foot."""
+def pass_plan(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, pass_x_m, clear_m, ramp_m):
+    """(x_pass [], weight []): where and how much a swing from ``p0_W`` [2] to ``p1_W`` [2]
+    passes the stance foot's line (heading frame; ``side_fractions`` of both points).
+
+    ``weight = 1 - max(own0 own1, far0 far1)`` in [0, 1]: 0 when both points lie clearly on
+    one side, 1 for a step from one side to the other or from or to a point in line with the
+    stance foot. ``x_pass`` [m] is the pass point's forward offset from the stance foot: from
+    a lift-off point clearly on one side the swing passes on the target's side fore or aft (it
+    moves there along its side first); from one in line with the stance foot, on the lift-off
+    point's side (it moves out sideways first). Each at least ``pass_x_m`` from the stance
+    foot: ``sign(x) max(|x|, pass_x_m)`` with x the target's or the lift-off point's forward
+    offset (``sign(0) = +1``), blended by how clearly the lift-off point lies on a side (the
+    larger of its two fractions).
+    """
     (o0, f0), (o1, f1) = (side_fractions(p, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m)
                           for p in (p0_W, p1_W))
-    return 1.0 - jnp.maximum(o0 * o1, f0 * f1)
-
-
-def pass_point_x(p0_W, p1_W, p_stance_W, swing_left, yaw_rad, pass_x_m, clear_m, ramp_m):
-    """[] the pass point's forward offset from the stance foot [m] (heading frame).
-
-    From a lift-off point clearly on one side the swing passes on the target's side fore or
-    aft (it moves there along its side first); from a lift-off point in line with the stance
-    foot, on the lift-off point's side (it moves out sideways first). Each at least
-    ``pass_x_m`` from the stance foot: ``sign(x) max(|x|, pass_x_m)`` with x the target's or
-    the lift-off point's forward offset (``sign(0) = +1``), blended by how clearly the lift-off
-    point lies on a side (the larger of its ``side_fractions``).
-    """
-    c, s = jnp.cos(yaw_rad), jnp.sin(yaw_rad)
-    ex = jnp.stack([c, s])
+    ex = jnp.stack([jnp.cos(yaw_rad), jnp.sin(yaw_rad)])
     x0, x1 = ((p - p_stance_W) @ ex for p in (p0_W, p1_W))
-    w0 = jnp.maximum(*side_fractions(p0_W, p_stance_W, swing_left, yaw_rad, clear_m, ramp_m))
+    w0 = jnp.maximum(o0, f0)
     at_target, at_lift_off = (jnp.where(x >= 0.0, 1.0, -1.0) * jnp.maximum(jnp.abs(x), pass_x_m)
                               for x in (x1, x0))
-    return w0 * at_target + (1.0 - w0) * at_lift_off
+    return (w0 * at_target + (1.0 - w0) * at_lift_off,
+            1.0 - jnp.maximum(o0 * o1, f0 * f1))
 
 
 def swing_reference_around(p0_W, p1_W, t_s, T_s, apex_m, yaw_rad, x_pass_m, p_stance_W,
@@ -571,9 +567,8 @@ class WalkingController:
                                                                     strict=True))
         if cc.swing_pass_x_m is not None:  # static: the default graph has no path around
             args = (ps.p_trail_W, refs.footsteps_W[0], ps.p_stance_W, ps.swing_left, ps.yaw_rad)
-            ramp = (cc.swing_cross_clear_m, cc.swing_cross_ramp_m)
-            wp = passing_weight(*args, *ramp)
-            x_pass = pass_point_x(*args, cc.swing_pass_x_m, *ramp)
+            x_pass, wp = pass_plan(*args, cc.swing_pass_x_m, cc.swing_cross_clear_m,
+                                   cc.swing_cross_ramp_m)
             around = swing_reference_around(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
                                             T_swing, apex, ps.yaw_rad, x_pass, ps.p_stance_W,
                                             cc.swing_pass_window)

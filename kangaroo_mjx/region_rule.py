@@ -182,6 +182,20 @@ class CaptureRegionRule:
                                  for f in RegionRuleConfig.__dataclass_fields__})
         self.metrics = {}
 
+    @classmethod
+    def with_overrides(cls, rule_kw: dict | None = None, controller_kw: dict | None = None):
+        """The rule with ``RegionRuleConfig`` fields ``rule_kw``, acting through the training
+        default controller (``training.train.CONTROLLER_DEFAULTS``) with the
+        ``ControllerConfig`` fields ``controller_kw`` over it.
+
+        Raises:
+          ValueError: for a bad field value (naming it), from the configs' own checks.
+        """
+        from kangaroo_mjx.training.train import CONTROLLER_DEFAULTS
+
+        return cls(RegionRuleConfig(**(rule_kw or {})), controller_cfg=ControllerConfig(
+            **{**CONTROLLER_DEFAULTS, **(controller_kw or {})}))
+
     @property
     def name(self) -> str:
         return "capture-region-rule"

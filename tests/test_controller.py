@@ -15,8 +15,7 @@ from kangaroo_mjx.controller import (
     crossing_lag,
     default_planner_config,
     default_wbc_config,
-    pass_point_x,
-    passing_weight,
+    pass_plan,
     swing_apex,
     swing_reference,
     swing_reference_around,
@@ -151,8 +150,8 @@ def test_crossing_lag_is_zero_in_the_unrotated_region():
             for d in corners:
                 p1 = p_st + jnp.asarray(R @ np.asarray(d, float))
                 assert float(crossing_lag(p1, p_st, jnp.asarray(swing_left), yaw, **kw)) == 0.0
-                assert float(passing_weight(p0, p1, p_st, jnp.asarray(swing_left), yaw,
-                                            kw["clear_m"], kw["ramp_m"])) == 0.0
+                assert float(pass_plan(p0, p1, p_st, jnp.asarray(swing_left), yaw, 0.26,
+                                       kw["clear_m"], kw["ramp_m"])[1]) == 0.0
             # turned by 90 deg toward the stance foot: the far outer corner lies across it
             sign = 1.0 if swing_left else -1.0
             Rt = R @ np.array([[0.0, sign], [-sign, 0.0]])
@@ -206,7 +205,7 @@ def test_swing_reference_around_endpoints_pass_point_and_derivatives():
         np.testing.assert_allclose(a, (vp - vm) / (2 * h), atol=5e-4)
 
 
-def test_pass_point_and_passing_weight():
+def test_pass_plan_point_and_weight():
     """From a lift-off point clearly on one side the pass point lies on the target's side fore
     or aft, from one in line with the stance foot on its own side, at least pass_x from the
     stance foot; the weight is 1 for a swing from one side to the other or from or to a point
@@ -222,7 +221,7 @@ def test_pass_point_and_passing_weight():
 
         def both(p0, p1, swing_left=swing_left):
             a = (p0, p1, jnp.asarray(p_st), jnp.asarray(swing_left), yaw)
-            return (float(pass_point_x(*a, 0.26, **kw)), float(passing_weight(*a, **kw)))
+            return tuple(float(v) for v in pass_plan(*a, 0.26, **kw))
 
         own, own_ahead = at(-0.25, 0.29), at(0.3, 0.3)
         assert both(own, at(0.10, -0.2)) == pytest.approx((0.26, 1.0))   # across, close ahead
@@ -287,8 +286,8 @@ def test_path_around_keeps_the_ankle_caps_apart_where_the_straight_path_does_not
 
     for p0, p1, want in (((-0.25, 0.29), (0.10, -0.20), 0.03), ((-0.24, 0.0), (0.3, -0.3), 0.009)):
         p0, p1 = jnp.asarray(p0), jnp.asarray(p1)
-        assert float(passing_weight(p0, p1, p_st, left, 0.0, 0.15, 0.05)) == 1.0
-        x_pass = pass_point_x(p0, p1, p_st, left, 0.0, 0.26, 0.15, 0.05)
+        x_pass, weight = pass_plan(p0, p1, p_st, left, 0.0, 0.26, 0.15, 0.05)
+        assert float(weight) == 1.0
         lag = crossing_lag(p1, p_st, left, 0.0, 0.4, 0.15, 0.05)
         straight = closest(lambda t, p0=p0, p1=p1: swing_reference(p0, p1, t, T, apex))
         lagged = closest(lambda t, p0=p0, p1=p1, lag=lag: swing_reference_lagged(

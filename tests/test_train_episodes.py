@@ -143,27 +143,21 @@ def test_run_episodes_ends_at_done_or_fall(end_at, end, contact, fell):
 
 
 @pytest.mark.parametrize("end_at", ["done", "fall"])
-def test_ended_episodes_leave_the_batch_and_every_episode_keeps_its_figures(end_at, caplog):
+def test_ended_episodes_leave_the_batch_and_every_episode_keeps_its_figures(end_at):
     """40 scripted episodes in chunks of 2 steps with batches of at least 4 lanes: with the
-    compaction the batch shrinks (the progress lines' batch sizes) and every episode's end,
-    contact, fall, self-collision and pushes are those of the run without it, which are the
-    scripts' (the table of the test above, episode i running script i % 4)."""
-    import re
-
+    compaction the batch shrinks (the batch sizes run_episodes reports) and every episode's
+    figures are those of the run without it, which are the scripts' (the table of the test
+    above, episode i running script i % 4)."""
     keys = jnp.stack([jnp.array([0, i], jnp.uint32) for i in range(40)])
-    runs, batches = {}, {}
-    for compact in (False, True):
-        caplog.clear()
-        with caplog.at_level("INFO", logger="kangaroo_mjx.experiments.train_episodes"):
-            runs[compact] = train_episodes.run_episodes(
-                _Scripted(), lambda obs: jnp.zeros(3), keys, n_steps=10, chunk=2,
-                end_at=end_at, compact=compact, min_lanes=4)
-        batches[compact] = [int(m) for m in re.findall(r"batch (\d+)", caplog.text)]
-    assert set(batches[False]) == {40}
-    assert batches[True][0] == 40 and min(batches[True]) < 40
+    runs = {compact: train_episodes.run_episodes(_Scripted(), lambda obs: jnp.zeros(3), keys,
+                                                 n_steps=10, chunk=2, end_at=end_at,
+                                                 compact=compact, min_lanes=4)
+            for compact in (False, True)}
+    assert set(runs[False]["batch_sizes"]) == {40}
+    assert runs[True]["batch_sizes"][0] == 40 and min(runs[True]["batch_sizes"]) < 40
     want = {"done": [3, 4, 2, 10], "fall": [6, 10, 2, 10]}[end_at]
     assert runs[True]["end_step"].tolist() == [want[i % 4] for i in range(40)]
-    for k in ("end_step", "contact_step", "fell", "self_collision", "pushes"):
+    for k in train_episodes.EPISODE_FIELDS:
         np.testing.assert_array_equal(runs[True][k], runs[False][k], err_msg=k)
 
 
