@@ -33,12 +33,19 @@ The tick's own solve (``qp_jax`` in the controller) is reported beside it: the s
 again with the WBC's solver, must give the status the tick logged (``tick_status_agrees``),
 which checks that the kept QP is the one the tick solved.
 
+With the clearance rows on, the gaps of every tick from the onset also say how the pair that
+touched closed in (``approach``): where its gap last came below the rows' band, its closing
+speed there, the smallest gap the barrier alone would allow from there (``barrier_min_gap``:
+the rows bound the approach, they do not forbid crossing), and what the row asks of the gap's
+acceleration against what the robot realised.
+
 Output (``--out``): the run header, the settings, per robot (``force_N``, ``direction_deg``,
 ``onset_s``, ``event``: ``contact`` or ``fall``, ``event_dt_s`` after the onset, the window's
-counts) and ``summary``: for the contact windows and the fall windows apart, the QPs kept, the
-tick's failed solves, PIQP's statuses, the joints at a torque limit (solved QPs), the rows at
-their bound, the tipping and sliding soles, and over the infeasible QPs the median and largest
-violations and the joints whose limits the elastic problem exceeds. ``--save-qps`` writes the
+counts, ``approach``) and ``summary``: for the contact windows and the fall windows apart,
+the QPs kept, the tick's failed solves, PIQP's statuses, the joints at a torque limit (solved
+QPs), the rows at their bound, the tipping and sliding soles, over the infeasible QPs the
+median and largest violations and the joints whose limits the elastic problem exceeds, and
+for the contacts the approaches' counts and medians. ``--save-qps`` writes the
 kept QPs (``wbc_jax.WBCQP`` fields and ``t_s``, the format of ``tools.wbc_replay --save``).
 """
 
@@ -182,6 +189,76 @@ def classify_qp(qp, mu: float, n_clear: int):
     return out
 
 
+def barrier_min_gap(gap_m: float, rate_mps: float, clear_m: float, kp: float) -> float:
+    """The smallest gap [m] that the leg-clearance barrier alone lets a pair reach, followed
+    exactly from gap ``gap_m`` closing at ``-rate_mps`` (rate < 0: closing).
+
+    While the pair closes, the row holds ``h_dd >= -kp h - kd h_d`` (``h = gap - clear_m``,
+    ``kd = 2 sqrt(kp)``); at equality that is a critically damped return, ``h(t) = (h0 + (h_d0
+    + w h0) t) e^{-w t}`` with ``w = sqrt(kp)``, whose smallest value (at the turn, ``h_d =
+    0``) is below 0, i.e. the gap below the clearance, when ``h_d0 + w h0 < 0``. A pair
+    closing faster than ``w (gap - clear)`` passes the clearance: the barrier bounds the
+    approach, it does not forbid crossing.
+
+    Args:
+      gap_m: the gap where the row comes on [m]; rate_mps: its rate [m/s];
+      clear_m: the clearance ``WBCConfig.leg_clear_m`` [m]; kp: the barrier's stiffness
+        [1/s^2].
+
+    Returns:
+      The smallest gap [m] (``gap_m`` itself for a pair that opens).
+    """
+    w = math.sqrt(kp)
+    h0 = gap_m - clear_m
+    if rate_mps >= 0.0:
+        return gap_m
+    a = rate_mps + w * h0
+    if a >= 0.0:  # (then h0 > 0) h decays to 0 without crossing: the infimum is the clearance
+        return clear_m
+    t = (a - w * h0) / (w * a)  # h_d(t) = 0
+    return clear_m + (h0 + a * t) * math.exp(-w * t)
+
+
+def approach(gaps_m, dt_s: float, band_m: float, clear_m: float, kp: float):
+    """How the pair that touched closed in: from the gaps of every tick up to the contact.
+
+    Args:
+      gaps_m: [T, 9] the leg capsule pairs' gaps [m] at each tick, the contact's tick last.
+      dt_s: the tick [s]; band_m, clear_m, kp: ``WBCConfig.leg_clear_act_m``,
+        ``leg_clear_m``, ``kp_leg_clear``.
+
+    Returns:
+      dict: ``pair`` (index of the pair with the smallest gap at the last tick),
+      ``entry_before_s`` (time from the tick at which its gap last came below ``band_m`` to
+      the contact; None if it never was above), ``closing_mps`` (its closing speed there,
+      over the two ticks before), ``barrier_min_gap_mm`` (``barrier_min_gap`` from there),
+      ``hdd_required_mps2`` and ``hdd_realised_mps2`` (the mean over the ticks from the entry
+      to the contact of what the row asks of the gap's acceleration, ``-kp h - kd min(h_d,
+      0)``, and of the gap's second difference).
+    """
+    g = np.asarray(gaps_m, float)
+    pair = int(np.argmin(g[-1]))
+    x = g[:, pair]
+    above = np.flatnonzero(x >= band_m)
+    k = int(above[-1]) + 1 if above.size else 0
+    out = dict(pair=pair, entry_before_s=None if not above.size else
+               round((x.size - 1 - k) * dt_s, 4))
+    k0 = max(k, 2)
+    rate = (x[k0] - x[k0 - 2]) / (2 * dt_s) if x.size > 2 else 0.0
+    out["closing_mps"] = round(float(-rate), 3)
+    out["barrier_min_gap_mm"] = round(1000.0 * barrier_min_gap(float(x[k0 if x.size > 2 else
+                                                                       0]), float(rate),
+                                                              clear_m, kp), 1)
+    if x.size - k0 >= 3:
+        h = x[k0:] - clear_m
+        hd = np.gradient(x, dt_s)[k0:]
+        req = -kp * h - 2.0 * math.sqrt(kp) * np.minimum(hd, 0.0)
+        real = (x[k0 + 1:] - 2 * x[k0:-1] + x[k0 - 1:-2]) / dt_s**2
+        out["hdd_required_mps2"] = round(float(req[:-1].mean()), 2)
+        out["hdd_realised_mps2"] = round(float(real.mean()), 2)
+    return out
+
+
 def policy_step_with_qps(driver, c, v_ref_W, pushes):
     """``PolicyDriver.policy_step`` that also returns each tick's WBC QP.
 
@@ -284,6 +361,7 @@ def main(argv=None) -> int:
     W = max(1, int(round(a.window_s / sim.dt_s)))
     ring = collections.defaultdict(collections.deque)  # robot -> deque of tick records
     kept = {}  # robot -> (event, t_event_s, [tick records])
+    gap_hist = collections.defaultdict(list)  # robot -> [9] gaps [m] of every tick from onset
     n_steps = int(math.ceil(seconds / (driver.ticks * sim.dt_s) - 1e-9))
     for k in range(n_steps):
         c, qps, lgs, gaps = step(c, V, pushes)
@@ -299,6 +377,8 @@ def main(argv=None) -> int:
                 rec = dict(t_s=t, wbc_ok=bool(lgs.wbc_ok[i, j]), iters=int(lgs.wbc_iters[i, j]),
                            qp=jax.tree.map(lambda x, i=i, j=j: x[i, j].copy(), qps),
                            gaps=None if gaps is None else gaps[i, j].copy())
+                if gaps is not None:
+                    gap_hist[i].append(rec["gaps"])
                 dq = ring[i]
                 dq.append(rec)
                 if len(dq) > W:
@@ -360,11 +440,17 @@ def main(argv=None) -> int:
             if rec["gaps"] is not None:
                 cnt["min_gap_mm_sum"] += 1000.0 * float(np.min(rec["gaps"]))
         groups[g] += cnt
-        trials.append(dict(force_N=float(rows[i, 0]), direction_deg=float(rows[i, 1]),
-                           onset_s=float(rows[i, 2]), event=event,
-                           event_dt_s=round(t_ev - float(rows[i, 2]), 3),
-                           **{k: (round(v / cnt["qps"], 1) if k == "min_gap_mm_sum" else v)
-                              for k, v in cnt.items()}))
+        trial = dict(force_N=float(rows[i, 0]), direction_deg=float(rows[i, 1]),
+                     onset_s=float(rows[i, 2]), event=event,
+                     event_dt_s=round(t_ev - float(rows[i, 2]), 3),
+                     **{k: (round(v / cnt["qps"], 1) if k == "min_gap_mm_sum" else v)
+                        for k, v in cnt.items()})
+        if event == "contact" and len(gap_hist[i]) >= 3:
+            ap_i = approach(np.stack(gap_hist[i]), sim.dt_s, wcfg.leg_clear_act_m,
+                            wcfg.leg_clear_m, wcfg.kp_leg_clear)
+            ap_i["pair"] = pair_names[ap_i["pair"]]
+            trial["approach"] = ap_i
+        trials.append(trial)
     summary = {}
     for g, cnt in groups.items():
         n_g = sum(t["event"] == g for t in trials)
@@ -377,6 +463,20 @@ def main(argv=None) -> int:
                           clear_violation_mps2=(dict(median=round(float(np.median(vg)), 3),
                                                      max=round(float(vg.max()), 3))
                                                 if vg.size else None))
+    aps = [t["approach"] for t in trials if "approach" in t]
+    if aps:
+        def med(key):
+            v = [x[key] for x in aps if x.get(key) is not None]
+            return round(float(np.median(v)), 3) if v else None
+
+        summary["contact"]["approach"] = dict(
+            contacts=len(aps), pairs=dict(collections.Counter(x["pair"] for x in aps)),
+            entered_band=sum(x["entry_before_s"] is not None for x in aps),
+            barrier_would_cross=sum(x["barrier_min_gap_mm"] < 0 for x in aps),
+            median_closing_mps=med("closing_mps"),
+            median_entry_before_s=med("entry_before_s"),
+            median_hdd_required_mps2=med("hdd_required_mps2"),
+            median_hdd_realised_mps2=med("hdd_realised_mps2"))
     out = run_info(method=a.method, rule=rule_kw, controller=ctl_kw, vref_mps=a.vref,
                    window_s=a.window_s, seconds=a.seconds, n_robots=B,
                    sim_wall_s=round(sim_wall, 1), wall_s=round(time.perf_counter() - t0, 1),

@@ -164,3 +164,48 @@ def test_sole_loads_by_hand():
     assert left["friction_use"] == pytest.approx(0.5)
     assert left["unloaded_corners"] == 2
     assert math.isfinite(left["friction_use"])
+
+
+@pytest.mark.parametrize("gap,rate", [(0.05, -0.3), (0.05, -0.6), (0.05, -1.5), (0.05, -3.0),
+                                      (0.15, -2.0), (0.015, -0.2), (0.05, 0.4)])
+def test_barrier_min_gap_against_integration(gap, rate):
+    """The closed form against scipy's integration of h_dd = -kp h - kd min(h_d, 0) up to the
+    turn (h_d = 0), or far enough that the gap has settled."""
+    from scipy.integrate import solve_ivp
+
+    from experiments.contact_qps import barrier_min_gap
+
+    clear, kp = 0.02, 400.0
+    kd = 2.0 * math.sqrt(kp)
+
+    def f(t, y):
+        return [y[1], -kp * y[0] - kd * min(y[1], 0.0)]
+
+    turn = lambda t, y: y[1]  # noqa: E731
+    turn.terminal, turn.direction = True, 1.0
+    sol = solve_ivp(f, (0.0, 2.0), [gap - clear, rate], events=turn, rtol=1e-10, atol=1e-12,
+                    max_step=1e-3)
+    ref = clear + (sol.y[0].min() if rate < 0 else gap - clear)
+    assert barrier_min_gap(gap, rate, clear, kp) == pytest.approx(ref, abs=2e-6)
+
+
+def test_approach_on_a_pair_closing_at_constant_speed():
+    """One pair closing at 3 m/s from 0.2 m to 0 at 1 ms ticks, the others far apart."""
+    from experiments.contact_qps import approach, barrier_min_gap
+
+    t = np.arange(67) * 1e-3
+    gaps = np.full((t.size, 9), 0.3)
+    gaps[:, 5] = 0.2004 - 3.0 * t
+    out = approach(gaps, 1e-3, 0.05, 0.02, 400.0)
+    assert out["pair"] == 5
+    # the gap came below 0.05 m at tick 51 (0.0474 m), 15 ticks before the last
+    assert out["entry_before_s"] == pytest.approx(0.015, abs=1e-9)
+    assert out["closing_mps"] == pytest.approx(3.0, rel=1e-6)
+    assert out["barrier_min_gap_mm"] == pytest.approx(
+        1000 * barrier_min_gap(0.0474, -3.0, 0.02, 400.0), abs=0.05)
+    assert out["barrier_min_gap_mm"] < 0.0  # too fast for the barrier: it would cross
+    assert out["hdd_realised_mps2"] == pytest.approx(0.0, abs=1e-6)
+    assert out["hdd_required_mps2"] > 0.0
+    # a pair below the band from the first tick on: no entry
+    gaps[:, 5] = 0.04 - 0.1 * t
+    assert approach(gaps, 1e-3, 0.05, 0.02, 400.0)["entry_before_s"] is None

@@ -72,3 +72,16 @@ def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
     if variant == "qp_keep_best=false":  # where it failed, the last iterate is far off
         assert dtau.max() > 10.0
 
+
+
+def test_row_violation_by_hand():
+    """The rows after the first 12: below the lower side, above the upper one, inside, and an
+    infinite side (qp_jax's 1e20 stand-in too) that never counts."""
+    A = np.zeros((16, 2))
+    A[12:] = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, -1.0]]
+    l = np.concatenate([np.full(12, -1.0), [2.0, -np.inf, -1e20, 0.0]])
+    u = np.concatenate([np.full(12, 1.0), [np.inf, 0.5, 1.0, 1e20]])
+    qp = types.SimpleNamespace(A=A, l=l, u=u)
+    np.testing.assert_allclose(wbc_replay.row_violation(qp, [0.5, 1.5]),
+                               [1.5, 1.0, 1.0, 1.0])
+    np.testing.assert_allclose(wbc_replay.row_violation(qp, [3.0, 0.0]), [0.0, 0.0, 2.0, 0.0])

@@ -30,7 +30,9 @@ them, one QP per solve, under each WBC solver variant of ``--variants`` (each a
 comma-separated list of ``WBCConfig`` fields, ``KEY=VALUE``; "" = the defaults;
 ``DEFAULT_VARIANTS`` if not given) in float32, or in float64 with ``--x64``, and prints per
 variant how many it solves, its iterations and the torques' largest difference from PIQP's
-(median and max over the QPs; both taken as applied, ``applied_torques``); then, with the
+(median and max over the QPs; both taken as applied, ``applied_torques``), and for QPs with
+the leg-clearance rows how far its solutions lie outside them (``row_violation``, the largest
+per QP [m/s^2]: a solve that misses its tolerances may break the rows); then, with the
 defaults, the same QPs with the contact coefficients' regularisation ``WBCConfig.w_rho``
 (1e-5) raised to each ``--w-rho`` value (the rho block of H set to 2 w_rho I; this changes the
 QP, not only the solve, so the difference is from PIQP's solution of the saved QP).
@@ -110,6 +112,19 @@ def applied_torques(qp, x):
                                             0.5 * (u - l)))
 
 
+def row_violation(qp, x, first: int = 12):
+    """[m - first] how far a solution ``x`` lies outside the general rows after the first
+    ``first`` (the WBC's leg-clearance rows after its 12 torque rows): ``max(l - A x, A x - u,
+    0)`` per row [m/s^2], 0 for an infinite side; float64 numpy."""
+    A = np.asarray(qp.A, float)[first:]
+    l, u = (np.asarray(v, float)[first:] for v in (qp.l, qp.u))
+    r = A @ np.asarray(x, float)
+    with np.errstate(invalid="ignore"):
+        below = np.where(np.isfinite(l) & (l > -1e19), l - r, 0.0)
+        above = np.where(np.isfinite(u) & (u < 1e19), r - u, 0.0)
+    return np.maximum(np.maximum(below, above), 0.0)
+
+
 def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False,
           per_qp: bool = False) -> int:
     """Solve the QPs saved by ``--save`` with ``qp_jax`` under each WBC solver variant, one
@@ -124,22 +139,27 @@ def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False,
     qps, t_s, base = _saved(path, dtype)
     n = t_s.size
     one = [jax.tree.map(lambda a, k=k: a[k], qps) for k in range(n)]
-    ref, ref_status = [], []
+    ref, ref_status, ref_viol = [], [], []
+    rows = qps.A.shape[-2] > 12  # the leg-clearance rows are on
     for q in one:
         st, x = piqp_status_and_x(jax.tree.map(np.asarray, q))
         ref.append(applied_torques(q, x) if x is not None else None)
         ref_status.append(st)
+        if rows and x is not None:
+            ref_viol.append(float(row_violation(q, x).max()))
 
     def report(label, cfg, qps_k):
         solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
-        solved, iters, dtau = 0, [], []
+        solved, iters, dtau, viol = 0, [], [], []
         for k, (q, r_tau) in enumerate(zip(qps_k, ref, strict=True)):
             r = solve(q)
             solved += int(r.status) == 0
             iters.append(int(r.iterations))
+            x = np.where(np.isfinite(np.asarray(r.x)), np.asarray(r.x), 0.0)
             if r_tau is not None:
-                x = np.where(np.isfinite(np.asarray(r.x)), np.asarray(r.x), 0.0)
                 dtau.append(float(np.abs(applied_torques(q, x) - r_tau).max()))
+            if rows:
+                viol.append(float(row_violation(q, x).max()))
             if per_qp:
                 print(f"QP {k} (t = {float(t_s[k]):.3f} s): qp_jax "
                       f"{qp_jax.STATUS_NAMES[int(r.status)]} in {int(r.iterations)} "
@@ -151,9 +171,16 @@ def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False,
               f"{int(np.median(iters))} max {max(iters)}; max |tau - tau_PIQP| over the "
               f"{d.size} PIQP solved: median {np.median(d):.3g} Nm, max {d.max():.3g} Nm",
               flush=True)
+        if rows:
+            v = np.asarray(viol)
+            print(f"    clearance rows: largest violation per QP median {np.median(v):.3g}, "
+                  f"90th percentile {np.percentile(v, 90):.3g}, max {v.max():.3g} m/s^2; "
+                  f"over 1 m/s^2 in {int((v > 1.0).sum())} of {v.size}", flush=True)
 
     print(f"{'float64' if x64 else 'float32'}, {n} QPs of {path}; PIQP solved "
-          f"{sum(r is not None for r in ref)}")
+          f"{sum(r is not None for r in ref)}"
+          + (f", its clearance rows' largest violation {max(ref_viol):.2g} m/s^2"
+             if ref_viol else ""))
     for v in variants:
         report(v, variant_config(base, v), one)
     n_rho = qps.G.shape[-1]
