@@ -228,7 +228,8 @@ def approach(gaps_m, dt_s: float, band_m: float, clear_m: float, kp: float):
         ``leg_clear_m``, ``kp_leg_clear``.
 
     Returns:
-      dict: ``pair`` (index of the pair with the smallest gap at the last tick),
+      dict: ``pair`` (index of the pair with the smallest gap at the last tick), ``entry_tick``
+      (the index of the tick the figures below are taken at: the entry, at least the third),
       ``entry_before_s`` (time from the tick at which its gap last came below ``band_m`` to
       the contact; None if it never was above), ``closing_mps`` (its closing speed there,
       over the two ticks before), ``barrier_min_gap_mm`` (``barrier_min_gap`` from there),
@@ -244,6 +245,7 @@ def approach(gaps_m, dt_s: float, band_m: float, clear_m: float, kp: float):
     out = dict(pair=pair, entry_before_s=None if not above.size else
                round((x.size - 1 - k) * dt_s, 4))
     k0 = max(k, 2)
+    out["entry_tick"] = k0
     rate = (x[k0] - x[k0 - 2]) / (2 * dt_s) if x.size > 2 else 0.0
     out["closing_mps"] = round(float(-rate), 3)
     out["barrier_min_gap_mm"] = round(1000.0 * barrier_min_gap(float(x[k0 if x.size > 2 else
@@ -259,12 +261,33 @@ def approach(gaps_m, dt_s: float, band_m: float, clear_m: float, kp: float):
     return out
 
 
+def feet_at(rec) -> dict:
+    """The feet at one tick: ``rec`` [7] = (in contact left, right; sole speeds left, right
+    [m/s]; swing reference speeds left, right [m/s]; the remaining phase time T_rem [s]).
+
+    Returns:
+      dict ``support`` (``"single"``, ``"double"`` or ``"none"``), ``swing_mps`` and
+      ``swing_ref_mps`` (the foot out of contact in single support, else None), ``stance_mps``
+      (the fastest foot in contact, None if none), ``T_rem_s``.
+    """
+    c, v, v_ref, t_rem = rec[:2] > 0.5, rec[2:4], rec[4:6], float(rec[6])
+    n = int(c.sum())
+    sw = int(np.flatnonzero(~c)[0]) if n == 1 else None
+    return dict(support={2: "double", 1: "single", 0: "none"}[n],
+                swing_mps=None if sw is None else round(float(v[sw]), 3),
+                swing_ref_mps=None if sw is None else round(float(v_ref[sw]), 3),
+                stance_mps=round(float(v[c].max()), 3) if n else None,
+                T_rem_s=round(t_rem, 3))
+
+
 def policy_step_with_qps(driver, c, v_ref_W, pushes):
     """``PolicyDriver.policy_step`` that also returns each tick's WBC QP.
 
     Returns:
       (carry as ``policy_step`` returns it, WBCQP [ticks, ...], TickLog [ticks], leg gaps
-      [ticks, 9] [m] or None without the clearance rows).
+      [ticks, 9] [m] or None without the clearance rows, feet [ticks, 6]: the soles in
+      contact (left, right; 1 or 0), their speeds [m/s] and their swing references' speeds
+      [m/s]).
     """
     from kangaroo_mjx import wbc_jax
     from kangaroo_mjx.policy import PolicyCarry
@@ -280,13 +303,16 @@ def policy_step_with_qps(driver, c, v_ref_W, pushes):
         with jax.default_matmul_precision(ctl.wbc_cfg.qp_matmul_precision):
             qp = wbc_jax.build_wbc_qp(ctl.wbc_cfg, dyn, tgt, ctl.tau_max)
             gaps = wbc_jax.leg_clearance_rows(ctl.wbc_cfg, dyn)[2] if rows else None
+        speed = lambda v: jnp.sqrt(jnp.sum(v * v, -1))  # noqa: E731
+        feet = jnp.concatenate([tgt.in_contact.astype(dyn.M.dtype), speed(dyn.v_sole_W[:, :3]),
+                                speed(tgt.v_swing_ref_W)])
         s_new, lg = sim.step(s, v_ref_W, pushes, params)
-        return s_new, (qp, lg, gaps)
+        return s_new, (qp, lg, gaps, feet)
 
-    s_new, (qps, lgs, gaps) = jax.lax.scan(tick, c.sim, None, length=driver.ticks)
+    s_new, (qps, lgs, gaps, feet) = jax.lax.scan(tick, c.sim, None, length=driver.ticks)
     last = jax.tree.map(lambda x: x[-1], lgs)
     return (PolicyCarry(sim=s_new, log=last, prev_action=a, started=jnp.ones((), bool)),
-            qps, lgs, gaps)
+            qps, lgs, gaps, feet)
 
 
 def main(argv=None) -> int:
@@ -362,9 +388,11 @@ def main(argv=None) -> int:
     ring = collections.defaultdict(collections.deque)  # robot -> deque of tick records
     kept = {}  # robot -> (event, t_event_s, [tick records])
     gap_hist = collections.defaultdict(list)  # robot -> [9] gaps [m] of every tick from onset
+    feet_hist = collections.defaultdict(list)  # robot -> [7] feet (policy_step_with_qps), T_rem
     n_steps = int(math.ceil(seconds / (driver.ticks * sim.dt_s) - 1e-9))
     for k in range(n_steps):
-        c, qps, lgs, gaps = step(c, V, pushes)
+        c, qps, lgs, gaps, feet = step(c, V, pushes)
+        feet = np.asarray(feet)
         qps, lgs = jax.tree.map(np.asarray, qps), jax.tree.map(np.asarray, lgs)
         gaps = None if gaps is None else np.asarray(gaps)
         for i in range(B):
@@ -379,6 +407,7 @@ def main(argv=None) -> int:
                            gaps=None if gaps is None else gaps[i, j].copy())
                 if gaps is not None:
                     gap_hist[i].append(rec["gaps"])
+                    feet_hist[i].append(np.concatenate([feet[i, j], [lgs.T_rem_s[i, j]]]))
                 dq = ring[i]
                 dq.append(rec)
                 if len(dq) > W:
@@ -449,6 +478,7 @@ def main(argv=None) -> int:
             ap_i = approach(np.stack(gap_hist[i]), sim.dt_s, wcfg.leg_clear_act_m,
                             wcfg.leg_clear_m, wcfg.kp_leg_clear)
             ap_i["pair"] = pair_names[ap_i["pair"]]
+            ap_i.update(feet_at(feet_hist[i][ap_i["entry_tick"]]))
             trial["approach"] = ap_i
         trials.append(trial)
     summary = {}
@@ -476,7 +506,10 @@ def main(argv=None) -> int:
             median_closing_mps=med("closing_mps"),
             median_entry_before_s=med("entry_before_s"),
             median_hdd_required_mps2=med("hdd_required_mps2"),
-            median_hdd_realised_mps2=med("hdd_realised_mps2"))
+            median_hdd_realised_mps2=med("hdd_realised_mps2"),
+            support=dict(collections.Counter(x["support"] for x in aps)),
+            median_swing_mps=med("swing_mps"), median_swing_ref_mps=med("swing_ref_mps"),
+            median_stance_mps=med("stance_mps"), median_T_rem_s=med("T_rem_s"))
     out = run_info(method=a.method, rule=rule_kw, controller=ctl_kw, vref_mps=a.vref,
                    window_s=a.window_s, seconds=a.seconds, n_robots=B,
                    sim_wall_s=round(sim_wall, 1), wall_s=round(time.perf_counter() - t0, 1),

@@ -209,3 +209,15 @@ def test_approach_on_a_pair_closing_at_constant_speed():
     # a pair below the band from the first tick on: no entry
     gaps[:, 5] = 0.04 - 0.1 * t
     assert approach(gaps, 1e-3, 0.05, 0.02, 400.0)["entry_before_s"] is None
+
+
+def test_feet_at():
+    from experiments.contact_qps import feet_at
+
+    # single support on the right: the left foot swings at 2 m/s, its reference at 2.5 m/s
+    out = feet_at(np.array([0.0, 1.0, 2.0, 0.01, 2.5, 0.0, 0.12]))
+    assert out == dict(support="single", swing_mps=2.0, swing_ref_mps=2.5, stance_mps=0.01,
+                       T_rem_s=0.12)
+    out = feet_at(np.array([1.0, 1.0, 0.2, 0.05, 0.0, 0.0, 0.05]))
+    assert out["support"] == "double" and out["swing_mps"] is None and out["stance_mps"] == 0.2
+    assert feet_at(np.zeros(7))["stance_mps"] is None
