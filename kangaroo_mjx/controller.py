@@ -112,6 +112,17 @@ class ControllerConfig:
         the swing foot over the stance foot's ankle cap. None: ``swing_apex_m`` for every
         swing. (Measured in ``docs/benchmarks.md``, "Where the legs touch": it moved the first
         leg contact from the ankle caps to the shanks and thighs, not fewer contacts.)
+      swing_speed_max_mps: None (the default): the swing reference is a function of the time
+        since lift-off (``swing_reference``: from the lift-off point to the planned footstep
+        over the planned swing time), so where the plan moves the footstep or shortens the
+        swing late in the swing, the reference jumps and its speed grows as the remaining time
+        shrinks. A value [m/s]: the horizontal reference is re-planned every tick from its own
+        position, velocity and acceleration to the footstep over the remaining time
+        (``swing_replan``, a quintic with zero velocity and acceleration at touchdown, kept in
+        ``ControllerState.swing_ref_W``), so it stays continuous, and a footstep farther than
+        a rest-to-rest quintic could reach at this peak speed in the remaining time is taken
+        only as far as it could (the rest is left to the next step's plan). Not with
+        ``swing_cross_lag`` or ``swing_pass_x_m``.
       leg_clearance_m: the smallest gap [m] between the surfaces of a left-leg and a
         right-leg collision capsule that the WBC holds (``wbc_jax.WBCConfig.leg_clear_m``, its
         leg-clearance rows; the dynamics then carry the leg capsules). None (the default): no
@@ -142,6 +153,7 @@ class ControllerConfig:
     swing_cross_apex_m: float | None = struct.field(pytree_node=False, default=None)
     swing_pass_x_m: float | None = struct.field(pytree_node=False, default=None)
     swing_pass_window: float = struct.field(pytree_node=False, default=0.5)
+    swing_speed_max_mps: float | None = struct.field(pytree_node=False, default=None)
     leg_clearance_m: float | None = struct.field(pytree_node=False, default=None)
     leg_clearance_band_m: float | None = struct.field(pytree_node=False, default=None)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
@@ -158,6 +170,13 @@ class ControllerConfig:
         if self.swing_pass_x_m is not None:
             check_range("swing_pass_x_m", self.swing_pass_x_m, 0.0, 0.6, lo_open=True, unit="m")
         check_range("swing_pass_window", self.swing_pass_window, 0.2, 1.0)
+        if self.swing_speed_max_mps is not None:
+            check_range("swing_speed_max_mps", self.swing_speed_max_mps, 0.0, 20.0,
+                        lo_open=True, unit="m/s")
+            if self.swing_cross_lag > 0.0 or self.swing_pass_x_m is not None:
+                raise ValueError("swing_speed_max_mps (the re-planned swing reference) does not "
+                                 "combine with swing_cross_lag or swing_pass_x_m (paths of the "
+                                 "lift-off based reference)")
         if self.leg_clearance_m is not None:
             check_range("leg_clearance_m", self.leg_clearance_m, 0.0, 0.2, unit="m")
         if self.leg_clearance_band_m is not None:
@@ -177,6 +196,9 @@ class ControllerState:
       xi_step_W: [2] step part of the DCM error at the last tick [m] (drives the eta gating).
       n_touchdowns: [] int32 touchdowns detected from contacts.
       n_planned_switches: [] int32 SS -> DS switches at the planned time without contact.
+      swing_ref_W: [3, 2] the re-planned horizontal swing reference of the last tick (position
+        [m], velocity [m/s], acceleration [m/s^2]; ``ControllerConfig.swing_speed_max_mps``),
+        set to the lift-off point at rest at every lift-off; unused otherwise.
     """
 
     planner: P.PlannerState
@@ -184,6 +206,7 @@ class ControllerState:
     xi_step_W: jax.Array
     n_touchdowns: jax.Array
     n_planned_switches: jax.Array
+    swing_ref_W: jax.Array
 
 
 @struct.dataclass
@@ -232,6 +255,49 @@ def swing_reference(p0_W, p1_W, t_s, T_s, apex_m):
     dp = p1_W - p0_W
     return (jnp.concatenate([p0_W + dp * h, z[None]]), jnp.concatenate([dp * dh, dz[None]]),
             jnp.concatenate([dp * ddh, ddz[None]]))
+
+
+QUINTIC_PEAK_SPEED = 1.875  # peak speed of a rest-to-rest quintic over distance d and time T: d/T
+
+
+def swing_replan(ref_W, p1_W, tau_s, dt_s, v_max_mps):
+    """One tick of the re-planned horizontal swing reference.
+
+    The quintic from the reference's own position, velocity and acceleration ``ref_W`` to
+    the target at rest (zero velocity and acceleration) over the remaining time ``tau``,
+    evaluated ``dt_s`` on. Re-planned every tick, it is continuous however the target and the
+    remaining time change; with both fixed it is the rest-to-rest quintic of
+    ``swing_reference``. A target farther from the reference's position than a rest-to-rest
+    quintic reaches in ``tau`` at the peak speed ``v_max`` (``d = v_max tau / 1.875``) is
+    moved toward the position to that distance; taken again from each tick's position, this
+    lets the reference travel farther than one such quintic, and from rest its speed stays
+    below ``v_max`` (tests/test_controller.py).
+
+    Args:
+      ref_W: [3, 2] position [m], velocity [m/s], acceleration [m/s^2] of the last tick.
+      p1_W: [2] the target (the planned footstep) [m].
+      tau_s: [] remaining swing time [s]; taken as at least ``dt_s``.
+      dt_s: the tick [s].
+      v_max_mps: the peak speed that bounds the target's distance [m/s].
+
+    Returns:
+      [3, 2] the reference at this tick (position, velocity, acceleration).
+    """
+    p0, v0, a0 = ref_W[0], ref_W[1], ref_W[2]
+    T = jnp.maximum(tau_s, dt_s)
+    d = p1_W - p0
+    dist = jnp.sqrt(d @ d + jnp.finfo(d.dtype).tiny)
+    d = d * jnp.minimum(1.0, v_max_mps * T / (QUINTIC_PEAK_SPEED * dist))
+    # in s = t / T, with the velocity and acceleration scaled by T and T^2
+    V, Acc = v0 * T, a0 * T**2
+    c3 = (20.0 * d - 12.0 * V - 3.0 * Acc) / 2.0
+    c4 = (-30.0 * d + 16.0 * V + 3.0 * Acc) / 2.0
+    c5 = (12.0 * d - 6.0 * V - Acc) / 2.0
+    s = jnp.asarray(dt_s, d.dtype) / T
+    p = p0 + V * s + 0.5 * Acc * s**2 + c3 * s**3 + c4 * s**4 + c5 * s**5
+    v = (V + Acc * s + 3.0 * c3 * s**2 + 4.0 * c4 * s**3 + 5.0 * c5 * s**4) / T
+    a = (Acc + 6.0 * c3 * s + 12.0 * c4 * s**2 + 20.0 * c5 * s**3) / T**2
+    return jnp.stack([p, v, a])
 
 
 def _apex_profile(s, T_s, apex_m):
@@ -419,6 +485,8 @@ class TickTargets:
       refs: planner_jax.PlanRefs of the planner tick.
       planner: planner_jax.PlannerState after the tick, before the phase advances.
       xi_W: [3] measured DCM [m].
+      swing_ref_W: [3, 2] the re-planned horizontal swing reference of this tick (the last
+        tick's where it is off or in double support).
       f_hz, r_ss, theta_rad, eta: [] the applied step parameters [Hz, -, rad, -].
     """
 
@@ -427,6 +495,7 @@ class TickTargets:
     refs: P.PlanRefs
     planner: P.PlannerState
     xi_W: jax.Array
+    swing_ref_W: jax.Array
     f_hz: jax.Array
     r_ss: jax.Array
     theta_rad: jax.Array
@@ -501,7 +570,9 @@ class WalkingController:
         z = jnp.zeros((), jnp.int32)
         return ControllerState(planner=ps, t_s=jnp.zeros((), qvel.dtype),
                                xi_step_W=jnp.zeros(2, qvel.dtype), n_touchdowns=z,
-                               n_planned_switches=z)
+                               n_planned_switches=z,
+                               swing_ref_W=jnp.zeros((3, 2), qvel.dtype).at[0].set(
+                                   dyn.p_sole_W[1, :2]))
 
     def wbc_targets(self, state: ControllerState, qpos, qvel, v_ref_W, *,
                     mode: str = "baseline", params: StepParams | None = None):
@@ -573,14 +644,22 @@ class WalkingController:
                                             T_swing, apex, ps.yaw_rad, x_pass, ps.p_stance_W,
                                             cc.swing_pass_window)
             p, v, a = (x + wp * (y - x) for x, y in zip((p, v, a), around, strict=True))
+        swing_ref = state.swing_ref_W
+        if cc.swing_speed_max_mps is not None:  # static: the default graph has no re-planning
+            new_ref = swing_replan(state.swing_ref_W, refs.footsteps_W[0], refs.T_rem_s,
+                                   pcfg.dt_s, cc.swing_speed_max_mps)
+            swing_ref = jnp.where(ps.in_ss, new_ref, state.swing_ref_W)
+            p = jnp.concatenate([swing_ref[0], p[2:]])
+            v = jnp.concatenate([swing_ref[1], v[2:]])
+            a = jnp.concatenate([swing_ref[2], a[2:]])
         # the swing reference applies to whichever foot is out of contact
         tgt = wbc_jax.WBCTargets(
             v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.com_height_ref_m, dtype),
             R_base_ref_W=yaw_rotation_W(ps.yaw_rad), in_contact=in_contact,
             p_swing_ref_W=jnp.stack([p, p]), v_swing_ref_W=jnp.stack([v, v]),
             a_swing_ref_W=jnp.stack([a, a]), q_posture=self.q_posture)
-        return TickTargets(dyn=dyn, tgt=tgt, refs=refs, planner=ps_new, xi_W=xi, f_hz=f,
-                           r_ss=r, theta_rad=theta, eta=eta)
+        return TickTargets(dyn=dyn, tgt=tgt, refs=refs, planner=ps_new, xi_W=xi,
+                           swing_ref_W=swing_ref, f_hz=f, r_ss=r, theta_rad=theta, eta=eta)
 
     def step(self, state: ControllerState, qpos, qvel, v_ref_W, foot_contact=None, *,
              mode: str = "baseline", params: StepParams | None = None):
@@ -628,10 +707,14 @@ class WalkingController:
                                           p_swing, touchdown=touchdown, p_liftoff_W=p_swing)
         liftoff = switch & ~ps.in_ss
         land = switch & ps.in_ss
+        # the re-planned swing reference starts at rest at the lift-off point (the planner's
+        # measured trailing sole)
+        rest = jnp.zeros_like(tk.swing_ref_W).at[0].set(ps_next.p_trail_W)
         new = ControllerState(
             planner=ps_next, t_s=state.t_s + pcfg.dt_s, xi_step_W=refs.xi_step_W,
             n_touchdowns=state.n_touchdowns + (land & touchdown).astype(jnp.int32),
-            n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32))
+            n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32),
+            swing_ref_W=jnp.where(liftoff, rest, tk.swing_ref_W))
         info = StepInfo(refs=refs, wbc=out, xi_W=tk.xi_W, in_contact=tk.tgt.in_contact,
                         p_sole_W=tk.dyn.p_sole_W, f_hz=tk.f_hz, r_ss=tk.r_ss,
                         theta_rad=tk.theta_rad, eta=tk.eta, touchdown=land, liftoff=liftoff)

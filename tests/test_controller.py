@@ -20,6 +20,7 @@ from kangaroo_mjx.controller import (
     swing_reference,
     swing_reference_around,
     swing_reference_lagged,
+    swing_replan,
 )
 from kangaroo_mjx.robot import RobotInfo, load_model
 
@@ -41,6 +42,63 @@ def test_swing_reference_endpoints_and_derivatives():
         _, v, a = swing_reference(p0, p1, t, T, apex)
         np.testing.assert_allclose(v, (pp - pm) / (2 * h), atol=1e-6)
         np.testing.assert_allclose(a, (vp - vm) / (2 * h), atol=1e-4)
+
+
+def _replanned(ref, targets, taus, dt, v_max):
+    """The re-planned reference tick by tick: [ticks, 3, 2]."""
+    step = jax.jit(lambda r, p1, tau: swing_replan(r, p1, tau, dt, v_max))
+    out = []
+    for p1, tau in zip(targets, taus, strict=True):
+        ref = step(ref, jnp.asarray(p1), jnp.asarray(tau))
+        out.append(np.asarray(ref))
+    return np.array(out)
+
+
+def test_swing_replan_is_the_quintic_for_a_fixed_target_and_time():
+    """Re-planned every tick toward a fixed target with the remaining time counting down, the
+    reference is swing_reference's rest-to-rest quintic (its horizontal part)."""
+    dt, T = 1e-3, 0.4
+    p0, p1 = jnp.array([0.0, 0.1]), jnp.array([0.25, -0.05])
+    n = int(round(T / dt))
+    ref0 = jnp.zeros((3, 2)).at[0].set(p0)
+    got = _replanned(ref0, [p1] * n, [T - k * dt for k in range(n)], dt, 10.0)
+    for k in (0, 99, 200, 350, n - 1):
+        p, v, a = swing_reference(p0, p1, (k + 1) * dt, T, 0.06)
+        np.testing.assert_allclose(got[k, 0], p[:2], atol=1e-9)
+        np.testing.assert_allclose(got[k, 1], v[:2], atol=1e-7)
+        np.testing.assert_allclose(got[k, 2], a[:2], atol=1e-4)
+
+
+def test_swing_replan_stays_continuous_and_caps_the_reach():
+    dt = 1e-3
+    p0 = jnp.array([0.0, 0.1])
+    ref0 = jnp.zeros((3, 2)).at[0].set(p0)
+    # the target jumps 0.15 m sideways and the swing is cut from 0.4 s to 0.3 s at 0.2 s:
+    # the lift-off based reference jumps, the re-planned one moves on smoothly and lands on
+    # the new target at rest
+    n1, n2 = 200, 100
+    targets = [jnp.array([0.25, 0.1])] * n1 + [jnp.array([0.25, -0.05])] * n2
+    taus = [0.4 - k * dt for k in range(n1)] + [0.1 - k * dt for k in range(n2)]
+    got = _replanned(ref0, targets, taus, dt, 10.0)
+    step_sizes = np.linalg.norm(np.diff(got[:, 0], axis=0), axis=1)
+    speeds = np.linalg.norm(got[:, 1], axis=1)
+    assert (step_sizes <= 1.01 * np.maximum(speeds[1:], speeds[:-1]) * dt + 1e-9).all()
+    np.testing.assert_allclose(got[-1, 0], [0.25, -0.05], atol=1e-6)
+    np.testing.assert_allclose(got[-1, 1], 0.0, atol=1e-9)
+    before = swing_reference(p0, targets[0], n1 * dt, 0.4, 0.06)[0][:2]
+    after = swing_reference(p0, targets[-1], (n1 + 1) * dt, 0.3, 0.06)[0][:2]
+    assert float(jnp.linalg.norm(after - before)) > 0.05  # the jump the re-planning avoids
+    # a target 0.5 m away with 0.2 s left from rest, the peak speed capped at 2 m/s: the
+    # reference never runs faster, lands at rest short of the target, and at least as far as
+    # one rest-to-rest quintic at the cap (2 * 0.2 / 1.875 m; the reach is taken again from
+    # each tick's position)
+    n = 200
+    got = _replanned(ref0, [jnp.array([0.5, 0.1])] * n, [0.2 - k * dt for k in range(n)], dt,
+                     2.0)
+    assert np.linalg.norm(got[:, 1], axis=1).max() <= 2.0 * (1 + 1e-6)
+    np.testing.assert_allclose(got[-1, 1], 0.0, atol=1e-9)
+    assert 2.0 * 0.2 / 1.875 <= got[-1, 0, 0] < 0.5
+    np.testing.assert_allclose(got[-1, 0, 1], 0.1, atol=1e-12)
 
 
 def test_lagged_swing_reference():
@@ -357,6 +415,41 @@ def test_walks_forward_in_plain_mujoco():
     assert abs(float(base.T_rem_s) - float(base.T_rem_nom_s)) > 0.01
     np.testing.assert_allclose(float(paper.T_rem_s), float(paper.T_rem_nom_s), atol=1e-6)
 
+
+
+def test_walks_with_the_replanned_swing_reference():
+    """With ControllerConfig.swing_speed_max_mps the controller walks at 0.3 m/s in plain
+    MuJoCo as with the lift-off based reference (no fall, the speed within 20 %), and at every
+    lift-off its swing reference starts at the lift-off point at rest."""
+    m = load_model()
+    ctl = WalkingController(m, cfg=ControllerConfig(swing_speed_max_mps=2.0))
+    v_ref = jnp.array([0.3, 0.0])
+    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
+    state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+    x, liftoffs, speeds = [], 0, []
+    for _ in range(2000):
+        state, tau, info = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+        if bool(info.liftoff):
+            liftoffs += 1
+            np.testing.assert_allclose(np.asarray(state.swing_ref_W[0]),
+                                       np.asarray(state.planner.p_trail_W), atol=1e-12)
+            np.testing.assert_array_equal(np.asarray(state.swing_ref_W[1:]), 0.0)
+        speeds.append(float(jnp.linalg.norm(state.swing_ref_W[1])))
+        d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
+        mujoco.mj_step(m, d)
+        x.append(d.qpos[:3].copy())
+        assert d.qpos[2] > 0.85, "fell"
+    x = np.array(x)
+    speed = (x[-1, 0] - x[749, 0]) / 1.25
+    assert abs(speed - 0.3) <= 0.06, speed
+    assert liftoffs >= 2
+    assert 0.3 < max(speeds) <= 2.0 * 1.05  # the feet swing, and no faster than the cap
+    with pytest.raises(ValueError, match="swing_speed_max_mps"):
+        ControllerConfig(swing_speed_max_mps=2.0, swing_pass_x_m=0.26)
+    with pytest.raises(ValueError, match="swing_speed_max_mps"):
+        ControllerConfig(swing_speed_max_mps=0.0)
 
 
 def test_configs_take_the_models_figures():
