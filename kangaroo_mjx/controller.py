@@ -135,7 +135,8 @@ class ControllerConfig:
         closing speed v within ``band - leg_clearance_m`` only for v below about
         sqrt(kp) (band - leg_clearance_m), 20 1/s times that distance with the WBC's kp.
         (Measured in ``docs/benchmarks.md``, "What ends the clone's training episodes": 0.10
-        and 0.15 m left the contacts as they were; they come where the WBC QP fails.)
+        and 0.15 m left the contacts as they were; "What brings the legs together": the legs
+        come in at 3 m/s and more.)
       matmul_precision: precision of the tick's float32 matrix products (dynamics quantities,
         planner, DCM tracking), one of ``qp_jax.MATMUL_PRECISIONS``. ``"highest"`` (the
         default) is full float32; ``"default"`` leaves it to the platform, which on recent
