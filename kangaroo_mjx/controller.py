@@ -123,6 +123,12 @@ class ControllerConfig:
         a rest-to-rest quintic could reach at this peak speed in the remaining time is taken
         only as far as it could (the rest is left to the next step's plan). Not with
         ``swing_cross_lag`` or ``swing_pass_x_m``.
+      swing_reach_mps: None (the default): the step QP may end a single support any time
+        after ``PlannerConfig.T_ss_min_s``, wherever the swing foot is. A value [m/s]: in
+        single support the remaining time is at least what a rest-to-rest quintic at this
+        peak speed needs from the measured swing sole to the last planned footstep,
+        ``1.875 d / v`` (``planner_jax.plan_tick``'s ``T_rem_min_s``; at most up to
+        ``T_ss_max_s``), so the plan does not cut a swing shorter than the foot can travel.
       leg_clearance_m: the smallest gap [m] between the surfaces of a left-leg and a
         right-leg collision capsule that the WBC holds (``wbc_jax.WBCConfig.leg_clear_m``, its
         leg-clearance rows; the dynamics then carry the leg capsules). None (the default): no
@@ -155,6 +161,7 @@ class ControllerConfig:
     swing_pass_x_m: float | None = struct.field(pytree_node=False, default=None)
     swing_pass_window: float = struct.field(pytree_node=False, default=0.5)
     swing_speed_max_mps: float | None = struct.field(pytree_node=False, default=None)
+    swing_reach_mps: float | None = struct.field(pytree_node=False, default=None)
     leg_clearance_m: float | None = struct.field(pytree_node=False, default=None)
     leg_clearance_band_m: float | None = struct.field(pytree_node=False, default=None)
     matmul_precision: str = struct.field(pytree_node=False, default="highest")
@@ -171,6 +178,9 @@ class ControllerConfig:
         if self.swing_pass_x_m is not None:
             check_range("swing_pass_x_m", self.swing_pass_x_m, 0.0, 0.6, lo_open=True, unit="m")
         check_range("swing_pass_window", self.swing_pass_window, 0.2, 1.0)
+        if self.swing_reach_mps is not None:
+            check_range("swing_reach_mps", self.swing_reach_mps, 0.0, 20.0, lo_open=True,
+                        unit="m/s")
         if self.swing_speed_max_mps is not None:
             check_range("swing_speed_max_mps", self.swing_speed_max_mps, 0.0, 20.0,
                         lo_open=True, unit="m/s")
@@ -618,13 +628,19 @@ class WalkingController:
         b = pcfg.b_s
         xi = dyn.com_W + b * dyn.com_vel_W
         ps = state.planner
+        cc = self.cfg
+        T_rem_min = None
+        if cc.swing_reach_mps is not None:  # static: the default graph has no such bound
+            p_sw = jnp.where(ps.swing_left, dyn.p_sole_W[0, :2], dyn.p_sole_W[1, :2])
+            d = ps.footsteps_W[0] - p_sw
+            T_rem_min = QUINTIC_PEAK_SPEED * jnp.sqrt(d @ d) / cc.swing_reach_mps
         ps_new, refs = P.plan_tick(pcfg, ps, xi[:2], v_ref_W, f_hz=f, r_ss=r, theta_rad=theta,
-                                   adapt_timing=(mode != "parametrised"), advance=False)
+                                   adapt_timing=(mode != "parametrised"), advance=False,
+                                   T_rem_min_s=T_rem_min)
         v_cmd = P.dcm_tracking_vrp(xi, refs.xi_ref_W, refs.v_ref_W, b, pcfg.K_xi)
         in_contact = jnp.where(ps.in_ss, jnp.stack([~ps.swing_left, ps.swing_left]),
                                jnp.array([True, True]))
         T_swing = ps.t_phase_s + refs.T_rem_s
-        cc = self.cfg
         apex = swing_apex(cc, ps.p_trail_W, refs.footsteps_W[0], ps.p_stance_W, ps.swing_left,
                           ps.yaw_rad)
         p, v, a = swing_reference(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s, T_swing,

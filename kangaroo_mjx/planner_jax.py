@@ -601,15 +601,20 @@ def region_bounds(cfg: PlannerConfig, swing_left, dtype=jnp.float32):
     return jnp.stack([x_lo, y_lo], -1), jnp.stack([x_hi, y_hi], -1)
 
 
-def _timing_window(cfg: PlannerConfig, state: PlannerState, T_ss, T_ds):
+def _timing_window(cfg: PlannerConfig, state: PlannerState, T_ss, T_ds, T_rem_min_s=None):
     """Allowed remaining time [lo, hi] of the current phase and its nominal value [s].
 
     ``lo`` never drops below one sample ``dt_s``, so a phase always ends (``T_rem -> 0``).
+    ``T_rem_min_s`` (single support only; None: none) raises ``lo`` to it, but not beyond the
+    phase's longest remaining time ``T_ss_max_s - t``.
     """
     t = state.t_phase_s
     T_min = jnp.where(state.in_ss, cfg.T_ss_min_s, cfg.T_ds_min_s)
     T_max = jnp.where(state.in_ss, cfg.T_ss_max_s, cfg.T_ds_max_s)
     lo = jnp.maximum(T_min - t, cfg.dt_s)
+    if T_rem_min_s is not None:
+        extra = jnp.minimum(jnp.asarray(T_rem_min_s, lo.dtype), T_max - t)
+        lo = jnp.where(state.in_ss, jnp.maximum(lo, extra), lo)
     hi = jnp.maximum(T_max - t, lo + 1e-3)
     T_nom = jnp.clip(jnp.where(state.in_ss, T_ss, T_ds) - t, lo, hi)
     return lo, hi, T_nom
@@ -928,7 +933,8 @@ class StepProblem(NamedTuple):
 
 
 def step_problem(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_hz=None,
-                 r_ss=None, theta_rad=0.0, adapt_timing: bool = True) -> StepProblem:
+                 r_ss=None, theta_rad=0.0, adapt_timing: bool = True,
+                 T_rem_min_s=None) -> StepProblem:
     """Nominal plan, ankle/step split and the step-and-timing QP of one tick (no solve).
 
     Arguments as ``plan_tick``. Exposed so that tests and tools can inspect (or solve with
@@ -946,7 +952,7 @@ def step_problem(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *,
     xi_meas = jnp.asarray(xi_meas_W, dtype)[:2]
     v_ref_W = jnp.asarray(v_ref_W, dtype)[:2]
     T_ss, T_ds = phase_durations(f, r)
-    T_lo, T_hi, T_nom = _timing_window(cfg, state, T_ss, T_ds)
+    T_lo, T_hi, T_nom = _timing_window(cfg, state, T_ss, T_ds, T_rem_min_s)
     T_cur = jnp.clip(state.T_rem_s, T_lo, T_hi) if adapt_timing else T_nom
     nom = nominal_plan(cfg, state, v_ref_W, f, r, T_cur)
     xi_ankle, xi_step = split_dcm_error(cfg, xi_meas - nom.xi_W[0], state.yaw_rad,
@@ -958,8 +964,8 @@ def step_problem(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *,
 
 
 def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_hz=None,
-              r_ss=None, theta_rad=0.0, adapt_timing: bool = True, advance: bool = True
-              ) -> tuple[PlannerState, PlanRefs]:
+              r_ss=None, theta_rad=0.0, adapt_timing: bool = True, advance: bool = True,
+              T_rem_min_s=None) -> tuple[PlannerState, PlanRefs]:
     """One planner tick at ``1 / dt_s``: the single documented entry point.
 
     Baseline mode (the paper's model-based method): ``adapt_timing=True``, ``theta_rad=0`` and
@@ -978,6 +984,9 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
       adapt_timing: static; the QP's timing term on (baseline) or pinned (RL).
       advance: static; advance time by ``dt_s`` and switch phases at the planned time. A
         controller that switches on touchdown passes False and calls ``advance_phase``.
+      T_rem_min_s: [] or None; in single support, a lower bound [s] on the remaining time
+        (e.g. the time the swing foot needs to reach the footstep), within the phase's
+        longest remaining time ``T_ss_max_s - t_phase_s``; ignored in double support.
 
     Returns:
       (new PlannerState, PlanRefs).
@@ -986,7 +995,8 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
       ValueError: for static ``f_hz <= 0``, ``r_ss`` outside (0, 1) or ``|theta_rad| > pi/2``.
     """
     prob = step_problem(cfg, state, xi_meas_W, v_ref_W, f_hz=f_hz, r_ss=r_ss,
-                        theta_rad=theta_rad, adapt_timing=adapt_timing)
+                        theta_rad=theta_rad, adapt_timing=adapt_timing,
+                        T_rem_min_s=T_rem_min_s)
     dtype = state.p_stance_W.dtype
     b = cfg.b_s
     nom, qp, xi1, f, r = prob.nominal, prob.qp, prob.xi1_W, prob.f_hz, prob.r_ss

@@ -418,19 +418,30 @@ def test_walks_forward_in_plain_mujoco():
 
 
 def test_walks_with_the_replanned_swing_reference():
-    """With ControllerConfig.swing_speed_max_mps the controller walks at 0.3 m/s in plain
-    MuJoCo as with the lift-off based reference (no fall, the speed within 20 %), and at every
-    lift-off its swing reference starts at the lift-off point at rest."""
+    """With ControllerConfig.swing_speed_max_mps and swing_reach_mps the controller walks at
+    0.3 m/s in plain MuJoCo as with the defaults (no fall, the speed within 20 %); at every
+    lift-off its swing reference starts at the lift-off point at rest; in single support the
+    plan leaves the swing at least the time to reach the last planned footstep from the
+    measured sole (1.875 d / v, up to T_ss_max)."""
     m = load_model()
-    ctl = WalkingController(m, cfg=ControllerConfig(swing_speed_max_mps=2.0))
+    ctl = WalkingController(m, cfg=ControllerConfig(swing_speed_max_mps=2.0,
+                                                    swing_reach_mps=1.5))
+    pcfg = ctl.planner_cfg
     v_ref = jnp.array([0.3, 0.0])
     step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref))
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
     state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-    x, liftoffs, speeds = [], 0, []
+    x, liftoffs, speeds, bound_met = [], 0, [], 0
     for _ in range(2000):
+        ps = state.planner
         state, tau, info = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+        if bool(ps.in_ss):
+            p_sw = np.asarray(info.p_sole_W)[0 if bool(ps.swing_left) else 1, :2]
+            need = 1.875 * np.linalg.norm(np.asarray(ps.footsteps_W[0]) - p_sw) / 1.5
+            need = min(need, pcfg.T_ss_max_s - float(ps.t_phase_s))
+            assert float(info.refs.T_rem_s) >= need - 1e-6
+            bound_met += 1
         if bool(info.liftoff):
             liftoffs += 1
             np.testing.assert_allclose(np.asarray(state.swing_ref_W[0]),
@@ -444,8 +455,10 @@ def test_walks_with_the_replanned_swing_reference():
     x = np.array(x)
     speed = (x[-1, 0] - x[749, 0]) / 1.25
     assert abs(speed - 0.3) <= 0.06, speed
-    assert liftoffs >= 2
+    assert liftoffs >= 2 and bound_met > 500
     assert 0.3 < max(speeds) <= 2.0 * 1.05  # the feet swing, and no faster than the cap
+    with pytest.raises(ValueError, match="swing_reach_mps"):
+        ControllerConfig(swing_reach_mps=-1.0)
     with pytest.raises(ValueError, match="swing_speed_max_mps"):
         ControllerConfig(swing_speed_max_mps=2.0, swing_pass_x_m=0.26)
     with pytest.raises(ValueError, match="swing_speed_max_mps"):

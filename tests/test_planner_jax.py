@@ -283,6 +283,34 @@ def test_rl_mode_pins_timing_and_gating(walking_states):
     assert float(eta) == 1.0 and float(f) == pytest.approx(CFG.f_nom_hz + 0.5)
 
 
+def test_remaining_time_lower_bound(walking_states):
+    """``T_rem_min_s`` in single support: a pushed plan that would end the step sooner keeps
+    at least that much time (the QP still optimal over the narrowed window: PIQP); never more
+    than ``T_ss_max_s`` allows; ignored in double support; 0 changes nothing."""
+    s, xi = pick(walking_states, in_ss=True, min_t=0.25)
+    t = float(s.t_phase_s)
+    xi_push = jnp.asarray(xi) + jnp.array([0.15, 0.05])
+    _, free = tick(s, xi_push, V_REF)
+    T_free = float(free.T_rem_s)
+    bound = T_free + 0.1
+    assert bound < CFG.T_ss_max_s - t
+    _, r = tick(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(bound))
+    assert float(r.T_rem_s) >= bound - 1e-9
+    qp = problem(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(bound)).qp
+    res = solve(qp.H, qp.g, qp.lb, qp.ub)
+    assert rel_err(res.x, piqp_solve(qp.H, qp.g, qp.lb, qp.ub)) <= 1e-6
+    _, r = tick(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(5.0))
+    assert float(r.T_rem_s) == pytest.approx(CFG.T_ss_max_s - t, abs=1e-9)
+    _, r0 = tick(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(0.0))
+    for a, b in zip(jax.tree.leaves(r0), jax.tree.leaves(free), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    s_ds, xi_ds = pick(walking_states, in_ss=False)
+    _, a = tick(s_ds, jnp.asarray(xi_ds) + 0.1, V_REF, T_rem_min_s=jnp.asarray(5.0))
+    _, b = tick(s_ds, jnp.asarray(xi_ds) + 0.1, V_REF)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_walking_plan_advances_at_the_reference_speed(walking_states):
     states, _ = walking_states
     x = [float(s.p_stance_W[0]) for s in states]
