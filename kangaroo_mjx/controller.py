@@ -122,13 +122,15 @@ class ControllerConfig:
         ``ControllerState.swing_ref_W``), so it stays continuous, and a footstep farther than
         a rest-to-rest quintic could reach at this peak speed in the remaining time is taken
         only as far as it could (the rest is left to the next step's plan). Not with
-        ``swing_cross_lag`` or ``swing_pass_x_m``.
+        ``swing_cross_lag`` or ``swing_pass_x_m``. (Measured in ``docs/benchmarks.md``,
+        "What brings the legs together": at 2 m/s fewer leg contacts, more falls.)
       swing_reach_mps: None (the default): the step QP may end a single support any time
         after ``PlannerConfig.T_ss_min_s``, wherever the swing foot is. A value [m/s]: in
         single support the remaining time is at least what a rest-to-rest quintic at this
         peak speed needs from the measured swing sole to the last planned footstep,
         ``1.875 d / v`` (``planner_jax.plan_tick``'s ``T_rem_min_s``; at most up to
         ``T_ss_max_s``), so the plan does not cut a swing shorter than the foot can travel.
+        (Measured there too: at 2 and 4 m/s more falls.)
       leg_clearance_m: the smallest gap [m] between the surfaces of a left-leg and a
         right-leg collision capsule that the WBC holds (``wbc_jax.WBCConfig.leg_clear_m``, its
         leg-clearance rows; the dynamics then carry the leg capsules). None (the default): no
