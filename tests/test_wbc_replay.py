@@ -59,14 +59,16 @@ def _float64_solves(variant):
 
 
 @pytest.mark.parametrize("variant,n_solved,dtau_max", [
-    ("qp_keep_best=false", 6, None),  # the last iterate: lost its way on 13 of 19
+    # the last iterate: lost its way on most (13 of 19 on an AMD EPYC CPU, 14 on an Intel Xeon
+    # with AVX-512: where the iterates break down depends on the float64 rounding)
+    ("qp_keep_best=false", (4, 7), None),
     ("", None, 0.05),  # the defaults (keep_best): the best iterate, near PIQP's on every QP
-    ("qp_scaling=ruiz,qp_gap_rel=true", 19, 0.05),  # solved, all 19
+    ("qp_scaling=ruiz,qp_gap_rel=true", (19, 19), 0.05),  # solved, all 19
 ])
 def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
     status, dtau = _float64_solves(variant)
     if n_solved is not None:
-        assert int((status == 0).sum()) == n_solved
+        assert n_solved[0] <= int((status == 0).sum()) <= n_solved[1]
     if dtau_max is not None:
         assert dtau.max() <= dtau_max, dtau
     if variant == "qp_keep_best=false":  # where it failed, the last iterate is far off
