@@ -63,8 +63,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import float_list, key_values, run_info, setup_logging
-from experiments.leg_contacts import build, push_rows
+from experiments.common import key_values, run_info, setup_logging
+from experiments.leg_contacts import add_push_args, build, check_push_args, pushed_start
 from kangaroo_mjx.results_io import write_json_atomic
 
 log = logging.getLogger("kangaroo_mjx.experiments.contact_qps")
@@ -319,8 +319,6 @@ def main(argv=None) -> int:
     from kangaroo_mjx import qp_jax, wbc_jax
     from kangaroo_mjx.controller import ControllerConfig
     from kangaroo_mjx.cpu_batch import group_vmap
-    from kangaroo_mjx.envs.pushes import Pushes
-    from kangaroo_mjx.evaluate import BRANCH_EVERY_S, branch_from, record_walk
     from kangaroo_mjx.policy import PolicyDriver
     from kangaroo_mjx.region_rule import RegionRuleConfig
     from kangaroo_mjx.robot import RobotInfo
@@ -328,18 +326,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.contact_qps",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--method", default="rule", help="rule or a policy folder (default rule)")
-    ap.add_argument("--forces", type=float_list("--forces", 0.0, 2000.0),
-                    default=[150.0, 250.0, 350.0], help="push forces [N]")
-    ap.add_argument("--directions", type=int, default=8, help="directions over 360 deg")
-    ap.add_argument("--onsets", type=float_list("--onsets", 0.5, 60.0), default=[3.05, 3.35],
-                    help="push onsets [s]")
+    add_push_args(ap)
     ap.add_argument("--seconds", type=float, default=3.0,
                     help="how long each robot runs after its onset [s], in (0, 10]")
-    ap.add_argument("--vref", type=float, default=0.3, help="walking speed [m/s]")
-    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="RegionRuleConfig fields (--method rule)")
-    ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="ControllerConfig fields over the method's own (--method rule)")
     ap.add_argument("--window-s", type=float, default=0.1,
                     help="the QPs kept before each event [s], in [0.001, 0.5]")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/contact_qps.json"))
@@ -347,10 +336,7 @@ def main(argv=None) -> int:
                     help="also write the kept QPs to this npz")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    if not 1 <= a.directions <= 360:
-        ap.error(f"--directions must be in [1, 360], got {a.directions}")
-    if not 0.0 <= a.vref <= 1.0:
-        ap.error(f"--vref must be in [0, 1] m/s, got {a.vref:g}")
+    check_push_args(ap, a)
     if not 0.0 < a.seconds <= 10.0:
         ap.error(f"--seconds must be in (0, 10] s, got {a.seconds:g}")
     if not 0.001 <= a.window_s <= 0.5:
@@ -358,8 +344,6 @@ def main(argv=None) -> int:
     if a.method == "baseline":
         ap.error("--method must be rule or a policy folder (the baseline has no policy steps; "
                  "its WBC QPs: tools.wbc_replay)")
-    if a.rule and a.method != "rule":
-        ap.error("--rule applies only with --method rule")
     if a.method != "rule" and not pathlib.Path(a.method).is_dir():
         ap.error(f"--method must be rule or a policy folder, got {a.method!r}")
     try:
@@ -369,19 +353,12 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     setup_logging(a.quiet)
-    rows = push_rows(a.forces, a.directions, a.onsets)
-    B = len(rows)
     driver = PolicyDriver(sim, pol)
     wcfg = sim.ctl.wbc_cfg
     n_clear = 9 if wcfg.leg_clear_m is not None else 0
-    v_ref = jnp.asarray([a.vref, 0.0], jnp.result_type(float))
     t0 = time.perf_counter()
-    wt, ws, _ = record_walk(sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
-                            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0))
-    c, seconds = branch_from(wt, ws, rows[:, 2], a.seconds)
-    pushes = Pushes(force_N=jnp.asarray(rows[:, :1], v_ref.dtype),
-                    dir_deg=jnp.asarray(rows[:, 1:2], v_ref.dtype),
-                    t_onset_s=jnp.asarray(rows[:, 2:3], v_ref.dtype))
+    rows, c, seconds, pushes, v_ref = pushed_start(sim, driver, a, a.seconds)
+    B = len(rows)
     step = jax.jit(group_vmap(lambda c, v, p: policy_step_with_qps(driver, c, v, p), sim.m.nv))
     V = jnp.tile(v_ref, (B, 1))
     W = max(1, int(round(a.window_s / sim.dt_s)))

@@ -74,6 +74,53 @@ def push_rows(forces, n_directions: int, onsets) -> np.ndarray:
     return np.array([(f, d, o) for f in forces for d in dirs for o in onsets], float)
 
 
+def add_push_args(ap) -> None:
+    """The pushes' and the method's arguments (``--forces``, ``--directions``, ``--onsets``,
+    ``--vref``, ``--rule``, ``--controller``), shared with ``experiments.contact_qps``."""
+    ap.add_argument("--forces", type=float_list("--forces", 0.0, 2000.0),
+                    default=[150.0, 250.0, 350.0], help="push forces [N]")
+    ap.add_argument("--directions", type=int, default=8, help="directions over 360 deg")
+    ap.add_argument("--onsets", type=float_list("--onsets", 0.5, 60.0), default=[3.05, 3.35],
+                    help="push onsets [s]")
+    ap.add_argument("--vref", type=float, default=0.3, help="walking speed [m/s]")
+    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="RegionRuleConfig fields (--method rule)")
+    ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="ControllerConfig fields over the method's own")
+
+
+def check_push_args(ap, a) -> None:
+    """``ap.error`` for a bad ``--directions``, ``--vref`` or a ``--rule`` without the rule."""
+    if not 1 <= a.directions <= 360:
+        ap.error(f"--directions must be in [1, 360], got {a.directions}")
+    if not 0.0 <= a.vref <= 1.0:
+        ap.error(f"--vref must be in [0, 1] m/s, got {a.vref:g}")
+    if a.rule and a.method != "rule":
+        ap.error("--rule applies only with --method rule")
+
+
+def pushed_start(sim, driver, a, window_s: float):
+    """The pushed robots' start (module docstring): one unpushed walk at ``a.vref`` recorded,
+    each robot branched from it at its onset.
+
+    Returns:
+      (rows [B, 3] (force_N, direction_deg, onset_s), the batched start state (a
+      ``PolicyCarry`` with a driver), the seconds to run, the ``Pushes`` [B], v_ref_W [2]).
+    """
+    from kangaroo_mjx.envs.pushes import Pushes
+    from kangaroo_mjx.evaluate import BRANCH_EVERY_S, branch_from, record_walk
+
+    rows = push_rows(a.forces, a.directions, a.onsets)
+    v_ref = jnp.asarray([a.vref, 0.0], jnp.result_type(float))
+    wt, ws, _ = record_walk(sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
+                            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0))
+    s, seconds = branch_from(wt, ws, rows[:, 2], window_s)
+    pushes = Pushes(force_N=jnp.asarray(rows[:, :1], v_ref.dtype),
+                    dir_deg=jnp.asarray(rows[:, 1:2], v_ref.dtype),
+                    t_onset_s=jnp.asarray(rows[:, 2:3], v_ref.dtype))
+    return rows, s, seconds, pushes, v_ref
+
+
 def build(method: str, rule_kw: dict, ctl_kw: dict, wbc_kw: dict | None = None):
     """(sim, policy or None) for ``method`` with the controller overrides ``ctl_kw`` and the
     WBC overrides ``wbc_kw``."""
@@ -137,9 +184,7 @@ def first_contact(m, sensor, lg_i, row, sole_ids):
 
 def main(argv=None) -> int:
     from kangaroo_mjx.controller import ControllerConfig
-    from kangaroo_mjx.envs.pushes import Pushes
     from kangaroo_mjx.envs.runners import ChunkRunner
-    from kangaroo_mjx.evaluate import BRANCH_EVERY_S, branch_from, record_walk
     from kangaroo_mjx.policy import PolicyDriver
     from kangaroo_mjx.region_rule import RegionRuleConfig
 
@@ -147,27 +192,13 @@ def main(argv=None) -> int:
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--method", default="rule",
                     help="baseline, rule, or a policy folder (default rule)")
-    ap.add_argument("--forces", type=float_list("--forces", 0.0, 2000.0),
-                    default=[150.0, 250.0, 350.0], help="push forces [N]")
-    ap.add_argument("--directions", type=int, default=8, help="directions over 360 deg")
-    ap.add_argument("--onsets", type=float_list("--onsets", 0.5, 60.0), default=[3.05, 3.35],
-                    help="push onsets [s]")
-    ap.add_argument("--vref", type=float, default=0.3, help="walking speed [m/s]")
-    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="RegionRuleConfig fields (--method rule)")
-    ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="ControllerConfig fields over the method's own")
+    add_push_args(ap)
     ap.add_argument("--wbc", nargs="*", default=[], metavar="KEY=VALUE",
                     help="wbc_jax.WBCConfig fields over the model's defaults")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/leg_contacts.json"))
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    if not 1 <= a.directions <= 360:
-        ap.error(f"--directions must be in [1, 360], got {a.directions}")
-    if not 0.0 <= a.vref <= 1.0:
-        ap.error(f"--vref must be in [0, 1] m/s, got {a.vref:g}")
-    if a.rule and a.method != "rule":
-        ap.error("--rule applies only with --method rule")
+    check_push_args(ap, a)
     if a.method not in ("baseline", "rule") and not pathlib.Path(a.method).is_dir():
         ap.error(f"--method must be baseline, rule or a policy folder, got {a.method!r}")
     try:
@@ -179,17 +210,10 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     setup_logging(a.quiet)
-    rows = push_rows(a.forces, a.directions, a.onsets)
-    B = len(rows)
     driver = PolicyDriver(sim, pol) if pol is not None else None
-    v_ref = jnp.asarray([a.vref, 0.0], jnp.result_type(float))
     t0 = time.perf_counter()
-    wt, ws, _ = record_walk(sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
-                            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0))
-    s, seconds = branch_from(wt, ws, rows[:, 2], sim.cfg.recovery_window_s)
-    pushes = Pushes(force_N=jnp.asarray(rows[:, :1], v_ref.dtype),
-                    dir_deg=jnp.asarray(rows[:, 1:2], v_ref.dtype),
-                    t_onset_s=jnp.asarray(rows[:, 2:3], v_ref.dtype))
+    rows, s, seconds, pushes, v_ref = pushed_start(sim, driver, a, sim.cfg.recovery_window_s)
+    B = len(rows)
     runner = ChunkRunner(sim, chunk_s=0.5, batched=True, driver=driver)
     _, lg, _ = runner.run(s, seconds, jnp.tile(v_ref, (B, 1)), pushes, None,
                           label="leg_contacts")

@@ -356,6 +356,32 @@ def test_path_around_keeps_the_ankle_caps_apart_where_the_straight_path_does_not
         assert around > want, around
 
 
+def _walk_2s(m, ctl, v_ref, on_tick=None):
+    """2 s of walking in plain MuJoCo from the stance keyframe, asserting no fall and the
+    base's mean forward speed over the last 1.25 s (two steps) within 20 % of 0.3 m/s;
+    ``on_tick(state_before, state, info)`` after each tick. Returns (the jitted step, the
+    final controller state, the final MjData)."""
+    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
+    state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+    x = []
+    for _ in range(2000):
+        before = state
+        state, tau, info = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+        if on_tick is not None:
+            on_tick(before, state, info)
+        d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
+        mujoco.mj_step(m, d)
+        x.append(d.qpos[:3].copy())
+        assert d.qpos[2] > 0.85, "fell"
+    x = np.array(x)
+    speed = (x[-1, 0] - x[749, 0]) / 1.25
+    print(f"mean forward speed over 0.75-2.0 s: {speed:.3f} m/s")
+    assert abs(speed - 0.3) <= 0.06, speed
+    return step, state, d
+
+
 def test_walks_forward_in_plain_mujoco():
     """2 s of walking at 0.3 m/s in plain MuJoCo from the stance keyframe: no fall, and the
     base advances at the reference speed (within 20 %) over the last 1.25 s (two steps).
@@ -366,24 +392,10 @@ def test_walks_forward_in_plain_mujoco():
     m = load_model()
     ctl = WalkingController(m)
     v_ref = jnp.array([0.3, 0.0])
-    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref)[:2])
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
-    state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-    x = []
-    for _ in range(2000):
-        state, tau = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-        d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
-        mujoco.mj_step(m, d)
-        x.append(d.qpos[:3].copy())
-        assert d.qpos[2] > 0.85, "fell"
-    x = np.array(x)
-    speed = (x[-1, 0] - x[749, 0]) / 1.25
-    print(f"mean forward speed over 0.75-2.0 s: {speed:.3f} m/s")
-    assert abs(speed - 0.3) <= 0.06, speed
+    step, state, d = _walk_2s(m, ctl, v_ref)
 
     q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
-    _, tau_step = step(state, q, qd)
+    _, tau_step, _ = step(state, q, qd)
     solve = jax.jit(lambda s, q, v: wbc_jax.solve_wbc(ctl.wbc_cfg, *ctl.wbc_targets(s, q, v, v_ref),
                                                 ctl.tau_max))
     out = solve(state, q, qd)
@@ -427,35 +439,26 @@ def test_walks_with_the_replanned_swing_reference():
     ctl = WalkingController(m, cfg=ControllerConfig(swing_speed_max_mps=2.0,
                                                     swing_reach_mps=1.5))
     pcfg = ctl.planner_cfg
-    v_ref = jnp.array([0.3, 0.0])
-    step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref))
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
-    state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-    x, liftoffs, speeds, bound_met = [], 0, [], 0
-    for _ in range(2000):
-        ps = state.planner
-        state, tau, info = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
+    count = dict(liftoffs=0, bound_met=0)
+    speeds = []
+
+    def check(before, state, info):
+        ps = before.planner
         if bool(ps.in_ss):
             p_sw = np.asarray(info.p_sole_W)[0 if bool(ps.swing_left) else 1, :2]
             need = 1.875 * np.linalg.norm(np.asarray(ps.footsteps_W[0]) - p_sw) / 1.5
             need = min(need, pcfg.T_ss_max_s - float(ps.t_phase_s))
             assert float(info.refs.T_rem_s) >= need - 1e-6
-            bound_met += 1
+            count["bound_met"] += 1
         if bool(info.liftoff):
-            liftoffs += 1
+            count["liftoffs"] += 1
             np.testing.assert_allclose(np.asarray(state.swing_ref_W[0]),
                                        np.asarray(state.planner.p_trail_W), atol=1e-12)
             np.testing.assert_array_equal(np.asarray(state.swing_ref_W[1:]), 0.0)
         speeds.append(float(jnp.linalg.norm(state.swing_ref_W[1])))
-        d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
-        mujoco.mj_step(m, d)
-        x.append(d.qpos[:3].copy())
-        assert d.qpos[2] > 0.85, "fell"
-    x = np.array(x)
-    speed = (x[-1, 0] - x[749, 0]) / 1.25
-    assert abs(speed - 0.3) <= 0.06, speed
-    assert liftoffs >= 2 and bound_met > 500
+
+    _walk_2s(m, ctl, jnp.array([0.3, 0.0]), check)
+    assert count["liftoffs"] >= 2 and count["bound_met"] > 500
     assert 0.3 < max(speeds) <= 2.0 * 1.05  # the feet swing, and no faster than the cap
     with pytest.raises(ValueError, match="swing_reach_mps"):
         ControllerConfig(swing_reach_mps=-1.0)
