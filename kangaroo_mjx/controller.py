@@ -211,7 +211,8 @@ class ControllerState:
       n_planned_switches: [] int32 SS -> DS switches at the planned time without contact.
       swing_ref_W: [3, 2] the re-planned horizontal swing reference of the last tick (position
         [m], velocity [m/s], acceleration [m/s^2]; ``ControllerConfig.swing_speed_max_mps``),
-        set to the lift-off point at rest at every lift-off; unused otherwise.
+        set to the lift-off point at rest at every lift-off; None without it (no leaf, so
+        the state, its banks and the training checkpoints keep their structure).
     """
 
     planner: P.PlannerState
@@ -219,7 +220,7 @@ class ControllerState:
     xi_step_W: jax.Array
     n_touchdowns: jax.Array
     n_planned_switches: jax.Array
-    swing_ref_W: jax.Array
+    swing_ref_W: jax.Array | None = None
 
 
 @struct.dataclass
@@ -499,7 +500,7 @@ class TickTargets:
       planner: planner_jax.PlannerState after the tick, before the phase advances.
       xi_W: [3] measured DCM [m].
       swing_ref_W: [3, 2] the re-planned horizontal swing reference of this tick (the last
-        tick's where it is off or in double support).
+        tick's in double support); None where it is off.
       f_hz, r_ss, theta_rad, eta: [] the applied step parameters [Hz, -, rad, -].
     """
 
@@ -508,7 +509,7 @@ class TickTargets:
     refs: P.PlanRefs
     planner: P.PlannerState
     xi_W: jax.Array
-    swing_ref_W: jax.Array
+    swing_ref_W: jax.Array | None
     f_hz: jax.Array
     r_ss: jax.Array
     theta_rad: jax.Array
@@ -584,8 +585,8 @@ class WalkingController:
         return ControllerState(planner=ps, t_s=jnp.zeros((), qvel.dtype),
                                xi_step_W=jnp.zeros(2, qvel.dtype), n_touchdowns=z,
                                n_planned_switches=z,
-                               swing_ref_W=jnp.zeros((3, 2), qvel.dtype).at[0].set(
-                                   dyn.p_sole_W[1, :2]))
+                               swing_ref_W=None if self.cfg.swing_speed_max_mps is None else
+                               jnp.zeros((3, 2), qvel.dtype).at[0].set(dyn.p_sole_W[1, :2]))
 
     def wbc_targets(self, state: ControllerState, qpos, qvel, v_ref_W, *,
                     mode: str = "baseline", params: StepParams | None = None):
@@ -728,12 +729,15 @@ class WalkingController:
         land = switch & ps.in_ss
         # the re-planned swing reference starts at rest at the lift-off point (the planner's
         # measured trailing sole)
-        rest = jnp.zeros_like(tk.swing_ref_W).at[0].set(ps_next.p_trail_W)
+        swing_ref = tk.swing_ref_W
+        if swing_ref is not None:
+            rest = jnp.zeros_like(swing_ref).at[0].set(ps_next.p_trail_W)
+            swing_ref = jnp.where(liftoff, rest, swing_ref)
         new = ControllerState(
             planner=ps_next, t_s=state.t_s + pcfg.dt_s, xi_step_W=refs.xi_step_W,
             n_touchdowns=state.n_touchdowns + (land & touchdown).astype(jnp.int32),
             n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32),
-            swing_ref_W=jnp.where(liftoff, rest, tk.swing_ref_W))
+            swing_ref_W=swing_ref)
         info = StepInfo(refs=refs, wbc=out, xi_W=tk.xi_W, in_contact=tk.tgt.in_contact,
                         p_sole_W=tk.dyn.p_sole_W, f_hz=tk.f_hz, r_ss=tk.r_ss,
                         theta_rad=tk.theta_rad, eta=tk.eta, touchdown=land, liftoff=liftoff)
