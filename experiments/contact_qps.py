@@ -41,7 +41,8 @@ acceleration against what the robot realised.
 
 Output (``--out``): the run header, the settings, per robot (``force_N``, ``direction_deg``,
 ``onset_s``, ``event``: ``contact`` or ``fall``, ``event_dt_s`` after the onset, the window's
-counts, ``approach``) and ``summary``: for the contact windows and the fall windows apart,
+counts, ``mean_min_gap_mm`` (the window's mean of the smallest pair gap), ``approach``) and
+``summary``: for the contact windows and the fall windows apart,
 the QPs kept, the tick's failed solves, PIQP's statuses, the joints at a torque limit (solved
 QPs), the rows at their bound, the tipping and sliding soles, over the infeasible QPs the
 median and largest violations and the joints whose limits the elastic problem exceeds, and
@@ -379,7 +380,7 @@ def main(argv=None) -> int:
                 t = float(lgs.t_s[i, j])
                 if t < rows[i, 2]:
                     continue
-                rec = dict(t_s=t, wbc_ok=bool(lgs.wbc_ok[i, j]), iters=int(lgs.wbc_iters[i, j]),
+                rec = dict(t_s=t, wbc_ok=bool(lgs.wbc_ok[i, j]),
                            qp=jax.tree.map(lambda x, i=i, j=j: x[i, j].copy(), qps),
                            gaps=None if gaps is None else gaps[i, j].copy())
                 if gaps is not None:
@@ -449,8 +450,9 @@ def main(argv=None) -> int:
         trial = dict(force_N=float(rows[i, 0]), direction_deg=float(rows[i, 1]),
                      onset_s=float(rows[i, 2]), event=event,
                      event_dt_s=round(t_ev - float(rows[i, 2]), 3),
-                     **{k: (round(v / cnt["qps"], 1) if k == "min_gap_mm_sum" else v)
-                        for k, v in cnt.items()})
+                     **{k: v for k, v in cnt.items() if k != "min_gap_mm_sum"})
+        if "min_gap_mm_sum" in cnt:  # the window's mean of the smallest pair gap [mm]
+            trial["mean_min_gap_mm"] = round(cnt["min_gap_mm_sum"] / cnt["qps"], 1)
         if event == "contact" and len(gap_hist[i]) >= 3:
             ap_i = approach(np.stack(gap_hist[i]), sim.dt_s, wcfg.leg_clear_act_m,
                             wcfg.leg_clear_m, wcfg.kp_leg_clear)
