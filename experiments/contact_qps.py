@@ -139,7 +139,7 @@ def sole_loads(x, G, nv: int, mu: float):
     from kangaroo_mjx import wbc_jax
 
     rho = np.asarray(x[nv:], float).reshape(2, wbc_jax.N_CORNERS, wbc_jax.N_EDGES)
-    e = np.array([[mu, 0, 1], [-mu, 0, 1], [0, mu, 1], [0, -mu, 1]]) / math.sqrt(1 + mu * mu)
+    e = wbc_jax.pyramid_edges(mu)
     in_contact = np.abs(np.asarray(G, float)).reshape(nv, 2, -1).max(axis=(0, 2)) > 0
     out = []
     for f in range(2):
@@ -282,7 +282,9 @@ def feet_at(rec) -> dict:
 
 
 def policy_step_with_qps(driver, c, v_ref_W, pushes):
-    """``PolicyDriver.policy_step`` that also returns each tick's WBC QP.
+    """``PolicyDriver.policy_step`` that also returns each tick's WBC QP (the tick's targets
+    are computed once more beside ``WalkingSim.step``: a diagnostic, the control step is
+    unchanged).
 
     Returns:
       (carry as ``policy_step`` returns it, WBCQP [ticks, ...], TickLog [ticks], leg gaps
@@ -291,7 +293,6 @@ def policy_step_with_qps(driver, c, v_ref_W, pushes):
       [m/s]).
     """
     from kangaroo_mjx import wbc_jax
-    from kangaroo_mjx.policy import PolicyCarry
 
     sim, ctl = driver.sim, driver.sim.ctl
     a = driver.action(c)
@@ -311,8 +312,7 @@ def policy_step_with_qps(driver, c, v_ref_W, pushes):
         return s_new, (qp, lg, gaps, feet)
 
     s_new, (qps, lgs, gaps, feet) = jax.lax.scan(tick, c.sim, None, length=driver.ticks)
-    last = jax.tree.map(lambda x: x[-1], lgs)
-    return (PolicyCarry(sim=s_new, log=last, prev_action=a, started=jnp.ones((), bool)),
+    return (driver.carry_after(s_new, jax.tree.map(lambda x: x[-1], lgs), a),
             qps, lgs, gaps, feet)
 
 

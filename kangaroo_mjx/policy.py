@@ -277,9 +277,14 @@ class PolicyDriver:
         a = self.action(c)
         params = self.env.step_params(a)
         sim, logs = self.sim.rollout(c.sim, self.ticks, v_ref_W, pushes, params)
-        last = jax.tree.map(lambda x: x[-1], logs)
-        return PolicyCarry(sim=sim, log=last, prev_action=a,
-                           started=jnp.ones((), bool)), logs
+        return self.carry_after(sim, jax.tree.map(lambda x: x[-1], logs), a), logs
+
+    @staticmethod
+    def carry_after(sim: SimState, last_log: TickLog, action) -> PolicyCarry:
+        """The carry after a policy step that took ``action`` [3] and ended in ``sim`` with the
+        tick log ``last_log`` (what the next observation reads)."""
+        return PolicyCarry(sim=sim, log=last_log, prev_action=action,
+                           started=jnp.ones((), bool))
 
     def rollout(self, c: PolicyCarry, n_ticks: int, v_ref_W, pushes: Pushes,
                 params: StepParams | None = None):

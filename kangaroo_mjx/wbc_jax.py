@@ -223,14 +223,18 @@ class WBCOutput:
     iterations: jax.Array
 
 
+def pyramid_edges(mu: float) -> np.ndarray:
+    """[4 edges, 3] unit edge directions of the 4-edge friction pyramid of coefficient ``mu``
+    in the sole frame (+x, -x, +y, -y), float64 numpy."""
+    return np.array([[mu, 0, 1], [-mu, 0, 1], [0, mu, 1], [0, -mu, 1]]) / math.sqrt(1 + mu * mu)
+
+
 def generator_directions(cfg: WBCConfig, dtype=jnp.float64):
     """[4 corners, 2] corner offsets in the sole frame [m] and [4 edges, 3] unit edge
-    directions of the friction pyramid in the sole frame."""
+    directions of the friction pyramid in the sole frame (``pyramid_edges``)."""
     l, w = cfg.foot_half_length_m, cfg.foot_half_width_m
     corners = jnp.asarray([[l, w], [l, -w], [-l, w], [-l, -w]], dtype)
-    mu = cfg.mu
-    e = np.array([[mu, 0, 1], [-mu, 0, 1], [0, mu, 1], [0, -mu, 1]]) / math.sqrt(1 + mu * mu)
-    return corners, jnp.asarray(e, dtype)
+    return corners, jnp.asarray(pyramid_edges(cfg.mu), dtype)
 
 
 class Task(NamedTuple):
