@@ -30,6 +30,18 @@ single support has less than that left the rule keeps the previous action's thet
 observation's ``prev_theta``): footstep 1 no longer jumps to the other side of the stance foot
 while the swing foot is on its way.
 
+With a path keep-out (``path_clear_x_m``, ``path_clear_y_m``), a turn is left out when the
+straight segment from the swing sole (observed, ``swing_x_H``, ``swing_y_H``) to that turn's
+nearest box point passes through the rectangle ``|x| < path_clear_x``, ``|y| < path_clear_y``
+about the stance foot: the swing foot would have to go through the stance foot to get there.
+The feet's collision shapes (ankle caps of radius 0.035 m along 0.16 m, soles 0.21 x 0.09 m)
+touch when the two feet's centres lie closer than 0.23 m fore and aft and 0.09 m sideways at
+once, so a rectangle about that size leaves the turns whose target a swing can reach by
+passing ahead of or behind the stance foot: a step across behind it while the swing foot is
+still behind, or across ahead once it is ahead. This is the paper's condition for turning the
+region ("only when a collision-free path exists to the swing foot target"), taken from the
+geometry instead of learnt; theta = 0 is always allowed.
+
 The action's f and r stay nominal (0): through the ``parametrised_qp`` controller mode the
 step QP's model-based timing adaptation stays on.
 """
@@ -72,6 +84,9 @@ class RegionRuleConfig:
       hold_T_rem_s: in single support with ``T_rem`` below this [s], theta is the previous
         action's (module docstring); 0 = never held. The nominal single support is
         ``r_ss_nom / f_nom`` = 0.5 s.
+      path_clear_x_m: half-length (fore and aft) of the rectangle about the stance foot that a
+        turn's straight swing path must not cross (module docstring) [m]; 0 = no path check.
+      path_clear_y_m: its half-width (sideways) [m].
     """
 
     n_angles: int = struct.field(pytree_node=False, default=25)
@@ -81,6 +96,8 @@ class RegionRuleConfig:
     keep_out_x_m: float = struct.field(pytree_node=False, default=0.0)
     keep_out_y_m: float = struct.field(pytree_node=False, default=0.15)
     hold_T_rem_s: float = struct.field(pytree_node=False, default=0.0)
+    path_clear_x_m: float = struct.field(pytree_node=False, default=0.0)
+    path_clear_y_m: float = struct.field(pytree_node=False, default=0.09)
 
     def __post_init__(self):
         check_int("n_angles", self.n_angles, 3, 1001)
@@ -95,6 +112,34 @@ class RegionRuleConfig:
         check_range("keep_out_x_m", self.keep_out_x_m, 0.0, 2.0, unit="m")
         check_range("keep_out_y_m", self.keep_out_y_m, -0.5, 0.5, unit="m")
         check_range("hold_T_rem_s", self.hold_T_rem_s, 0.0, 2.0, unit="s")
+        check_range("path_clear_x_m", self.path_clear_x_m, 0.0, 1.0, unit="m")
+        check_range("path_clear_y_m", self.path_clear_y_m, 0.0, 0.5, lo_open=True, unit="m")
+
+
+def segment_crosses_box(p0, p1, half_x, half_y):
+    """Whether the straight segment p0 -> p1 passes through the open rectangle
+    ``|x| < half_x``, ``|y| < half_y`` (slab clipping).
+
+    Args:
+      p0, p1: [..., 2] end points [m] (broadcast against each other).
+      half_x, half_y: the rectangle's half-sizes [m] (> 0).
+
+    Returns:
+      [...] bool.
+    """
+    p0, p1 = jnp.broadcast_arrays(jnp.asarray(p0), jnp.asarray(p1))
+    t_lo = jnp.zeros(p0.shape[:-1], p0.dtype)
+    t_hi = jnp.ones(p0.shape[:-1], p0.dtype)
+    for k, h in ((0, half_x), (1, half_y)):
+        a, d = p0[..., k], p1[..., k] - p0[..., k]
+        flat = jnp.abs(d) < 1e-9
+        d_safe = jnp.where(flat, 1.0, d)
+        t1, t2 = (-h - a) / d_safe, (h - a) / d_safe
+        inside = jnp.abs(a) < h  # a segment parallel to the slab: all or nothing
+        lo = jnp.where(flat, jnp.where(inside, -jnp.inf, jnp.inf), jnp.minimum(t1, t2))
+        hi = jnp.where(flat, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(t1, t2))
+        t_lo, t_hi = jnp.maximum(t_lo, lo), jnp.minimum(t_hi, hi)
+    return t_lo < t_hi
 
 
 def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig):
@@ -132,13 +177,18 @@ def rule_theta(obs, *, planner_cfg, theta_max_rad: float, cfg: RegionRuleConfig)
     dx = jnp.maximum(jnp.maximum(x_lo - x, x - x_hi), 0.0)
     dy = jnp.maximum(jnp.maximum(y_in - sy, sy - y_out), 0.0)
     cost = jnp.hypot(dx, dy) + cfg.w_theta_m_per_rad * jnp.abs(th)
+    # the nearest point of each turned box, back in the stance foot's heading frame
+    xn = jnp.clip(x, x_lo, x_hi)
+    yn = s[..., None] * jnp.clip(sy, y_in, y_out)
+    px, py = ct * xn - st * yn, st * xn + ct * yn                               # [..., A]
     if cfg.keep_out_x_m > 0.0:  # static
-        # the nearest point of each turned box, back in the stance foot's heading frame
-        xn = jnp.clip(x, x_lo, x_hi)
-        yn = s[..., None] * jnp.clip(sy, y_in, y_out)
-        px, py = ct * xn - st * yn, st * xn + ct * yn
         out = (jnp.abs(px) < cfg.keep_out_x_m) & (s[..., None] * py < cfg.keep_out_y_m)
         cost = jnp.where(out & (th != 0.0), jnp.inf, cost)
+    if cfg.path_clear_x_m > 0.0:  # static
+        sw = jnp.stack([obs[..., _I["swing_x_H"]], obs[..., _I["swing_y_H"]]], -1)
+        hit = segment_crosses_box(sw[..., None, :], jnp.stack([px, py], -1),
+                                  cfg.path_clear_x_m, cfg.path_clear_y_m)
+        cost = jnp.where(hit & (th != 0.0), jnp.inf, cost)
     theta = th[jnp.argmin(cost, axis=-1)]
     if cfg.hold_T_rem_s > 0.0:  # static
         prev = jnp.clip(obs[..., _I["prev_theta"]], -1.0, 1.0) * theta_max_rad

@@ -144,7 +144,9 @@ def test_act_keeps_f_and_r_nominal_and_scales_theta():
                                      (dict(theta_limit_rad=2.0), "theta_limit_rad"),
                                      (dict(keep_out_x_m=-0.1), "keep_out_x_m"),
                                      (dict(keep_out_y_m=0.9), "keep_out_y_m"),
-                                     (dict(hold_T_rem_s=-0.1), "hold_T_rem_s")])
+                                     (dict(hold_T_rem_s=-0.1), "hold_T_rem_s"),
+                                     (dict(path_clear_x_m=-0.1), "path_clear_x_m"),
+                                     (dict(path_clear_y_m=0.0), "path_clear_y_m")])
 def test_bad_settings_are_refused(kw, msg):
     with pytest.raises(ValueError, match=msg):
         RegionRuleConfig(**kw)
@@ -219,3 +221,61 @@ def test_hold_keeps_the_previous_theta_late_in_a_single_support():
             ref = float(rule_theta(jnp.asarray(other), cfg=RegionRuleConfig(
                 theta_limit_rad=math.radians(60)), **kw))
             assert float(rule_theta(jnp.asarray(other), cfg=cfg, **kw)) == pytest.approx(ref)
+
+
+def test_segment_crosses_box_against_dense_sampling():
+    """segment_crosses_box against points sampled densely along each segment, including
+    segments parallel to an axis and segments with an end inside the rectangle."""
+    from kangaroo_mjx.region_rule import segment_crosses_box
+
+    rng = np.random.default_rng(3)
+    p0 = rng.uniform(-0.5, 0.5, (3000, 2))
+    p1 = rng.uniform(-0.5, 0.5, (3000, 2))
+    p1[:300, 0] = p0[:300, 0]  # vertical
+    p1[300:600, 1] = p0[300:600, 1]  # horizontal
+    p0[600:700] = rng.uniform(-0.05, 0.05, (100, 2))  # starting inside
+    got = np.asarray(segment_crosses_box(jnp.asarray(p0), jnp.asarray(p1), 0.23, 0.09))
+    t = np.linspace(0.0, 1.0, 20001)[None, :, None]
+    pts = p0[:, None] + t * (p1 - p0)[:, None]
+    ref = ((np.abs(pts[..., 0]) < 0.23) & (np.abs(pts[..., 1]) < 0.09)).any(1)
+    assert 0.2 < ref.mean() < 0.8 and ref[600:700].all()
+    np.testing.assert_array_equal(got, ref)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_path_keep_out_leaves_out_turns_whose_straight_swing_crosses_the_stance_foot(seed):
+    """With a path keep-out the rule's angle minimises the reference cost over theta = 0 and
+    the turns whose nearest box point the swing sole reaches on a straight segment that stays
+    out of |x| < path_clear_x, |y| < path_clear_y (checked by sampling the segment); the draws
+    include states where it changes the angle and states where it still crosses."""
+    rng = np.random.default_rng(seed)
+    cfg = RegionRuleConfig(path_clear_x_m=0.23, path_clear_y_m=0.09)
+    grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
+    obs = _random_obs(rng, 80, com_y=(-0.2, 0.2), toward_swing=False, v_max=0.8)
+    for o in obs:  # the swing sole on its own side, behind or ahead of the stance foot
+        s = o[I["swing_left"]]
+        o[I["swing_x_H"]] = rng.uniform(-0.45, 0.45)
+        o[I["swing_y_H"]] = s * rng.uniform(0.1, 0.35)
+    kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
+    th = np.asarray(rule_theta(jnp.asarray(obs), cfg=cfg, **kw))
+    free = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(), **kw))
+    ts = np.linspace(0.0, 1.0, 4001)[:, None]
+    for o, t in zip(obs, th, strict=True):
+        cp = _capture_point(o)
+        left = o[I["swing_left"]] > 0
+        sw = np.array([o[I["swing_x_H"]], o[I["swing_y_H"]]])
+        cost = []
+        for g in grid:
+            q = _nearest_on_turned_box(cp, g, left)
+            pts = sw + ts * (q - sw)
+            hit = bool(((np.abs(pts[:, 0]) < 0.23) & (np.abs(pts[:, 1]) < 0.09)).any())
+            cost.append(np.inf if hit and g != 0.0 else _dist_to_turned_box(cp, g, left)
+                        + cfg.w_theta_m_per_rad * abs(g))
+        cost = np.array(cost)
+        assert cost[np.argmin(np.abs(grid - t))] <= cost.min() + 1e-6, (o, t, grid[cost.argmin()])
+    changed = th != free
+    assert np.any(changed)
+    crossing = [o for o, t in zip(obs, th, strict=True)
+                if t != 0.0 and (1.0 if o[I["swing_left"]] > 0 else -1.0) * _nearest_on_turned_box(
+                    _capture_point(o), t, o[I["swing_left"]] > 0)[1] < 0.0]
+    assert crossing, "no kept turn across the stance foot among the draws"
