@@ -19,6 +19,7 @@ import numpy as np
 
 from kangaroo_mjx.cpu_batch import lapack_inline_max
 from kangaroo_mjx.results_io import tree_commit
+from kangaroo_mjx.validation import key_values  # noqa: F401  (used by the scripts)
 
 # read once, when a script starts: a result names the tree its run began with, even where a
 # commit is made (or the checkout changes) while a long run is on its way
@@ -111,34 +112,6 @@ def choice_list(name: str, choices):
                                              f"got {text!r}")
         return vals
     return parse
-
-
-def key_values(items, name: str, cls) -> dict:
-    """``KEY=VALUE`` strings as {field: value} for fields of the dataclass ``cls``, each value
-    typed as the field's default (str, bool, int, else float: a None default takes a float).
-
-    Raises:
-      ValueError: naming ``name`` for an unknown key, a missing ``=`` or a value that is not a
-        number.
-    """
-    import dataclasses
-
-    fields = {f.name: (0.0 if f.default is None or f.default is dataclasses.MISSING
-                       else f.default) for f in dataclasses.fields(cls)}
-    out = {}
-    for it in items:
-        k, sep, v = it.partition("=")
-        if not sep or k not in fields:
-            raise ValueError(f"{name}: expected KEY=VALUE with KEY one of {sorted(fields)}, "
-                             f"got {it!r}")
-        d = fields[k]
-        try:
-            out[k] = (v if isinstance(d, str)
-                      else v.lower() in ("1", "true", "yes") if isinstance(d, bool)
-                      else int(v) if isinstance(d, int) else float(v))
-        except ValueError:
-            raise ValueError(f"{name} {k}: not a number: {v!r}") from None
-    return out
 
 
 def cpu_batch_error(sizes, nv: int, platform_name: str, arg: str = "--sizes") -> str | None:

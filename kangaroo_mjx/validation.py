@@ -61,3 +61,31 @@ def check_bool(name: str, value) -> None:
     """Raise ``ValueError`` naming ``name`` unless ``value`` is a Python bool."""
     if not isinstance(value, bool):
         raise ValueError(f"{name} must be a bool, got {value!r}")
+
+
+def key_values(items, name: str, cls) -> dict:
+    """``KEY=VALUE`` strings as {field: value} for fields of the dataclass ``cls``, each value
+    typed as the field's default (str, bool, int, else float: a None default takes a float).
+
+    Raises:
+      ValueError: naming ``name`` for an unknown key, a missing ``=`` or a value that is not a
+        number.
+    """
+    import dataclasses
+
+    fields = {f.name: (0.0 if f.default is None or f.default is dataclasses.MISSING
+                       else f.default) for f in dataclasses.fields(cls)}
+    out = {}
+    for it in items:
+        k, sep, v = it.partition("=")
+        if not sep or k not in fields:
+            raise ValueError(f"{name}: expected KEY=VALUE with KEY one of {sorted(fields)}, "
+                             f"got {it!r}")
+        d = fields[k]
+        try:
+            out[k] = (v if isinstance(d, str)
+                      else v.lower() in ("1", "true", "yes") if isinstance(d, bool)
+                      else int(v) if isinstance(d, int) else float(v))
+        except ValueError:
+            raise ValueError(f"{name} {k}: not a number: {v!r}") from None
+    return out

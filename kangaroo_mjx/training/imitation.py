@@ -4,7 +4,7 @@ Usage::
 
     python -m kangaroo_mjx.training.imitation --out DIR [--envs 64] [--steps 400]
         [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--w-theta M_PER_RAD]
-        [--theta-limit-deg DEG] [--set SECTION.KEY=VALUE ...]
+        [--theta-limit-deg DEG] [--rule KEY=VALUE ...] [--set SECTION.KEY=VALUE ...]
 
 PPO from a near-nominal actor (``ppo.initial_policy_params``) learns little in the policy
 steps a CPU run reaches (``docs/benchmarks.md``, the PPO sections). The teacher here is
@@ -251,6 +251,9 @@ def main(argv=None) -> int:
                     help="the rule's cost of turning [m/rad] (RegionRuleConfig default)")
     ap.add_argument("--theta-limit-deg", type=float, default=None,
                     help="the rule's largest |theta| [deg] (RegionRuleConfig default: 90)")
+    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="the teacher's RegionRuleConfig fields, e.g. path_clear_x_m=0.25 "
+                         "(over --w-theta and --theta-limit-deg)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a = ap.parse_args(argv)
     for name, v, lo, hi in (("--envs", a.envs, 1, 65536), ("--steps", a.steps, 1, 100000),
@@ -266,6 +269,7 @@ def main(argv=None) -> int:
     import math
 
     from kangaroo_mjx.region_rule import RegionRuleConfig
+    from kangaroo_mjx.validation import key_values
 
     rule_kw = {}
     if a.w_theta is not None:
@@ -273,6 +277,7 @@ def main(argv=None) -> int:
     if a.theta_limit_deg is not None:
         rule_kw["theta_limit_rad"] = math.radians(a.theta_limit_deg)
     try:
+        rule_kw.update(key_values(a.rule, "--rule", RegionRuleConfig))
         cfg = resolve_config(a.preset, ["env.controller_mode=parametrised_qp", *a.set])
         rule_cfg = RegionRuleConfig(**rule_kw)
     except ValueError as e:
