@@ -125,3 +125,15 @@ def test_controller_settings_are_compared_as_settings(fitted, tmp_path):
     (old / "config.json").write_text(json.dumps(conf))
     cfg6 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={old}"])
     train.start_from_policy(tr, tr.init(), cfg6)  # no error
+
+
+@pytest.mark.parametrize("arg, msg", [("bogus=1", "--rule: expected KEY=VALUE"),
+                                      ("path_clear_x_m=5", "path_clear_x_m must lie in"),
+                                      ("path_clear_y_m=wide", "not a number")])
+def test_cli_refuses_a_bad_rule_setting_before_simulating(arg, msg, tmp_path, capsys):
+    from kangaroo_mjx.training.imitation import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--out", str(tmp_path / "p"), "--rule", arg])
+    assert e.value.code == 2 and msg in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()
