@@ -19,7 +19,6 @@ import numpy as np
 
 from kangaroo_mjx.cpu_batch import lapack_inline_max
 from kangaroo_mjx.results_io import tree_commit
-from kangaroo_mjx.validation import key_values  # noqa: F401  (used by the scripts)
 
 # read once, when a script starts: a result names the tree its run began with, even where a
 # commit is made (or the checkout changes) while a long run is on its way

@@ -64,9 +64,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import key_values, run_info, setup_logging
+from experiments.common import run_info, setup_logging
 from experiments.leg_contacts import add_push_args, build, check_push_args, pushed_start
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.validation import key_values
 
 log = logging.getLogger("kangaroo_mjx.experiments.contact_qps")
 

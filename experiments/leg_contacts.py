@@ -58,9 +58,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from experiments.common import float_list, key_values, run_info, setup_logging
+from experiments.common import float_list, run_info, setup_logging
 from kangaroo_mjx.frames import rot2d
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.validation import key_values
 
 log = logging.getLogger("kangaroo_mjx.experiments.leg_contacts")
 

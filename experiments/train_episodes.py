@@ -241,10 +241,10 @@ def load_method(policy: pathlib.Path, rule_items=(), controller_items=()):
             raise ValueError("--rule and --controller apply to --policy rule only (a policy "
                              "folder acts through the controller it was trained with)")
         return Policy.load(policy)
-    from experiments.common import key_values
     from kangaroo_mjx.controller import ControllerConfig
     from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
     from kangaroo_mjx.training.train import resolve_config
+    from kangaroo_mjx.validation import key_values
 
     rule = CaptureRegionRule.with_overrides(
         key_values(rule_items, "--rule", RegionRuleConfig),

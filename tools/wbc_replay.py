@@ -87,8 +87,8 @@ DEFAULT_VARIANTS = (
 def variant_config(base, variant: str):
     """``base`` (a ``WBCConfig``) with the comma-separated ``KEY=VALUE`` fields of ``variant``
     set ("" = the defaults)."""
-    from experiments.common import key_values
     from kangaroo_mjx import wbc_jax
+    from kangaroo_mjx.validation import key_values
 
     items = [v for v in variant.split(",") if v]
     return base.replace(**key_values(items, "--variants", wbc_jax.WBCConfig))
@@ -194,12 +194,13 @@ def sweep(path, variants=DEFAULT_VARIANTS, w_rho=(), x64: bool = False,
 
 
 def main(argv=None) -> int:
-    from experiments.common import float_list, key_values
+    from experiments.common import float_list
     from kangaroo_mjx import wbc_jax
     from kangaroo_mjx.controller import ControllerConfig, WalkingController
     from kangaroo_mjx.envs.pushes import Pushes
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
     from kangaroo_mjx.robot import load_model
+    from kangaroo_mjx.validation import key_values
 
     ap = argparse.ArgumentParser(prog="python -m tools.wbc_replay",
                                  description=__doc__.split("\n\n")[0])
