@@ -6,7 +6,8 @@ Usage::
         [--controller KEY=VALUE ...]] [--episodes 64] [--seconds 20] [--seed 0]
         [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
         [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--no-compact]
-        [--out results/train_episodes.json]
+        [--episode-range START:STOP] [--out results/train_episodes.json]
+    python -m experiments.train_episodes --join PART.json [PART.json ...] --out FILE.json
     python -m experiments.train_episodes --merge BASELINE.json RL.json --out FILE.json
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
@@ -23,8 +24,9 @@ touch would have gone on walking. Reported per method: the fraction of episodes
 that survive, falls per push (falls / pushes started before the episode ended), the number of
 self-collisions, the mean time to the end; with both methods, the episode-by-episode
 comparison (``paired``: how many RL episodes last longer and shorter, the mean difference with
-a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Per episode: ``end_time_s`` and
-``contact_time_s``, the time of the first leg-vs-leg contact (null if none); with ``--end-at
+a bootstrap 95 % interval, the Wilcoxon signed-rank p-value). Per episode: ``end_time_s``,
+``contact_time_s``, the time of the first leg-vs-leg contact (null if none), ``fell``,
+``self_collision`` and ``episode_pushes`` (pushes started before the end); with ``--end-at
 fall`` also the summary's ``contact_then_fell`` (episodes with a contact that later fell) and
 ``contact_to_fall_s`` (the median time from the contact to that fall). Episodes run in chunks
 of 1 s; on the CPU ended episodes leave the batch once it is half empty (``run_episodes``;
@@ -32,6 +34,14 @@ off with ``--no-compact``), and the run stops once every episode has ended. The 
 recorded with the policy's bank settings and ``--bank-robots`` robots, or, with ``--bank
 FILE``, loaded from a training run's cached ``bank.npz`` (the bank the policy was trained
 from).
+
+``--episode-range START:STOP`` runs episodes START to STOP - 1 of the ``--episodes`` set (the
+reset keys are ``split(PRNGKey(seed), episodes)[START:STOP]``), so that a long run can be made
+in parts, e.g. one per command or session; ``--join`` makes one result of parts of the same
+episodes whose ranges tile the set, its summary computed from the parts' per-episode figures
+(``wall_s`` their sum; ``parts`` lists each part's range, commit, date, host and wall time). On
+the CPU a lane computes as it would in any other batch (``run_episodes``), so an episode's
+figures do not depend on the part it ran in.
 
 ``--merge`` makes one result of two runs of one method each (``--methods baseline`` and
 ``--methods rl`` of the same episodes, e.g. on a machine that allows one method per command),
@@ -264,6 +274,104 @@ SAME_EPISODES_ENV = ("ticks_per_step", "episode_length", "v_ref_mps", "push_forc
                      "push_force_max_N", "push_duration_s", "push_period_s", "first_push_min_s")
 
 
+def episode_range(run: dict) -> list[int]:
+    """[start, stop) of the episodes a result holds (the whole set for a run without
+    ``--episode-range``)."""
+    return list(run.get("episode_range", [0, run["episodes"]]))
+
+
+def parse_range(text: str) -> tuple[int, int]:
+    """argparse type of ``--episode-range``: START:STOP, two integers with START < STOP."""
+    try:
+        start, stop = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--episode-range must be START:STOP (two integers), got {text!r}") from None
+    if not 0 <= start < stop:
+        raise argparse.ArgumentTypeError(
+            f"--episode-range needs 0 <= START < STOP, got {text!r}")
+    return start, stop
+
+
+def _check_same_episodes(a: dict, b: dict, what: str) -> None:
+    for k in SAME_EPISODES:
+        if a.get(k) != b.get(k):
+            raise ValueError(f"the {what} differ in {k}: {a.get(k)!r} against {b.get(k)!r}, "
+                             f"so they do not hold the same episodes")
+    for k in SAME_EPISODES_ENV:
+        x, y = a.get("env", {}).get(k), b.get("env", {}).get(k)
+        if x != y:
+            raise ValueError(f"the {what} differ in env.{k}: {x!r} against {y!r}")
+
+
+# per-episode lists of a method's result, in episode order
+EPISODE_LISTS = ("end_time_s", "contact_time_s", "fell", "self_collision", "episode_pushes")
+
+
+def join(parts: list[dict]) -> dict:
+    """One result of parts of the same episodes (``--episode-range`` runs, in any order)
+    whose ranges tile the whole set: the first part's header without its range, the methods
+    every part holds with their per-episode lists joined in episode order and their summaries
+    recomputed (``summarize``; ``wall_s`` the parts' sum), and ``parts``.
+
+    Raises:
+      ValueError: naming the part whose episodes, policy or range do not fit, or that lacks
+        the per-episode figures (``EPISODE_LISTS``) of a method.
+    """
+    if not parts:
+        raise ValueError("no parts to join")
+    parts = sorted(parts, key=lambda r: episode_range(r)[0])
+    first = parts[0]
+    n = first["episodes"]
+    for i, r in enumerate(parts):
+        _check_same_episodes(first, r, f"parts 0 and {i} (by range)")
+        if r.get("policy") != first.get("policy"):
+            raise ValueError(f"part {i} (by range) ran policy {r.get('policy')!r}, part 0 "
+                             f"{first.get('policy')!r}")
+        if "dt_step_s" not in r:
+            raise ValueError(f"part {i} (by range) has no dt_step_s: it was written before "
+                             "runs kept their per-episode figures; run it again")
+    at = 0
+    for i, r in enumerate(parts):
+        start, stop = episode_range(r)
+        if start != at:
+            raise ValueError(f"part {i} (by range) holds episodes {start}:{stop}, but the "
+                             f"parts before it end at {at} (the parts must tile 0:{n})")
+        at = stop
+    if at != n:
+        raise ValueError(f"the parts end at episode {at}, not at {n} (--episodes)")
+    methods = [m for m in ("baseline", "rl") if all(m in r for r in parts)]
+    if not methods:
+        raise ValueError("no method is held by every part")
+    dt = first["dt_step_s"]
+    n_steps = int(round(first["seconds"] / dt))
+    out = {k: v for k, v in first.items()
+           if k not in ("baseline", "rl", "paired", "episode_range")}
+    for m in methods:
+        lists = {}
+        for k in EPISODE_LISTS:
+            lists[k] = []
+            for i, r in enumerate(parts):
+                if k not in r[m]:
+                    raise ValueError(f"part {i} (by range) has no per-episode {k} for {m}")
+                lists[k] += list(r[m][k])
+        contact = np.array([n_steps if c is None else int(round(c / dt))
+                            for c in lists["contact_time_s"]])
+        arrays = dict(end_step=np.rint(np.asarray(lists["end_time_s"]) / dt).astype(int),
+                      contact_step=contact, fell=np.asarray(lists["fell"], bool),
+                      self_collision=np.asarray(lists["self_collision"], bool),
+                      pushes=np.asarray(lists["episode_pushes"], float),
+                      wall_s=sum(r[m]["wall_s"] for r in parts))
+        out[m] = {**summarize(arrays, n_steps, dt), **lists}
+    out["parts"] = [dict(episode_range=episode_range(r), commit=r.get("commit"),
+                         date=r.get("date"), host_cpu=r.get("host_cpu"),
+                         device=r.get("device"),
+                         wall_s={m: r[m]["wall_s"] for m in methods}) for r in parts]
+    if len(methods) == 2:
+        out["paired"] = paired(out["baseline"]["end_time_s"], out["rl"]["end_time_s"])
+    return out
+
+
 def merge(baseline: dict, rl: dict) -> dict:
     """One result of two runs of one method each (``--methods baseline``, ``--methods rl``):
     the rl run's header and both methods, with the ``paired`` comparison.
@@ -276,14 +384,10 @@ def merge(baseline: dict, rl: dict) -> dict:
         if name not in r:
             raise ValueError(f"the {name} file holds no {name} run (methods: "
                              f"{[k for k in ('baseline', 'rl') if k in r]})")
-    for k in SAME_EPISODES:
-        if baseline.get(k) != rl.get(k):
-            raise ValueError(f"the two runs differ in {k}: {baseline.get(k)!r} against "
-                             f"{rl.get(k)!r}, so they do not hold the same episodes")
-    for k in SAME_EPISODES_ENV:
-        b, r = baseline.get("env", {}).get(k), rl.get("env", {}).get(k)
-        if b != r:
-            raise ValueError(f"the two runs differ in env.{k}: {b!r} against {r!r}")
+    _check_same_episodes(baseline, rl, "two runs")
+    if episode_range(baseline) != episode_range(rl):
+        raise ValueError(f"the two runs hold episodes {episode_range(baseline)} and "
+                         f"{episode_range(rl)} ([start, stop)), not the same ones")
     out = {k: v for k, v in rl.items() if k not in ("baseline", "paired")}
     out["baseline_commit"] = baseline.get("commit")
     out["baseline"] = baseline["baseline"]
@@ -358,25 +462,42 @@ def main(argv=None) -> int:
     ap.add_argument("--no-compact", action="store_true",
                     help="keep ended episodes in the batch on the CPU too (run_episodes' "
                          "compact off)")
+    ap.add_argument("--episode-range", type=parse_range, default=None, metavar="START:STOP",
+                    help="run episodes START to STOP - 1 of the --episodes set (a part of a "
+                         "long run; --join makes one result of the parts)")
+    ap.add_argument("--join", nargs="+", type=pathlib.Path, metavar="PART",
+                    help="write one result (--out) of parts of the same episodes whose "
+                         "--episode-range tile the set, and run nothing")
     ap.add_argument("--merge", nargs=2, type=pathlib.Path, metavar=("BASELINE", "RL"),
                     help="write one result (--out) of a baseline run and an rl run of the "
                          "same episodes, with the paired comparison, and run nothing")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    if a.merge:
+    if a.merge and a.join:
+        ap.error("--merge and --join are two separate commands: join the parts of each "
+                 "method first, then merge the two results")
+    for opt, files, fn in (("--merge", a.merge, lambda runs: merge(*runs)),
+                           ("--join", a.join, join)):
+        if not files:
+            continue
         import json
 
         try:
-            runs = [json.loads(f.read_text()) for f in a.merge]
-            out = merge(*runs)
-        except (OSError, ValueError) as e:
-            ap.error(f"--merge: {e}")
+            out = fn([json.loads(f.read_text()) for f in files])
+        except (OSError, ValueError, KeyError) as e:
+            ap.error(f"{opt}: {e}")
         write_json_atomic(a.out, out)
-        print(f"wrote {a.out}: {out['paired']}")
+        said = out["paired"] if "paired" in out else {
+            m: {k: out[m][k] for k in ("episodes", "falls", "mean_time_s")}
+            for m in ("baseline", "rl") if m in out}
+        print(f"wrote {a.out}: {said}")
         return 0
     if a.push_force is not None and len(a.push_force) != 2:
         ap.error(f"--push-force must be MIN_N,MAX_N, got {a.push_force}")
     check_episode_args(ap, a)
+    start, stop = a.episode_range or (0, a.episodes)
+    if stop > a.episodes:
+        ap.error(f"--episode-range {start}:{stop} runs past the --episodes set (0:{a.episodes})")
     if not 1 <= a.bank_robots <= 4096:
         ap.error(f"--bank-robots must be in [1, 4096], got {a.bank_robots}")
     setup_logging(a.quiet)
@@ -398,11 +519,11 @@ def main(argv=None) -> int:
     sim_rl = pol.make_sim(base.m)
     dt_step = cfg.ticks_per_step * base.dt_s
     n_steps = int(round(a.seconds / dt_step))
-    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)
+    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)[start:stop]
     extra = ({k: pol.config[k] for k in ("rule", "controller")} if str(a.policy) == "rule"
              else {})
     out = run_info(policy=str(a.policy), episodes=a.episodes, seconds=a.seconds, seed=a.seed,
-                   end_at=a.end_at, **extra,
+                   end_at=a.end_at, episode_range=[start, stop], dt_step_s=dt_step, **extra,
                    bank=bank_cfg, bank_entries=bank.size,
                    env=dict(pol.config["env"], push_force_min_N=cfg.push_force_min_N,
                             push_force_max_N=cfg.push_force_max_N))
@@ -418,8 +539,11 @@ def main(argv=None) -> int:
         out[name]["end_time_s"] = (r["end_step"] * dt_step).round(2).tolist()
         out[name]["contact_time_s"] = [round(c * dt_step, 2) if c < n_steps else None
                                        for c in r["contact_step"].tolist()]
+        out[name]["fell"] = r["fell"].tolist()
+        out[name]["self_collision"] = r["self_collision"].tolist()
+        out[name]["episode_pushes"] = r["pushes"].astype(int).tolist()
         log.info("%s: %s", name, {k: v for k, v in out[name].items()
-                                  if k not in ("end_time_s", "contact_time_s")})
+                                  if k not in EPISODE_LISTS})
         write_json_atomic(a.out, out)
     if "baseline" in out and "rl" in out:
         out["paired"] = paired(out["baseline"]["end_time_s"], out["rl"]["end_time_s"])

@@ -219,3 +219,78 @@ def test_merge_usage_error(tmp_path, capsys):
         train_episodes.main(["--merge", str(fb), str(tmp_path / "missing.json")])
     assert e.value.code == 2
     assert "--merge" in capsys.readouterr().err
+
+
+def _part(method, start, ends, fell, commit="abc", n=4):
+    """A --episode-range part of an n-episode set with hand-made per-episode figures (steps
+    of 0.02 s, 10 steps = 0.2 s a full episode)."""
+    k = len(ends)
+    return {**_run(method, [], commit=commit, episodes=n, seconds=0.2, dt_step_s=0.02,
+                   policy="p", episode_range=[start, start + k]),
+            method: dict(end_time_s=[e * 0.02 for e in ends],
+                         contact_time_s=[None] * k, fell=list(fell),
+                         self_collision=[not f and e < 10 for e, f in zip(ends, fell, strict=True)],
+                         episode_pushes=[1] * k, wall_s=2.0)}
+
+
+def test_join_tiles_parts_into_the_result_of_the_whole_set(tmp_path):
+    """--join: parts 2:4 and 0:2 (in that order) give the per-episode lists of the whole set in
+    episode order and the summary that summarize() gives for the whole arrays; gaps, overlaps,
+    a short set, other episodes or another policy are refused, naming what differs."""
+    import json
+
+    ends, fell = [10, 3, 7, 5], [False, True, True, False]
+    whole = train_episodes.summarize(
+        dict(end_step=np.array(ends), fell=np.array(fell),
+             self_collision=np.array([False, False, False, True]),
+             pushes=np.ones(4), contact_step=np.full(4, 10), wall_s=4.0), 10, 0.02)
+    out = train_episodes.join([_part("rl", 2, ends[2:], fell[2:], commit="c2"),
+                               _part("rl", 0, ends[:2], fell[:2])])
+    assert "episode_range" not in out and "baseline" not in out
+    assert out["rl"]["end_time_s"] == pytest.approx([e * 0.02 for e in ends])
+    assert out["rl"]["fell"] == fell
+    for k, v in whole.items():
+        assert out["rl"][k] == (pytest.approx(v) if isinstance(v, float) else v), k
+    assert [p["episode_range"] for p in out["parts"]] == [[0, 2], [2, 4]]
+    assert [p["commit"] for p in out["parts"]] == ["abc", "c2"]
+    # a joined result pairs with a whole run of the other method (--merge)
+    base = _run("baseline", [0.1, 0.1, 0.1, 0.1], episodes=4, seconds=0.2)
+    assert train_episodes.merge(base, out)["paired"]["rl_longer"] == 2
+    with pytest.raises(ValueError, match="parts before it end at 2"):
+        train_episodes.join([_part("rl", 0, ends[:2], fell[:2]),
+                             _part("rl", 3, ends[3:], fell[3:])])
+    with pytest.raises(ValueError, match="parts before it end at 2"):
+        train_episodes.join([_part("rl", 0, ends[:2], fell[:2]),
+                             _part("rl", 1, ends[1:], fell[1:])])
+    with pytest.raises(ValueError, match="end at episode 2, not at 4"):
+        train_episodes.join([_part("rl", 0, ends[:2], fell[:2])])
+    other = {**_part("rl", 2, ends[2:], fell[2:]), "seed": 1}
+    with pytest.raises(ValueError, match="differ in seed"):
+        train_episodes.join([_part("rl", 0, ends[:2], fell[:2]), other])
+    other = {**_part("rl", 2, ends[2:], fell[2:]), "policy": "q"}
+    with pytest.raises(ValueError, match="part 1 .* ran policy 'q'"):
+        train_episodes.join([_part("rl", 0, ends[:2], fell[:2]), other])
+    old = _part("rl", 2, ends[2:], fell[2:])
+    del old["rl"]["fell"]
+    with pytest.raises(ValueError, match="no per-episode fell for rl"):
+        train_episodes.join([_part("rl", 0, ends[:2], fell[:2]), old])
+    with pytest.raises(ValueError, match="not the same ones"):
+        train_episodes.merge(base, _part("rl", 0, ends[:2], fell[:2]))
+    fa, fb, fo = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "o.json"
+    fa.write_text(json.dumps(_part("rl", 0, ends[:2], fell[:2])))
+    fb.write_text(json.dumps(_part("rl", 2, ends[2:], fell[2:])))
+    assert train_episodes.main(["--join", str(fb), str(fa), "--out", str(fo)]) == 0
+    assert json.loads(fo.read_text())["rl"]["falls"] == 2
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--episode-range", "5"], "--episode-range must be START:STOP"),
+    (["--episode-range", "4:4"], "--episode-range needs 0 <= START < STOP"),
+    (["--episodes", "8", "--episode-range", "4:9"], "runs past the --episodes set (0:8)"),
+    (["--join", "a.json", "--merge", "b.json", "c.json"], "two separate commands"),
+])
+def test_range_usage_errors(argv, needle, capsys):
+    with pytest.raises(SystemExit) as e:
+        train_episodes.main(argv)
+    assert e.value.code == 2
+    assert needle in capsys.readouterr().err
