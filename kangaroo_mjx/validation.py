@@ -67,9 +67,11 @@ def key_values(items, name: str, cls) -> dict:
     """``KEY=VALUE`` strings as {field: value} for fields of the dataclass ``cls``, each value
     typed as the field's default (str, bool, int, else float: a None default takes a float).
 
+    A bool takes ``true``/``false``, ``yes``/``no`` or ``1``/``0`` (any case).
+
     Raises:
-      ValueError: naming ``name`` for an unknown key, a missing ``=`` or a value that is not a
-        number.
+      ValueError: naming ``name`` and the key for an unknown key, a missing ``=``, or a value
+        that is not of the field's type.
     """
     import dataclasses
 
@@ -82,10 +84,19 @@ def key_values(items, name: str, cls) -> dict:
             raise ValueError(f"{name}: expected KEY=VALUE with KEY one of {sorted(fields)}, "
                              f"got {it!r}")
         d = fields[k]
-        try:
-            out[k] = (v if isinstance(d, str)
-                      else v.lower() in ("1", "true", "yes") if isinstance(d, bool)
-                      else int(v) if isinstance(d, int) else float(v))
-        except ValueError:
-            raise ValueError(f"{name} {k}: not a number: {v!r}") from None
+        if isinstance(d, str):
+            out[k] = v
+        elif isinstance(d, bool):
+            if v.lower() not in _BOOLS:
+                raise ValueError(f"{name} {k}: not a bool (one of {sorted(_BOOLS)}): {v!r}")
+            out[k] = _BOOLS[v.lower()]
+        else:
+            kind = "an integer" if isinstance(d, int) else "a number"
+            try:
+                out[k] = int(v) if isinstance(d, int) else float(v)
+            except ValueError:
+                raise ValueError(f"{name} {k}: not {kind}: {v!r}") from None
     return out
+
+
+_BOOLS = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}

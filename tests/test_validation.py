@@ -17,8 +17,19 @@ def test_values_take_the_type_of_the_field_default():
 
 @pytest.mark.parametrize("item, msg", [("bogus=1", "--rule: expected KEY=VALUE with KEY one of"),
                                        ("n_angles", "--rule: expected KEY=VALUE"),
-                                       ("n_angles=2.5", "--rule n_angles: not a number"),
+                                       ("n_angles=2.5", "--rule n_angles: not an integer"),
                                        ("margin_m=wide", "--rule margin_m: not a number")])
 def test_bad_items_name_the_argument(item, msg):
     with pytest.raises(ValueError, match=msg):
         key_values([item], "--rule", RegionRuleConfig)
+
+
+def test_bools_take_only_bool_words():
+    from kangaroo_mjx.controller import ControllerConfig
+
+    for word, want in (("true", True), ("Yes", True), ("1", True), ("FALSE", False),
+                       ("no", False), ("0", False)):
+        assert key_values([f"gate_theta={word}"], "--controller", ControllerConfig) == {
+            "gate_theta": want}
+    with pytest.raises(ValueError, match="--controller gate_theta: not a bool"):
+        key_values(["gate_theta=maybe"], "--controller", ControllerConfig)
