@@ -39,9 +39,10 @@ from).
 reset keys are ``split(PRNGKey(seed), episodes)[START:STOP]``), so that a long run can be made
 in parts, e.g. one per command or session; ``--join`` makes one result of parts of the same
 episodes whose ranges tile the set, its summary computed from the parts' per-episode figures
-(``wall_s`` their sum; ``parts`` lists each part's range, commit, date, host and wall time). On
-the CPU a lane computes as it would in any other batch (``run_episodes``), so an episode's
-figures do not depend on the part it ran in.
+(``wall_s`` their sum; ``parts`` lists each part's range, commit, date, host and wall time).
+Run on the same machine, an episode of the baseline ends as it does in any other batch (the
+first 64 of a 1000-episode run, in float32 on the CPU, as the 64 of a 64-episode run); one of a
+policy can end differently by float32 rounding (62 of 64 the same, ``docs/benchmarks.md``).
 
 ``--merge`` makes one result of two runs of one method each (``--methods baseline`` and
 ``--methods rl`` of the same episodes, e.g. on a machine that allows one method per command),
