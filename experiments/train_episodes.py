@@ -40,9 +40,12 @@ reset keys are ``split(PRNGKey(seed), episodes)[START:STOP]``), so that a long r
 in parts, e.g. one per command or session; ``--join`` makes one result of parts of the same
 episodes whose ranges tile the set, its summary computed from the parts' per-episode figures
 (``wall_s`` their sum; ``parts`` lists each part's range, commit, date, host and wall time).
-Run on the same machine, an episode of the baseline ends as it does in any other batch (the
-first 64 of a 1000-episode run, in float32 on the CPU, as the 64 of a 64-episode run); one of a
-policy can end differently by float32 rounding (62 of 64 the same, ``docs/benchmarks.md``).
+On the CPU a part runs in batches of at least the CPU group's lanes (``run_episodes``' floor,
+64) when it holds that many episodes; measured on one machine in float32
+(``docs/benchmarks.md``), the baseline's first 64 episodes of a 1000-episode run end as those
+of a 64-episode run, a policy's in 62 of 64, but the baseline's first 8 run as a batch of 8
+end otherwise in 6 of 8. So the parts to join should hold 64 episodes or more each (the last
+one may be smaller).
 
 ``--merge`` makes one result of two runs of one method each (``--methods baseline`` and
 ``--methods rl`` of the same episodes, e.g. on a machine that allows one method per command),
