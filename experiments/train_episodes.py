@@ -44,8 +44,8 @@ On the CPU a part runs in batches of at least the CPU group's lanes (``run_episo
 64) when it holds that many episodes; measured on one machine in float32
 (``docs/benchmarks.md``), the baseline's first 64 episodes of a 1000-episode run end as those
 of a 64-episode run, a policy's in 62 of 64, but the baseline's first 8 run as a batch of 8
-end otherwise in 6 of 8. So the parts to join should hold 64 episodes or more each (the last
-one may be smaller).
+end otherwise in 6 of 8. So parts of 64 episodes or more come closest to one run of the whole
+set; any part holds the same starts and pushes.
 
 ``--merge`` makes one result of two runs of one method each (``--methods baseline`` and
 ``--methods rl`` of the same episodes, e.g. on a machine that allows one method per command),
