@@ -29,10 +29,13 @@
 #           (e.g. "ppo.learning_rate=1e-4 env.push_force_max_N=300") sets options of a fresh
 #           run (train --set, one per word). The compact
 #           checkpoint, progress and curve go to OUT_DIR/ppo-gpu, the policy to OUT_DIR/policy;
-#   rleval: RL against the baseline with the policy of TRAIN_RUN (exported to OUT_DIR/policy):
+#   rleval: RL against the baseline with the policy of TRAIN_RUN (exported to OUT_DIR/policy),
+#           or the policy folder EVAL_POLICY (copied there; e.g. a committed one):
 #           EVAL_EPISODES (default 1000) 20 s episodes of the training distribution from the
-#           run's state bank (experiments.train_episodes, the methods EVAL_METHODS, default
-#           baseline,rl; EVAL_PUSH_FORCE=MIN_N,MAX_N, e.g. 200,400, the push range instead of
+#           run's state bank where TRAIN_RUN holds one, else from a bank recorded by the
+#           command (experiments.train_episodes, the methods EVAL_METHODS, default
+#           baseline,rl; EVAL_RANGE=START:STOP, only that part of the episodes, --episode-range;
+#           EVAL_PUSH_FORCE=MIN_N,MAX_N, e.g. 200,400, the push range instead of
 #           the policy's), then EVAL_TRIALS (default 500) trials of the paper's protocol per
 #           method (experiments.make_trials, kangaroo_mjx.evaluate); EVAL_WHAT = episodes,
 #           trials or both (default); EVAL_TIMEOUT (s per command, default 240). On an H100,
@@ -120,11 +123,17 @@ if [ "$PART" = rleval ]; then
   RUN_DIR=${TRAIN_RUN:-/tmp/ppo-gpu}
   export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
   ET=${EVAL_TIMEOUT:-240}
-  run 120 -m kangaroo_mjx.training.export "$RUN_DIR" --out "$OUT/policy"
+  if [ -n "${EVAL_POLICY:-}" ]; then  # a policy folder brought along, e.g. a committed one
+    mkdir -p "$OUT/policy" && cp -r "$EVAL_POLICY"/. "$OUT/policy"/
+  else
+    run 120 -m kangaroo_mjx.training.export "$RUN_DIR" --out "$OUT/policy"
+  fi
+  bank=(); [ -f "$RUN_DIR/bank.npz" ] && bank=(--bank "$RUN_DIR/bank.npz")
   WHAT=${EVAL_WHAT:-both}
   if [ "$WHAT" != trials ]; then
-    run "$ET" -m experiments.train_episodes --policy "$OUT/policy" --bank "$RUN_DIR/bank.npz" \
+    run "$ET" -m experiments.train_episodes --policy "$OUT/policy" "${bank[@]}" \
       --episodes "${EVAL_EPISODES:-1000}" --methods "${EVAL_METHODS:-baseline,rl}" \
+      ${EVAL_RANGE:+--episode-range "$EVAL_RANGE"} \
       ${EVAL_PUSH_FORCE:+--push-force "$EVAL_PUSH_FORCE"} --out "$OUT/train_episodes.json"
   fi
   [ "$WHAT" != episodes ] && run 60 -m experiments.make_trials --n "${EVAL_TRIALS:-500}" \
