@@ -36,6 +36,10 @@ def test_summary_counts_by_hand():
     (["--policy", "rule", "--rule", "foo=1"], "--rule: expected KEY=VALUE with KEY one of"),
     (["--policy", "rule", "--controller", "swing_pass_x_m=0.9"],
      "swing_pass_x_m must lie in (0.0, 0.6]"),
+    (["--episode-range", "5"], "--episode-range must be START:STOP"),
+    (["--episode-range", "4:4"], "--episode-range needs 0 <= START < STOP"),
+    (["--episodes", "8", "--episode-range", "4:9"], "runs past the --episodes set (0:8)"),
+    (["--join", "a.json", "--merge", "b.json", "c.json"], "two separate commands"),
 ])
 def test_usage_errors(argv, needle, capsys):
     with pytest.raises(SystemExit) as e:
@@ -281,16 +285,3 @@ def test_join_tiles_parts_into_the_result_of_the_whole_set(tmp_path):
     fb.write_text(json.dumps(_part("rl", 2, ends[2:], fell[2:])))
     assert train_episodes.main(["--join", str(fb), str(fa), "--out", str(fo)]) == 0
     assert json.loads(fo.read_text())["rl"]["falls"] == 2
-
-
-@pytest.mark.parametrize("argv, needle", [
-    (["--episode-range", "5"], "--episode-range must be START:STOP"),
-    (["--episode-range", "4:4"], "--episode-range needs 0 <= START < STOP"),
-    (["--episodes", "8", "--episode-range", "4:9"], "runs past the --episodes set (0:8)"),
-    (["--join", "a.json", "--merge", "b.json", "c.json"], "two separate commands"),
-])
-def test_range_usage_errors(argv, needle, capsys):
-    with pytest.raises(SystemExit) as e:
-        train_episodes.main(argv)
-    assert e.value.code == 2
-    assert needle in capsys.readouterr().err
