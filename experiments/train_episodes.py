@@ -37,7 +37,7 @@ from).
 
 ``--episode-range START:STOP`` runs episodes START to STOP - 1 of the ``--episodes`` set (the
 reset keys are ``split(PRNGKey(seed), episodes)[START:STOP]``), so that a long run can be made
-in parts, e.g. one per command or session; ``--join`` makes one result of parts of the same
+in parts, e.g. one per command or working day; ``--join`` makes one result of parts of the same
 episodes whose ranges tile the set, its summary computed from the parts' per-episode figures
 (``wall_s`` their sum; ``parts`` lists each part's range, commit, date, host and wall time).
 On the CPU a part runs in batches of at least the CPU group's lanes (``run_episodes``' floor,
