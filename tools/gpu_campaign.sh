@@ -44,6 +44,8 @@
 #           command (EVAL_WHAT=episodes EVAL_METHODS=baseline EVAL_TIMEOUT=540, then rl);
 #   contours: make eval-contours with the gpu preset (1000 trials per quarter and method, one
 #           batch of 4000 per method) and the committed policy, into OUT_DIR/contours;
+#           CONTOURS_POLICY (a policy folder instead of the committed default), CONTOURS_METHODS
+#           (default baseline,rl; e.g. rl alone where the baseline's records exist),
 #           CONTOURS_CHECK (trials per method of the plain-MuJoCo check, default 0: run it
 #           where the records are brought back, e.g. `--preset gpu --engine-check 200` on a
 #           CPU, which reuses them), CONTOURS_TIMEOUT (default 560);
@@ -149,8 +151,10 @@ if [ "$PART" = rleval ]; then
 fi
 if [ "$PART" = contours ]; then
   export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
+  cargs=(--methods "${CONTOURS_METHODS:-baseline,rl}")
+  if [ -n "${CONTOURS_POLICY:-}" ]; then cargs+=(--policy "$CONTOURS_POLICY"); fi
   run "${CONTOURS_TIMEOUT:-560}" -m experiments.eval_contours --preset gpu \
-    --engine-check "${CONTOURS_CHECK:-0}" --out "$OUT/contours"
+    --engine-check "${CONTOURS_CHECK:-0}" "${cargs[@]}" --out "$OUT/contours"
 fi
 if [ "$PART" = all ] || [ "$PART" = rest ]; then
   run 100 -m pytest -q -x -p no:cacheprovider tests/test_qp_jax.py tests/test_planner_jax.py
