@@ -393,7 +393,8 @@ def merge(baseline: dict, rl: dict) -> dict:
         raise ValueError(f"the two runs hold episodes {episode_range(baseline)} and "
                          f"{episode_range(rl)} ([start, stop)), not the same ones")
     out = {k: v for k, v in rl.items() if k not in ("baseline", "paired")}
-    out["baseline_commit"] = baseline.get("commit")
+    # a baseline taken from a merged file keeps the commit its baseline was run at
+    out["baseline_commit"] = baseline.get("baseline_commit", baseline.get("commit"))
     out["baseline"] = baseline["baseline"]
     out["rl"] = rl["rl"]
     out["paired"] = paired(out["baseline"]["end_time_s"], out["rl"]["end_time_s"])

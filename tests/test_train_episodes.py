@@ -194,6 +194,9 @@ def test_merge_pairs_two_single_method_runs(tmp_path):
     assert out["baseline"]["end_time_s"] == base and out["rl"]["end_time_s"] == rl
     assert out["paired"] == train_episodes.paired(base, rl)
     assert out["commit"] == "abc" and out["baseline_commit"] == "b1"
+    # the baseline of a merged file: the commit its baseline ran at, not the merged file's
+    again = train_episodes.merge(out, _run("rl", rl, commit="r2"))
+    assert again["commit"] == "r2" and again["baseline_commit"] == "b1"
     with pytest.raises(ValueError, match="differ in seed"):
         train_episodes.merge(_run("baseline", base, seed=1), _run("rl", rl))
     with pytest.raises(ValueError, match="differ in env.push_force_max_N"):
