@@ -533,7 +533,7 @@ def main(argv=None) -> int:
         # taken up again, those of one walk's quarter windows
         own = a.out / (f"records_{m}.partial.json" if worker is None
                        else f"records_{m}.partial.w{worker[0]}of{worker[1]}.json")
-        parts, done = [], {}
+        parts, done, own_done = [], {}, {}
         for part_path in sorted(a.out.glob(f"records_{m}.partial*.json")):
             part = json.loads(part_path.read_text())
             pkey = part.get("key", {})
@@ -546,6 +546,8 @@ def main(argv=None) -> int:
             got = {int(i): r for i, r in part["trials"].items()}
             done.update(got)
             parts.append(part_path)
+            if part_path == own:
+                own_done = got
             if a.engine_check_only:  # only the quarter windows are needed
                 log.info("%s: quarter windows read from %s", m, part_path)
             else:
@@ -558,7 +560,8 @@ def main(argv=None) -> int:
         if a.engine_check_only:
             continue
         key = json.loads(json_text(dict(ident, windows=windows[m])))
-        mine = {}  # what this process writes to its own partial file
+        # what this process writes to its own partial file: what that file held, and its batches
+        mine = dict(own_done)
 
         def save_partial(idx, recs, mine=mine, key=key, own=own):
             mine.update({int(i): r for i, r in zip(idx, recs, strict=True)})

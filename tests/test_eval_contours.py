@@ -160,6 +160,21 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
             json.loads((tmp_path / "straight" / "records_baseline.json").read_text()))
     assert json.loads((out / "contours.json").read_text())["quarters"] == b
 
+    # a worker interrupted and started again keeps its first batches in its own file
+    calls["batches"].clear()
+    stop_after[0] = 1
+    out = tmp_path / "worker_resumed"
+    with pytest.raises(KeyboardInterrupt):
+        E.main(["--worker", "0/1"] + args + [str(out)])
+    stop_after[0] = None
+    assert E.main(["--worker", "0/1"] + args + [str(out)]) == 0
+    assert calls["batches"] == [0, 1, 2]
+    own = json.loads((out / "records_baseline.partial.w0of1.json").read_text())
+    assert sorted(int(i) for i in own["trials"]) == list(range(48))
+    assert E.main(args + [str(out)]) == 0
+    assert (json.loads((out / "records_baseline.json").read_text()) ==
+            json.loads((tmp_path / "straight" / "records_baseline.json").read_text()))
+
 
 def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_path,
                                                                          monkeypatch):
