@@ -1,8 +1,9 @@
 """Baseline against the RL policy on the same strong push (part of ``make demo``).
 
 Both robots walk from rest at 0.3 m/s and take the same push on the torso: the baseline
-(model-based step timing, theta = 0) and the committed policy choosing f, r and theta every
-20 ms (``policy.PolicyDriver``). Writes to ``--out`` (default ``results/``):
+(model-based step timing, theta = 0) and a policy (``--policy``, by default
+``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms (``policy.PolicyDriver``).
+Writes to ``--out`` (default ``results/``):
   - ``demo_rl_baseline.png`` and ``demo_rl_policy.png``: footsteps (top view), DCM planned
     against measured, T_rem nominal against adjusted (``viz.walk_figure``);
   - ``demo_rl.gif``: the two side by side (MuJoCo's offscreen renderer; skipped with a message

@@ -22,8 +22,8 @@ times within 0.11 s, the self-collision flag of 4 falling robots different). ``-
 runs the rows with plain MuJoCo (the C engine), the same controller and policy, ``--batch``
 robots in lock step with the controller batched (``runners.run_mujoco_batch``).
 
-``--mode rl`` runs the policy (``--policy DIR``, default the committed
-``assets/policies/ppo-push-recovery``) through ``policy.PolicyDriver``; ``--mode baseline`` the
+``--mode rl`` runs the policy (``--policy DIR``, default ``policy.DEFAULT_POLICY``,
+``assets/policies/capture-region-bc-path``) through ``policy.PolicyDriver``; ``--mode baseline`` the
 model-based step timing with theta = 0.
 
 stdout (with ``--json``) is one JSON object: ``mode``, ``engine``, ``start``, ``policy`` (the
@@ -385,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--mode", choices=("baseline", "rl"), required=True)
     p.add_argument("--policy", type=pathlib.Path, default=None,
-                   help="policy folder (--mode rl; default: the committed policy)")
+                   help="policy folder (--mode rl; default: "
+                        "assets/policies/capture-region-bc-path)")
     p.add_argument("--engine", choices=("mjx", "mujoco"), default="mjx")
     p.add_argument("--trials", type=pathlib.Path, required=True,
                    help="CSV with the header force_N,direction_deg,onset_s")

@@ -8,7 +8,8 @@ A policy folder (``assets/policies/<name>/``, written by ``training.export``) ho
   - ``config.json``: the resolved training configuration (sections ppo, env, bank, run, and
     controller: the ``controller.ControllerConfig`` it was trained with; a folder without that
     section was trained with the defaults);
-  - ``metrics.json``: what the run reached (policy steps, wall time, device, commit, date);
+  - ``metrics.json``: what the run reached (policy steps, wall time, device, commit, date;
+    a clone made by ``training.imitation`` has ``kind`` = ``imitation`` and 0 policy steps);
   - ``training_curve.png`` and a ``README.md``.
 
 ``Policy.load(dir)`` rebuilds Brax's PPO networks from the configuration (actor MLP, 2 x 256
@@ -45,7 +46,10 @@ from kangaroo_mjx.envs.walking_sim import SimConfig, SimState, TickLog, WalkingS
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 POLICY_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
-DEFAULT_POLICY = POLICY_DIR / "ppo-push-recovery"
+# the policy that tools load when none is named: the clone of the capture-region rule with
+# the path keep-out, which beats the baseline on the training distribution and the paper's
+# protocol (its README)
+DEFAULT_POLICY = POLICY_DIR / "capture-region-bc-path"
 POLICY_FILE = "policy.msgpack"
 FORMAT = "kangaroo_mjx-policy-1"
 

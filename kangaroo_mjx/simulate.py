@@ -14,8 +14,8 @@ the first simulated chunk, the compile included. In parametrised mode, ``--f``, 
 ``--theta`` give the step parameters (eta-gated as in the paper; the QP's timing term off);
 ``--mode parametrised_qp`` keeps the QP's model-based timing adaptation on around them
 (``controller.MODES``). ``--mode rl`` lets a trained
-policy choose them every 20 ms (``policy.PolicyDriver``): ``--policy DIR``, by default the
-committed ``assets/policies/ppo-push-recovery``.
+policy choose them every 20 ms (``policy.PolicyDriver``): ``--policy DIR``, by default
+``policy.DEFAULT_POLICY`` (``assets/policies/capture-region-bc-path``).
 """
 
 from __future__ import annotations
@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("baseline", "parametrised", "parametrised_qp", "rl"),
                    default="baseline")
     p.add_argument("--policy", default=None, metavar="DIR",
-                   help="--mode rl: policy folder (default: the committed policy)")
+                   help="--mode rl: policy folder (default: "
+                        "assets/policies/capture-region-bc-path)")
     p.add_argument("--seconds", type=_ranged("--seconds", 0.01, 600.0, " s"), default=5.0,
                    help="simulated time [s]")
     p.add_argument("--vref", type=_ranged("--vref", -1.0, 1.0, " m/s"), default=0.3,

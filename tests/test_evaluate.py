@@ -126,7 +126,7 @@ def test_one_trial_equals_simulate(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_policy_in_the_loop_mjx_against_mujoco():
-    """The committed policy walking 0.6 s from rest, the physics by MJX and by plain MuJoCo
+    """The default policy walking 0.6 s from rest, the physics by MJX and by plain MuJoCo
     (``run_mujoco_batch``: two robots in lock step, the second ending at 0.4 s): the same
     actions path (the base within 5 mm) and the same phases, for each robot."""
     from kangaroo_mjx.envs.pushes import Pushes

@@ -1,5 +1,5 @@
-"""Policy folders: the committed policy against a hand-written forward pass, save/load round trip,
-export from a run checkpoint, clear errors."""
+"""Policy folders: every committed policy against a hand-written forward pass, save/load round
+trip, export from a run checkpoint, clear errors."""
 
 import json
 
@@ -9,6 +9,11 @@ import pytest
 
 from kangaroo_mjx import policy as P
 from kangaroo_mjx.envs.push_recovery import OBS_NAMES
+
+# every policy folder committed under assets/policies
+COMMITTED = sorted(d for d in P.POLICY_DIR.iterdir() if (d / P.POLICY_FILE).is_file())
+# a committed PPO policy whose folder has no controller section (trained with the defaults)
+PLAIN = P.POLICY_DIR / "ppo-push-recovery"
 
 
 @pytest.fixture(scope="module")
@@ -34,16 +39,28 @@ def _reference_action(path, obs):
     return np.tanh(x[..., :3])
 
 
-def test_committed_policy_matches_a_numpy_forward_pass(committed):
+def test_default_policy_is_committed():
+    assert P.DEFAULT_POLICY in COMMITTED and PLAIN in COMMITTED
+
+
+@pytest.mark.parametrize("folder", COMMITTED, ids=lambda d: d.name)
+def test_committed_policy_matches_a_numpy_forward_pass(folder):
+    """Every committed folder: the actor against the numpy forward pass, the paper's 2 x 256
+    actor, and metrics that say how it was made (PPO policy steps, or an imitation's states)."""
+    pol = P.Policy.load(folder)
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(16, len(OBS_NAMES))) * 0.3
     obs[:, 0] = rng.choice([-1.0, 1.0], 16)
-    got = np.asarray(committed.act(obs.astype(np.float32)))
-    ref = _reference_action(committed.path, obs)
+    got = np.asarray(pol.act(obs.astype(np.float32)))
+    ref = _reference_action(pol.path, obs)
     assert got.shape == (16, 3) and np.all(np.abs(got) <= 1.0)
     np.testing.assert_allclose(got, ref, atol=2e-5)
-    assert committed.config["ppo"]["policy_hidden_layer_sizes"] == [256, 256]
-    assert committed.metrics["env_steps"] > 0 and committed.metrics["device"]
+    assert pol.config["ppo"]["policy_hidden_layer_sizes"] == [256, 256]
+    assert pol.metrics["device"]
+    if pol.metrics.get("kind") == "imitation":
+        assert pol.metrics["states"] > 0 and pol.metrics["env_steps"] == 0
+    else:
+        assert pol.metrics["env_steps"] > 0
 
 
 def test_save_load_round_trip(committed, tmp_path):
@@ -69,6 +86,16 @@ def test_export_of_the_committed_run_checkpoint(tmp_path):
     assert a.shape == (3,) and np.all(np.isfinite(a))
 
 
+def test_export_command_writes_a_folder_named_after_the_run(tmp_path, monkeypatch):
+    """Without --out the export goes to assets/policies/<run name>, never over the default."""
+    from kangaroo_mjx.training import export
+
+    monkeypatch.setattr(P, "POLICY_DIR", tmp_path)
+    assert export.main([str(P.DEFAULT_POLICY.parent.parent.parent / "runs" / "ppo-cpu-0")]) == 0
+    assert (tmp_path / "ppo-cpu-0" / P.POLICY_FILE).is_file()
+    assert [d.name for d in tmp_path.iterdir()] == ["ppo-cpu-0"]
+
+
 def test_load_errors_name_the_problem(tmp_path):
     with pytest.raises(FileNotFoundError, match="policy.msgpack"):
         P.Policy.load(tmp_path)
@@ -85,28 +112,33 @@ def test_driver_refuses_a_simulation_in_another_mode(committed):
     other = next(m for m in ("parametrised", "parametrised_qp") if m != committed.sim_mode)
     with pytest.raises(ValueError, match=f"acts through a '{committed.sim_mode}'"):
         P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=other)), committed)
-    P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=committed.sim_mode)), committed)
+    P.PolicyDriver(committed.make_sim(), committed)
 
 
 def test_controller_settings_travel_with_the_policy(committed, tmp_path):
     """A policy folder's ``controller`` section sets the controller it acts through (a folder
-    without it, like the committed one, the defaults); ``make_sim`` builds that simulation and
-    the driver refuses one with other controller settings."""
+    without it, like ``ppo-push-recovery``, the defaults); ``make_sim`` builds that simulation
+    and the driver refuses one with other controller settings."""
     import shutil
 
     from kangaroo_mjx.controller import ControllerConfig
     from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
 
-    assert "controller" not in committed.config
-    assert committed.controller_cfg == ControllerConfig()
+    plain = P.Policy.load(PLAIN)
+    assert "controller" not in plain.config
+    assert plain.controller_cfg == ControllerConfig()
+    # the default policy's section, e.g. leg_clearance_m = 0.02 and swing_cross_lag = 0
+    section = committed.config["controller"]
+    assert section and all(getattr(committed.controller_cfg, k) == v for k, v in section.items())
+    assert committed.controller_cfg != ControllerConfig()
     folder = tmp_path / "lagged"
-    shutil.copytree(P.DEFAULT_POLICY, folder)
+    shutil.copytree(PLAIN, folder)
     cfg = json.loads((folder / "config.json").read_text())
     cfg["controller"] = {"swing_cross_lag": 0.4}
     (folder / "config.json").write_text(json.dumps(cfg))
     pol = P.Policy.load(folder)
     assert pol.controller_cfg.swing_cross_lag == 0.4
-    assert pol.fingerprint != committed.fingerprint
+    assert pol.fingerprint != plain.fingerprint
     sim = pol.make_sim(max_pushes=2)
     assert sim.ctl.cfg == pol.controller_cfg and sim.cfg.mode == pol.sim_mode
     assert sim.cfg.max_pushes == 2

@@ -43,7 +43,7 @@
 #           compile, so 1000 episodes of one method need up to about 360 s: one method per
 #           command (EVAL_WHAT=episodes EVAL_METHODS=baseline EVAL_TIMEOUT=540, then rl);
 #   contours: make eval-contours with the gpu preset (1000 trials per quarter and method, one
-#           batch of 4000 per method) and the committed policy, into OUT_DIR/contours;
+#           batch of 4000 per method) and the default policy, into OUT_DIR/contours;
 #           CONTOURS_POLICY (a policy folder instead of the committed default), CONTOURS_METHODS
 #           (default baseline,rl; e.g. rl alone where the baseline's records exist),
 #           CONTOURS_CHECK (trials per method of the plain-MuJoCo check, default 0: run it

@@ -6,7 +6,8 @@ Usage::
 
 Reads ``RUN_DIR/checkpoint.msgpack`` (only its parameters and normaliser: no environment is
 built), ``config.json``, ``progress.csv`` and ``training_curve.png``, and writes ``DIR``
-(default ``assets/policies/ppo-push-recovery``): ``policy.msgpack``, ``config.json``,
+(default ``assets/policies/<RUN_DIR's name>``; in an existing folder these files are
+written over, others such as a README kept): ``policy.msgpack``, ``config.json``,
 ``metrics.json`` (iteration, policy steps, training wall time, device, commit and date of the
 checkpoint, and the last iteration's training statistics) and the training curve. The
 checkpoint's layout is ``TrainState``'s: its first leaves are the parameters (policy, value)
@@ -86,9 +87,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m kangaroo_mjx.training.export",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir", type=pathlib.Path, help="a training run folder")
-    ap.add_argument("--out", type=pathlib.Path, default=P.DEFAULT_POLICY,
-                    help=f"policy folder to write (default {P.DEFAULT_POLICY})")
+    ap.add_argument("--out", type=pathlib.Path, default=None,
+                    help=f"policy folder to write (default {P.POLICY_DIR}/<RUN_DIR's name>)")
     a = ap.parse_args(argv)
+    if a.out is None:
+        a.out = P.POLICY_DIR / a.run_dir.resolve().name
     try:
         out = export(a.run_dir, a.out)
     except (FileNotFoundError, ValueError) as e:
