@@ -1,7 +1,8 @@
 """Baseline against the RL policy on the same strong push (part of ``make demo``).
 
-Both robots walk from rest at 0.3 m/s and take the same push on the torso: the baseline
-(model-based step timing, theta = 0) and a policy (``--policy``, by default
+Both robots walk from rest at 0.3 m/s and take the same push on the torso (``--push``, by
+default 380 N backward, 180 deg in the heading frame, at 3.05 s, early in a single support): the
+baseline (model-based step timing, theta = 0) and a policy (``--policy``, by default
 ``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms (``policy.PolicyDriver``).
 Writes to ``--out`` (default ``results/``):
   - ``demo_rl_baseline.png`` and ``demo_rl_policy.png``: footsteps (top view), DCM planned
@@ -38,7 +39,7 @@ from kangaroo_mjx.viz.walk_figure import walk_figure  # noqa: E402
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=pathlib.Path, default=DEFAULT_POLICY)
-    return push_demo_args(ap, argv, "300,90,3.05")
+    return push_demo_args(ap, argv, "380,180,3.05")
 
 
 def _title(name, push, s):
