@@ -1,8 +1,8 @@
 """Baseline against the RL policy on the same strong push (part of ``make demo``).
 
 Both robots walk from rest at 0.3 m/s and take the same push on the torso (``--push``, by
-default 380 N backward, 180 deg in the heading frame, at 3.05 s, early in a single support): the
-baseline (model-based step timing, theta = 0) and a policy (``--policy``, by default
+default 380 N backward, 180 deg in the heading frame, at 3.05 s, early in a single support):
+the baseline (model-based step timing, theta = 0) and a policy (``--policy``, by default
 ``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms (``policy.PolicyDriver``).
 Writes to ``--out`` (default ``results/``):
   - ``demo_rl_baseline.png`` and ``demo_rl_policy.png``: footsteps (top view), DCM planned
