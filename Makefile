@@ -5,9 +5,10 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-# make train [PRESET=auto|cpu|gpu] [RUN=DIR] [ITERATIONS=N] [SET="SECTION.KEY=VALUE ..."]
-#   | make train RESUME=DIR [ITERATIONS=N]
+# make train [PRESET=auto|cpu|gpu] [SETUP=default|paper] [RUN=DIR] [ITERATIONS=N]
+#   [SET="SECTION.KEY=VALUE ..."] | make train RESUME=DIR [ITERATIONS=N]
 PRESET     ?= auto
+SETUP      ?= default
 RUN        ?=
 RESUME     ?=
 ITERATIONS ?=
@@ -43,7 +44,8 @@ bench: $(STAMP)
 
 train: $(STAMP)
 	$(CACHED) $(PY) -m kangaroo_mjx.training.train \
-	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) $(if $(RUN),--out $(RUN)) \
+	  $(if $(RESUME),--resume $(RESUME),--preset $(PRESET) --setup $(SETUP) \
+	    $(if $(RUN),--out $(RUN)) \
 	    $(foreach s,$(SET),--set $(s))) \
 	  $(if $(ITERATIONS),--iterations $(ITERATIONS))
 
@@ -52,7 +54,7 @@ eval-contours: $(STAMP)
 	$(CACHED) $(PY) -m experiments.eval_contours --out results/contours $(CONTOURS_ARGS)
 
 lint: $(STAMP)
-	$(PY) -m ruff check kangaroo_mjx tests experiments tools
+	$(PY) -m ruff check kangaroo_mjx tests experiments
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .cache

@@ -15,6 +15,7 @@ Results are printed and written as JSON (``--out``), with the device name and da
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import pathlib
 import sys
@@ -59,7 +60,8 @@ def bench_qp(sizes, dtype, repeats, rng, cfg, states, xis):
     rows = []
     prob = jax.jit(jax.vmap(lambda s, x, th: P.step_problem(
         cfg, s, x, jnp.array([0.3, 0.0], x.dtype), theta_rad=th).qp))
-    solve = jax.jit(jax.vmap(functools.partial(qp_jax.solve_box_qp, max_iter=cfg.qp_max_iter)))
+    solve = jax.jit(jax.vmap(functools.partial(qp_jax.solve_box_qp,
+                                               **dataclasses.asdict(cfg.solver))))
     for family in ("planner n=7", "random n=24"):
         for B in sizes:
             if family.startswith("planner"):

@@ -2,8 +2,9 @@
 
 Both robots walk from rest at 0.3 m/s and take the same push on the torso (``--push``, by
 default 380 N backward, 180 deg in the heading frame, at 3.05 s, early in a single support):
-the baseline (model-based step timing, theta = 0) and a policy (``--policy``, by default
-``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms (``policy.PolicyDriver``).
+the baseline (model-based step timing, theta = 0, on the policy's controller settings) and a
+policy (``--policy``, by default ``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms
+(``policy.PolicyDriver``).
 Writes to ``--out`` (default ``results/``):
   - ``demo_rl_baseline.png`` and ``demo_rl_policy.png``: footsteps (top view), DCM planned
     against measured, T_rem nominal against adjusted (``viz.walk_figure``);
@@ -28,7 +29,6 @@ from experiments.common import run_info, setup_logging  # noqa: E402
 from experiments.demo_walk import push_demo_args  # noqa: E402
 from kangaroo_mjx.envs.pushes import Pushes  # noqa: E402
 from kangaroo_mjx.envs.runners import ChunkRunner  # noqa: E402
-from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim  # noqa: E402
 from kangaroo_mjx.evaluation.metrics import summarize  # noqa: E402
 from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver  # noqa: E402
 from kangaroo_mjx.results_io import write_json_atomic  # noqa: E402
@@ -68,7 +68,8 @@ def main(argv=None):
     print(f"demo_rl: baseline against the policy {pol.name} on a push of {a.push_tuple[0]:g} N "
           f"toward {a.push_tuple[1]:g} deg at {a.push_tuple[2]:g} s", flush=True)
     for name in ("baseline", "policy"):
-        sim = (WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)) if name == "baseline"
+        # both on the policy's controller settings, the baseline in its own mode
+        sim = (pol.setup.sim(mode="baseline", max_pushes=1) if name == "baseline"
                else pol.make_sim(max_pushes=1))
         driver = None if name == "baseline" else PolicyDriver(sim, pol)
         runner = ChunkRunner(sim, chunk_s=1.0, driver=driver)

@@ -41,6 +41,11 @@ batches among N processes (on a CPU of many cores, say): worker I simulates the 
 b % N == I into ``records_<method>.partial.wIofN.json``, and a run without ``--worker`` takes
 up every partial file and assembles the records, the report and the engine check.
 
+Both methods run on the same controller settings: the policy's (``Policy.setup``), or the
+code's defaults where no policy is loaded (``--methods baseline`` without ``--policy``); the
+baseline's records name those settings by their content, so records of another controller are
+not reused.
+
 Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
 cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
 """
@@ -49,16 +54,31 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import hashlib
 import json
 import logging
 import pathlib
 import sys
 import time
 
+import jax
+import jax.numpy as jnp
+import matplotlib
 import numpy as np
+from scipy.stats import binomtest
 
 from experiments.common import choice_list, run_info, setup_logging
+from kangaroo_mjx import config as config_lib
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.runners import ChunkRunner
+from kangaroo_mjx.evaluate import run_trials
+from kangaroo_mjx.evaluation import contours as C
+from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
+from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 from kangaroo_mjx.results_io import json_text, write_json_atomic
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 log = logging.getLogger("kangaroo_mjx.experiments.eval_contours")
 QUARTERS = ("DS1", "DS2", "SS1", "SS2")
@@ -67,19 +87,19 @@ PRESETS = dict(cpu=dict(trials_per_quarter=16, n_boot=50, engine_check=4, batch=
 DIRECTIONS = np.arange(0.0, 360.0, 5.0)
 
 
-def quarter_windows(vref_mps: float, policy=None, t_after_s: float = 3.0) -> dict:
-    """{quarter: (start_s, end_s)} of a walk from rest (the baseline's, or ``policy``'s): the
-    halves of the first double support that starts at or after ``t_after_s`` and of the single
-    support after it."""
-    import jax.numpy as jnp
+def setup_fingerprint(setup) -> str:
+    """16 hex digits of the SHA-256 of a ``config.Setup``'s settings."""
+    text = json.dumps(setup.to_dict(), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    from kangaroo_mjx.envs.pushes import Pushes
-    from kangaroo_mjx.envs.runners import ChunkRunner
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
-    from kangaroo_mjx.policy import PolicyDriver
 
-    sim = (WalkingSim(cfg=SimConfig(mode="baseline", max_pushes=1)) if policy is None
+def quarter_windows(vref_mps: float, policy=None, t_after_s: float = 3.0,
+                    setup=None) -> dict:
+    """{quarter: (start_s, end_s)} of a walk from rest (the baseline's on ``setup``, default
+    the code's, or ``policy``'s): the halves of the first double support that starts at or
+    after ``t_after_s`` and of the single support after it."""
+    setup = setup if setup is not None else config_lib.resolve()
+    sim = (setup.sim(mode="baseline", max_pushes=1) if policy is None
            else policy.make_sim(max_pushes=1))
     driver = None if policy is None else PolicyDriver(sim, policy)
     s0 = sim.reset() if driver is None else driver.init(sim.reset())
@@ -108,8 +128,6 @@ def make_rows(windows: dict, n: int, seed: int, f_max_N: float = 800.0):
 
 def analyse(records: dict, *, n_boot: int, seed: int) -> dict:
     """Per quarter and method: SVM, contour, band and area; per quarter the area ratio."""
-    from kangaroo_mjx.evaluation import contours as C
-
     out = {}
     for q in QUARTERS:
         out[q] = {}
@@ -157,7 +175,6 @@ def paired_outcomes(base: list, rl: list) -> dict:
     Raises:
       ValueError: if the records are not the same pushes (force, direction) in the same order.
     """
-    from scipy.stats import binomtest
 
     if len(base) != len(rl) or any(
             abs(a["force_N"] - b["force_N"]) > 1e-6 or
@@ -208,10 +225,6 @@ def _ranges(deg: list, step: float = 5.0) -> str:
 
 
 def figures(res: dict, records: dict, out_dir: pathlib.Path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     colors = dict(baseline="C0", rl="C3")
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.6), subplot_kw=dict(projection="polar"))
     # one radial scale for the four panels: the largest upper band edge, rounded up to 100 N
@@ -366,7 +379,7 @@ def report(res: dict, meta: dict, out_dir: pathlib.Path) -> str:
 
 
 def engine_records(rows: np.ndarray, pick: np.ndarray, *, mode: str, policy,
-                   out_dir: pathlib.Path, key: dict, batch: int = 64) -> list:
+                   out_dir: pathlib.Path, key: dict, batch: int = 64, setup=None) -> list:
     """The trial records of ``rows[pick]`` of one method re-run with plain MuJoCo.
 
     The MuJoCo records are kept in ``out_dir/engine_<mode>.json`` under ``key`` (the check's
@@ -382,8 +395,6 @@ def engine_records(rows: np.ndarray, pick: np.ndarray, *, mode: str, policy,
     Returns:
       The K MuJoCo trial records, in the order of ``pick``.
     """
-    from kangaroo_mjx import evaluate
-
     key = json.loads(json_text(dict(key, pick=[int(i) for i in pick], batch=batch)))
     path, part_path = out_dir / f"engine_{mode}.json", out_dir / f"engine_{mode}.partial.json"
     old = json.loads(path.read_text()) if path.is_file() else {}
@@ -404,8 +415,8 @@ def engine_records(rows: np.ndarray, pick: np.ndarray, *, mode: str, policy,
                                                               for i, r in done.items()}))
 
         t0 = time.perf_counter()
-        mj = evaluate.run_trials(rows[pick], mode=mode, policy=policy, engine="mujoco",
-                                 batch=batch, resume=done, on_batch=save_partial)
+        mj = run_trials(rows[pick], mode=mode, policy=policy, engine="mujoco", batch=batch,
+                        resume=done, on_batch=save_partial, setup=setup)
         log.info("engine check %s: %d MuJoCo trials in %.0f s", mode, len(mj),
                  time.perf_counter() - t0)
         write_json_atomic(path, dict(key=key, trials=mj))
@@ -468,12 +479,6 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     setup_logging(a.quiet)
-
-    import jax
-
-    from kangaroo_mjx.evaluate import run_trials
-    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
-
     preset = a.preset or ("gpu" if jax.default_backend() == "gpu" else "cpu")
     p = PRESETS[preset]
     n = a.trials_per_quarter or p["trials_per_quarter"]
@@ -501,11 +506,14 @@ def main(argv=None) -> int:
             ap.error("--worker shares the MJX trials; it does not apply with "
                      "--engine-check-only")
     pol = None
-    if "rl" in a.methods:
+    if "rl" in a.methods or a.policy is not None:
         try:
             pol = Policy.load(a.policy or DEFAULT_POLICY)
         except (FileNotFoundError, ValueError) as e:
             ap.error(str(e))
+    # both methods on one controller: the policy's, or the code's defaults without one
+    setup = pol.setup if pol is not None else config_lib.resolve()
+    setup_fp = setup_fingerprint(setup)
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     windows, rows, planned = {}, {}, [q for q in QUARTERS for _ in range(n)]
@@ -519,7 +527,8 @@ def main(argv=None) -> int:
         # a run's identity, whatever machine made it: the policy by its content, the quarter
         # windows those of the walk that made the records
         ident = dict(trials_per_quarter=n, seed=a.seed, start="branch",
-                     policy=fp if m == "rl" else None)
+                     policy=fp if m == "rl" else None,
+                     setup=setup_fp if m == "baseline" else None)
         path = a.out / f"records_{m}.json"
         old = json.loads(path.read_text()) if path.is_file() else {}
         if same_run(old.get("key", {}), ident):
@@ -554,7 +563,7 @@ def main(argv=None) -> int:
                 log.info("%s: %d trial records of an interrupted run taken up from %s", m,
                          len(got), part_path)
         if m not in windows:
-            windows[m] = quarter_windows(0.3, pol if m == "rl" else None)
+            windows[m] = quarter_windows(0.3, pol if m == "rl" else None, setup=setup)
         rows_q = make_rows(windows[m], n, a.seed)
         rows[m] = np.concatenate([rows_q[q] for q in QUARTERS])
         if a.engine_check_only:
@@ -573,7 +582,7 @@ def main(argv=None) -> int:
         t_m = time.perf_counter()
         recs = run_trials(rows[m], mode=m, policy=pol if m == "rl" else None, start="branch",
                           batch=batch, resume=done, on_batch=save_partial,
-                          worker=worker or (0, 1))
+                          worker=worker or (0, 1), setup=setup if m == "baseline" else None)
         if worker is not None:
             missing = sum(r is None for r in recs)
             log.info("%s: worker %d of %d done in %.0f s; %d of %d trials are other "
@@ -600,7 +609,10 @@ def main(argv=None) -> int:
             mj = engine_records(rows[m], pick, mode=m, policy=pol if m == "rl" else None,
                                 out_dir=a.out, key=dict(k=k_check, seed=a.seed,
                                                         windows=windows[m],
-                                                        policy=fp if m == "rl" else None))
+                                                        policy=fp if m == "rl" else None,
+                                                        setup=setup_fp if m == "baseline"
+                                                        else None),
+                                setup=setup if m == "baseline" else None)
             if not a.engine_check_only:
                 engine[m] = compare_engines(rows[m], records[m], pick, planned, mj)
         if a.engine_check_only:
@@ -612,7 +624,7 @@ def main(argv=None) -> int:
     info = run_info()
     meta = dict(info, methods=a.methods, preset=preset, trials_per_quarter=n, n_boot=n_boot,
                 seed=a.seed, windows=windows, policy=_shown_path(pol.path) if pol else None,
-                policy_fingerprint=fp, batch=batch,
+                policy_fingerprint=fp, setup_fingerprint=setup_fp, batch=batch,
                 wall_s=time.perf_counter() - t0, engine_check=engine,
                 command="python -m experiments.eval_contours "
                 + " ".join(sys.argv[1:] if argv is None else argv),

@@ -2,8 +2,9 @@
 
 Every robot starts from the stance keyframe with, drawn uniformly from a seeded generator:
 actuated joint angles +-``--dq`` [rad], base horizontal velocity +-``--dv`` [m/s] and joint
-velocities +-``--dqd`` [rad/s]. All robots run ``--seconds`` under the baseline controller in
-one vmapped, chunked rollout. Reported: the fraction that survives (no fall), self-collisions,
+velocities +-``--dqd`` [rad/s]. All robots run ``--seconds`` under the baseline controller (the
+code's defaults, or with ``--set SECTION.KEY=VALUE`` overrides) in one vmapped, chunked
+rollout. Reported: the fraction that survives (no fall), self-collisions,
 forward speed and lateral drift statistics of the survivors, the first chunk's time (the
 compile included) and the wall time. Results go
 to ``--out`` (JSON, written atomically); after every chunk a partial result (``"partial":
@@ -22,25 +23,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import robot_log, run_info, setup_logging, tile
-from kangaroo_mjx import qp_jax, wbc_jax
-from kangaroo_mjx.controller import WalkingController
+from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.runners import ChunkRunner
-from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
 from kangaroo_mjx.evaluation.metrics import summarize
 from kangaroo_mjx.results_io import json_text, write_json_atomic
-from kangaroo_mjx.robot import load_model
 
 
 def main(argv=None):
     a = _parse(argv)
     setup_logging()
-    if a.emulate_tf32 is None:
-        return _run(a)
-    # imported only here: it patches a private JAX name, which a future JAX may not have
-    from tools.tf32_emulation import emulated_tf32
-    with emulated_tf32(a.emulate_tf32):
-        return _run(a)
+    return _run(a)
 
 
 def _parse(argv):
@@ -54,14 +47,8 @@ def _parse(argv):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk-s", type=float, default=2.0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/robustness.json"))
-    ap.add_argument("--wbc-newton", choices=wbc_jax.NEWTON_MODES, default=wbc_jax.DEFAULT_NEWTON,
-                    help="the WBC QP's Newton solve (WBCConfig.qp_newton)")
-    ap.add_argument("--matmul-precision", choices=qp_jax.MATMUL_PRECISIONS, default="highest",
-                    help="float32 matmul precision of the controller and its QPs "
-                         "(ControllerConfig.matmul_precision, WBCConfig.qp_matmul_precision)")
-    ap.add_argument("--emulate-tf32", choices=("gemm", "all"), default=None,
-                    help="trace with XLA:GPU's TF32 products emulated (tools."
-                         "tf32_emulation), to reproduce the GPU's arithmetic on the CPU")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override one controller setting (config.apply_overrides)")
     a = ap.parse_args(argv)
     if a.n_envs < 1:
         ap.error(f"--n-envs must be >= 1, got {a.n_envs}")
@@ -70,16 +57,15 @@ def _parse(argv):
     for name in ("dq", "dv", "dqd"):
         if not 0.0 <= getattr(a, name) <= 1.0:
             ap.error(f"--{name} must be in [0, 1], got {getattr(a, name)}")
+    try:
+        a.setup = config_lib.resolve("default", a.set)
+    except ValueError as e:
+        ap.error(str(e))
     return a
 
 
 def _run(a):
-    m = load_model()
-    base = WalkingController(m)  # the default configs, with the two solver settings replaced
-    ctl = WalkingController(m, base.planner_cfg, base.wbc_cfg.replace(
-        qp_newton=a.wbc_newton, qp_matmul_precision=a.matmul_precision),
-        base.cfg.replace(matmul_precision=a.matmul_precision))
-    sim = WalkingSim(m, ctl, cfg=SimConfig(log_every=20))
+    sim = a.setup.sim(mode="baseline", log_every=20)
     rng = np.random.default_rng(a.seed)
     qpos, qvel = sim.perturbed_states(a.n_envs, rng, a.dq, a.dv, a.dqd)
     s = sim.reset(qpos, qvel)
@@ -89,8 +75,7 @@ def _run(a):
     runner = ChunkRunner(sim, chunk_s=a.chunk_s, batched=True)
     t0 = time.perf_counter()
     head = run_info(n_envs=B, seconds=a.seconds,
-                vref_mps=a.vref, seed=a.seed, wbc_newton=a.wbc_newton,
-                matmul_precision=a.matmul_precision, emulate_tf32=a.emulate_tf32,
+                vref_mps=a.vref, seed=a.seed, overrides=a.set,
                 noise=dict(dq_rad=a.dq, dv_mps=a.dv, dqd_radps=a.dqd))
 
     def save_partial(i, n, s_i):

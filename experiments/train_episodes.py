@@ -2,8 +2,8 @@
 
 Usage::
 
-    python -m experiments.train_episodes [--policy DIR | rule [--rule KEY=VALUE ...]
-        [--controller KEY=VALUE ...]] [--episodes 64] [--seconds 20] [--seed 0]
+    python -m experiments.train_episodes [--policy DIR | rule] [--set SECTION.KEY=VALUE ...]
+        [--episodes 64] [--seconds 20] [--seed 0]
         [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
         [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--no-compact]
         [--episode-range START:STOP] [--out results/train_episodes.json]
@@ -12,7 +12,8 @@ Usage::
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
-policy in parametrised mode, the baseline (model-based timing, theta = 0) in baseline mode.
+policy in its parametrised mode, the baseline (model-based timing, theta = 0) in baseline mode
+on the same controller settings (the policy's ``Policy.setup``).
 Episode ``i`` of both starts from the same state-bank entry and draws the same pushes (the
 bank entry, the first push time and the push key come from the same reset key; the push key is
 split once per step whatever the actions). ``--push-force 200,400`` sets the push force range
@@ -52,16 +53,16 @@ set; any part holds the same starts and pushes.
 with the paired comparison.
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
-folder: ``--rule`` sets its ``RegionRuleConfig`` fields, ``--controller`` the
-``controller.ControllerConfig`` fields over the training defaults it acts through (e.g.
-``--controller leg_clearance_m=0.02 swing_pass_x_m=0.26``), with the environment's defaults in
-``parametrised_qp`` mode and the cpu preset's bank settings.
+folder, on the code's default setup and the cpu preset's bank settings. ``--set
+SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of the method's setup (the
+rule's ``rule`` section, or the controller a policy acts through), for both methods.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
 import pathlib
 import time
@@ -69,10 +70,17 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.stats import wilcoxon
 
 from experiments.common import choice_list, float_list, run_info, setup_logging
-from kangaroo_mjx.cpu_batch import group_vmap
+from kangaroo_mjx import config as config_lib
+from kangaroo_mjx.cpu_batch import cpu_group_size, group_vmap
+from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
+from kangaroo_mjx.envs.state_bank import StateBank, record_bank
+from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+from kangaroo_mjx.region_rule import CaptureRegionRule
 from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.training.train import BankConfig
 
 log = logging.getLogger("kangaroo_mjx.experiments.train_episodes")
 
@@ -121,8 +129,6 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
     if compact is None:
         compact = jax.default_backend() == "cpu"
     if min_lanes is None:
-        from kangaroo_mjx.cpu_batch import cpu_group_size
-
         min_lanes = cpu_group_size(nv) if jax.default_backend() == "cpu" else 64
     reset = jax.jit(group_vmap(env.reset, nv))
 
@@ -222,7 +228,6 @@ def paired(end_base_s, end_rl_s, *, tie_s: float = 0.01, n_boot: int = 10000,
       ``wilcoxon_p``: two-sided Wilcoxon signed-rank p-value of the differences (ties within
       ``tie_s`` dropped; 1.0 when every episode is a tie).
     """
-    from scipy.stats import wilcoxon
 
     b, r = np.asarray(end_base_s, float), np.asarray(end_rl_s, float)
     if b.ndim != 1 or b.shape != r.shape or b.size == 0:
@@ -239,36 +244,19 @@ def paired(end_base_s, end_rl_s, *, tie_s: float = 0.01, n_boot: int = 10000,
                 ci95_s=[float(lo), float(hi)], wilcoxon_p=p)
 
 
-def load_method(policy: pathlib.Path, rule_items=(), controller_items=()):
-    """The "rl" method: a policy folder, or (``policy`` = ``rule``) the capture-region rule with
-    the ``KEY=VALUE`` overrides of its config and its controller's, given a ``config`` with the
-    ``env`` and ``bank`` sections that ``main`` reads.
+def load_method(policy: pathlib.Path, overrides=()):
+    """The "rl" method: a policy folder, or (``policy`` = ``rule``) the capture-region rule on
+    the code's default setup; ``overrides`` (``SECTION.KEY=VALUE``) change its setup.
 
     Raises:
-      ValueError: for overrides without the rule, or a bad override (naming it).
-      FileNotFoundError: for a policy folder that is not there.
+      ValueError: for a bad override (naming it), or a folder that is not a policy.
     """
-    if str(policy) != "rule":
-        from kangaroo_mjx.policy import Policy
-
-        if rule_items or controller_items:
-            raise ValueError("--rule and --controller apply to --policy rule only (a policy "
-                             "folder acts through the controller it was trained with)")
-        return Policy.load(policy)
-    from kangaroo_mjx.controller import ControllerConfig
-    from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
-    from kangaroo_mjx.training.train import resolve_config
-    from kangaroo_mjx.validation import key_values
-
-    rule = CaptureRegionRule.with_overrides(
-        key_values(rule_items, "--rule", RegionRuleConfig),
-        key_values(controller_items, "--controller", ControllerConfig))
-    rule.config.update(
-        env={f.name: getattr(rule.env_cfg, f.name) for f in dataclasses.fields(rule.env_cfg)},
-        bank=resolve_config("cpu", [])["bank"],
-        controller={f.name: getattr(rule.controller_cfg, f.name)
-                    for f in dataclasses.fields(rule.controller_cfg)})
-    return rule
+    if str(policy) == "rule":
+        rule = CaptureRegionRule(config_lib.resolve("default", overrides))
+        rule.config["bank"] = dataclasses.asdict(BankConfig())
+        return rule
+    pol = Policy.load(policy)
+    return pol.with_setup(config_lib.apply_overrides(pol.setup, overrides)) if overrides else pol
 
 
 # header keys, and keys of its env section, that must agree for two runs to hold the same
@@ -402,8 +390,7 @@ def merge(baseline: dict, rl: dict) -> dict:
 
 
 def add_episode_args(ap, *, episodes: int, seconds: float) -> None:
-    """The episode arguments ``main`` and ``experiments.bench_compact`` share: --episodes,
-    --seconds, --seed, --bank."""
+    """The episode arguments: --episodes, --seconds, --seed, --bank."""
     ap.add_argument("--episodes", type=int, default=episodes)
     ap.add_argument("--seconds", type=float, default=seconds)
     ap.add_argument("--seed", type=int, default=0)
@@ -425,8 +412,6 @@ def episode_bank(ap, bank_file, base, bank_settings: dict, v_ref_mps: float):
     """(state bank, its description for the result header): loaded from ``bank_file``
     (``ap.error`` where it is not a bank of this model), or recorded with ``bank_settings``
     (``BankConfig`` fields) on the baseline sim ``base``."""
-    from kangaroo_mjx.envs.state_bank import StateBank, record_bank
-
     t0 = time.perf_counter()
     if bank_file is not None:
         try:
@@ -441,10 +426,6 @@ def episode_bank(ap, bank_file, base, bank_settings: dict, v_ref_mps: float):
 
 
 def main(argv=None) -> int:
-    from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.policy import DEFAULT_POLICY
-
     ap = argparse.ArgumentParser(prog="python -m experiments.train_episodes",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--policy", type=pathlib.Path, default=DEFAULT_POLICY)
@@ -460,10 +441,8 @@ def main(argv=None) -> int:
     ap.add_argument("--end-at", choices=("done", "fall"), default="done",
                     help="what ends an episode: the environment's done (a fall or a "
                          "self-collision), or a fall alone")
-    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="RegionRuleConfig fields (--policy rule)")
-    ap.add_argument("--controller", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="ControllerConfig fields over the rule's (--policy rule)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override one setting of the method's setup (repeatable)")
     ap.add_argument("--no-compact", action="store_true",
                     help="keep ended episodes in the batch on the CPU too (run_episodes' "
                          "compact off)")
@@ -485,8 +464,6 @@ def main(argv=None) -> int:
                            ("--join", a.join, join)):
         if not files:
             continue
-        import json
-
         try:
             out = fn([json.loads(f.read_text()) for f in files])
         except (OSError, ValueError, KeyError) as e:
@@ -507,7 +484,7 @@ def main(argv=None) -> int:
         ap.error(f"--bank-robots must be in [1, 4096], got {a.bank_robots}")
     setup_logging(a.quiet)
     try:
-        pol = load_method(a.policy, a.rule, a.controller)
+        pol = load_method(a.policy, a.set)
     except (FileNotFoundError, ValueError) as e:
         ap.error(str(e))
     cfg = pol.env_cfg
@@ -517,7 +494,7 @@ def main(argv=None) -> int:
                                       push_force_max_N=a.push_force[1])
         except ValueError as e:
             ap.error(f"--push-force: {e}")
-    base = WalkingSim(cfg=SimConfig(mode="baseline"))
+    base = pol.setup.sim(mode="baseline")
     bank, bank_cfg = episode_bank(ap, a.bank, base,
                                   dict(pol.config["bank"], n_robots=a.bank_robots),
                                   cfg.v_ref_mps)
@@ -525,12 +502,11 @@ def main(argv=None) -> int:
     dt_step = cfg.ticks_per_step * base.dt_s
     n_steps = int(round(a.seconds / dt_step))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)[start:stop]
-    extra = ({k: pol.config[k] for k in ("rule", "controller")} if str(a.policy) == "rule"
-             else {})
     out = run_info(policy=str(a.policy), episodes=a.episodes, seconds=a.seconds, seed=a.seed,
-                   end_at=a.end_at, episode_range=[start, stop], dt_step_s=dt_step, **extra,
+                   end_at=a.end_at, episode_range=[start, stop], dt_step_s=dt_step,
+                   overrides=a.set, setup=pol.setup.to_dict(),
                    bank=bank_cfg, bank_entries=bank.size,
-                   env=dict(pol.config["env"], push_force_min_N=cfg.push_force_min_N,
+                   env=dict(pol.setup.to_dict()["env"], push_force_min_N=cfg.push_force_min_N,
                             push_force_max_N=cfg.push_force_max_N))
     for name, sim, act in (
             ("baseline", base, lambda obs: jnp.zeros(3, obs.dtype)),

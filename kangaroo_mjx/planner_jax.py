@@ -57,6 +57,7 @@ Deviation from the paper, on purpose: the paper writes the DS linearisation as
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -66,8 +67,46 @@ import numpy as np
 from flax import struct
 
 from kangaroo_mjx import qp_jax
+from kangaroo_mjx.dcm import (
+    backward_coefficients,
+    backward_recursion,
+    dcm_tracking_vrp,
+    ds_coefficients_linear,
+    forward_recursion,
+    next_sample_references,
+    phase_coefficients,
+    recursion_weights,
+    step_time_from_gamma,
+)
 from kangaroo_mjx.frames import heading_axes, rot2d
+from kangaroo_mjx.step_qp import (
+    StepQP,
+    build_step_qp,
+    first_phase_dcm,
+    footstep_map,
+    pin_timing,
+    region_bounds,
+    side_signs,
+    step_cost,
+    terminal_dcm_map,
+    terminal_weight_scale,
+    timing_bounds,
+    timing_window,
+)
 from kangaroo_mjx.validation import check_range
+
+# the public API of the planner library: this module's own and its siblings' (``dcm``: the DCM
+# closed forms, ``step_qp``: the step-and-timing QP)
+__all__ = [
+    "PlannerConfig", "PlannerState", "NominalPlan", "PlanRefs", "StepProblem", "StepQP",
+    "phase_coefficients", "backward_coefficients", "forward_recursion", "backward_recursion",
+    "recursion_weights", "ds_coefficients_linear", "dcm_tracking_vrp", "step_time_from_gamma",
+    "next_sample_references", "phase_durations", "selection_matrices", "nominal_plan",
+    "split_dcm_error", "gate_timing", "region_bounds", "timing_window", "timing_bounds",
+    "terminal_weight_scale", "footstep_map", "first_phase_dcm", "terminal_dcm_map",
+    "step_cost", "pin_timing", "build_step_qp", "side_signs", "init_state", "switch_phase",
+    "step_problem", "plan_tick", "advance_phase",
+]
 
 GRAVITY_MPS2 = 9.81
 
@@ -122,18 +161,16 @@ class PlannerConfig:
     w_step: float = struct.field(pytree_node=False, default=1.0)
     w_xi: float = struct.field(pytree_node=False, default=1e4)
     normalize_terminal_weight: bool = struct.field(pytree_node=False, default=True)
-    qp_max_iter: int = struct.field(pytree_node=False, default=40)
-    # QP iteration loop (qp_jax.solve_qp): "while" stops when every lane has converged,
-    # "fixed" always runs qp_max_iter iterations
-    qp_loop: str = struct.field(pytree_node=False, default="while")
+    # the step QP's solver settings (qp_jax.solve_box_qp)
+    solver: qp_jax.SolverOptions = struct.field(pytree_node=False,
+                                                default=qp_jax.SolverOptions(max_iter=40))
     # DCM tracking gain [1/s]
     K_xi: float = struct.field(pytree_node=False, default=3.0)
 
     def __post_init__(self):
-        if not isinstance(self.qp_max_iter, int) or not 1 <= self.qp_max_iter <= 1000:
-            raise ValueError(f"qp_max_iter must be an int in [1, 1000], got {self.qp_max_iter!r}")
-        if self.qp_loop not in qp_jax.LOOPS:
-            raise ValueError(f"qp_loop must be one of {qp_jax.LOOPS}, got {self.qp_loop!r}")
+        if not isinstance(self.solver, qp_jax.SolverOptions):
+            raise ValueError(f"solver must be a qp_jax.SolverOptions, got {self.solver!r}")
+        self.solver.resolve(2 * self.n_preview_steps + 1, jnp.float32)  # names a bad option
         check_range("com_height_m", self.com_height_m, 0.0, 5.0, lo_open=True, unit="m")
         check_range("gravity_mps2", self.gravity_mps2, 0.0, 100.0, lo_open=True, unit="m/s^2")
         check_range("dt_s", self.dt_s, 0.0, 0.1, lo_open=True, unit="s")
@@ -266,190 +303,6 @@ class PlanRefs:
     qp_status: jax.Array
 
 
-class StepQP(NamedTuple):
-    """The condensed step-and-timing box QP of one tick (see ``build_step_qp``).
-
-    Attributes:
-      H: [n, n], g: [n], lb: [n], ub: [n] with n = 2K + 1 (1/2 x'Hx + g'x, lb <= x <= ub).
-      x_nom: [n] the nominal decision (tau_d, d_1,d, ...), used as fallback.
-      u0_W: [2K] footsteps at d = 0 (the stance foot repeated) [m].
-      M: [2K, 2K] footsteps u = u0 + M d.
-      J: [2, n], r0: [2] terminal DCM xi_n = J x + r0 (affine model; exact in SS).
-    """
-
-    H: jax.Array
-    g: jax.Array
-    lb: jax.Array
-    ub: jax.Array
-    x_nom: jax.Array
-    u0_W: jax.Array
-    M: jax.Array
-    J: jax.Array
-    r0: jax.Array
-
-
-# ----------------------------------------------------------------------------------------------
-# DCM closed forms
-# ----------------------------------------------------------------------------------------------
-def phase_coefficients(t, T, b):
-    """Forward DCM coefficients over one phase with a linearly interpolated VRP.
-
-    ``xi(t) = alpha v0 + beta vT + gamma xi0`` solves ``xi_dot = (xi - v) / b`` with
-    ``v(t) = v0 + (vT - v0) t / T`` from ``xi(0) = xi0``::
-
-        alpha = 1 - t/T - b/T - e^{t/b} (1 - b/T)
-        beta  = t/T + b/T - e^{t/b} b/T
-        gamma = e^{t/b}                      (alpha + beta + gamma = 1)
-
-    At ``t = T`` these are the paper's ``alpha_T, beta_T, gamma_T``.
-
-    Args:
-      t: [...] time in the phase [s].
-      T: [...] phase duration [s] (> 0).
-      b: [...] time constant sqrt(dz / g) [s] (> 0).
-
-    Returns:
-      (alpha, beta, gamma), each broadcast to the inputs' shape.
-    """
-    check_range("T", T, 0.0, math.inf, lo_open=True, unit="s")
-    check_range("b", b, 0.0, math.inf, lo_open=True, unit="s")
-    e = jnp.exp(t / b)
-    alpha = 1.0 - t / T - b / T - e * (1.0 - b / T)
-    beta = t / T + b / T - e * b / T
-    return alpha, beta, e
-
-
-def backward_coefficients(T, b):
-    """Backward DCM coefficients: ``xi0 = a v0 + c vT + e xiT`` over a phase of duration T.
-
-    ``a = 1 - b/T + (b/T) e^{-T/b}``, ``c = b/T - (1 + b/T) e^{-T/b}``, ``e = e^{-T/b}``; all are
-    non-negative and sum to one.
-
-    Args:
-      T: [...] phase duration [s] (> 0).
-      b: [...] time constant [s] (> 0).
-
-    Returns:
-      (a, c, e).
-    """
-    check_range("T", T, 0.0, math.inf, lo_open=True, unit="s")
-    q = jnp.exp(-T / b)
-    return 1.0 - b / T + (b / T) * q, b / T - (1.0 + b / T) * q, q
-
-
-def forward_recursion(v_W, T_s, xi1_W, b):
-    """Forward DCM waypoint recursion (paper eq. forwardDCM).
-
-    Args:
-      v_W: [N + 1, D] VRP waypoints [m].
-      T_s: [N] phase durations [s].
-      xi1_W: [D] DCM at the start of the first phase [m].
-      b: time constant [s].
-
-    Returns:
-      [N + 1, D] DCM waypoints, the first being ``xi1_W``.
-    """
-    a, be, c = phase_coefficients(T_s, T_s, b)
-
-    def step(xi, inp):
-        ai, bi, ci, v0, vT = inp
-        xn = ai * v0 + bi * vT + ci * xi
-        return xn, xn
-
-    _, xs = jax.lax.scan(step, xi1_W, (a, be, c, v_W[:-1], v_W[1:]))
-    return jnp.concatenate([xi1_W[None], xs], 0)
-
-
-def backward_recursion(v_W, T_s, xi_end_W, b):
-    """Backward DCM waypoint recursion from a terminal DCM (paper section II-A).
-
-    Args:
-      v_W: [N + 1, D] VRP waypoints [m].
-      T_s: [N] phase durations [s].
-      xi_end_W: [D] terminal DCM [m].
-      b: time constant [s].
-
-    Returns:
-      [N + 1, D] DCM waypoints, the last being ``xi_end_W``.
-    """
-    a, c, e = backward_coefficients(T_s, b)
-
-    def step(xi, inp):
-        ai, ci, ei, v0, vT = inp
-        xp = ai * v0 + ci * vT + ei * xi
-        return xp, xp
-
-    _, xs = jax.lax.scan(step, xi_end_W, (a, c, e, v_W[:-1], v_W[1:]), reverse=True)
-    return jnp.concatenate([xs, xi_end_W[None]], 0)
-
-
-def recursion_weights(T_s, b):
-    """Scalar weights of the forward recursion: ``xi_end = phi xi_start + psi @ v``.
-
-    Args:
-      T_s: [N] phase durations [s].
-      b: time constant [s].
-
-    Returns:
-      (phi [], psi [N + 1]).
-    """
-    a, be, c = phase_coefficients(T_s, T_s, b)
-    n = T_s.shape[0]
-
-    def step(carry, inp):
-        phi, psi = carry
-        i, ai, bi, ci = inp
-        psi = ci * psi
-        psi = psi.at[i].add(ai)
-        psi = psi.at[i + 1].add(bi)
-        return (ci * phi, psi), None
-
-    init = (jnp.ones((), T_s.dtype), jnp.zeros((n + 1,), T_s.dtype))
-    (phi, psi), _ = jax.lax.scan(step, init, (jnp.arange(n), a, be, c))
-    return phi, psi
-
-
-def ds_coefficients_linear(T_lin, b):
-    """First-order Taylor expansion of the DS coefficients about ``T_lin``.
-
-    ``alpha(T) ~ alpha_c + alpha_l (T - T_lin)`` and likewise for beta and gamma, where
-    ``gamma = e^{T/b}``, ``beta = b/T + 1 - gamma b/T``, ``alpha = 1 - beta - gamma``::
-
-        gamma_c = e^{T_lin/b},   gamma_l = gamma_c / b
-        beta_c  = b/T_lin + 1 - gamma_c b/T_lin
-        beta_l  = -b/T_lin^2 + gamma_c b/T_lin^2 - gamma_l b/T_lin
-        alpha_c = 1 - beta_c - gamma_c,   alpha_l = -beta_l - gamma_l
-
-    Args:
-      T_lin: [...] linearisation point [s] (> 0).
-      b: time constant [s].
-
-    Returns:
-      ((alpha_c, beta_c, gamma_c), (alpha_l, beta_l, gamma_l)).
-    """
-    gc = jnp.exp(T_lin / b)
-    gl = gc / b
-    bc = b / T_lin + 1.0 - gc * b / T_lin
-    bl = -b / T_lin**2 + gc * b / T_lin**2 - gl * b / T_lin
-    return (1.0 - bc - gc, bc, gc), (-bl - gl, bl, gl)
-
-
-def dcm_tracking_vrp(xi_meas_W, xi_ref_W, v_ref_W, b, K_xi):
-    """DCM tracking law (paper eq. DCMcontroller): ``v = v_ref + (1 + b K_xi)(xi - xi_ref)``.
-
-    Args:
-      xi_meas_W: [..., D] measured DCM [m].
-      xi_ref_W: [..., D] reference DCM [m].
-      v_ref_W: [..., D] reference VRP [m].
-      b: time constant [s].
-      K_xi: scalar or [D] diagonal gain [1/s] (> 0 for stable tracking).
-
-    Returns:
-      [..., D] commanded VRP [m].
-    """
-    return v_ref_W + (1.0 + b * jnp.asarray(K_xi)) * (xi_meas_W - xi_ref_W)
-
-
 # ----------------------------------------------------------------------------------------------
 # gait
 # ----------------------------------------------------------------------------------------------
@@ -460,7 +313,7 @@ def phase_durations(f_hz, r_ss):
     return r_ss / f_hz, (1.0 - r_ss) / f_hz
 
 
-def _selection_matrices(K: int) -> tuple[np.ndarray, np.ndarray]:
+def selection_matrices(K: int) -> tuple[np.ndarray, np.ndarray]:
     """Waypoint -> slot selection for current SS and current DS (paper eq. foot2v).
 
     Slots: 0 = c0, 1 = c1, 1 + k = u_k. SS footstep list [p_stance, u_1..]: footstep j -> slot
@@ -476,12 +329,6 @@ def _selection_matrices(K: int) -> tuple[np.ndarray, np.ndarray]:
         S_ss[i - 1, 0 if j_ss == 1 else j_ss] = 1.0
         S_ds[i - 1, j_ds - 1] = 1.0
     return S_ss, S_ds
-
-
-def _side_signs(swing_left, K: int, dtype):
-    """[K] +1 where footstep k is a left foot, -1 where right (alternating from the swing foot)."""
-    s1 = jnp.where(swing_left, 1.0, -1.0).astype(dtype)
-    return s1 * jnp.asarray([(-1.0) ** k for k in range(K)], dtype)
 
 
 def nominal_plan(cfg: PlannerConfig, state: PlannerState, v_ref_W, f_hz, r_ss, T_rem_s
@@ -505,7 +352,7 @@ def nominal_plan(cfg: PlannerConfig, state: PlannerState, v_ref_W, f_hz, r_ss, T
     T_ss, T_ds = phase_durations(f_hz, r_ss)
     fwd_W, left_W = heading_axes(state.yaw_rad)
     step_W = jnp.asarray(v_ref_W, dtype) / f_hz
-    sides = _side_signs(state.swing_left, K, dtype)
+    sides = side_signs(state.swing_left, K, dtype)
     # lateral placement (heading frame, relative to the walking line): footstep k sits at
     # side_k w / 2 plus the stance foot's offset e from its own line position, decayed by
     # (1 - g)^k; g = 0 gives the stance-relative gait (each step +-w from its predecessor)
@@ -520,7 +367,7 @@ def nominal_plan(cfg: PlannerConfig, state: PlannerState, v_ref_W, f_hz, r_ss, T
     c0 = jnp.where(state.in_ss, state.p_stance_W, state.v1_W)
     c1 = state.p_stance_W
     slots = jnp.concatenate([c0[None], c1[None], footsteps], 0)
-    S_ss, S_ds = _selection_matrices(K)
+    S_ss, S_ds = selection_matrices(K)
     S = jnp.where(state.in_ss, jnp.asarray(S_ss, dtype), jnp.asarray(S_ds, dtype))
     v_W = S @ slots
     rest = jnp.where(state.in_ss, jnp.tile(jnp.stack([T_ds, T_ss]), K),
@@ -576,275 +423,6 @@ def gate_timing(cfg: PlannerConfig, f_hat_hz, r_hat, xi_step_W):
     f = jnp.clip(cfg.f_nom_hz + eta * f_hat_hz, cfg.f_min_hz, cfg.f_max_hz)
     r = jnp.clip(cfg.r_ss_nom + eta * r_hat, cfg.r_ss_min, cfg.r_ss_max)
     return f, r, eta
-
-
-def region_bounds(cfg: PlannerConfig, swing_left, dtype=jnp.float32):
-    """Box bounds on the footstep offsets d_k in their region frames.
-
-    Footstep k's offset from its predecessor, expressed in R_k (rotated by theta for k = 1):
-    x in [step_x_min_m, step_x_max_m]; y in [step_y_in_m, step_y_out_m] for a left foot and
-    [-step_y_out_m, -step_y_in_m] for a right foot.
-
-    Args:
-      cfg: planner configuration.
-      swing_left: [] bool, footstep 1 is a left foot.
-      dtype: floating dtype.
-
-    Returns:
-      (lb [K, 2], ub [K, 2]).
-    """
-    sides = _side_signs(swing_left, cfg.n_preview_steps, dtype)
-    y_lo = jnp.where(sides > 0, cfg.step_y_in_m, -cfg.step_y_out_m)
-    y_hi = jnp.where(sides > 0, cfg.step_y_out_m, -cfg.step_y_in_m)
-    x_lo = jnp.full_like(sides, cfg.step_x_min_m)
-    x_hi = jnp.full_like(sides, cfg.step_x_max_m)
-    return jnp.stack([x_lo, y_lo], -1), jnp.stack([x_hi, y_hi], -1)
-
-
-def _timing_window(cfg: PlannerConfig, state: PlannerState, T_ss, T_ds, T_rem_min_s=None):
-    """Allowed remaining time [lo, hi] of the current phase and its nominal value [s].
-
-    ``lo`` never drops below one sample ``dt_s``, so a phase always ends (``T_rem -> 0``).
-    ``T_rem_min_s`` (single support only; None: none) raises ``lo`` to it, but not beyond the
-    phase's longest remaining time ``T_ss_max_s - t``.
-    """
-    t = state.t_phase_s
-    T_min = jnp.where(state.in_ss, cfg.T_ss_min_s, cfg.T_ds_min_s)
-    T_max = jnp.where(state.in_ss, cfg.T_ss_max_s, cfg.T_ds_max_s)
-    lo = jnp.maximum(T_min - t, cfg.dt_s)
-    if T_rem_min_s is not None:
-        extra = jnp.minimum(jnp.asarray(T_rem_min_s, lo.dtype), T_max - t)
-        lo = jnp.where(state.in_ss, jnp.maximum(lo, extra), lo)
-    hi = jnp.maximum(T_max - t, lo + 1e-3)
-    T_nom = jnp.clip(jnp.where(state.in_ss, T_ss, T_ds) - t, lo, hi)
-    return lo, hi, T_nom
-
-
-def terminal_weight_scale(cfg: PlannerConfig) -> float:
-    """``exp(-2 K / (f_nom b))``: inverse squared DCM amplification over K nominal cycles.
-
-    Multiplying the terminal weight by it makes ``w_xi`` weigh the terminal DCM error as the
-    initial-DCM offset that would cause it (a constant per configuration, so the cost does not
-    jump at phase switches), which keeps the condensed Hessian well conditioned.
-    """
-    return math.exp(-2.0 * cfg.n_preview_steps / (cfg.f_nom_hz * cfg.b_s))
-
-
-def footstep_map(yaw_rad, theta_rad, p_stance_W, K: int, dtype):
-    """Footsteps as an affine map of the region-frame offsets: ``u = u0 + M d``.
-
-    ``p_k = p_{k-1} + R_k d_k`` with ``R_1 = R(yaw + theta)`` (footstep 1's region rotated by
-    theta about the stance foot) and ``R_k = R(yaw)`` for ``k >= 2``, from ``p_0 = p_stance``.
-
-    Args:
-      yaw_rad: [] heading [rad].
-      theta_rad: [] region rotation [rad].
-      p_stance_W: [2] stance foot [m].
-      K: number of previewed footsteps.
-      dtype: floating dtype.
-
-    Returns:
-      (u0_W [2K] the stance foot repeated [m], M [2K, 2K] block lower-triangular, blocks [K, 2, 2]
-      the rotations R_k).
-    """
-    R_h = rot2d(yaw_rad).astype(dtype)
-    blocks = [rot2d(yaw_rad + theta_rad).astype(dtype)] + [R_h] * (K - 1)
-    M = jnp.zeros((2 * K, 2 * K), dtype)
-    for k in range(K):
-        for j in range(k + 1):
-            M = M.at[2 * k:2 * k + 2, 2 * j:2 * j + 2].set(blocks[j])
-    return jnp.tile(p_stance_W, K), M, jnp.stack(blocks)
-
-
-def first_phase_dcm(in_ss, c0_W, c1_W, xi1_W, T_lin_s, b):
-    """End DCM of the first (current) phase as an affine function of its timing variable tau:
-    ``xi_2 = e_const + e_lin tau``.
-
-    Single support (paper eq. DCM1SS, exact): ``tau = gamma``, ``xi_2 = (1 - gamma) p + gamma
-    xi_1`` with ``p = c1`` the stance foot. Double support (paper eq. DCMLinConst): ``tau = T``,
-    ``xi_2 ~ (alpha_l v_1 + beta_l p_{j+1} + gamma_l xi_1) T + (alpha_c v_1 + ...)``, the
-    coefficients linearised about ``T_lin`` (``ds_coefficients_linear``).
-
-    Args:
-      in_ss: [] bool.
-      c0_W, c1_W: [2] the first phase's VRP start (current VRP in DS) and the stance foot [m].
-      xi1_W: [2] DCM start xi_1 [m].
-      T_lin_s: [] DS linearisation point [s].
-      b: time constant [s].
-
-    Returns:
-      (e_const [2], e_lin [2]).
-    """
-    (ac, bc, gc), (al, bl, gl) = ds_coefficients_linear(T_lin_s, b)
-    e_lin_ds = al * c0_W + bl * c1_W + gl * xi1_W
-    e_const_ds = ac * c0_W + bc * c1_W + gc * xi1_W - e_lin_ds * T_lin_s
-    e_lin = jnp.where(in_ss, xi1_W - c1_W, e_lin_ds)
-    e_const = jnp.where(in_ss, c1_W, e_const_ds)
-    return e_const, e_lin
-
-
-def terminal_dcm_map(cfg: PlannerConfig, nom: NominalPlan, e_const, e_lin, u0_W, M):
-    """The terminal DCM ``xi_n = J x + r0`` of the decision ``x = [tau, d]`` (condensed QP).
-
-    The remaining phases (fixed durations) map ``xi_2`` and the VRP waypoints ``v_2..`` to
-    ``xi_n`` (``recursion_weights``); the waypoints select from ``(c0, c1, u_1..u_K)``.
-
-    Args:
-      cfg: planner configuration.
-      nom: nominal plan of this tick.
-      e_const, e_lin: [2] the first phase's ``xi_2 = e_const + e_lin tau`` (``first_phase_dcm``).
-      u0_W: [2K], M: [2K, 2K] the footstep map (``footstep_map``).
-
-    Returns:
-      (J [2, n], r0 [2]) with n = 2K + 1.
-    """
-    dtype = u0_W.dtype
-    phi_r, psi_r = recursion_weights(nom.T_phases_s[1:], cfg.b_s)
-    w_slots = psi_r @ nom.selection[1:]  # [K + 2]
-    B_u = jnp.kron(w_slots[2:][None, :], jnp.eye(2, dtype=dtype))  # [2, 2K]
-    r0 = phi_r * e_const + w_slots[0] * nom.slots_W[0] + w_slots[1] * nom.slots_W[1] + B_u @ u0_W
-    J = jnp.concatenate([(phi_r * e_lin)[:, None], B_u @ M], axis=1)
-    return J, r0
-
-
-def timing_bounds(cfg: PlannerConfig, in_ss, T_lo_s, T_hi_s, T_nom_s, T_lin_s, b):
-    """Target and bounds of the timing variable: ``tau = gamma = exp(T / b)`` in SS (the paper's
-    ``e^{T_min/b} <= gamma <= e^{T_max/b}``) or ``tau = T`` in DS, where the window is also held
-    within ``ds_lin_max_dev_s`` of the linearisation point.
-
-    Returns:
-      (tau_d [], tau_lo [], tau_hi []).
-    """
-    tau_d = jnp.where(in_ss, jnp.exp(T_nom_s / b), T_nom_s)
-    ds_lo = jnp.maximum(T_lo_s, T_lin_s - cfg.ds_lin_max_dev_s)
-    ds_hi = jnp.minimum(T_hi_s, T_lin_s + cfg.ds_lin_max_dev_s)
-    tau_lo = jnp.where(in_ss, jnp.exp(T_lo_s / b), ds_lo)
-    tau_hi = jnp.where(in_ss, jnp.exp(T_hi_s / b), ds_hi)
-    return tau_d, tau_lo, jnp.maximum(tau_hi, tau_lo * (1 + 1e-6) + 1e-6)
-
-
-def step_cost(cfg: PlannerConfig, in_ss, tau_d, M, du0_W, J, r0, xi_end_des_W):
-    """Hessian and gradient of the paper's cost (eqs. qpSS / qpDS) in ``x = [tau, d]``:
-    ``w_tau (tau - tau_d)^2 + w_step ||u - u_d||^2 + w_xi ||xi_n - xi_n,d||^2``.
-
-    ``w_tau`` is ``w_gamma`` (SS) or ``w_T`` (DS); ``w_xi`` is scaled by
-    ``terminal_weight_scale`` with ``normalize_terminal_weight``.
-
-    Args:
-      cfg: planner configuration.
-      in_ss: [] bool.
-      tau_d: [] timing target.
-      M: [2K, 2K] footstep map; du0_W: [2K] ``u0 - u_d`` [m].
-      J: [2, n], r0: [2] terminal DCM map; xi_end_des_W: [2] its target [m].
-
-    Returns:
-      (H [n, n], g [n]) of ``1/2 x'Hx + g'x``.
-    """
-    n = J.shape[1]
-    dtype = J.dtype
-    w_xi = cfg.w_xi * (terminal_weight_scale(cfg) if cfg.normalize_terminal_weight else 1.0)
-    w_tau = jnp.where(in_ss, cfg.w_gamma, cfg.w_T)
-    e_tau = jnp.zeros((n,), dtype).at[0].set(1.0)
-    P_d = jnp.zeros((n, n - 1), dtype).at[1:].set(jnp.eye(n - 1, dtype=dtype))  # x -> d
-    H = 2.0 * (w_tau * jnp.outer(e_tau, e_tau) + cfg.w_step * P_d @ M.T @ M @ P_d.T
-               + w_xi * J.T @ J)
-    g = 2.0 * (-w_tau * tau_d * e_tau + cfg.w_step * P_d @ (M.T @ du0_W)
-               + w_xi * J.T @ (r0 - xi_end_des_W))
-    return H, g
-
-
-def pin_timing(H, g, lb, ub, tau_fix):
-    """The QP with tau fixed at ``tau_fix`` (RL mode): its coupling moves into g, and an
-    identity row with a box around ``tau_fix`` keeps the problem's shape (exact for the other
-    variables).
-
-    Returns:
-      (H, g, lb, ub).
-    """
-    g = g + H[:, 0] * tau_fix
-    H = H.at[0, :].set(0.0).at[:, 0].set(0.0).at[0, 0].set(1.0)
-    return H, g.at[0].set(-tau_fix), lb.at[0].set(tau_fix - 1.0), ub.at[0].set(tau_fix + 1.0)
-
-
-def build_step_qp(cfg: PlannerConfig, state: PlannerState, nom: NominalPlan, xi1_W, theta_rad,
-                  *, T_lo_s, T_hi_s, T_nom_s, T_lin_s, adapt_timing: bool = True,
-                  T_fixed_s=None) -> StepQP:
-    """Condensed step-and-timing QP (paper eqs. qpSS / qpDS) as a box QP.
-
-    Args:
-      cfg: planner configuration.
-      state: planner state.
-      nom: nominal plan of this tick (its first duration is ignored here).
-      xi1_W: [2] DCM start xi_1 = xi_1,d + xi_step [m].
-      theta_rad: [] rotation of footstep 1's region about the stance foot [rad].
-      T_lo_s, T_hi_s: [] allowed remaining time [s].
-      T_nom_s: [] nominal remaining time (timing cost target) [s].
-      T_lin_s: [] DS linearisation point [s].
-      adapt_timing: static; False pins tau (RL mode, timing term off).
-      T_fixed_s: [] remaining time to pin to when ``adapt_timing`` is False [s].
-
-    Returns:
-      StepQP.
-    """
-    K = cfg.n_preview_steps
-    b = cfg.b_s
-    dtype = xi1_W.dtype
-    u0, M, blocks = footstep_map(state.yaw_rad, theta_rad, state.p_stance_W, K, dtype)
-    e_const, e_lin = first_phase_dcm(state.in_ss, nom.slots_W[0], nom.slots_W[1], xi1_W,
-                                     T_lin_s, b)
-    J, r0 = terminal_dcm_map(cfg, nom, e_const, e_lin, u0, M)
-    tau_d, tau_lo, tau_hi = timing_bounds(cfg, state.in_ss, T_lo_s, T_hi_s, T_nom_s, T_lin_s, b)
-    H, g = step_cost(cfg, state.in_ss, tau_d, M, u0 - nom.footsteps_W.reshape(-1), J, r0,
-                     nom.xi_end_W)
-    d_lb, d_ub = region_bounds(cfg, state.swing_left, dtype)
-    lb = jnp.concatenate([jnp.reshape(tau_lo, (1,)), d_lb.reshape(-1)])
-    ub = jnp.concatenate([jnp.reshape(tau_hi, (1,)), d_ub.reshape(-1)])
-    if not adapt_timing:
-        tau_d = jnp.where(state.in_ss, jnp.exp(T_fixed_s / b), T_fixed_s)
-        H, g, lb, ub = pin_timing(H, g, lb, ub, tau_d)
-
-    # nominal offsets d_k = R_k' (u_k,d - u_k-1,d): M is block lower-triangular, no solve needed
-    prev = jnp.concatenate([state.p_stance_W[None], nom.footsteps_W[:-1]], 0)
-    d_nom = jnp.einsum("kji,kj->ki", blocks, nom.footsteps_W - prev).reshape(-1)
-    x_nom = jnp.concatenate([jnp.reshape(tau_d, (1,)), jnp.clip(d_nom, d_lb.reshape(-1),
-                                                                d_ub.reshape(-1))])
-    x_nom = x_nom.at[0].set(jnp.clip(x_nom[0], lb[0], ub[0]))
-    return StepQP(*(a.astype(dtype) for a in (H, g, lb, ub, x_nom, u0, M, J, r0)))
-
-
-def step_time_from_gamma(gamma, b):
-    """Step time of the exact single-support timing: ``T* = b ln(gamma)`` (section III-B.2).
-
-    Args:
-      gamma: [...] the QP's ``gamma = exp(T / b)`` (values below 1 + 1e-12 are raised to it).
-      b: time constant [s].
-
-    Returns:
-      [...] T* [s].
-    """
-    return b * jnp.log(jnp.maximum(gamma, 1.0 + 1e-12))
-
-
-def next_sample_references(v1_W, v2_W, xi1_W, T_rem_s, t_s, b):
-    """VRP and DCM references ``t_s`` into the current phase (paper eqs. currVRP and xiref):
-
-    ``v(t_s) = (1 - t_s / T_rem) v_1 + (t_s / T_rem) v_2`` and
-    ``xi(t_s) = alpha(t_s) v_1 + beta(t_s) v_2 + gamma(t_s) xi_1`` with the coefficients of
-    ``phase_coefficients(t_s, T_rem, b)``.
-
-    Args:
-      v1_W, v2_W: [D] the phase's VRP start and end waypoints [m].
-      xi1_W: [D] DCM start of the phase [m].
-      T_rem_s: [] phase (remaining) duration [s].
-      t_s: [] sample time [s].
-      b: time constant [s].
-
-    Returns:
-      (v_ref_W [D], xi_ref_W [D]) [m].
-    """
-    v_next = (1.0 - t_s / T_rem_s) * v1_W + (t_s / T_rem_s) * v2_W
-    al, be, ga = phase_coefficients(t_s, T_rem_s, b)
-    return v_next, al * v1_W + be * v2_W + ga * xi1_W
 
 
 # ----------------------------------------------------------------------------------------------
@@ -933,8 +511,7 @@ class StepProblem(NamedTuple):
 
 
 def step_problem(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_hz=None,
-                 r_ss=None, theta_rad=0.0, adapt_timing: bool = True,
-                 T_rem_min_s=None) -> StepProblem:
+                 r_ss=None, theta_rad=0.0, adapt_timing: bool = True) -> StepProblem:
     """Nominal plan, ankle/step split and the step-and-timing QP of one tick (no solve).
 
     Arguments as ``plan_tick``. Exposed so that tests and tools can inspect (or solve with
@@ -952,7 +529,7 @@ def step_problem(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *,
     xi_meas = jnp.asarray(xi_meas_W, dtype)[:2]
     v_ref_W = jnp.asarray(v_ref_W, dtype)[:2]
     T_ss, T_ds = phase_durations(f, r)
-    T_lo, T_hi, T_nom = _timing_window(cfg, state, T_ss, T_ds, T_rem_min_s)
+    T_lo, T_hi, T_nom = timing_window(cfg, state, T_ss, T_ds)
     T_cur = jnp.clip(state.T_rem_s, T_lo, T_hi) if adapt_timing else T_nom
     nom = nominal_plan(cfg, state, v_ref_W, f, r, T_cur)
     xi_ankle, xi_step = split_dcm_error(cfg, xi_meas - nom.xi_W[0], state.yaw_rad,
@@ -964,8 +541,8 @@ def step_problem(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *,
 
 
 def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_hz=None,
-              r_ss=None, theta_rad=0.0, adapt_timing: bool = True, advance: bool = True,
-              T_rem_min_s=None) -> tuple[PlannerState, PlanRefs]:
+              r_ss=None, theta_rad=0.0, adapt_timing: bool = True, advance: bool = True
+              ) -> tuple[PlannerState, PlanRefs]:
     """One planner tick at ``1 / dt_s``: the single documented entry point.
 
     Baseline mode (the paper's model-based method): ``adapt_timing=True``, ``theta_rad=0`` and
@@ -984,9 +561,6 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
       adapt_timing: static; the QP's timing term on (baseline) or pinned (RL).
       advance: static; advance time by ``dt_s`` and switch phases at the planned time. A
         controller that switches on touchdown passes False and calls ``advance_phase``.
-      T_rem_min_s: [] or None; in single support, a lower bound [s] on the remaining time
-        (e.g. the time the swing foot needs to reach the footstep), within the phase's
-        longest remaining time ``T_ss_max_s - t_phase_s``; ignored in double support.
 
     Returns:
       (new PlannerState, PlanRefs).
@@ -995,14 +569,12 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
       ValueError: for static ``f_hz <= 0``, ``r_ss`` outside (0, 1) or ``|theta_rad| > pi/2``.
     """
     prob = step_problem(cfg, state, xi_meas_W, v_ref_W, f_hz=f_hz, r_ss=r_ss,
-                        theta_rad=theta_rad, adapt_timing=adapt_timing,
-                        T_rem_min_s=T_rem_min_s)
+                        theta_rad=theta_rad, adapt_timing=adapt_timing)
     dtype = state.p_stance_W.dtype
     b = cfg.b_s
     nom, qp, xi1, f, r = prob.nominal, prob.qp, prob.xi1_W, prob.f_hz, prob.r_ss
     T_lo, T_hi, T_cur = prob.T_lo_s, prob.T_hi_s, prob.T_lin_s
-    res = qp_jax.solve_box_qp(qp.H, qp.g, qp.lb, qp.ub, max_iter=cfg.qp_max_iter,
-                              loop=cfg.qp_loop)
+    res = qp_jax.solve_box_qp(qp.H, qp.g, qp.lb, qp.ub, **dataclasses.asdict(cfg.solver))
     x = jnp.where(res.converged, res.x, qp.x_nom)
     tau = x[0]
     T_star = jnp.where(state.in_ss, step_time_from_gamma(tau, b), tau)

@@ -5,9 +5,10 @@ A policy folder (``assets/policies/<name>/``, written by ``training.export``) ho
   - ``policy.msgpack``: the observation normaliser and the actor's parameters (the leaves of
     the pytree ``(normalizer, policy_params)`` and a JSON header), ``flax.serialization``
     msgpack, written atomically;
-  - ``config.json``: the resolved training configuration (sections ppo, env, bank, run, and
-    controller: the ``controller.ControllerConfig`` it was trained with; a folder without that
-    section was trained with the defaults);
+  - ``config.json``: the resolved configuration it was made with: the sections of a
+    ``config.Setup`` (planner, wbc, controller, env, rule: every field's value, so the policy
+    acts through the controller it was trained on whatever the code's defaults become) and the
+    training's (ppo, bank, run);
   - ``metrics.json``: what the run reached (policy steps, wall time, device, commit, date;
     a clone made by ``training.imitation`` has ``kind`` = ``imitation`` and 0 policy steps);
   - ``training_curve.png`` and a ``README.md``.
@@ -21,9 +22,9 @@ observation, action map and eta gating, 20 ticks of 1 ms per action), but with a
 schedule (``envs.pushes.Pushes``, any number of slots) and keeping a ``TickLog`` sample every
 ``SimConfig.log_every`` ticks, so ``simulate`` and ``evaluate`` read an RL run as they read a
 baseline one. ``Policy.make_sim`` builds the simulation a policy acts through (its controller
-mode and controller settings); ``PolicyDriver`` refuses any other. A policy needs a tick's log
-to observe: the first policy step of a run (20 ms) applies the nominal action 0, then the
-policy acts every 20 ms.
+mode and settings: ``Policy.setup``); ``PolicyDriver`` refuses any other. A policy needs a
+tick's log to observe: the first policy step of a run (20 ms) applies the nominal action 0,
+then the policy acts every 20 ms.
 """
 
 from __future__ import annotations
@@ -39,10 +40,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from kangaroo_mjx.controller import ControllerConfig, StepParams, WalkingController
-from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PushRecoveryConfig, PushRecoveryEnv
+from kangaroo_mjx import config as config_lib
+from kangaroo_mjx.controller import StepParams
+from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PushRecoveryEnv
 from kangaroo_mjx.envs.pushes import Pushes
-from kangaroo_mjx.envs.walking_sim import SimConfig, SimState, TickLog, WalkingSim
+from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 POLICY_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
@@ -52,6 +54,10 @@ POLICY_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "polici
 DEFAULT_POLICY = POLICY_DIR / "capture-region-bc-path"
 POLICY_FILE = "policy.msgpack"
 FORMAT = "kangaroo_mjx-policy-1"
+
+
+# Brax's modules are imported in the functions that use them: they import MJX, whose import
+# prints to stdout unless robot.py (imported through the modules above) has done it first
 
 
 def _networks(obs_size: int, act_size: int, ppo_cfg: dict):
@@ -80,7 +86,7 @@ def save_policy(path, normalizer, policy_params, config: dict, metrics: dict) ->
       path: the folder (created).
       normalizer: Brax ``RunningStatisticsState`` of the observations.
       policy_params: the actor's parameters.
-      config: the resolved training configuration (with a ``ppo`` and an ``env`` section).
+      config: the resolved configuration (a ``config.Setup``'s sections and ``ppo``).
       metrics: JSON-able facts of the run (steps, wall time, device, commit, ...).
     """
     path = pathlib.Path(path)
@@ -97,35 +103,16 @@ def save_policy(path, normalizer, policy_params, config: dict, metrics: dict) ->
     return path
 
 
-def make_policy_sim(controller_cfg: ControllerConfig, sim_mode: str, m=None, *, wbc_cfg=None,
-                    **sim_kw) -> WalkingSim:
-    """The ``WalkingSim`` a policy acts through: its controller settings and mode.
-
-    Args:
-      controller_cfg: the controller settings.
-      sim_mode: the ``SimConfig.mode``.
-      m: MuJoCo model (default: ``robot.load_model()``).
-      wbc_cfg: a ``wbc_jax.WBCConfig`` instead of the model's default one (diagnostics, e.g.
-        more QP iterations); None: the default.
-      **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
-    """
-    from kangaroo_mjx.robot import load_model
-
-    m = m if m is not None else load_model()
-    return WalkingSim(m, WalkingController(m, wbc_cfg=wbc_cfg, cfg=controller_cfg),
-                      SimConfig(mode=sim_mode, **sim_kw))
-
-
 class Policy:
-    """A trained actor: ``act(obs) -> action`` (deterministic), with its training config.
+    """A trained actor: ``act(obs) -> action`` (deterministic), with its configuration.
 
     Attributes:
       path: the policy folder.
-      config: its resolved training configuration (dict).
-      env_cfg: the environment settings it was trained with (``PushRecoveryConfig``).
+      config: its resolved configuration (dict).
+      setup: the ``config.Setup`` it acts through (planner, WBC, controller, environment).
+      env_cfg: ``setup.env``, the environment settings it was trained with.
       metrics: its ``metrics.json``.
       sim_mode: the ``SimConfig.mode`` it acts through (``env_cfg.controller_mode``).
-      controller_cfg: the ``ControllerConfig`` it acts through (section ``controller``).
     """
 
     def __init__(self, path, normalizer, params, networks, config: dict, metrics: dict):
@@ -134,9 +121,10 @@ class Policy:
         self.path = pathlib.Path(path)
         self.config = config
         self.metrics = metrics
-        self.env_cfg = PushRecoveryConfig(**config["env"])
+        self.setup = config_lib.Setup.from_dict(
+            {k: config[k] for k in config_lib.SECTIONS if k in config})
+        self.env_cfg = self.setup.env
         self.sim_mode = self.env_cfg.controller_mode
-        self.controller_cfg = ControllerConfig(**config.get("controller", {}))
         self._normalizer, self._params = normalizer, params
         self._infer = ppo_networks.make_inference_fn(networks)((normalizer, params),
                                                                deterministic=True)
@@ -179,6 +167,15 @@ class Policy:
                       zip(leaves, ref, strict=True)])
         return cls(path, normalizer, params, networks, config, metrics)
 
+    def with_setup(self, setup) -> Policy:
+        """This policy acting through other controller settings (a ``config.Setup``; its
+        environment's controller mode and action map included), e.g. to measure it on a
+        changed controller. The folder's files are not touched."""
+        new = object.__new__(Policy)
+        new.__dict__.update(self.__dict__)
+        new.setup, new.env_cfg, new.sim_mode = setup, setup.env, setup.env.controller_mode
+        return new
+
     def make_sim(self, m=None, **sim_kw) -> WalkingSim:
         """A ``WalkingSim`` this policy acts through: its controller mode and settings.
 
@@ -186,7 +183,7 @@ class Policy:
           m: MuJoCo model (default: ``robot.load_model()``).
           **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
         """
-        return make_policy_sim(self.controller_cfg, self.sim_mode, m, **sim_kw)
+        return self.setup.sim(m=m, **sim_kw)
 
     @property
     def name(self) -> str:
@@ -234,19 +231,23 @@ class PolicyDriver:
         step).
 
     Raises:
-      ValueError: if the simulation is not in the policy's mode or does not use its controller
-        settings (``Policy.make_sim`` builds one that does), or its ``log_every`` does not
-        divide the policy's ticks per step.
+      ValueError: if the simulation is not in the policy's mode or does not use its planner,
+        WBC and controller settings (``Policy.make_sim`` builds one that does), or its
+        ``log_every`` does not divide the policy's ticks per step.
     """
 
     def __init__(self, sim: WalkingSim, policy: Policy):
         if sim.cfg.mode != policy.sim_mode:
             raise ValueError(f"the policy {policy.path} acts through a {policy.sim_mode!r} "
                              f"simulation (SimConfig.mode), got {sim.cfg.mode!r}")
-        if sim.ctl.cfg != policy.controller_cfg:
-            raise ValueError(f"the policy {policy.path} acts through a controller with "
-                             f"{policy.controller_cfg}, the simulation's has {sim.ctl.cfg} "
-                             f"(build it with Policy.make_sim)")
+        su = policy.setup
+        for name, mine, theirs in (("planner", sim.ctl.planner_cfg, su.planner),
+                                   ("wbc", sim.ctl.wbc_cfg, su.wbc),
+                                   ("controller", sim.ctl.cfg, su.controller)):
+            if mine != theirs:
+                raise ValueError(f"the policy {policy.path} acts through other {name} "
+                                 f"settings than the simulation's (build it with "
+                                 f"Policy.make_sim)")
         self.env = PushRecoveryEnv(sim, None, policy.env_cfg)  # observation and action map
         self.sim = sim
         self.policy = policy

@@ -19,11 +19,7 @@ them:
 1. ``_problem``: static checks (shapes, options) and dtype; ``_input_status``: the value checks
    (finite data, consistent bounds, convexity, structure) as a status, since values may be
    traced;
-2. ``_jacobi_scale``: ``x = D x~`` with a unit diagonal of the scaled Hessian, undone on output
-   (``scaling="jacobi"``, the default); or ``_ruiz_scale`` (``scaling="ruiz"``): Ruiz
-   equilibration of the KKT matrix ``[H A' E'; A 0 0; E 0 0]``, the variables and the rows
-   scaled so that each of its columns has an infinity norm near 1, the multipliers unscaled on
-   output;
+2. ``_jacobi_scale``: ``x = D x~`` with a unit diagonal of the scaled Hessian, undone on output;
 3. ``_Inequalities``: the operators ``C x``, ``C' v`` and ``|C|' |v|`` over the live rows
    (``C`` itself is never formed);
 4. ``_starting_point``: ``start="bounds"``, ``x`` inside the finite bounds with unit slacks
@@ -31,18 +27,12 @@ them:
    weights, slacks and duals shifted into the positive orthant (below);
 5. ``_convergence``: residuals measured against the magnitudes of their summed terms (``|Cx|``,
    ``|s|``, ``|d|``; ``|H||x|``, ``|C'||z|``, ``|g|``), so that float32 can meet the
-   tolerances above its rounding floor. The mean complementarity must reach ``eps_abs``; with
-   ``gap_rel=True``, ``eps_abs + eps_rel * max(|x'Hx|, |g'x|, |d'z|, |b_eq'y|) / (live rows)``
-   instead, a duality-gap test relative to the objective's terms (as PIQP's). The absolute
-   test is the default: on the WBC's captured states in float64 it meets the 1e-5 relative
-   error against PIQP of tests/test_wbc_jax.py, where the relative one stops at 4.8e-5 (in
-   the contact coefficients, variables of little curvature). But on QPs with multipliers of
-   1e4 and more the absolute test asks for slacks that the Newton solves can no longer
-   resolve, and the iterates break down before it is met (docs/benchmarks.md, "The failed
-   WBC solves do not decide the falls");
-6. one KKT factory per Newton mode (``_dense_kkt``, ``_structured_kkt_factor``,
-   ``_structured_kkt_map``): each returns the Newton solve of one iteration and its residual for
-   one step of iterative refinement;
+   tolerances above its rounding floor. The mean complementarity must reach ``eps_abs`` (an
+   absolute test: on the WBC's captured states in float64 it meets the 1e-5 relative error
+   against PIQP of tests/test_wbc_jax.py; on QPs with multipliers of 1e4 and more it asks for
+   slacks that the Newton solves can no longer resolve, where ``keep_best`` helps, below);
+6. one KKT factory per Newton mode (``_dense_kkt``, ``_structured_kkt``): each returns the
+   Newton solve of one iteration and its residual for one step of iterative refinement;
 7. ``_mehrotra_step``: predictor, centring, corrector and the step to the boundary.
 
 A lane whose residuals meet the tolerances is frozen (it takes zero steps from then on), which
@@ -73,22 +63,16 @@ once per solve. Each iteration solves the augmented system with ``lam = W A dx``
     [B  A'  ] [dx ]   [r]        lam = S^-1 A B^-1 r,   S = A B^-1 A' + W^-1   [m x m]
     [A -W^-1] [lam] = [0],       dx  = B^-1 (r - A' lam)
 
-(the Woodbury identity), so an iteration factorises ``m x m`` instead of ``n x n`` (the WBC: 12
-torque rows against 50 variables). With equality rows E, ``"stacked"`` puts them under A in
-the same Schur complement, ``[A; E] B^-1 [A; E]' + blockdiag(W^-1, reg I)`` (the WBC: 18 x 18),
-so an iteration makes one factorisation and no separate ``p x p`` one (fewer operations:
-docs/benchmarks.md). The row products ``A dx`` that the multiplier steps need are
-taken as ``W^-1 lam``: formed as ``A dx`` they would carry a cancellation error that a large w
-(an active row) amplifies. ``kkt_form`` chooses how the four solves of an iteration are done:
-``"factor"`` applies B^-1 and S^-1 through their factors (fewest flops), ``"map"`` first forms
-the whole solution map ``[r; r_eq] -> [dx; lam; dy]`` as one matrix, so each solve is a single
-mat-vec (fewer, larger operations, for devices where an iteration costs its number of kernels).
-In float64 the iterates are those of the dense path. The structure is checked at run time
-(exact zeros of H off the head and off the diagonal, infinite head bounds) and a mismatch is
-reported as ``INVALID_STRUCTURE``, never solved wrongly. On random problems with strongly
-active two-sided general rows the structured path is less accurate than the dense one in
-float32 (tests/test_qp_jax.py checks it in float64; the WBC's own float32 accuracy is checked
-in tests/test_wbc_jax.py).
+(the Woodbury identity), with the equality rows E under A in the same Schur complement, ``[A; E]
+B^-1 [A; E]' + blockdiag(W^-1, reg I)``, so an iteration factorises one ``(m + p) x (m + p)``
+matrix instead of ``n x n`` (the WBC: 18 x 18 against 50 x 50). The row products ``A dx`` that
+the multiplier steps need are taken as ``W^-1 lam``: formed as ``A dx`` they would carry a
+cancellation error that a large w (an active row) amplifies. In float64 the iterates are those
+of the dense path. The structure is checked at run time (exact zeros of H off the head and off
+the diagonal, infinite head bounds) and a mismatch is reported as ``INVALID_STRUCTURE``, never
+solved wrongly. On random problems with strongly active two-sided general rows the structured
+path is less accurate than the dense one in float32 (tests/test_qp_jax.py checks it in float64;
+the WBC's own float32 accuracy is checked in tests/test_wbc_jax.py).
 
 Starting point ``start="lsq"`` (the cold start of CVXOPT's ``coneqp``): one Newton solve with
 unit weights ``w = 1`` on every live row gives the ``x`` that minimises ``1/2 x'Hx + g'x +
@@ -140,12 +124,6 @@ from kangaroo_mjx.validation import check_bool
 
 LOOPS = ("while", "fixed")
 STARTS = ("bounds", "lsq")
-# which of an iteration's two Newton solves get one step of iterative refinement
-REFINES = ("both", "corrector", "none")
-KKT_FORMS = ("factor", "map", "stacked")
-# variable (and row) scaling before the iterations: "jacobi" (unit Hessian diagonal) or "ruiz"
-SCALINGS = ("jacobi", "ruiz")
-RUIZ_PASSES = 10
 # jax.default_matmul_precision names accepted by ``matmul_precision``
 MATMUL_PRECISIONS = ("highest", "high", "default")
 
@@ -220,16 +198,12 @@ class SolverOptions:
       reg: Newton-matrix regularisation; None = 1e-12 (float64) or 1e-7 (float32).
       loop: ``"while"`` or ``"fixed"``.
       dense_head: None or the size k of H's dense head (structured Newton solve).
-      kkt_form: ``"factor"``, ``"map"`` or ``"stacked"`` (structured solve only).
       matmul_precision: one of ``MATMUL_PRECISIONS``.
       unroll_max_n: factorisations of size <= this are unrolled (``qp_linalg.chol_inv``).
       chunk_cpu_lapack: factorise vmapped batches in inline-sized chunks on the CPU.
       start: ``"bounds"`` or ``"lsq"`` (the starting point, module docstring).
-      refine: ``"both"``, ``"corrector"`` or ``"none"``: the Newton solves of an iteration
-        (predictor, corrector) that get one step of iterative refinement.
-      scaling: ``"jacobi"`` or ``"ruiz"`` (module docstring, step 2).
+      refine: one step of iterative refinement after each Newton solve of an iteration.
       keep_best: return the best iterate of an unsolved lane instead of its last.
-      gap_rel: the duality-gap test relative to the objective's terms (step 5).
     """
 
     max_iter: int = 30
@@ -238,15 +212,12 @@ class SolverOptions:
     reg: float | None = None
     loop: str = "while"
     dense_head: int | None = None
-    kkt_form: str = "factor"
     matmul_precision: str = "highest"
     unroll_max_n: int = qp_linalg.UNROLL_MAX_N
     chunk_cpu_lapack: bool = True
     start: str = "bounds"
-    refine: str = "both"
-    scaling: str = "jacobi"
+    refine: bool = True
     keep_best: bool = False
-    gap_rel: bool = False
 
     def resolve(self, n: int, dtype) -> SolverOptions:
         """These options with the dtype defaults filled in, checked for ``n`` variables.
@@ -262,16 +233,10 @@ class SolverOptions:
         k = self.dense_head
         if k is not None and (isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= n):
             raise ValueError(f"dense_head must be None or an int in [0, {n}], got {k!r}")
-        if self.refine not in REFINES:
-            raise ValueError(f"refine must be one of {REFINES}, got {self.refine!r}")
         if self.start not in STARTS:
             raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
-        if self.scaling not in SCALINGS:
-            raise ValueError(f"scaling must be one of {SCALINGS}, got {self.scaling!r}")
-        for name in ("keep_best", "gap_rel"):
+        for name in ("refine", "keep_best", "chunk_cpu_lapack"):
             check_bool(name, getattr(self, name))
-        if self.kkt_form not in KKT_FORMS:
-            raise ValueError(f"kkt_form must be one of {KKT_FORMS}, got {self.kkt_form!r}")
         check_matmul_precision("matmul_precision", self.matmul_precision)
         if isinstance(self.unroll_max_n, bool) or not isinstance(self.unroll_max_n, int) \
                 or self.unroll_max_n < 0:
@@ -280,8 +245,7 @@ class SolverOptions:
         reg = (1e-12 if dtype == jnp.float64 else 1e-7) if self.reg is None else self.reg
         return dataclasses.replace(
             self, eps_abs=d_abs if self.eps_abs is None else float(self.eps_abs),
-            eps_rel=d_rel if self.eps_rel is None else float(self.eps_rel), reg=float(reg),
-            chunk_cpu_lapack=bool(self.chunk_cpu_lapack))
+            eps_rel=d_rel if self.eps_rel is None else float(self.eps_rel), reg=float(reg))
 
 
 def solve_box_qp(H, g, lb, ub, **options) -> QPResult:
@@ -317,11 +281,8 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         ``max_iter`` iterations);
         ``dense_head``: None (a dense n x n factorisation per iteration) or k in [0, n]: H is
         ``blockdiag(H[:k, :k], diagonal)`` and the first k variables have no finite bounds;
-        the Newton systems are then solved through H's head and an m x m Woodbury correction
-        (checked at run time: status ``INVALID_STRUCTURE``);
-        ``kkt_form``: with ``dense_head``, ``"factor"`` (through the factors, fewest flops) or
-        ``"map"`` (the solution map formed as one matrix, then one mat-vec per solve) or
-        ``"stacked"`` (the equality rows in the general rows' Schur complement);
+        the Newton systems are then solved through H's head and one (m + p) x (m + p)
+        Woodbury correction (checked at run time: status ``INVALID_STRUCTURE``);
         ``matmul_precision``: one of ``MATMUL_PRECISIONS``, the precision of every float32
         matrix product in the solve; ``"default"`` leaves it to the platform (TF32 on recent
         NVIDIA GPUs);
@@ -329,13 +290,9 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         ``start``: ``"bounds"`` (default: x inside the bounds, unit slacks and duals) or
         ``"lsq"`` (the least-squares point of a unit-weight Newton system, shifted; module
         docstring);
-        ``refine``: ``"both"`` (default), ``"corrector"`` or ``"none"``, the Newton solves of
-        an iteration that get one step of iterative refinement (the predictor's direction only
-        sets the centring and the second-order term, the corrector's is the step taken);
-        ``scaling``: ``"jacobi"`` (default) or ``"ruiz"`` (rows scaled too);
-        ``keep_best``: False (default) or True, an unsolved lane returns its best iterate;
-        ``gap_rel``: False (default: the mean complementarity below ``eps_abs``) or True (a
-        duality gap relative to the objective's terms).
+        ``refine``: True (default) or False, one step of iterative refinement after each
+        Newton solve;
+        ``keep_best``: False (default) or True, an unsolved lane returns its best iterate.
 
     Returns:
       QPResult.
@@ -465,41 +422,6 @@ def _jacobi_scale(prob: QP, tiny) -> tuple[QP, jax.Array]:
     return scaled, Dv
 
 
-def _ruiz_scale(prob: QP, tiny) -> tuple[QP, jax.Array, jax.Array, jax.Array]:
-    """Ruiz equilibration of the KKT matrix ``[H A' E'; A 0 0; E 0 0]`` (``RUIZ_PASSES``
-    passes): ``x = Dv x~``, the general rows multiplied by ``Er``, the equality rows by ``Ee``,
-    so that every column and row of the scaled KKT matrix has an infinity norm near 1. Each
-    factor of a pass is ``1 / sqrt(norm)``, clipped to [1e-4, 1e4] (1 for an empty column or
-    row).
-
-    Returns:
-      (the scaled problem, Dv [n], Er [m], Ee [p]).
-    """
-    n, m, p = prob.g.shape[0], prob.A.shape[0], prob.A_eq.shape[0]
-    dtype = prob.g.dtype
-    H, A, E = prob.H, prob.A, prob.A_eq
-    Dv, Er, Ee = jnp.ones((n,), dtype), jnp.ones((m,), dtype), jnp.ones((p,), dtype)
-
-    def factor(norm):
-        return jnp.where(norm > tiny, jnp.clip(1.0 / jnp.sqrt(jnp.maximum(norm, tiny)),
-                                               1e-4, 1e4), 1.0)
-
-    for _ in range(RUIZ_PASSES):
-        col = jnp.maximum(jnp.max(jnp.abs(H), 0),
-                          jnp.maximum(jnp.max(jnp.abs(A), 0, initial=0.0),
-                                      jnp.max(jnp.abs(E), 0, initial=0.0)))
-        dv = factor(col)
-        er = factor(jnp.max(jnp.abs(A), 1, initial=0.0))
-        ee = factor(jnp.max(jnp.abs(E), 1, initial=0.0))
-        H = dv[:, None] * H * dv[None, :]
-        A = er[:, None] * A * dv[None, :]
-        E = ee[:, None] * E * dv[None, :]
-        Dv, Er, Ee = Dv * dv, Er * er, Ee * ee
-    scaled = prob.replace(H=H, g=Dv * prob.g, lb=prob.lb / Dv, ub=prob.ub / Dv, A=A,
-                          l=prob.l * Er, u=prob.u * Er, A_eq=E, b_eq=prob.b_eq * Ee)
-    return scaled, Dv, Er, Ee
-
-
 def _masked(prob: QP, valid) -> QP:
     """The problem an invalid lane iterates on instead (identity Hessian, zero data), so that
     its arithmetic stays finite; its result is replaced by the status anyway."""
@@ -534,7 +456,7 @@ class _Inequalities(NamedTuple):
         return jnp.concatenate([x, -x, Ax, -Ax]) * self.onf
 
     def C_mul_given(self, x, Ax):
-        """C x from x and a given ``A x`` (see ``_structured_kkt_factor``)."""
+        """C x from x and a given ``A x`` (see ``_structured_kkt``)."""
         return jnp.concatenate([x, -x, Ax, -Ax]) * self.onf
 
     def CT_mul(self, v):
@@ -648,14 +570,7 @@ def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOption
     scale_p = jnp.maximum(scale_d, jnp.maximum(jnp.max(jnp.abs(Cx), initial=0.0),
                                                jnp.max(jnp.abs(it.s) * ineq.onf, initial=0.0)))
     eps_abs, eps_rel = opts.eps_abs, opts.eps_rel
-    if opts.gap_rel:  # the summed complementarity against the objective's terms
-        n_on = jnp.maximum(jnp.sum(ineq.onf), 1.0)
-        scale_gap = jnp.max(jnp.abs(jnp.stack([
-            it.x @ (prob.H @ it.x), prob.g @ it.x, ineq.d @ (it.z * ineq.onf),
-            prob.b_eq @ it.y])))
-        tol_gap = eps_abs + eps_rel * scale_gap / n_on
-    else:
-        tol_gap = eps_abs
+    tol_gap = eps_abs
     tol_p, tol_b = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_b
     tol_d = eps_abs + eps_rel * scale_dual
     ok = (prim <= tol_p) & (eq <= tol_b) & (dual <= tol_d) & (res.mu <= tol_gap)
@@ -702,34 +617,20 @@ def _dense_kkt(prob: QP, opts: SolverOptions, tiny, w_vars, w_rows):
 
 
 class _Head(NamedTuple):
-    """What the structured solves reuse over the iterations: the inverse factor of H's head
-    (+ reg) ``L_head [k, k]``, ``P_head = A_h B_head^-1 A_h' [m, m]`` (the stacked form: over
-    the head columns of ``[A; A_eq]``, [m + p, m + p]), the Hessian's diagonal
-    tail ``h_tail [n - k]`` and, for the map form, ``G_head = A_h B_head^-1 [m, k]``."""
+    """What the structured solve reuses over the iterations: the inverse factor of H's head
+    (+ reg) ``L_head [k, k]``, ``P_head = F_h B_head^-1 F_h'`` over the head columns of
+    ``F = [A; A_eq]`` [m + p, m + p], and the Hessian's diagonal tail ``h_tail [n - k]``."""
 
     L_head: jax.Array
     P_head: jax.Array
     h_tail: jax.Array
-    G_head: jax.Array | None
 
 
 def _structured_head(prob: QP, opts: SolverOptions, tiny) -> _Head:
     k = opts.dense_head
-    A_h = prob.A[:, :k]
-    F_h = jnp.concatenate([prob.A, prob.A_eq], 0)[:, :k] if opts.kkt_form == "stacked" else A_h
+    F_h = jnp.concatenate([prob.A, prob.A_eq], 0)[:, :k]
     L_head, _ = _chol(opts, prob.H[:k, :k] + opts.reg * jnp.eye(k, dtype=prob.H.dtype), tiny)
-    P_head = F_h @ qp_linalg.inv_apply(L_head, F_h.T)
-    G_head = A_h @ (L_head.T @ L_head) if opts.kkt_form == "map" else None
-    return _Head(L_head, P_head, jnp.diag(prob.H)[k:], G_head)
-
-
-def _structured_residual(prob: QP, opts: SolverOptions, w_vars, w_rows):
-    """Residual of the structured solve: ``K dx = H dx + diag(w_vars) dx + A' W (A dx)``, where
-    ``W (A dx) = lam`` is what the solve returned."""
-    def residual(rx, ry, dx, dy, Adx):
-        Kdx = prob.H @ dx + w_vars * dx + prob.A.T @ (w_rows * Adx)
-        return rx - (Kdx + prob.A_eq.T @ dy), ry - (prob.A_eq @ dx - opts.reg * dy)
-    return residual
+    return _Head(L_head, F_h @ qp_linalg.inv_apply(L_head, F_h.T), jnp.diag(prob.H)[k:])
 
 
 def _head_tail_inv(head: _Head, d_tail, r):
@@ -740,46 +641,7 @@ def _head_tail_inv(head: _Head, d_tail, r):
     return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), tail], 0)
 
 
-def _structured_kkt_factor(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
-                           w_rows):
-    """Woodbury solve through the factors of B and of ``S = A B^-1 A' + W^-1`` [m x m].
-
-    ``A dx`` is returned as ``W^-1 lam``, not as the product ``A dx``: on an active row (large
-    w) the product carries a cancellation error that w would amplify into the row's multiplier
-    step.
-    """
-    k, A, A_eq = opts.dense_head, prob.A, prob.A_eq
-    p = A_eq.shape[0]
-    d_tail = head.h_tail + w_vars[k:]
-    A_t = A[:, k:]
-    w_safe = jnp.maximum(w_rows, tiny)
-    Lw, _ = _chol(opts, head.P_head + (A_t / d_tail[None, :]) @ A_t.T + jnp.diag(1.0 / w_safe),
-                  tiny)
-
-    def aug(r):
-        """[B A'; A -W^-1] [dx; lam] = [r; 0]: (dx, lam); r [n] or [n, q]."""
-        br = _head_tail_inv(head, d_tail, r)
-        lam = qp_linalg.inv_apply(Lw, A @ br)
-        return br - _head_tail_inv(head, d_tail, A.T @ lam), lam
-
-    if p:
-        Y, lam_Y = aug(A_eq.T)  # [n, p], [m, p]
-        Ls = _eq_schur(opts, A_eq, Y, tiny)
-
-    def kkt(rx, ry):
-        kx, lam = aug(rx)
-        if p:
-            dy = qp_linalg.inv_apply(Ls, A_eq @ kx - ry)
-            kx, lam = kx - Y @ dy, lam - lam_Y @ dy
-        else:
-            dy = jnp.zeros((0,), rx.dtype)
-        return kx, dy, lam / w_safe
-
-    return kkt, _structured_residual(prob, opts, w_vars, w_rows)
-
-
-def _structured_kkt_stacked(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
-                            w_rows):
+def _structured_kkt(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars, w_rows):
     """Woodbury solve through the factors of B and of one Schur complement over the general
     and the equality rows together, ``F = [A; A_eq]``::
 
@@ -787,9 +649,7 @@ def _structured_kkt_stacked(prob: QP, opts: SolverOptions, tiny, head: _Head, w_
         nu = [lam; dy] = S^-1 (F B^-1 rx - [0; ry]),   dx = B^-1 (rx - F' nu)
 
     which is ``[B A' E'; A -W^-1 0; E 0 -reg I] [dx; lam; dy] = [rx; 0; ry]`` (the equality
-    rows carry the same ``reg`` as in the dense path). One factorisation per iteration, where
-    a second Schur complement for the equality rows would cost a p x p factorisation and its
-    solves on top (many more small operations).
+    rows carry the same ``reg`` as in the dense path): one factorisation per iteration.
 
     ``A dx`` is returned as ``W^-1 lam``, not as the product ``A dx``: on an active row (large
     w) the product carries a cancellation error that w would amplify into the row's multiplier
@@ -810,45 +670,12 @@ def _structured_kkt_stacked(prob: QP, opts: SolverOptions, tiny, head: _Head, w_
         nu = qp_linalg.inv_apply(Lw, F @ br - jnp.concatenate([jnp.zeros((m,), dtype), ry]))
         return br - _head_tail_inv(head, d_tail, F.T @ nu), nu[m:], nu[:m] / w_safe
 
-    return kkt, _structured_residual(prob, opts, w_vars, w_rows)
+    def residual(rx, ry, dx, dy, Adx):
+        # K dx = H dx + diag(w_vars) dx + A' W (A dx), with W (A dx) = lam from the solve
+        Kdx = prob.H @ dx + w_vars * dx + prob.A.T @ (w_rows * Adx)
+        return rx - (Kdx + prob.A_eq.T @ dy), ry - (prob.A_eq @ dx - opts.reg * dy)
 
-
-def _structured_kkt_map(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars,
-                        w_rows):
-    """Woodbury solve with the solution map ``[rx; ry] -> [dx; lam; dy]`` formed as one matrix,
-    so each solve is a single mat-vec (``A dx`` returned as ``W^-1 lam``, as in the factor
-    form)."""
-    k, A, A_eq = opts.dense_head, prob.A, prob.A_eq
-    n, m, p = prob.g.shape[0], A.shape[0], A_eq.shape[0]
-    dtype = prob.g.dtype
-    d_tail = head.h_tail + w_vars[k:]
-    A_t = A[:, k:]
-    w_safe = jnp.maximum(w_rows, tiny)
-    G_tail = A_t / d_tail[None, :]
-    G = jnp.concatenate([head.G_head, G_tail], 1)  # A B^-1  [m, n]
-    Lw, _ = _chol(opts, head.P_head + G_tail @ A_t.T + jnp.diag(1.0 / w_safe), tiny)
-    Lam = Lw.T @ (Lw @ G)  # S^-1 A B^-1: rx -> lam  [m, n]
-    Binv_head = head.L_head.T @ head.L_head
-    Kinv = (jnp.zeros((n, n), dtype).at[:k, :k].set(Binv_head)
-            + jnp.diag(jnp.concatenate([jnp.zeros(k, dtype), 1.0 / d_tail])) - G.T @ Lam)
-    if p:
-        Y = Kinv @ A_eq.T  # K^-1 E'  [n, p]
-        Ls = _eq_schur(opts, A_eq, Y, tiny)
-        Se_inv = Ls.T @ Ls  # [p, p]
-        Dyx = Se_inv @ Y.T  # rx -> dy  [p, n]
-        LamE = Lam @ A_eq.T  # [m, p]
-        M = jnp.concatenate([
-            jnp.concatenate([Kinv - Y @ Dyx, Y @ Se_inv], 1),
-            jnp.concatenate([Lam - LamE @ Dyx, LamE @ Se_inv], 1),
-            jnp.concatenate([Dyx, -Se_inv], 1)], 0)  # [n + m + p, n + p]
-    else:
-        M = jnp.concatenate([Kinv, Lam], 0)
-
-    def kkt(rx, ry):
-        sol = M @ jnp.concatenate([rx, ry])
-        return sol[:n], sol[n + m:], sol[n:n + m] / w_safe
-
-    return kkt, _structured_residual(prob, opts, w_vars, w_rows)
+    return kkt, residual
 
 
 def _kkt_factory(prob: QP, opts: SolverOptions, tiny):
@@ -857,9 +684,7 @@ def _kkt_factory(prob: QP, opts: SolverOptions, tiny):
     if opts.dense_head is None:
         return lambda w_vars, w_rows: _dense_kkt(prob, opts, tiny, w_vars, w_rows)
     head = _structured_head(prob, opts, tiny)
-    form = {"factor": _structured_kkt_factor, "map": _structured_kkt_map,
-            "stacked": _structured_kkt_stacked}[opts.kkt_form]
-    return lambda w_vars, w_rows: form(prob, opts, tiny, head, w_vars, w_rows)
+    return lambda w_vars, w_rows: _structured_kkt(prob, opts, tiny, head, w_vars, w_rows)
 
 
 # ---------------------------------------------------------------------------- one iteration
@@ -888,14 +713,14 @@ def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
         return dx, ds, dz, dy
 
     # predictor (affine scaling)
-    dx_a, ds_a, dz_a, _ = newton(s * z * onf, opts.refine == "both")
+    dx_a, ds_a, dz_a, _ = newton(s * z * onf, opts.refine)
     a_aff = jnp.minimum(ineq.max_step(s, ds_a), ineq.max_step(z, dz_a))
     mu_aff = jnp.sum((s + a_aff * ds_a) * (z + a_aff * dz_a) * onf) / n_on
     sigma = jnp.clip((mu_aff / jnp.maximum(mu, tiny)) ** 3, 0.0, 1.0)
     # corrector; the centring target never drops below eps_abs / 100 (keeps z / s bounded)
     mu_floor = 1e-2 * opts.eps_abs
     r_c = (s * z + ds_a * dz_a - jnp.maximum(sigma * mu, mu_floor)) * onf
-    dx, ds, dz, dy = newton(r_c, opts.refine != "none")
+    dx, ds, dz, dy = newton(r_c, opts.refine)
     alpha = 0.99 * jnp.minimum(ineq.max_step(s, ds), ineq.max_step(z, dz))
     alpha = jnp.where(frozen, 0.0, alpha)
     step_ok = jnp.all(jnp.isfinite(dx)) & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dy))
@@ -915,11 +740,7 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     prob = prob.replace(H=0.5 * (prob.H + prob.H.T))
     checks = _data_status(prob, opts.dense_head)
     prob = prob.replace(H=jnp.where(checks[0], prob.H, jnp.eye(n, dtype=dtype)))
-    if opts.scaling == "ruiz":
-        prob, Dv, Er, Ee = _ruiz_scale(prob, tiny)
-    else:
-        prob, Dv = _jacobi_scale(prob, tiny)
-        Er = Ee = None  # the rows are not scaled
+    prob, Dv = _jacobi_scale(prob, tiny)
     pre_status = _input_status(prob, checks, opts, tiny)
     valid = pre_status == SOLVED
     prob = _masked(prob, valid)
@@ -956,9 +777,7 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     status = status.astype(jnp.int32)
     x_out = jnp.where(valid, Dv * it.x, jnp.full((n,), jnp.nan, dtype))
     z = it.z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
-    z_rows, y_eq = z[2 * n:2 * n + m] - z[2 * n + m:], it.y
-    if Er is not None:  # the row scaling undone
-        z_rows, y_eq = z_rows * Er, y_eq * Ee
-    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n], z_rows=z_rows,
-                    y_eq=y_eq, status=status, converged=status == SOLVED, iterations=iters,
-                    primal_residual=prim, dual_residual=dual, gap=gap)
+    return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n],
+                    z_rows=z[2 * n:2 * n + m] - z[2 * n + m:], y_eq=it.y, status=status,
+                    converged=status == SOLVED, iterations=iters, primal_residual=prim,
+                    dual_residual=dual, gap=gap)

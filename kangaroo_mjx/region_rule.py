@@ -49,6 +49,7 @@ step QP's model-based timing adaptation stays on.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import pathlib
 
@@ -56,8 +57,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from kangaroo_mjx.controller import ControllerConfig
-from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PushRecoveryConfig
+from kangaroo_mjx.envs.push_recovery import OBS_NAMES
 from kangaroo_mjx.validation import check_int, check_range
 
 _I = {n: i for i, n in enumerate(OBS_NAMES)}
@@ -86,6 +86,8 @@ class RegionRuleConfig:
         ``r_ss_nom / f_nom`` = 0.5 s.
       path_clear_x_m: half-length (fore and aft) of the rectangle about the stance foot that a
         turn's straight swing path must not cross (module docstring) [m]; 0 = no path check.
+        The default, 0.25 x 0.10 m, is the default policy's teacher: about the 0.23 x 0.09 m
+        within which the feet's collision shapes touch.
       path_clear_y_m: its half-width (sideways) [m].
     """
 
@@ -96,8 +98,8 @@ class RegionRuleConfig:
     keep_out_x_m: float = struct.field(pytree_node=False, default=0.0)
     keep_out_y_m: float = struct.field(pytree_node=False, default=0.15)
     hold_T_rem_s: float = struct.field(pytree_node=False, default=0.0)
-    path_clear_x_m: float = struct.field(pytree_node=False, default=0.0)
-    path_clear_y_m: float = struct.field(pytree_node=False, default=0.09)
+    path_clear_x_m: float = struct.field(pytree_node=False, default=0.25)
+    path_clear_y_m: float = struct.field(pytree_node=False, default=0.10)
 
     def __post_init__(self):
         check_int("n_angles", self.n_angles, 3, 1001)
@@ -203,48 +205,20 @@ class CaptureRegionRule:
     ``PolicyDriver``, ``evaluate.run_trials`` and ``training.imitation``.
 
     Args:
-      cfg: RegionRuleConfig.
-      env_cfg: the environment settings it acts with (default: ``parametrised_qp`` mode,
-        otherwise ``PushRecoveryConfig``'s defaults).
-      controller_cfg: the controller settings (default: the training default, the lagged swing
-        path of ``training.train.CONTROLLER_DEFAULTS``).
-      planner_cfg: the planner configuration of that controller (default: the walking
-        controller's, ``controller.default_planner_config`` of the Kangaroo model).
+      setup: a ``config.Setup``: the rule's settings (``rule``), the environment's (``env``:
+        the controller mode and the action map) and the controller it acts through
+        (``planner``, ``wbc``, ``controller``).
     """
 
-    def __init__(self, cfg: RegionRuleConfig | None = None,
-                 env_cfg: PushRecoveryConfig | None = None,
-                 controller_cfg: ControllerConfig | None = None, planner_cfg=None):
-        from kangaroo_mjx.training.train import CONTROLLER_DEFAULTS
-
-        self.cfg = cfg or RegionRuleConfig()
-        self.env_cfg = env_cfg or PushRecoveryConfig(controller_mode="parametrised_qp")
-        self.sim_mode = self.env_cfg.controller_mode
-        self.controller_cfg = controller_cfg or ControllerConfig(**CONTROLLER_DEFAULTS)
-        if planner_cfg is None:
-            from kangaroo_mjx.controller import default_planner_config
-            from kangaroo_mjx.robot import RobotInfo, load_model
-
-            planner_cfg = default_planner_config(RobotInfo.from_model(load_model()))
-        self.planner_cfg = planner_cfg
+    def __init__(self, setup):
+        self.setup = setup
+        self.cfg = setup.rule
+        self.env_cfg = setup.env
+        self.planner_cfg = setup.planner
+        self.sim_mode = setup.env.controller_mode
         self.path = pathlib.Path("rule:capture-region")
-        self.config = dict(rule={f: getattr(self.cfg, f)
-                                 for f in RegionRuleConfig.__dataclass_fields__})
+        self.config = setup.to_dict()
         self.metrics = {}
-
-    @classmethod
-    def with_overrides(cls, rule_kw: dict | None = None, controller_kw: dict | None = None):
-        """The rule with ``RegionRuleConfig`` fields ``rule_kw``, acting through the training
-        default controller (``training.train.CONTROLLER_DEFAULTS``) with the
-        ``ControllerConfig`` fields ``controller_kw`` over it.
-
-        Raises:
-          ValueError: for a bad field value (naming it), from the configs' own checks.
-        """
-        from kangaroo_mjx.training.train import CONTROLLER_DEFAULTS
-
-        return cls(RegionRuleConfig(**(rule_kw or {})), controller_cfg=ControllerConfig(
-            **{**CONTROLLER_DEFAULTS, **(controller_kw or {})}))
 
     @property
     def name(self) -> str:
@@ -252,13 +226,12 @@ class CaptureRegionRule:
 
     @property
     def fingerprint(self) -> str:
-        return hashlib.sha256(repr(sorted(self.config["rule"].items())).encode()).hexdigest()[:16]
+        text = json.dumps(self.config, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def make_sim(self, m=None, **sim_kw):
         """A ``WalkingSim`` the rule acts through (as ``Policy.make_sim``)."""
-        from kangaroo_mjx.policy import make_policy_sim
-
-        return make_policy_sim(self.controller_cfg, self.sim_mode, m, **sim_kw)
+        return self.setup.sim(m=m, **sim_kw)
 
     def act(self, obs):
         """[..., 3] actions in [-1, 1] for observations [..., 25]."""

@@ -13,9 +13,13 @@ Progress lines go to stderr (``--quiet`` drops them). ``first_chunk_s`` is the w
 the first simulated chunk, the compile included. In parametrised mode, ``--f``, ``--r`` and
 ``--theta`` give the step parameters (eta-gated as in the paper; the QP's timing term off);
 ``--mode parametrised_qp`` keeps the QP's model-based timing adaptation on around them
-(``controller.MODES``). ``--mode rl`` lets a trained
-policy choose them every 20 ms (``policy.PolicyDriver``): ``--policy DIR``, by default
-``policy.DEFAULT_POLICY`` (``assets/policies/capture-region-bc-path``).
+(``controller.MODES``); ``--window T0,T1`` applies them only from T0 to T1 [s] and the nominal
+ones (theta = 0) outside (``controller.StepSchedule``: how ``evaluation.headroom`` holds a
+schedule after a push). ``--mode rl`` lets a trained policy choose them every 20 ms
+(``policy.PolicyDriver``): ``--policy DIR``, by default ``policy.DEFAULT_POLICY``
+(``assets/policies/capture-region-bc-path``). The controller is the one of ``--setup``
+(``config.PRESETS``; a policy's own with ``--mode rl``), with ``--set SECTION.KEY=VALUE``
+overriding one of its settings (``config.apply_overrides``).
 """
 
 from __future__ import annotations
@@ -26,12 +30,21 @@ import math
 import sys
 import time
 
+import jax
+import jax.numpy as jnp
+
+from kangaroo_mjx import config as config_lib
+from kangaroo_mjx.controller import StepParams, StepSchedule
+from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.runners import ChunkRunner
+from kangaroo_mjx.evaluation.metrics import summarize
+from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 from kangaroo_mjx.results_io import json_text
 
-RESULT_KEYS = ("mode", "policy", "seconds", "vref_mps", "fell", "fall_time_s", "self_collision",
-               "collision_time_s", "mean_speed_mps", "max_lateral_dev_m", "lateral_drift_m",
-               "pushes", "planner_qp_failures", "wbc_qp_failures", "sim_time_s", "wall_s",
-               "first_chunk_s", "device")
+RESULT_KEYS = ("mode", "policy", "overrides", "seconds", "vref_mps", "fell", "fall_time_s",
+               "self_collision", "collision_time_s", "mean_speed_mps", "max_lateral_dev_m",
+               "lateral_drift_m", "pushes", "planner_qp_failures", "wbc_qp_failures",
+               "sim_time_s", "wall_s", "first_chunk_s", "device")
 PUSH_KEYS = ("force_N", "dir_deg", "t_s", "recovered", "recovery_time_s", "window_complete")
 
 
@@ -51,6 +64,17 @@ def _push_arg(text: str):
     if not (math.isfinite(t) and t >= 0.0):
         raise argparse.ArgumentTypeError(f"--push T_S must be >= 0 s, got {t:g}")
     return (f, d, t)
+
+
+def _window_arg(text: str):
+    try:
+        t0, t1 = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--window expects T0,T1 (two numbers), got {text!r}"
+                                         ) from None
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0.0 <= t0 < t1):
+        raise argparse.ArgumentTypeError(f"--window needs 0 <= T0 < T1, got {text!r}")
+    return (t0, t1)
 
 
 def _ranged(name, lo, hi, unit=""):
@@ -88,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parametrised modes: single-support ratio")
     p.add_argument("--theta", type=_ranged("--theta", -90.0, 90.0, " deg"), default=0.0,
                    help="parametrised modes: region angle [deg]")
+    p.add_argument("--window", type=_window_arg, default=None, metavar="T0,T1",
+                   help="parametrised modes: apply --f, --r, --theta only in [T0, T1) [s]")
+    p.add_argument("--setup", default="default", choices=tuple(config_lib.PRESETS),
+                   help="the controller settings (config.PRESETS)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one controller setting (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -97,8 +127,9 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     fixed = args.mode in ("parametrised", "parametrised_qp")
-    if not fixed and (args.f is not None or args.r is not None or args.theta):
-        parser.error("--f, --r and --theta apply only with --mode parametrised or "
+    if not fixed and (args.f is not None or args.r is not None or args.theta
+                      or args.window is not None):
+        parser.error("--f, --r, --theta and --window apply only with --mode parametrised or "
                      "parametrised_qp")
     if args.mode != "rl" and args.policy is not None:
         parser.error("--policy applies only with --mode rl")
@@ -110,28 +141,18 @@ def main(argv=None) -> int:
     # (only the package's own INFO lines: MJX and JAX log device notes at INFO)
     logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
     logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if args.quiet else logging.INFO)
-
-    import jax
-    import jax.numpy as jnp
-
-    from kangaroo_mjx.controller import StepParams
-    from kangaroo_mjx.envs.pushes import Pushes
-    from kangaroo_mjx.envs.runners import ChunkRunner
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.evaluation.metrics import summarize
-    from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
-
     pol = None
-    if args.mode == "rl":
-        try:
+    sim_kw = dict(push_duration_s=args.push_duration, max_pushes=max_pushes)
+    try:
+        if args.mode == "rl":
             pol = Policy.load(args.policy or DEFAULT_POLICY)
-        except (FileNotFoundError, ValueError) as e:
-            parser.error(str(e))
-    if pol is not None:
-        sim = pol.make_sim(push_duration_s=args.push_duration, max_pushes=max_pushes)
-    else:
-        sim = WalkingSim(cfg=SimConfig(mode=args.mode, push_duration_s=args.push_duration,
-                                       max_pushes=max_pushes))
+            if args.set:
+                pol = pol.with_setup(config_lib.apply_overrides(pol.setup, args.set))
+            sim = pol.make_sim(**sim_kw)
+        else:
+            sim = config_lib.resolve(args.setup, args.set).sim(mode=args.mode, **sim_kw)
+    except (FileNotFoundError, ValueError) as e:
+        parser.error(str(e))
     cfg = sim.cfg
     pcfg = sim.ctl.planner_cfg
     params = None
@@ -140,6 +161,10 @@ def main(argv=None) -> int:
             f_hz=jnp.asarray(pcfg.f_nom_hz if args.f is None else args.f, jnp.float32),
             r_ss=jnp.asarray(pcfg.r_ss_nom if args.r is None else args.r, jnp.float32),
             theta_rad=jnp.asarray(math.radians(args.theta), jnp.float32))
+        if args.window is not None:
+            t0, t1 = (jnp.asarray(t, jnp.float32) for t in args.window)
+            params = StepSchedule(f_hz=params.f_hz, r_ss=params.r_ss,
+                                  theta_rad=params.theta_rad, t_start_s=t0, t_end_s=t1)
     pushes = Pushes.make(args.push, max_pushes=max_pushes)
     v_ref = jnp.asarray([args.vref, 0.0], jnp.float32)
     driver = PolicyDriver(sim, pol) if pol is not None else None
@@ -148,7 +173,8 @@ def main(argv=None) -> int:
     s0 = sim.reset() if driver is None else driver.init(sim.reset())
     s, log, timing = runner.run(s0, args.seconds, v_ref, pushes, params, label="simulate")
     out = summarize(log, args.push, cfg, v_ref_W=(args.vref, 0.0))
-    out.update(mode=args.mode, policy=str(pol.path) if pol else None, seconds=args.seconds,
+    out.update(mode=args.mode, policy=str(pol.path) if pol else None, overrides=args.set,
+               seconds=args.seconds,
                vref_mps=args.vref,
                wall_s=time.perf_counter() - t0, first_chunk_s=timing["first_chunk_s"],
                device=str(jax.devices()[0].platform))

@@ -11,7 +11,7 @@ Constraints:
     (general rows),
   - ``0 <= rho <= rho_max`` (bounds). A foot out of contact has its generator columns zeroed
     (mask), so its coefficients carry no force; a unit linear cost holds them at zero.
-  - optional **leg clearance** (``WBCConfig.leg_clear_m``; off by default), one general row per
+  - **leg clearance** (``WBCConfig.leg_clear_m``, 0.02 m; None: no such rows), one general row per
     pair of a left-leg and a right-leg collision capsule (thigh, shank, ankle cap: 9 rows):
     with ``h = gap - leg_clear_m`` the gap between the two capsules' surfaces less the
     clearance to keep, ``h_dd >= -kp h - kd min(h_d, 0)`` (a second-order barrier: the legs
@@ -39,11 +39,14 @@ from the robot model through ``controller.default_wbc_config``.
 The controller takes a ``robot.DynamicsQuantities`` pytree, which ``robot.DynamicsModel``
 computes from MJX data or, through the same code, from plain MuJoCo data, so it runs unchanged
 on both engines. ``build_wbc_qp`` returns the QP (for cross-checks against PIQP);
-``solve_wbc`` solves it with ``qp_jax.solve_qp`` and returns torques and contact forces.
+``solve_wbc`` solves it with ``qp_jax.solve_qp`` (the options ``WBCConfig.solver``, with the
+structured Newton solve over the joint accelerations, ``dense_head = nv``) and returns torques
+and contact forces.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -52,15 +55,20 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from kangaroo_mjx import qp_jax, qp_linalg
+from kangaroo_mjx import qp_jax
 from kangaroo_mjx.frames import skew, so3_log_vec
 from kangaroo_mjx.robot import DynamicsQuantities
-from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_range
+from kangaroo_mjx.validation import check_range
 
 N_CORNERS = 4
 N_EDGES = 4
-NEWTON_MODES = ("structured", "structured_map", "structured_stacked", "dense")
-DEFAULT_NEWTON = "structured_stacked"  # WBCConfig.qp_newton's default
+# the WBC QP's solver settings (``WBCConfig.solver``): the least-squares start (about a third
+# fewer iterations on this QP than the middle of the bounds), no iterative refinement (it
+# changed neither the iterations nor, by more than 0.003 Nm, the torques), and the best
+# iterate of an unsolved QP instead of its last (on the pushed robot's unsolved QPs of
+# docs/results/wbc_replay/ it took the torques' largest difference from PIQP's from 1 020 Nm
+# to 33 Nm, at no cost where the QP solves); docs/benchmarks.md has the measurements
+WBC_SOLVER = qp_jax.SolverOptions(max_iter=40, start="lsq", refine=False, keep_best=True)
 MODEL_FIELDS = ("foot_half_length_m", "foot_half_width_m", "com_height_m", "gravity_mps2")
 
 
@@ -90,71 +98,26 @@ class WBCConfig:
     kp_swing: float = struct.field(pytree_node=False, default=400.0)
     kd_stance: float = struct.field(pytree_node=False, default=40.0)
     kp_posture: float = struct.field(pytree_node=False, default=50.0)
-    qp_max_iter: int = struct.field(pytree_node=False, default=40)
-    # QP iteration loop (qp_jax.solve_qp): "while" stops when every lane has converged,
-    # "fixed" always runs qp_max_iter iterations
-    qp_loop: str = struct.field(pytree_node=False, default="while")
-    # Newton systems of the QP: "structured_stacked" (the default; qp_jax's dense_head = nv:
-    # the task Hessian lives on qdd alone, the generators carry a diagonal regularisation, so
-    # each iteration factorises one 18 x 18 Schur complement over the torque and the
-    # floating-base rows: kkt_form="stacked"), "structured" (the 12 x 12 torque-row Schur
-    # complement, then a 6 x 6 one for the floating-base rows), "structured_map" (that, with
-    # the solution map formed as one matrix: kkt_form="map") or "dense" (a 50 x 50 Cholesky
-    # per iteration)
-    qp_newton: str = struct.field(pytree_node=False, default=DEFAULT_NEWTON)
-    # QP residual tolerances; None = qp_jax.default_tolerances of the dtype
-    qp_eps_abs: float | None = struct.field(pytree_node=False, default=None)
-    qp_eps_rel: float | None = struct.field(pytree_node=False, default=None)
-    # precision of the float32 matrix products in the QP's build and solve
-    # (qp_jax.MATMUL_PRECISIONS; "default" = the platform's: TF32 on recent NVIDIA GPUs)
-    qp_matmul_precision: str = struct.field(pytree_node=False, default="highest")
-    # factorisations of the QP (qp_linalg.chol_inv): unrolled up to this size, LAPACK /
-    # cuSOLVER above; on the CPU vmapped batches factorised in inline-sized chunks
-    qp_unroll_max_n: int = struct.field(pytree_node=False, default=qp_linalg.UNROLL_MAX_N)
-    qp_chunk_cpu_lapack: bool = struct.field(pytree_node=False, default=True)
-    # the interior point's starting point (qp_jax.STARTS): "lsq", the least-squares point of a
-    # unit-weight Newton system (about a third fewer iterations on this QP, docs/benchmarks.md),
-    # or "bounds", the middle of the bounds with unit slacks and duals
-    qp_start: str = struct.field(pytree_node=False, default="lsq")
-    # the Newton solves of an iteration refined by one step (qp_jax.REFINES): "none" by
-    # default, which changed neither the iterations nor, by more than 0.003 Nm, the torques of
-    # this QP (docs/benchmarks.md)
-    qp_refine: str = struct.field(pytree_node=False, default="none")
-    # the interior point's variable scaling (qp_jax.SCALINGS: "jacobi" or "ruiz"), whether an
-    # unsolved QP returns its best iterate instead of its last (qp_jax's keep_best; on by
-    # default: on the pushed robot's unsolved QPs of docs/results/wbc_replay/ it took the
-    # applied torques' largest difference from PIQP's from 1 020 Nm to 33 Nm, at no
-    # measurable cost where the QP solves, docs/benchmarks.md), and whether the gap test is
-    # relative to the objective's terms (qp_jax's gap_rel)
-    qp_scaling: str = struct.field(pytree_node=False, default="jacobi")
-    qp_keep_best: bool = struct.field(pytree_node=False, default=True)
-    qp_gap_rel: bool = struct.field(pytree_node=False, default=False)
     # leg clearance (module docstring): the smallest gap [m] between a left-leg and a right-leg
-    # collision capsule that the QP's rows hold (None: no rows, the default), the gap [m] below
-    # which a pair's row is on, and the barrier's stiffness kp [1/s^2] (kd = 2 sqrt(kp));
+    # collision capsule that the QP's rows hold (None: no rows), the gap [m] below which a
+    # pair's row is on, and the barrier's stiffness kp [1/s^2] (kd = 2 sqrt(kp));
     # DynamicsModel(leg_capsules=True) supplies the capsules
-    leg_clear_m: float | None = struct.field(pytree_node=False, default=None)
+    leg_clear_m: float | None = struct.field(pytree_node=False, default=0.02)
     leg_clear_act_m: float = struct.field(pytree_node=False, default=0.05)
     kp_leg_clear: float = struct.field(pytree_node=False, default=400.0)
+    # the QP solver's settings (``dense_head`` is set to nv at the solve)
+    solver: qp_jax.SolverOptions = struct.field(pytree_node=False, default=WBC_SOLVER)
 
     def __post_init__(self):
         missing = [n for n in MODEL_FIELDS if getattr(self, n) is None]
         if missing:
             raise ValueError(f"WBCConfig needs the robot model's {', '.join(missing)}: build it "
                              f"with controller.default_wbc_config(robot_info)")
-        check_int("qp_max_iter", self.qp_max_iter, 1, 1000)
-        check_int("qp_unroll_max_n", self.qp_unroll_max_n, 0, 256)
-        check_choice("qp_loop", self.qp_loop, qp_jax.LOOPS)
-        check_choice("qp_newton", self.qp_newton, NEWTON_MODES)
-        check_choice("qp_start", self.qp_start, qp_jax.STARTS)
-        check_choice("qp_refine", self.qp_refine, qp_jax.REFINES)
-        check_choice("qp_scaling", self.qp_scaling, qp_jax.SCALINGS)
-        for n in ("qp_keep_best", "qp_gap_rel"):
-            check_bool(n, getattr(self, n))
-        qp_jax.check_matmul_precision("qp_matmul_precision", self.qp_matmul_precision)
-        for n in ("qp_eps_abs", "qp_eps_rel"):
-            if getattr(self, n) is not None:
-                check_range(n, getattr(self, n), 0.0, 1.0, lo_open=True)
+        if not isinstance(self.solver, qp_jax.SolverOptions):
+            raise ValueError(f"solver must be a qp_jax.SolverOptions, got {self.solver!r}")
+        if self.solver.dense_head is not None:
+            raise ValueError("solver.dense_head is set by the WBC (nv); leave it None")
+        self.solver.resolve(1, jnp.float32)  # validates, naming the option
         check_range("mu", self.mu, 0.0, 5.0, lo_open=True)
         for n in ("foot_half_length_m", "foot_half_width_m", "com_height_m"):
             check_range(n, getattr(self, n), 0.0, 5.0, lo_open=True, unit="m")
@@ -438,25 +401,16 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
 
 
 def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
-    """Solve a whole-body QP with the config's solver settings (Newton solve, loop, iteration
-    bound, tolerances), in the dtype of ``qp``'s arrays.
+    """Solve a whole-body QP with the config's solver settings (``cfg.solver``, the structured
+    Newton solve over the nv joint accelerations), in the dtype of ``qp``'s arrays.
 
     Args:
       cfg: WBC configuration.
       qp: the QP of ``build_wbc_qp`` (n = nv + 32 variables, the joint accelerations first).
     """
-    nv = qp.G.shape[0]
+    opts = dataclasses.replace(cfg.solver, dense_head=qp.G.shape[0])
     return qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
-                           b_eq=qp.b_eq, max_iter=cfg.qp_max_iter, loop=cfg.qp_loop,
-                           dense_head=None if cfg.qp_newton == "dense" else nv,
-                           kkt_form={"structured_map": "map", "structured_stacked": "stacked"}.get(
-                               cfg.qp_newton, "factor"),
-                           eps_abs=cfg.qp_eps_abs, eps_rel=cfg.qp_eps_rel,
-                           matmul_precision=cfg.qp_matmul_precision,
-                           unroll_max_n=cfg.qp_unroll_max_n,
-                           chunk_cpu_lapack=cfg.qp_chunk_cpu_lapack, start=cfg.qp_start,
-                           refine=cfg.qp_refine, scaling=cfg.qp_scaling,
-                           keep_best=cfg.qp_keep_best, gap_rel=cfg.qp_gap_rel)
+                           b_eq=qp.b_eq, **dataclasses.asdict(opts))
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:
@@ -464,7 +418,7 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
 
     Where the QP does not report SOLVED, the torques are still finite (taken from the last
     iterate, clipped to the limits) and ``status`` says so. The matrix products of the build,
-    the solve and the torques run at ``cfg.qp_matmul_precision``.
+    the solve and the torques run at ``cfg.solver.matmul_precision``.
     """
     return solve_wbc_with_result(cfg, dyn, tgt, tau_max)[0]
 
@@ -473,7 +427,7 @@ def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTarge
                           ) -> tuple[WBCOutput, qp_jax.QPResult]:
     """``solve_wbc``, also returning the QP's full result (residuals, multipliers), for
     diagnostics."""
-    with jax.default_matmul_precision(cfg.qp_matmul_precision):
+    with jax.default_matmul_precision(cfg.solver.matmul_precision):
         return _solve_wbc(cfg, dyn, tgt, tau_max)
 
 

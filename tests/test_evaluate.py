@@ -61,12 +61,12 @@ def test_quarter_from_phase_start_and_nominal_duration():
 def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
     # 3 rows in batches of 2: both batches come from ``resume``, in the rows' order, and the
     # simulator (whose construction would raise here) is never built
-    import kangaroo_mjx.envs.walking_sim as ws
+    from kangaroo_mjx.evaluation import trials
 
     def no_sim(*a, **k):
-        raise AssertionError("WalkingSim built although every batch was resumed")
+        raise AssertionError("the simulation built although every batch was resumed")
 
-    monkeypatch.setattr(ws, "WalkingSim", no_sim)
+    monkeypatch.setattr(trials, "trial_sim", no_sim)
     rows = np.array([[300.0, 0.0, 3.2], [250.0, 90.0, 3.1], [400.0, 180.0, 3.3]])
     resume = {i: dict(row=i) for i in range(3)}
     out = evaluate.run_trials(rows, mode="baseline", batch=2, resume=resume)

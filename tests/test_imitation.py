@@ -107,33 +107,33 @@ def test_a_folder_of_another_controller_mode_is_refused(fitted):
 
 
 def test_controller_settings_are_compared_as_settings(fitted, tmp_path):
-    """Other controller settings are refused; a folder written before a ControllerConfig field
-    existed (its section lacks the key) counts at that field's default and is accepted."""
+    """Other controller settings are refused; a folder written before a config field existed
+    (its section lacks the key) counts at that field's default and is accepted."""
     import json
     import shutil
 
     _, path, _ = fitted
-    cfg5 = train.resolve_config("cpu", SMALL + ["controller.swing_cross_lag=0.2",
+    cfg5 = train.resolve_config("cpu", SMALL + ["controller.swing_apex_m=0.08",
                                                 f"ppo.init_policy={path}"])
     tr = _trainer(cfg5)
-    with pytest.raises(ValueError, match="controller settings"):
+    with pytest.raises(ValueError, match="other controller settings"):
         train.start_from_policy(tr, tr.init(), cfg5)
     old = tmp_path / "old"
     shutil.copytree(path, old)
     conf = json.loads((old / "config.json").read_text())
-    assert conf["controller"].pop("swing_cross_apex_m") is None
+    assert conf["controller"].pop("touchdown_min_frac") == 0.5
     (old / "config.json").write_text(json.dumps(conf))
     cfg6 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={old}"])
     train.start_from_policy(tr, tr.init(), cfg6)  # no error
 
 
-@pytest.mark.parametrize("arg, msg", [("bogus=1", "--rule: expected KEY=VALUE"),
-                                      ("path_clear_x_m=5", "path_clear_x_m must lie in"),
-                                      ("path_clear_y_m=wide", "not a number")])
+@pytest.mark.parametrize("arg, msg", [("rule.bogus=1", "rule has no field 'bogus'"),
+                                      ("rule.path_clear_x_m=5", "path_clear_x_m must lie in"),
+                                      ("rule.path_clear_y_m=wide", "takes a number")])
 def test_cli_refuses_a_bad_rule_setting_before_simulating(arg, msg, tmp_path, capsys):
     from kangaroo_mjx.training.imitation import main
 
     with pytest.raises(SystemExit) as e:
-        main(["--out", str(tmp_path / "p"), "--rule", arg])
+        main(["--out", str(tmp_path / "p"), "--set", arg])
     assert e.value.code == 2 and msg in capsys.readouterr().err
     assert not (tmp_path / "p").exists()

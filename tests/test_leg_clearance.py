@@ -10,7 +10,7 @@ from scipy.optimize import minimize
 
 from kangaroo_mjx import qp_jax
 from kangaroo_mjx import wbc_jax as wbc
-from kangaroo_mjx.controller import ControllerConfig, WalkingController, default_wbc_config
+from kangaroo_mjx.controller import WalkingController, default_wbc_config
 from kangaroo_mjx.qp_reference import piqp_solve, rel_err
 from kangaroo_mjx.robot import SIDES, DynamicsModel, load_model
 
@@ -173,7 +173,7 @@ def _qp_pair(dm, d, leg_clear_m):
         p_swing_ref_W=jnp.asarray([p_left, p_left + [0.0, 0.02, 0.05]]),  # onto the left foot
         v_swing_ref_W=jnp.zeros((2, 3)), a_swing_ref_W=jnp.zeros((2, 3)),
         q_posture=jnp.asarray(dm.info.q_posture))
-    base = default_wbc_config(dm.info)
+    base = default_wbc_config(dm.info, leg_clear_m=None)
     tau_max = jnp.asarray(dm.info.tau_max)
     return [wbc.build_wbc_qp(c, dyn, tgt, tau_max) for c in
             (base, base.replace(leg_clear_m=leg_clear_m))], base, dyn
@@ -200,28 +200,15 @@ def test_qp_with_rows_matches_piqp_and_keeps_the_barrier(rig):
 
 
 def test_controller_passes_the_clearance_to_the_wbc():
+    """The WBC's leg clearance decides whether the dynamics carry the leg capsules; the
+    default is on (0.02 m), None turns the rows off; bad values name the field."""
     m = load_model()
-    ctl = WalkingController(m, cfg=ControllerConfig(leg_clearance_m=0.015))
-    assert ctl.wbc_cfg.leg_clear_m == 0.015 and ctl.dyn_model.leg_capsules
-    assert not WalkingController(m).dyn_model.leg_capsules
-    wbc_cfg = default_wbc_config(ctl.info, leg_clear_m=0.03)
-    with pytest.raises(ValueError, match="leg_clearance_m=0.015.*leg_clear_m=0.03"):
-        WalkingController(m, wbc_cfg=wbc_cfg, cfg=ControllerConfig(leg_clearance_m=0.015))
-    with pytest.raises(ValueError, match="leg_clearance_m"):
-        ControllerConfig(leg_clearance_m=0.5)
-    # the band: passed on, refused without a clearance, at or below it, or against a WBC
-    # config whose rows have another band
-    wide = WalkingController(m, cfg=ControllerConfig(leg_clearance_m=0.02,
-                                                     leg_clearance_band_m=0.15))
-    assert (wide.wbc_cfg.leg_clear_m, wide.wbc_cfg.leg_clear_act_m) == (0.02, 0.15)
-    assert ctl.wbc_cfg.leg_clear_act_m == default_wbc_config(ctl.info).leg_clear_act_m
-    with pytest.raises(ValueError, match="leg_clearance_band_m needs leg_clearance_m"):
-        ControllerConfig(leg_clearance_band_m=0.15)
-    with pytest.raises(ValueError, match=r"leg_clearance_band_m.*\(0.02, 0.5\]"):
-        ControllerConfig(leg_clearance_m=0.02, leg_clearance_band_m=0.02)
-    with pytest.raises(ValueError, match="leg_clearance_band_m=0.15.*leg_clear_act_m=0.05"):
-        WalkingController(m, wbc_cfg=default_wbc_config(ctl.info, leg_clear_m=0.02),
-                          cfg=ControllerConfig(leg_clearance_m=0.02, leg_clearance_band_m=0.15))
+    ctl = WalkingController(m)
+    assert ctl.wbc_cfg.leg_clear_m == 0.02 and ctl.dyn_model.leg_capsules
+    off = WalkingController(m, wbc_cfg=default_wbc_config(ctl.info, leg_clear_m=None))
+    assert not off.dyn_model.leg_capsules
+    with pytest.raises(ValueError, match="leg_clear_m"):
+        default_wbc_config(ctl.info, leg_clear_m=0.5)
     with pytest.raises(ValueError, match="leg_clear_act_m"):
         default_wbc_config(ctl.info, leg_clear_m=0.05, leg_clear_act_m=0.04)
     with pytest.raises(ValueError, match="leg_capsules=True"):

@@ -1,5 +1,6 @@
 """planner_jax: closed forms against numerical integration, QPs against PIQP, and behaviour."""
 
+import dataclasses
 import functools
 import math
 
@@ -41,7 +42,7 @@ def integrate_waypoints(v_W, T_s, xi1):
 # ---------------------------------------------------------------------------- shared jit
 tick = jax.jit(functools.partial(P.plan_tick, CFG), static_argnames=("adapt_timing",))
 problem = jax.jit(functools.partial(P.step_problem, CFG), static_argnames=("adapt_timing",))
-solve = jax.jit(functools.partial(qp_jax.solve_box_qp, max_iter=CFG.qp_max_iter))
+solve = jax.jit(functools.partial(qp_jax.solve_box_qp, **dataclasses.asdict(CFG.solver)))
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +128,7 @@ def test_recursion_weights_match_recursion():
 
 
 def test_paper_index_rule():
-    S_ss, S_ds = P._selection_matrices(3)
+    S_ss, S_ds = P.selection_matrices(3)
     # current SS: v1 = v2 = p_stance, v3 = v4 = u1, ...
     assert S_ss.argmax(1).tolist() == [0, 0, 2, 2, 3, 3, 4, 4]
     # current DS: v1 = current VRP, v2 = v3 = p_stance, v4 = v5 = u1, ..., v8 = u3
@@ -283,34 +284,6 @@ def test_rl_mode_pins_timing_and_gating(walking_states):
     assert float(eta) == 1.0 and float(f) == pytest.approx(CFG.f_nom_hz + 0.5)
 
 
-def test_remaining_time_lower_bound(walking_states):
-    """``T_rem_min_s`` in single support: a pushed plan that would end the step sooner keeps
-    at least that much time (the QP still optimal over the narrowed window: PIQP); never more
-    than ``T_ss_max_s`` allows; ignored in double support; 0 changes nothing."""
-    s, xi = pick(walking_states, in_ss=True, min_t=0.25)
-    t = float(s.t_phase_s)
-    xi_push = jnp.asarray(xi) + jnp.array([0.15, 0.05])
-    _, free = tick(s, xi_push, V_REF)
-    T_free = float(free.T_rem_s)
-    bound = T_free + 0.1
-    assert bound < CFG.T_ss_max_s - t
-    _, r = tick(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(bound))
-    assert float(r.T_rem_s) >= bound - 1e-9
-    qp = problem(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(bound)).qp
-    res = solve(qp.H, qp.g, qp.lb, qp.ub)
-    assert rel_err(res.x, piqp_solve(qp.H, qp.g, qp.lb, qp.ub)) <= 1e-6
-    _, r = tick(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(5.0))
-    assert float(r.T_rem_s) == pytest.approx(CFG.T_ss_max_s - t, abs=1e-9)
-    _, r0 = tick(s, xi_push, V_REF, T_rem_min_s=jnp.asarray(0.0))
-    for a, b in zip(jax.tree.leaves(r0), jax.tree.leaves(free), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    s_ds, xi_ds = pick(walking_states, in_ss=False)
-    _, a = tick(s_ds, jnp.asarray(xi_ds) + 0.1, V_REF, T_rem_min_s=jnp.asarray(5.0))
-    _, b = tick(s_ds, jnp.asarray(xi_ds) + 0.1, V_REF)
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-
-
 def test_walking_plan_advances_at_the_reference_speed(walking_states):
     states, _ = walking_states
     x = [float(s.p_stance_W[0]) for s in states]
@@ -339,10 +312,10 @@ def test_invalid_parameters_raise_naming_the_argument(walking_states):
         P.PlannerConfig(f_nom_hz=-1.0)
     with pytest.raises(ValueError, match="n_preview_steps"):
         P.PlannerConfig(n_preview_steps=0)
-    with pytest.raises(ValueError, match="qp_loop"):
-        P.PlannerConfig(qp_loop="forever")
-    with pytest.raises(ValueError, match="qp_max_iter"):
-        P.PlannerConfig(qp_max_iter=0)
+    with pytest.raises(ValueError, match="loop must be one of"):
+        P.PlannerConfig(solver=qp_jax.SolverOptions(loop="forever"))
+    with pytest.raises(ValueError, match="max_iter"):
+        P.PlannerConfig(solver=qp_jax.SolverOptions(max_iter=0))
 
 
 def test_failed_qp_falls_back_to_nominal_plan(walking_states):

@@ -1,19 +1,22 @@
 """Policy folders: every committed policy against a hand-written forward pass, save/load round
-trip, export from a run checkpoint, clear errors."""
+trip, export from a run checkpoint, the settings a policy acts through, clear errors."""
 
 import json
+import shutil
 
 import flax.serialization
+import jax
 import numpy as np
 import pytest
+from brax.training.agents.ppo import losses as ppo_losses
 
+from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import policy as P
 from kangaroo_mjx.envs.push_recovery import OBS_NAMES
+from kangaroo_mjx.training import checkpoint, export, train
 
 # every policy folder committed under assets/policies
 COMMITTED = sorted(d for d in P.POLICY_DIR.iterdir() if (d / P.POLICY_FILE).is_file())
-# a committed PPO policy whose folder has no controller section (trained with the defaults)
-PLAIN = P.POLICY_DIR / "ppo-push-recovery"
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +42,12 @@ def _reference_action(path, obs):
     return np.tanh(x[..., :3])
 
 
-def test_default_policy_is_committed():
-    assert P.DEFAULT_POLICY in COMMITTED and PLAIN in COMMITTED
+def test_default_policy_is_committed_on_the_code_defaults(committed):
+    """The default policy acts through the code's default setup (planner, WBC, controller,
+    environment): the one ``make train`` trains and the baseline runs on."""
+    assert P.DEFAULT_POLICY in COMMITTED
+    assert committed.setup == config_lib.resolve("default")
+    assert train.setup_of(train.resolve_config("cpu", [])) == committed.setup
 
 
 @pytest.mark.parametrize("folder", COMMITTED, ids=lambda d: d.name)
@@ -73,27 +80,50 @@ def test_save_load_round_trip(committed, tmp_path):
     assert not list((tmp_path / "p").glob("*.tmp"))
 
 
-def test_export_of_the_committed_run_checkpoint(tmp_path):
-    """runs/ppo-cpu-0 (a full training checkpoint) exports to a policy folder that loads."""
-    from kangaroo_mjx.training.export import export
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    """A run folder as training leaves it: config.json and a checkpoint whose first leaves are
+    the networks' parameters and the normaliser (random, from the paper's 2 x 256 networks)."""
+    run = tmp_path_factory.mktemp("runs") / "ppo-test"
+    cfg = train.resolve_config("cpu", [])
+    networks = P._networks(len(OBS_NAMES), 3, cfg["ppo"])
+    normalizer, policy_params = P._template(networks, len(OBS_NAMES))
+    normalizer = normalizer.replace(mean=normalizer.mean + 0.1, std=normalizer.std * 2.0)
+    params = ppo_losses.PPONetworkParams(
+        policy=policy_params, value=networks.value_network.init(jax.random.PRNGKey(1)))
+    checkpoint.save(run, (params, normalizer), dict(config=cfg, iteration=3, env_steps=15360,
+                                                    wall_s=12.0, device="cpu"))
+    (run / "config.json").write_text(json.dumps(cfg))
+    return run, networks, normalizer, policy_params
 
-    out = export(P.POLICY_DIR.parent.parent / "runs" / "ppo-cpu-0", tmp_path / "cpu")
+
+def test_export_of_a_run_checkpoint(run_folder, tmp_path):
+    """The checkpoint exports to a policy folder that loads, acts as the networks do with
+    those parameters, and records the run."""
+    run, networks, normalizer, policy_params = run_folder
+    out = export.export(run, tmp_path / "cpu")
     pol = P.Policy.load(out)
     meta = json.loads((out / "metrics.json").read_text())
-    assert meta["iteration"] >= 1 and meta["env_steps"] > 0 and meta["run"] == "ppo-cpu-0"
-    assert "episode_return" in meta["last_iteration"]
-    a = np.asarray(pol.act(np.zeros(len(OBS_NAMES), np.float32)))
-    assert a.shape == (3,) and np.all(np.isfinite(a))
+    assert meta["iteration"] == 3 and meta["env_steps"] == 15360 and meta["run"] == "ppo-test"
+    obs = np.random.default_rng(2).normal(size=(4, len(OBS_NAMES))).astype(np.float32)
+    infer = ppo_networks_inference(networks, normalizer, policy_params)
+    np.testing.assert_allclose(np.asarray(pol.act(obs)), np.asarray(infer(obs)), atol=1e-6)
+    assert pol.setup == config_lib.resolve("default")
 
 
-def test_export_command_writes_a_folder_named_after_the_run(tmp_path, monkeypatch):
+def ppo_networks_inference(networks, normalizer, policy_params):
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    f = ppo_networks.make_inference_fn(networks)((normalizer, policy_params), deterministic=True)
+    return lambda o: f(o, jax.random.PRNGKey(0))[0]
+
+
+def test_export_command_writes_a_folder_named_after_the_run(run_folder, tmp_path, monkeypatch):
     """Without --out the export goes to assets/policies/<run name>, never over the default."""
-    from kangaroo_mjx.training import export
-
     monkeypatch.setattr(P, "POLICY_DIR", tmp_path)
-    assert export.main([str(P.DEFAULT_POLICY.parent.parent.parent / "runs" / "ppo-cpu-0")]) == 0
-    assert (tmp_path / "ppo-cpu-0" / P.POLICY_FILE).is_file()
-    assert [d.name for d in tmp_path.iterdir()] == ["ppo-cpu-0"]
+    assert export.main([str(run_folder[0])]) == 0
+    assert (tmp_path / "ppo-test" / P.POLICY_FILE).is_file()
+    assert [d.name for d in tmp_path.iterdir()] == ["ppo-test"]
 
 
 def test_load_errors_name_the_problem(tmp_path):
@@ -107,41 +137,31 @@ def test_load_errors_name_the_problem(tmp_path):
 
 
 def test_driver_refuses_a_simulation_in_another_mode(committed):
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-
     other = next(m for m in ("parametrised", "parametrised_qp") if m != committed.sim_mode)
     with pytest.raises(ValueError, match=f"acts through a '{committed.sim_mode}'"):
-        P.PolicyDriver(WalkingSim(cfg=SimConfig(mode=other)), committed)
+        P.PolicyDriver(committed.setup.sim(mode=other), committed)
     P.PolicyDriver(committed.make_sim(), committed)
 
 
-def test_controller_settings_travel_with_the_policy(committed, tmp_path):
-    """A policy folder's ``controller`` section sets the controller it acts through (a folder
-    without it, like ``ppo-push-recovery``, the defaults); ``make_sim`` builds that simulation
-    and the driver refuses one with other controller settings."""
-    import shutil
-
-    from kangaroo_mjx.controller import ControllerConfig
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-
-    plain = P.Policy.load(PLAIN)
-    assert "controller" not in plain.config
-    assert plain.controller_cfg == ControllerConfig()
-    # the default policy's section, e.g. leg_clearance_m = 0.02 and swing_cross_lag = 0
-    section = committed.config["controller"]
-    assert section and all(getattr(committed.controller_cfg, k) == v for k, v in section.items())
-    assert committed.controller_cfg != ControllerConfig()
-    folder = tmp_path / "lagged"
-    shutil.copytree(PLAIN, folder)
+def test_settings_travel_with_the_policy(committed, tmp_path):
+    """A policy folder's setup sections set the controller it acts through, whatever the
+    code's defaults are; ``make_sim`` builds that simulation, the driver refuses one with
+    other settings, and ``with_setup`` moves the policy onto other settings."""
+    folder = tmp_path / "changed"
+    shutil.copytree(P.DEFAULT_POLICY, folder)
     cfg = json.loads((folder / "config.json").read_text())
-    cfg["controller"] = {"swing_cross_lag": 0.4}
+    cfg["planner"]["T_ss_min_s"] = 0.2
+    cfg["wbc"]["solver"]["max_iter"] = 30
     (folder / "config.json").write_text(json.dumps(cfg))
     pol = P.Policy.load(folder)
-    assert pol.controller_cfg.swing_cross_lag == 0.4
-    assert pol.fingerprint != plain.fingerprint
+    assert pol.setup.planner.T_ss_min_s == 0.2 and pol.setup.wbc.solver.max_iter == 30
+    assert pol.fingerprint != committed.fingerprint
     sim = pol.make_sim(max_pushes=2)
-    assert sim.ctl.cfg == pol.controller_cfg and sim.cfg.mode == pol.sim_mode
+    assert sim.ctl.planner_cfg == pol.setup.planner and sim.cfg.mode == pol.sim_mode
     assert sim.cfg.max_pushes == 2
     P.PolicyDriver(sim, pol)
-    with pytest.raises(ValueError, match="acts through a controller with"):
-        P.PolicyDriver(WalkingSim(sim.m, cfg=SimConfig(mode=pol.sim_mode)), pol)
+    with pytest.raises(ValueError, match="other planner settings"):
+        P.PolicyDriver(committed.make_sim(m=sim.m), pol)
+    moved = pol.with_setup(committed.setup)
+    P.PolicyDriver(committed.make_sim(m=sim.m), moved)
+    assert pol.setup.planner.T_ss_min_s == 0.2  # the original is untouched

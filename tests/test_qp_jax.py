@@ -102,22 +102,20 @@ def test_loop_modes_match_piqp_and_each_other(loop):
 
 
 K_HEAD = 18  # the whole-body controller's shape: 18 free accelerations, 32 bounded generators
-STRUCT64 = {form: jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be, form=form: qp_jax.solve_qp(
-    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=K_HEAD, kkt_form=form))
-    for form in qp_jax.KKT_FORMS}
+STRUCT64 = jax.jit(lambda H, g, lb, ub, A, l, u, Ae, be: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=K_HEAD))
 
 
-@pytest.mark.parametrize("form", qp_jax.KKT_FORMS)
 @pytest.mark.parametrize("cond", [10.0, 1e3, 1e5])
-def test_structured_newton_matches_piqp_and_dense(cond, form):
-    """dense_head: the Woodbury Newton solve (both forms) reaches PIQP's solution and takes
-    the dense path's iterations (same iterates up to rounding)."""
+def test_structured_newton_matches_piqp_and_dense(cond):
+    """dense_head: the Woodbury Newton solve reaches PIQP's solution and takes the dense
+    path's iterations (same iterates up to rounding)."""
     rng = np.random.default_rng(21 + int(cond))
     n_active = 0
     for _ in range(5):
         prob = random_structured_qp(rng, K_HEAD, 32, cond, m=12, p=6)
         x_ref = piqp_solve(*prob)
-        res, dense = STRUCT64[form](*prob), gen64(*prob)
+        res, dense = STRUCT64(*prob), gen64(*prob)
         assert int(res.status) == qp_jax.SOLVED
         assert rel_err(res.x, x_ref) <= 1e-6
         assert abs(int(res.iterations) - int(dense.iterations)) <= 2
@@ -150,14 +148,13 @@ def test_lsq_start_matches_piqp_dense_and_structured(cond):
         assert abs(int(struct.iterations) - int(dense.iterations)) <= 2
 
 
-@pytest.mark.parametrize("refine", qp_jax.REFINES)
-def test_refine_modes_match_piqp(refine):
-    """Iterative refinement of both, one or neither Newton solve: the same PIQP solution in
-    float64 on the WBC's structure (stacked). The float32 accuracy of the WBC's own QPs with
-    its default refine is checked in tests/test_wbc_jax.py."""
+def test_without_refinement_matches_piqp():
+    """Without iterative refinement (the WBC's setting): the same PIQP solution in float64 on
+    the WBC's structure. The float32 accuracy of the WBC's own QPs is checked in
+    tests/test_wbc_jax.py."""
     rng = np.random.default_rng(61)
     solve = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], dense_head=K_HEAD,
-                                               kkt_form="stacked", start="lsq", refine=refine))
+                                               start="lsq", refine=False))
     for _ in range(4):
         prob = random_structured_qp(rng, K_HEAD, 32, 1e3, m=12, p=6)
         x_ref = piqp_solve(*prob)
@@ -215,8 +212,6 @@ def test_structured_newton_checks_the_structure():
     assert int(solve(prob[0], prob[1], lb, *prob[3:]).status) == qp_jax.INVALID_STRUCTURE
     with pytest.raises(ValueError, match="dense_head must be None or an int in"):
         qp_jax.solve_qp(*prob[:7], A_eq=prob[7], b_eq=prob[8], dense_head=13)
-    with pytest.raises(ValueError, match="kkt_form must be one of"):
-        qp_jax.solve_qp(*prob[:7], A_eq=prob[7], b_eq=prob[8], dense_head=5, kkt_form="lu")
 
 
 def test_infinite_bounds_and_unconstrained():
@@ -264,16 +259,14 @@ def test_static_argument_errors():
     with pytest.raises(ValueError, match="matmul_precision must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2),
                             matmul_precision="tf32")
-    with pytest.raises(ValueError, match="refine must be one of"):
+    with pytest.raises(ValueError, match="refine must be a bool"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), refine="twice")
     with pytest.raises(ValueError, match="start must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), start="warm")
-    with pytest.raises(ValueError, match="scaling must be one of"):
-        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), scaling="none")
     with pytest.raises(ValueError, match="keep_best must be a bool"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), keep_best=1)
-    with pytest.raises(ValueError, match="gap_rel must be a bool"):
-        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), gap_rel="yes")
+    with pytest.raises(TypeError):
+        qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), scaling="ruiz")
 
 
 def _piqp_duals(H, g, lb, ub, A, l, u, A_eq, b_eq):
@@ -289,15 +282,13 @@ def _piqp_duals(H, g, lb, ub, A, l, u, A_eq, b_eq):
     return np.array(r.x), np.array(r.z_u) - np.array(r.z_l), np.array(r.y)
 
 
-@pytest.mark.parametrize("dense_head,form", [(None, "factor"), (K_HEAD, "stacked")])
-@pytest.mark.parametrize("gap_rel", [False, True])
-def test_ruiz_scaling_matches_piqp_with_multipliers(dense_head, form, gap_rel):
-    """scaling="ruiz" (rows scaled too): PIQP's solution and, unscaled, its row and
-    equality multipliers, on the WBC's structure with badly scaled rows and columns."""
-    rng = np.random.default_rng(71 + int(gap_rel))
-    solve = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], scaling="ruiz",
-                                               dense_head=dense_head, kkt_form=form,
-                                               gap_rel=gap_rel))
+@pytest.mark.parametrize("dense_head", [None, K_HEAD])
+def test_multipliers_match_piqp_on_badly_scaled_rows(dense_head):
+    """PIQP's solution and its row and equality multipliers, on the WBC's structure with
+    badly scaled rows and columns (the Jacobi scaling of the variables alone)."""
+    rng = np.random.default_rng(71)
+    solve = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8],
+                                               dense_head=dense_head))
     for _ in range(4):
         H, g, lb, ub, A, l, u, Ae, be = random_structured_qp(rng, K_HEAD, 32, 1e3, m=12, p=6)
         # rows and columns of very different sizes, as in the WBC (N against m/s^2)
@@ -308,7 +299,7 @@ def test_ruiz_scaling_matches_piqp_with_multipliers(dense_head, form, gap_rel):
         x_ref, z_ref, y_ref = _piqp_duals(H, g, lb, ub, A, l, u, Ae, be)
         res = solve(H, g, lb, ub, A, l, u, Ae, be)
         assert int(res.status) == qp_jax.SOLVED
-        assert rel_err(res.x, x_ref) <= (1e-5 if gap_rel else 1e-6)
+        assert rel_err(res.x, x_ref) <= 1e-6
         tol = 1e-4 * max(1.0, np.abs(z_ref).max(), np.abs(y_ref).max())
         np.testing.assert_allclose(res.z_rows, z_ref, atol=tol)
         np.testing.assert_allclose(res.y_eq, y_ref, atol=tol)

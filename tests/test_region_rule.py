@@ -8,12 +8,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from kangaroo_mjx import config
 from kangaroo_mjx.envs.push_recovery import OBS_NAMES
 from kangaroo_mjx.planner_jax import PlannerConfig
 from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig, rule_theta, theta_grid_deg
 
 I = {n: i for i, n in enumerate(OBS_NAMES)}
 PC = PlannerConfig()
+FREE = RegionRuleConfig(path_clear_x_m=0.0)  # no path keep-out: the plain geometric rule
 
 
 def _obs(swing_left, in_ss, T_rem, com_xy, v_xy):
@@ -87,14 +89,14 @@ def test_capture_point_inside_the_region_keeps_theta_zero():
     cp = _capture_point(o)
     assert _dist_to_turned_box(cp, 0.0, True) == 0.0, cp
     th = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
-                          cfg=RegionRuleConfig()))
+                          cfg=FREE))
     assert th == 0.0
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_rule_equals_the_grid_minimum_of_the_geometric_reference(seed):
     rng = np.random.default_rng(seed)
-    cfg = RegionRuleConfig(n_angles=25, w_theta_m_per_rad=0.1)
+    cfg = RegionRuleConfig(path_clear_x_m=0.0, n_angles=25, w_theta_m_per_rad=0.1)
     grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
     # the CoM toward the swing foot's side
     obs = _random_obs(rng, 40, com_y=(0.1, 0.3), toward_swing=True, v_max=0.6)
@@ -116,19 +118,22 @@ def test_a_push_toward_the_stance_side_turns_the_region_across():
     # left swing (right foot in stance), the DCM heading to the right of the stance foot
     o = _obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6))
     th = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
-                          cfg=RegionRuleConfig()))
+                          cfg=FREE))
     assert th < -math.radians(30)
     assert _dist_to_turned_box(_capture_point(o), th, True) < _dist_to_turned_box(
         _capture_point(o), 0.0, True) - 0.1
     # mirrored: right swing, DCM heading left
     o2 = _obs(False, True, 0.2, (0.05, 0.05), (0.3, 0.6))
     th2 = float(rule_theta(jnp.asarray(o2), planner_cfg=PC, theta_max_rad=math.pi / 2,
-                           cfg=RegionRuleConfig()))
+                           cfg=FREE))
     assert th2 == pytest.approx(-th)
 
 
 def test_act_keeps_f_and_r_nominal_and_scales_theta():
-    rule = CaptureRegionRule(planner_cfg=PC)
+    assert CaptureRegionRule(config.resolve()).cfg == RegionRuleConfig()
+    # the plain rule (its default path keep-out would leave out a swing from the stance foot)
+    rule = CaptureRegionRule(config.resolve(overrides=["rule.path_clear_x_m=0"]))
+    assert rule.cfg == FREE
     o = np.stack([_obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6)),
                   _obs(True, True, 0.1, (0.05, 0.12), (0.3, 0.1))])
     a = np.asarray(rule.act(jnp.asarray(o)))
@@ -155,8 +160,8 @@ def test_bad_settings_are_refused(kw, msg):
 def test_theta_limit_caps_the_turn_and_stays_on_the_reference_minimum():
     o = _obs(True, True, 0.25, (0.0, -0.05), (0.2, -0.9))  # the DCM far across: a full turn
     full = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
-                            cfg=RegionRuleConfig()))
-    cfg = RegionRuleConfig(theta_limit_rad=math.radians(60))
+                            cfg=FREE))
+    cfg = RegionRuleConfig(path_clear_x_m=0.0, theta_limit_rad=math.radians(60))
     capped = float(rule_theta(jnp.asarray(o), planner_cfg=PC, theta_max_rad=math.pi / 2,
                               cfg=cfg))
     assert full < -math.radians(60) and capped == pytest.approx(-math.radians(60), abs=1e-6)
@@ -172,12 +177,12 @@ def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot
     turns whose nearest box point lies outside |x| < keep_out_x, s y < keep_out_y; the draws
     include states where the keep-out changes the angle."""
     rng = np.random.default_rng(seed)
-    cfg = RegionRuleConfig(keep_out_x_m=0.3, keep_out_y_m=0.15)
+    cfg = RegionRuleConfig(path_clear_x_m=0.0, keep_out_x_m=0.3, keep_out_y_m=0.15)
     grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
     obs = _random_obs(rng, 60, com_y=(-0.2, 0.2), toward_swing=False, v_max=0.8)
     kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
     th = np.asarray(rule_theta(jnp.asarray(obs), cfg=cfg, **kw))
-    free = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(), **kw))
+    free = np.asarray(rule_theta(jnp.asarray(obs), cfg=FREE, **kw))
     for o, t in zip(obs, th, strict=True):
         cp = _capture_point(o)
         left = o[I["swing_left"]] > 0
@@ -192,8 +197,8 @@ def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot
         assert cost[np.argmin(np.abs(grid - t))] <= cost.min() + 1e-6, (o, t, grid[cost.argmin()])
     assert np.any(th != free) and np.any(th != 0.0)
     # no cross-over at all with a keep-out longer than the region
-    none = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(keep_out_x_m=1.0),
-                                 **kw))
+    no_x = RegionRuleConfig(path_clear_x_m=0.0, keep_out_x_m=1.0)
+    none = np.asarray(rule_theta(jnp.asarray(obs), cfg=no_x, **kw))
     for o, t in zip(obs, none, strict=True):
         left = o[I["swing_left"]] > 0
         q = _nearest_on_turned_box(_capture_point(o), t, left)
@@ -203,11 +208,11 @@ def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot
 def test_hold_keeps_the_previous_theta_late_in_a_single_support():
     """With hold_T_rem_s, a single support with less time left keeps prev_theta (scaled by
     theta_max, capped by theta_limit); earlier, and in double support, the rule chooses."""
-    cfg = RegionRuleConfig(hold_T_rem_s=0.3, theta_limit_rad=math.radians(60))
+    cfg = RegionRuleConfig(path_clear_x_m=0.0, hold_T_rem_s=0.3, theta_limit_rad=math.radians(60))
     kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
     late = _obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6))  # would turn across
-    free = float(rule_theta(jnp.asarray(late), cfg=RegionRuleConfig(
-        theta_limit_rad=math.radians(60)), **kw))
+    unheld = RegionRuleConfig(path_clear_x_m=0.0, theta_limit_rad=math.radians(60))
+    free = float(rule_theta(jnp.asarray(late), cfg=unheld, **kw))
     assert free < -math.radians(30)
     for prev, want in ((0.0, 0.0), (0.25, math.pi / 8), (-0.9, -math.radians(60))):
         o = late.copy()
@@ -218,8 +223,7 @@ def test_hold_keeps_the_previous_theta_late_in_a_single_support():
         ds = o.copy()
         ds[I["in_ss"]] = -1.0
         for other in (early, ds):
-            ref = float(rule_theta(jnp.asarray(other), cfg=RegionRuleConfig(
-                theta_limit_rad=math.radians(60)), **kw))
+            ref = float(rule_theta(jnp.asarray(other), cfg=unheld, **kw))
             assert float(rule_theta(jnp.asarray(other), cfg=cfg, **kw)) == pytest.approx(ref)
 
 
@@ -258,7 +262,7 @@ def test_path_keep_out_leaves_out_turns_whose_straight_swing_crosses_the_stance_
         o[I["swing_y_H"]] = s * rng.uniform(0.1, 0.35)
     kw = dict(planner_cfg=PC, theta_max_rad=math.pi / 2)
     th = np.asarray(rule_theta(jnp.asarray(obs), cfg=cfg, **kw))
-    free = np.asarray(rule_theta(jnp.asarray(obs), cfg=RegionRuleConfig(), **kw))
+    free = np.asarray(rule_theta(jnp.asarray(obs), cfg=FREE, **kw))
     ts = np.linspace(0.0, 1.0, 4001)[:, None]
     for o, t in zip(obs, th, strict=True):
         cp = _capture_point(o)

@@ -21,6 +21,11 @@ from kangaroo_mjx import simulate
     (["--mode", "rl", "--policy", "/nonexistent"], "policy.msgpack"),
     (["--mode", "rl", "--theta", "30"], "--theta"),
     (["--theta", "30"], "--theta"),  # theta without parametrised mode
+    (["--window", "1,2"], "--window"),  # a window without parametrised mode
+    (["--mode", "parametrised_qp", "--window", "2,1"], "--window needs 0 <= T0 < T1"),
+    (["--mode", "parametrised_qp", "--window", "2"], "--window expects T0,T1"),
+    (["--set", "planner.T_ss_min_s=-1"], "T_ss_min_s must lie in"),
+    (["--set", "nope.x=1"], "SECTION one of"),
 ])
 def test_bad_arguments_give_usage_error(bad, needle, capsys):
     with pytest.raises(SystemExit) as e:

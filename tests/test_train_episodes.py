@@ -32,10 +32,9 @@ def test_summary_counts_by_hand():
     (["--push-force", "400,200"], "--push-force: push_force_max_N must lie in [400.0, 5000.0]"),
     (["--push-force", "200"], "--push-force must be MIN_N,MAX_N"),
     (["--push-force=-5,200"], "--push-force: push_force_min_N must lie in [0.0, 5000.0]"),
-    (["--controller", "swing_pass_x_m=0.3"], "--rule and --controller apply to --policy rule"),
-    (["--policy", "rule", "--rule", "foo=1"], "--rule: expected KEY=VALUE with KEY one of"),
-    (["--policy", "rule", "--controller", "swing_pass_x_m=0.9"],
-     "swing_pass_x_m must lie in (0.0, 0.6]"),
+    (["--policy", "rule", "--set", "rule.foo=1"], "rule has no field 'foo'"),
+    (["--policy", "rule", "--set", "controller.swing_apex_m=0.9"],
+     "swing_apex_m must lie in [0.0, 0.5]"),
     (["--episode-range", "5"], "--episode-range must be START:STOP"),
     (["--episode-range", "4:4"], "--episode-range needs 0 <= START < STOP"),
     (["--episodes", "8", "--episode-range", "4:9"], "runs past the --episodes set (0:8)"),
@@ -49,20 +48,17 @@ def test_usage_errors(argv, needle, capsys):
 
 
 def test_the_rule_as_the_rl_method():
-    """--policy rule: the capture-region rule with its overrides, and the env and bank
-    sections main reads (the environment's defaults in parametrised_qp mode, the cpu
-    preset's bank)."""
+    """--policy rule: the capture-region rule on the code's default setup with the overrides,
+    and the bank section main reads (the cpu preset's)."""
+    from kangaroo_mjx import config
     from kangaroo_mjx.training.train import resolve_config
 
-    r = train_episodes.load_method(pathlib.Path("rule"), ["keep_out_x_m=0.3"],
-                                   ["leg_clearance_m=0.02", "swing_pass_x_m=0.26"])
-    assert r.cfg.keep_out_x_m == 0.3
-    assert r.controller_cfg.swing_pass_x_m == 0.26 and r.controller_cfg.leg_clearance_m == 0.02
-    assert r.controller_cfg.swing_cross_lag == 0.4  # the training default underneath
+    r = train_episodes.load_method(pathlib.Path("rule"), ["rule.keep_out_x_m=0.3",
+                                                          "controller.swing_apex_m=0.08"])
+    assert r.cfg.keep_out_x_m == 0.3 and r.setup.controller.swing_apex_m == 0.08
+    assert r.setup.planner == config.resolve().planner
     assert r.config["env"]["controller_mode"] == "parametrised_qp"
-    assert r.config["env"]["push_force_min_N"] == 200.0
     assert r.config["bank"] == resolve_config("cpu", [])["bank"]
-    assert r.config["controller"]["swing_pass_x_m"] == 0.26
 
 
 def test_paired_comparison_against_scipy_and_by_hand():

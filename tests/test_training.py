@@ -6,7 +6,6 @@ The runs go in subprocesses: a fresh interpreter for the resume, and JAX's float
 (the test conftest turns float64 on), as in a real run.
 """
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -16,6 +15,8 @@ import numpy as np
 import pytest
 from toy_envs import TOY, checkpoint_leaves
 
+from kangaroo_mjx import config as config_lib
+from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
 from kangaroo_mjx.training import train
 
 
@@ -102,19 +103,28 @@ def test_changed_configuration_is_refused(tmp_path):
     assert "ppo.learning_rate: 0.003 -> 0.0001" in r.stderr
 
 
-def test_controller_section_resolves_and_validates():
-    """The ``controller`` section: ControllerConfig's fields with the training defaults over
-    them; --set reaches it, and a value out of range names the field and its range."""
-    from kangaroo_mjx.controller import ControllerConfig
-
+def test_configuration_sections_resolve_and_validate():
+    """The run's configuration: a ``config.Setup``'s sections (every field, the code's
+    defaults or the paper's preset) and the training's; --set reaches every section (nested
+    fields too), and a value out of range names the field and its range."""
     cfg = train.resolve_config("cpu", [])
-    assert set(cfg["controller"]) == {f.name for f in dataclasses.fields(ControllerConfig)}
-    assert cfg["controller"]["swing_cross_lag"] == train.CONTROLLER_DEFAULTS["swing_cross_lag"]
-    assert cfg["controller"]["gate_theta"] is ControllerConfig().gate_theta
-    cfg = train.resolve_config("gpu", ["controller.swing_cross_lag=0"])
-    assert cfg["controller"]["swing_cross_lag"] == 0.0
-    with pytest.raises(ValueError, match=r"swing_cross_lag must lie in \[0.0, 0.6\]"):
-        train.resolve_config("cpu", ["controller.swing_cross_lag=0.9"])
+    assert set(cfg) >= {*config_lib.SECTIONS, "ppo", "bank", "run", "preset", "setup"}
+    assert train.setup_of(cfg) == config_lib.resolve("default")
+    assert cfg["env"]["controller_mode"] == "parametrised_qp"
+    paper = train.resolve_config("gpu", [], setup="paper")
+    assert paper["env"]["controller_mode"] == "parametrised"
+    assert paper["wbc"]["leg_clear_m"] is None
+    assert paper["ppo"]["num_envs"] == train.PRESETS["gpu"]["ppo"]["num_envs"]
+    cfg = train.resolve_config("cpu", ["planner.T_ss_min_s=0.2", "wbc.solver.max_iter=30",
+                                       "ppo.learning_rate=1e-4", "run.iterations=7"])
+    assert (cfg["planner"]["T_ss_min_s"], cfg["wbc"]["solver"]["max_iter"]) == (0.2, 30)
+    assert (cfg["ppo"]["learning_rate"], cfg["run"]["iterations"]) == (1e-4, 7)
+    with pytest.raises(ValueError, match=r"T_ss_min_s must lie in \[0.001, 10.0\]"):
+        train.resolve_config("cpu", ["planner.T_ss_min_s=-1"])
+    with pytest.raises(ValueError, match="ppo has no field 'lr'"):
+        train.resolve_config("cpu", ["ppo.lr=1"])
+    with pytest.raises(ValueError, match="SECTION one of"):
+        train.resolve_config("cpu", ["optimizer.lr=1"])
 
 
 @pytest.mark.slow
@@ -139,9 +149,9 @@ def test_command_line_trains_the_push_recovery_env(tmp_path):
     assert meta["iteration"] == 1 and meta["env_steps"] == 2 * 2 * 3
     assert (run / "training_curve.png").is_file() and (run / "config.json").is_file()
     assert len((run / "progress.csv").read_text().splitlines()) == 2
-    # the run records the controller it trains through (exported with the policy)
-    ctl = json.loads((run / "config.json").read_text())["controller"]
-    assert ctl["swing_cross_lag"] == train.CONTROLLER_DEFAULTS["swing_cross_lag"] > 0
+    # the run records the setup it trains (exported with the policy): the default policy's
+    saved = json.loads((run / "config.json").read_text())
+    assert train.setup_of(saved) == Policy.load(DEFAULT_POLICY).setup
     # a second fresh start in the same folder is refused
     r = subprocess.run(base + ["--preset", "cpu", "--out", str(run)] + small,
                        capture_output=True, text=True, timeout=300, env=env)

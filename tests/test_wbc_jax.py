@@ -1,5 +1,7 @@
-"""wbc_jax on states captured from plain MuJoCo: dynamics, limits, PIQP, and standing."""
+"""wbc_jax on states captured from plain MuJoCo: dynamics, limits, PIQP, and standing (the
+leg-clearance rows: tests/test_leg_clearance.py)."""
 
+import dataclasses
 import types
 
 import jax
@@ -14,10 +16,9 @@ from kangaroo_mjx.controller import default_wbc_config
 from kangaroo_mjx.planner_jax import dcm_tracking_vrp
 from kangaroo_mjx.qp_reference import piqp_solve, rel_err
 from kangaroo_mjx.robot import SIDES, DynamicsModel, RobotInfo, load_model
-from tools.tf32_emulation import emulated_tf32
 
 INFO = RobotInfo.from_model(load_model())
-CFG = default_wbc_config(INFO)
+CFG = default_wbc_config(INFO, leg_clear_m=None)  # the QP without the leg-clearance rows
 K_XI = 3.0  # DCM tracking gain of the standing loop [1/s]
 
 
@@ -122,18 +123,18 @@ def test_config_errors_name_the_argument():
         CFG.replace(mu=0.0)
     with pytest.raises(ValueError, match="w_rho"):
         CFG.replace(w_rho=0.0)
-    with pytest.raises(ValueError, match="qp_loop"):
-        CFG.replace(qp_loop="forever")
-    with pytest.raises(ValueError, match="qp_newton must be one of"):
-        CFG.replace(qp_newton="sparse")
-    with pytest.raises(ValueError, match="qp_matmul_precision must be one of"):
-        CFG.replace(qp_matmul_precision="fast")
-    with pytest.raises(ValueError, match="qp_start must be one of"):
-        CFG.replace(qp_start="warm")
-    with pytest.raises(ValueError, match="qp_refine must be one of"):
-        CFG.replace(qp_refine="twice")
-    with pytest.raises(ValueError, match="qp_unroll_max_n"):
-        CFG.replace(qp_unroll_max_n=-1)
+    with pytest.raises(ValueError, match="loop must be one of"):
+        CFG.replace(solver=dataclasses.replace(CFG.solver, loop="forever"))
+    with pytest.raises(ValueError, match="matmul_precision must be one of"):
+        CFG.replace(solver=dataclasses.replace(CFG.solver, matmul_precision="fast"))
+    with pytest.raises(ValueError, match="start must be one of"):
+        CFG.replace(solver=dataclasses.replace(CFG.solver, start="warm"))
+    with pytest.raises(ValueError, match="unroll_max_n"):
+        CFG.replace(solver=dataclasses.replace(CFG.solver, unroll_max_n=-1))
+    with pytest.raises(ValueError, match="dense_head is set by the WBC"):
+        CFG.replace(solver=dataclasses.replace(CFG.solver, dense_head=4))
+    with pytest.raises(ValueError, match="solver must be a qp_jax.SolverOptions"):
+        CFG.replace(solver={"max_iter": 3})
     # the model's figures have no defaults: a config without them names them
     with pytest.raises(ValueError, match="foot_half_length_m.*default_wbc_config"):
         wbc.WBCConfig()
@@ -141,10 +142,9 @@ def test_config_errors_name_the_argument():
 
 # float32 (the GPU path) on the captured states against PIQP (measured errors in
 # docs/benchmarks.md, section "Whole-body controller accuracy")
-@pytest.mark.parametrize("newton", wbc.NEWTON_MODES)
-def test_wbc_float32_matches_piqp(rig, newton):
+def test_wbc_float32_matches_piqp(rig):
     m, dm, control, _ = rig
-    solve = jax.jit(lambda q: wbc.solve_wbc_qp(CFG.replace(qp_newton=newton), q))
+    solve = jax.jit(lambda q: wbc.solve_wbc_qp(CFG, q))
     worst = 0.0
     for contact in [(True, True), (True, False)]:
         for d in captured_states(m, n=3, seed=1):
@@ -162,8 +162,8 @@ def test_wbc_lsq_start_same_solution_fewer_iterations(rig):
     """The WBC's default start ("lsq") against the bounds start, float32, on captured states:
     both reach PIQP's solution, the lsq start in fewer iterations over all of them."""
     m, dm, control, _ = rig
-    solve = {s: jax.jit(lambda q, s=s: wbc.solve_wbc_qp(CFG.replace(qp_start=s), q))
-             for s in qp_jax.STARTS}
+    solve = {s: jax.jit(lambda q, s=s: wbc.solve_wbc_qp(
+        CFG.replace(solver=dataclasses.replace(CFG.solver, start=s)), q)) for s in qp_jax.STARTS}
     iters = {s: [] for s in qp_jax.STARTS}
     for contact in [(True, True), (True, False)]:
         for d in captured_states(m, n=4, seed=3):
@@ -177,29 +177,8 @@ def test_wbc_lsq_start_same_solution_fewer_iterations(rig):
                 assert int(res.status) == qp_jax.SOLVED
                 assert rel_err(res.x, x_ref) <= 3e-3
                 iters[s].append(int(res.iterations))
-    assert CFG.qp_start == "lsq"
+    assert CFG.solver.start == "lsq"
     assert sum(iters["lsq"]) < sum(iters["bounds"]), iters
-
-
-def test_wbc_solves_under_gpu_tf32_products(rig):
-    """The GPU failure without full-precision products (every WBC QP unsolved) reproduced on
-    the CPU: with matrix-matrix products in TF32, as XLA:GPU runs them at DEFAULT precision, the
-    structured solve fails; at the config's default ``qp_matmul_precision="highest"`` it
-    solves, with the torques of the exact float32 solve."""
-    m, dm, control, _ = rig
-    d = captured_states(m, n=1, seed=2)[0]
-    _, qp, _ = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), feet(m, dm, d),
-                       jnp.asarray((True, False)))
-    qp = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), qp)
-    exact = jax.jit(lambda q: wbc.solve_wbc_qp(CFG, q))(qp)
-    assert int(exact.status) == qp_jax.SOLVED
-    with emulated_tf32("gemm"):
-        tf32 = jax.jit(lambda q: wbc.solve_wbc_qp(CFG.replace(qp_matmul_precision="default"),
-                                                 q))(qp)
-        fixed = jax.jit(lambda q: wbc.solve_wbc_qp(CFG, q))(qp)
-    assert int(tf32.status) != qp_jax.SOLVED  # the emulation reproduces the failure
-    assert int(fixed.status) == qp_jax.SOLVED
-    np.testing.assert_array_equal(np.asarray(fixed.x), np.asarray(exact.x))
 
 
 def test_joint_torques_by_hand():
@@ -210,18 +189,3 @@ def test_joint_torques_by_hand():
     tau = wbc.joint_torques(dyn, G, x, jnp.array([100.0, 3.0]))
     # 2 * 1 + h - (1 + 2 + 3) = h - 4 for joints 6, 7: 2 and 3 (the second clipped at 3)
     np.testing.assert_allclose(tau, [2.0, 3.0])
-
-
-def test_replay_tool_reads_the_applied_torques_back_from_the_qp(rig):
-    """tools.wbc_replay.applied_torques, from the saved QP's arrays alone, gives the torques
-    the WBC applied (its own dynamics quantities), on captured states in both contact cases."""
-    from tools.wbc_replay import applied_torques
-
-    m, dm, control, _ = rig
-    for contact in [(True, True), (True, False)]:
-        for d in captured_states(m, n=2):
-            out, qp, _ = control(jnp.asarray(d.qpos), jnp.asarray(d.qvel), feet(m, dm, d),
-                                 jnp.asarray(contact))
-            x = np.concatenate([np.asarray(out.qdd), np.asarray(out.rho)])
-            np.testing.assert_allclose(applied_torques(qp, x), np.asarray(out.tau),
-                                       rtol=0, atol=1e-9)

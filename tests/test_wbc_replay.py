@@ -1,89 +1,74 @@
-"""tools.wbc_replay: its PIQP call against qp_reference's on random QPs, and the saved QPs of a
-failing push solved again (PIQP solves them; qp_jax's float64 variants against PIQP)."""
+"""The WBC QPs where the solve failed in a pushed robot (docs/results/wbc_replay/: 19 QPs of a
+300 N push, saved in float32), solved again: PIQP solves every one, and the WBC's solver in
+float64 applies torques within 0.05 Nm of PIQP's (its best iterate, ``WBC_SOLVER``)."""
 
 import pathlib
-import types
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kangaroo_mjx import qp_reference
-from tools import wbc_replay
+from kangaroo_mjx import qp_reference, wbc_jax
+from kangaroo_mjx.controller import default_wbc_config
+from kangaroo_mjx.robot import RobotInfo, load_model
 
 SAVED = pathlib.Path(__file__).parents[1] / "docs/results/wbc_replay/baseline_300N_0deg_qps.npz"
+N_ACT = 12  # the torque rows come first in A
 
 
-def test_piqp_call_matches_the_reference_with_infinite_sides():
-    rng = np.random.default_rng(3)
-    H, g, lb, ub, A, l, u, A_eq, b_eq = qp_reference.random_qp(rng, 12, 1e3, m=5, p=2)
-    lb[0], u[1] = -1e20, 1e20  # qp_jax's stand-ins for infinite sides
-    qp = types.SimpleNamespace(H=H, g=g, lb=lb, ub=ub, A=A, l=l, u=u, A_eq=A_eq, b_eq=b_eq)
-    status, x = wbc_replay.piqp_status_and_x(qp)
-    ref = qp_reference.piqp_solve(H, g, np.where(lb < -1e19, -np.inf, lb), ub, A, l,
-                                  np.where(u > 1e19, np.inf, u), A_eq, b_eq)
-    assert status == "PIQP_SOLVED"
-    np.testing.assert_allclose(x, ref, atol=1e-6)
-    assert lb[0] == -1e20  # the caller's arrays are left as they were
-
-
-def test_saved_failing_qps_are_solvable():
+def saved_qps(dtype):
+    """The saved QPs as one ``wbc_jax.WBCQP`` with a leading [19] axis."""
     z = np.load(SAVED)
-    assert z["H"].shape[0] == 19
-    for k in (0, 5, 13):
-        qp = types.SimpleNamespace(**{n: z[n][k] for n in z.files if n != "t_s"})
-        status, x = wbc_replay.piqp_status_and_x(qp)
-        assert status == "PIQP_SOLVED"
-        assert np.abs(qp.A_eq.astype(float) @ x - qp.b_eq).max() < 1e-5 * max(
-            1.0, np.abs(qp.b_eq).max())
+    return wbc_jax.WBCQP(*(jnp.asarray(z[k], dtype) for k in (
+        "H", "g", "lb", "ub", "A", "l", "u", "A_eq", "b_eq", "G")))
 
 
-def _float64_solves(variant):
-    """(statuses, max |tau - tau_PIQP| [Nm] per QP) of the saved QPs solved in float64 (the
-    test-wide x64) by the WBC's solver under ``variant``, one QP per solve."""
-    from kangaroo_mjx import wbc_jax
-
-    qps, t_s, base = wbc_replay._saved(SAVED, jnp.float64)
-    cfg = wbc_replay.variant_config(base, variant)
-    solve = jax.jit(lambda q: wbc_jax.solve_wbc_qp(cfg, q))
-    status, dtau = [], []
-    for k in range(t_s.size):
-        q = jax.tree.map(lambda a, k=k: a[k], qps)
-        _, x_ref = wbc_replay.piqp_status_and_x(jax.tree.map(np.asarray, q))
-        r = solve(q)
-        status.append(int(r.status))
-        dtau.append(np.abs(wbc_replay.applied_torques(q, np.asarray(r.x))
-                           - wbc_replay.applied_torques(q, x_ref)).max())
-    return np.array(status), np.array(dtau)
+def applied_torques(qp, x):
+    """[12] the torques a solution ``x`` applies, from the QP alone: the torque rows are
+    ``A_a x`` with ``l = -tau_max - h_a``, ``u = tau_max - h_a``, so ``tau = A_a x + h_a``,
+    clipped to ``tau_max`` (as ``wbc_jax.joint_torques``)."""
+    A, l, u = (np.asarray(a, float)[:N_ACT] for a in (qp.A, qp.l, qp.u))
+    h_a, tau_max = -(l + u) / 2, (u - l) / 2
+    return np.clip(A @ np.asarray(x, float) + h_a, -tau_max, tau_max)
 
 
-@pytest.mark.parametrize("variant,n_solved,dtau_max", [
-    # the last iterate: lost its way on most (13 of 19 on an AMD EPYC CPU, 14 on an Intel Xeon
-    # with AVX-512: where the iterates break down depends on the float64 rounding)
-    ("qp_keep_best=false", (4, 7), None),
-    ("", None, 0.05),  # the defaults (keep_best): the best iterate, near PIQP's on every QP
-    ("qp_scaling=ruiz,qp_gap_rel=true", (19, 19), 0.05),  # solved, all 19
-])
-def test_saved_qps_float64_variants_against_piqp(variant, n_solved, dtau_max):
-    status, dtau = _float64_solves(variant)
-    if n_solved is not None:
-        assert n_solved[0] <= int((status == 0).sum()) <= n_solved[1]
-    if dtau_max is not None:
-        assert dtau.max() <= dtau_max, dtau
-    if variant == "qp_keep_best=false":  # where it failed, the last iterate is far off
-        assert dtau.max() > 10.0
+def piqp_x(qp):
+    """PIQP's solution of one saved QP (float64)."""
+    args = [np.asarray(a, float) for a in (qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u,
+                                           qp.A_eq, qp.b_eq)]
+    return qp_reference.piqp_solve(*args)
 
 
+@pytest.fixture(scope="module")
+def qps64():
+    return saved_qps(jnp.float64)
 
-def test_row_violation_by_hand():
-    """The rows after the first 12: below the lower side, above the upper one, inside, and an
-    infinite side (qp_jax's 1e20 stand-in too) that never counts."""
-    A = np.zeros((16, 2))
-    A[12:] = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, -1.0]]
-    l = np.concatenate([np.full(12, -1.0), [2.0, -np.inf, -1e20, 0.0]])
-    u = np.concatenate([np.full(12, 1.0), [np.inf, 0.5, 1.0, 1e20]])
-    qp = types.SimpleNamespace(A=A, l=l, u=u)
-    np.testing.assert_allclose(wbc_replay.row_violation(qp, [0.5, 1.5]),
-                               [1.5, 1.0, 1.0, 1.0])
-    np.testing.assert_allclose(wbc_replay.row_violation(qp, [3.0, 0.0]), [0.0, 0.0, 2.0, 0.0])
+
+def test_the_saved_qps_are_solvable(qps64):
+    assert qps64.H.shape == (19, 50, 50)
+    for k in (0, 5, 13, 18):
+        qp = jax.tree.map(lambda a, k=k: a[k], qps64)
+        x = piqp_x(qp)  # raises unless PIQP reports it solved
+        assert np.abs(np.asarray(qp.A_eq) @ x - np.asarray(qp.b_eq)).max() < 1e-5 * max(
+            1.0, np.abs(np.asarray(qp.b_eq)).max())
+
+
+def test_applied_torques_by_hand():
+    qp = wbc_jax.WBCQP(*(None,) * 4, A=np.eye(N_ACT, 3), l=np.full(N_ACT, -5.0),
+                       u=np.full(N_ACT, 3.0), A_eq=None, b_eq=None, G=None)
+    # h_a = 1, tau_max = 4: tau = x + 1, clipped to +-4
+    np.testing.assert_allclose(applied_torques(qp, [1.0, 5.0, -9.0])[:3], [2.0, 4.0, -4.0])
+
+
+def test_float64_wbc_solve_applies_piqps_torques(qps64):
+    """The WBC's solver settings in float64: where the interior point does not converge it
+    applies its best iterate, whose torques are within 0.05 Nm of PIQP's on all 19 QPs."""
+    cfg = default_wbc_config(RobotInfo.from_model(load_model()))
+    solve = jax.jit(jax.vmap(lambda q: wbc_jax.solve_wbc_qp(cfg, q)))
+    res = solve(qps64)
+    dtau = []
+    for k in range(19):
+        qp = jax.tree.map(lambda a, k=k: a[k], qps64)
+        dtau.append(np.abs(applied_torques(qp, res.x[k]) - applied_torques(qp, piqp_x(qp))).max())
+    assert max(dtau) <= 0.05, dtau

@@ -94,10 +94,11 @@ class PushRecoveryConfig:
         exponential rewards.
       fall_penalty, colli_penalty: the fall and self-collision penalties (subtracted).
       controller_mode: the controller mode the policy acts through
-        (``controller.PARAMETRISED_MODES``): ``"parametrised"``, the paper's (the QP's timing
-        term off, the policy alone sets the timing through f and r), or ``"parametrised_qp"``
-        (the QP's model-based timing adaptation kept on around the policy's f and r, so that
-        action 0 is the baseline's timing; not in the paper).
+        (``controller.PARAMETRISED_MODES``): ``"parametrised_qp"`` (the default: the QP's
+        model-based timing adaptation kept on around the policy's f and r, so that action 0 is
+        the baseline's timing; not in the paper) or ``"parametrised"``, the paper's (the QP's
+        timing term off, the policy alone sets the timing through f and r; the ``paper``
+        preset of ``config``).
     """
 
     ticks_per_step: int = struct.field(pytree_node=False, default=20)
@@ -119,7 +120,7 @@ class PushRecoveryConfig:
     lam_dcm: float = struct.field(pytree_node=False, default=1.0)
     fall_penalty: float = struct.field(pytree_node=False, default=200.0)
     colli_penalty: float = struct.field(pytree_node=False, default=200.0)
-    controller_mode: str = struct.field(pytree_node=False, default="parametrised")
+    controller_mode: str = struct.field(pytree_node=False, default="parametrised_qp")
 
     def __post_init__(self):
         check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)

@@ -222,7 +222,7 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
 
 
 def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=None,
-                     label: str = "mujoco", timing: dict | None = None) -> list:
+                     label: str = "mujoco", timing: dict | None = None, params=None) -> list:
     """Plain-MuJoCo rollouts of N robots in lock step: the engine check at the cost of one.
 
     The same closed loop as ``run_mujoco`` (every robot starts at rest from the stance
@@ -239,6 +239,8 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
       pushes: ``Pushes`` with leaves [N, P] (a row of push slots per robot).
       driver: None, or a ``policy.PolicyDriver`` (its policy sets every robot's step
         parameters every ``driver.ticks`` ticks; the first step applies action 0).
+      params: without a driver, the step parameters of a parametrised simulation, one per
+        robot (``StepParams`` or ``StepSchedule`` with leaves [N]).
       label: prefix of the progress lines (INFO, this module's logger, every simulated second).
       timing: if given, receives ``first_tick_s`` (the first tick's wall time, its compiles
         included), ``wall_s`` and ``ticks``.
@@ -251,6 +253,9 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
       ValueError: if ``seconds`` and the pushes' rows differ in number, or a time is not in
         (0, 3600] s.
     """
+    if driver is not None and params is not None:
+        raise ValueError("run_mujoco_batch: with a driver the policy chooses the step "
+                         "parameters; params must be None")
     n = int(np.asarray(pushes.force_N).shape[0])
     secs = np.broadcast_to(np.asarray(seconds, float), (n,)) if np.ndim(seconds) == 0 \
         else np.asarray(seconds, float)
@@ -287,8 +292,6 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
         act = jax.jit(jax.vmap(act1))
         prev_a = jnp.zeros((n, 3), dtype)
         params = jax.jit(jax.vmap(driver.env.step_params))(prev_a)
-    else:
-        params = None
     every = cfg.log_every
     n_ticks = np.round(secs / sim.dt_s).astype(int)
     active = np.ones(n, bool)  # still stepped

@@ -17,8 +17,10 @@ atomically), checked against the structure and shapes of the simulation it is lo
 from __future__ import annotations
 
 import json
+import logging
 import os
 import pathlib
+import time
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +31,8 @@ from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.validation import check_int, check_range
+
+log = logging.getLogger(__name__)
 
 
 @struct.dataclass
@@ -126,7 +130,8 @@ def record_bank(sim: WalkingSim, *, n_robots: int = 8, seconds: float = 6.0,
 
     Returns:
       StateBank of ``n_robots * floor((seconds - t_from_s) / every_s)`` entries at most (the
-      robots that fell are left out).
+      robots that fell are left out). Progress lines go to this module's logger (INFO): one
+      before the first (compiling) step and one per simulated second.
 
     Raises:
       ValueError: for a non-baseline simulation or arguments out of range.
@@ -150,13 +155,20 @@ def record_bank(sim: WalkingSim, *, n_robots: int = 8, seconds: float = 6.0,
     adv = jax.jit(group_vmap(lambda s_, v_, p_: sim.advance(s_, n_every, v_, p_), sim.m.nv))
     n_pre = int(round(t_from_s / sim.dt_s)) // n_every
     n_snap = int(round((seconds - t_from_s) / sim.dt_s)) // n_every
-    for _ in range(n_pre):
-        s, _log = adv(s, v, none)
+    per_s = max(1, int(round(1.0 / (n_every * sim.dt_s))))
+    t0 = time.perf_counter()
+    log.info("[state bank] %d robots x %g s, a snapshot every %g s from %g s; compiling the "
+             "step (minutes on a CPU)", n_robots, seconds, every_s, t_from_s)
     states, logs = [], []
-    for _ in range(n_snap):
-        s, log = adv(s, v, none)
-        states.append(s)
-        logs.append(log)
+    for k in range(n_pre + n_snap):
+        s, lg = adv(s, v, none)
+        if k >= n_pre:
+            states.append(s)
+            logs.append(lg)
+        if (k + 1) % per_s == 0 or k + 1 == n_pre + n_snap:
+            log.info("[state bank] t = %5.2f s of %g s  fallen %d/%d  wall %.0f s",
+                     (k + 1) * n_every * sim.dt_s, seconds, int(np.asarray(s.fell).sum()),
+                     n_robots, time.perf_counter() - t0)
     alive = ~np.asarray(states[-1].fell)
     if not alive.any():
         raise ValueError("every robot fell while the bank was recorded")

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from kangaroo_mjx.results_io import json_text, write_json_atomic
+from kangaroo_mjx.training.distributed import host_array, is_primary
 
 STATE_FILE = "checkpoint.msgpack"
 META_FILE = "checkpoint.json"
@@ -61,8 +62,6 @@ def save(run_dir, state, meta: dict) -> pathlib.Path:
     With several processes (``distributed``) every process must call it: the sharded leaves
     are gathered on every process, and process 0 alone writes the files.
     """
-    from kangaroo_mjx.training.distributed import host_array, is_primary
-
     run_dir = pathlib.Path(run_dir)
     leaves = [host_array(x) for x in jax.tree.leaves(state)]
     path = run_dir / STATE_FILE

@@ -3,8 +3,8 @@
 Usage::
 
     python -m kangaroo_mjx.training.imitation --out DIR [--envs 64] [--steps 400]
-        [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--w-theta M_PER_RAD]
-        [--theta-limit-deg DEG] [--rule KEY=VALUE ...] [--set SECTION.KEY=VALUE ...]
+        [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--preset cpu] [--setup default]
+        [--set SECTION.KEY=VALUE ...]
 
 PPO from a near-nominal actor (``ppo.initial_policy_params``) learns little in the policy
 steps a CPU run reaches (``docs/benchmarks.md``, the PPO sections). The teacher here is
@@ -13,6 +13,10 @@ from the policy's own observation. Its action is cloned into the actor of the pa
 networks (Brax's ``make_ppo_networks``, 2 x 256), and the result is a policy folder
 (``policy.save_policy``) that every tool loads, and that ``make train`` starts PPO from with
 ``--set ppo.init_policy=DIR``.
+
+The teacher's settings are the ``rule`` section of the configuration (``--set
+rule.path_clear_x_m=0.25``), the environment and controller those of the training run
+(``train.resolve_config``: ``--preset``, ``--setup`` and the other sections of ``--set``).
 
 The states come from the training environment (``envs.push_recovery.PushRecoveryEnv``, the
 training pushes, episodes restarted where they end), in ``rounds`` rounds of DAgger (Ross et
@@ -48,6 +52,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from kangaroo_mjx.policy import save_policy
+from kangaroo_mjx.region_rule import CaptureRegionRule
+from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.training.ppo import initial_policy_params
+from kangaroo_mjx.training.train import _commit, build, resolve_config, setup_of
+
+# Brax's modules are imported in the functions that use them (policy.py says why)
 log = logging.getLogger("kangaroo_mjx.training.imitation")
 
 
@@ -149,12 +160,12 @@ def fit_actor(networks, params, obs, labels, *, std0: float, epochs: int, key,
 
 
 def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: float,
-        epochs: int, seed: int, commit: str | None = None, rule_cfg=None) -> dict:
+        epochs: int, seed: int, commit: str | None = None) -> dict:
     """Clone the capture-region rule into a policy folder ``out_dir`` (module docstring).
 
     Args:
-      cfg: the resolved training configuration (``train.resolve_config``); its env, controller
-        and ppo sections set the environment, the rule's action map and the networks.
+      cfg: the resolved training configuration (``train.resolve_config``); its sections set
+        the teacher (``rule``), the environment and controller, and the networks (``ppo``).
       out_dir: the policy folder to write.
       n_envs, n_steps: environments and policy steps gathered per round.
       rounds: DAgger rounds (>= 1).
@@ -162,26 +173,17 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
       epochs: fitting passes per round.
       seed: PRNG seed (gathering and fitting).
       commit: the source commit, for metrics.json.
-      rule_cfg: the teacher's ``region_rule.RegionRuleConfig`` (default: its defaults).
 
     Returns:
       The metrics written to ``out_dir/metrics.json``.
     """
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from kangaroo_mjx.policy import save_policy
-    from kangaroo_mjx.region_rule import CaptureRegionRule, RegionRuleConfig
-    from kangaroo_mjx.results_io import write_json_atomic
-    from kangaroo_mjx.training.ppo import initial_policy_params
-    from kangaroo_mjx.training.train import build
-
     t_start = time.perf_counter()
     # the training run's environment and networks (state bank, controller mode and settings)
     env, trainer = build(cfg)
     env_cfg, ppo_cfg = env.cfg, trainer.cfg
-    rule = CaptureRegionRule(rule_cfg or RegionRuleConfig(), env_cfg=env_cfg,
-                             controller_cfg=env.sim.ctl.cfg,
-                             planner_cfg=env.sim.ctl.planner_cfg)
+    rule = CaptureRegionRule(setup_of(cfg))
     networks = trainer.networks
     key = jax.random.PRNGKey(seed)
     key, k_init = jax.random.split(key)
@@ -222,7 +224,7 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
     out_dir = pathlib.Path(out_dir)
     config = dict(cfg, imitation=dict(n_envs=n_envs, n_steps=n_steps, rounds=rounds,
                                       noise=noise, epochs=epochs, seed=seed,
-                                      teacher=rule.name, rule=rule.config["rule"]))
+                                      teacher=rule.name))
     metrics = dict(kind="imitation", teacher=rule.name, states=int(sum(map(len, all_o))),
                    rounds=report, wall_s=time.perf_counter() - t_start,
                    device=jax.devices()[0].platform, commit=commit,
@@ -235,25 +237,17 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
 
 
 def main(argv=None) -> int:
-    from kangaroo_mjx.training.train import _commit, resolve_config
-
     ap = argparse.ArgumentParser(prog="python -m kangaroo_mjx.training.imitation",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=pathlib.Path, required=True, help="the policy folder")
     ap.add_argument("--preset", default="cpu", choices=("cpu", "gpu"))
+    ap.add_argument("--setup", default="default", help="default or paper (config.PRESETS)")
     ap.add_argument("--envs", type=int, default=64)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--noise", type=float, default=0.3)
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--w-theta", type=float, default=None,
-                    help="the rule's cost of turning [m/rad] (RegionRuleConfig default)")
-    ap.add_argument("--theta-limit-deg", type=float, default=None,
-                    help="the rule's largest |theta| [deg] (RegionRuleConfig default: 90)")
-    ap.add_argument("--rule", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="the teacher's RegionRuleConfig fields, e.g. path_clear_x_m=0.25 "
-                         "(over --w-theta and --theta-limit-deg)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a = ap.parse_args(argv)
     for name, v, lo, hi in (("--envs", a.envs, 1, 65536), ("--steps", a.steps, 1, 100000),
@@ -262,29 +256,15 @@ def main(argv=None) -> int:
             ap.error(f"{name} must be in [{lo}, {hi}], got {v}")
     if not 0.0 <= a.noise <= 2.0:
         ap.error(f"--noise must be in [0, 2], got {a.noise:g}")
-    if a.theta_limit_deg is not None and not 0.0 < a.theta_limit_deg <= 90.0:
-        ap.error(f"--theta-limit-deg must be in (0, 90] deg, got {a.theta_limit_deg:g}")
     if (a.out / "policy.msgpack").exists():
         ap.error(f"--out {a.out} already holds a policy; choose another folder")
-    import math
-
-    from kangaroo_mjx.region_rule import RegionRuleConfig
-    from kangaroo_mjx.validation import key_values
-
-    rule_kw = {}
-    if a.w_theta is not None:
-        rule_kw["w_theta_m_per_rad"] = a.w_theta
-    if a.theta_limit_deg is not None:
-        rule_kw["theta_limit_rad"] = math.radians(a.theta_limit_deg)
     try:
-        rule_kw.update(key_values(a.rule, "--rule", RegionRuleConfig))
-        cfg = resolve_config(a.preset, ["env.controller_mode=parametrised_qp", *a.set])
-        rule_cfg = RegionRuleConfig(**rule_kw)
+        cfg = resolve_config(a.preset, a.set, a.setup)
     except ValueError as e:
         ap.error(str(e))
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     run(cfg, a.out, n_envs=a.envs, n_steps=a.steps, rounds=a.rounds, noise=a.noise,
-        epochs=a.epochs, seed=a.seed, commit=_commit(), rule_cfg=rule_cfg)
+        epochs=a.epochs, seed=a.seed, commit=_commit())
     print(f"wrote {a.out}")
     return 0
 

@@ -2,20 +2,18 @@
 
 Usage::
 
-    python -m kangaroo_mjx.training.train [--preset {auto,cpu,gpu}] [--out DIR]
-        [--iterations N] [--resume DIR] [--set SECTION.KEY=VALUE ...]
+    python -m kangaroo_mjx.training.train [--preset {auto,cpu,gpu}] [--setup {default,paper}]
+        [--out DIR] [--iterations N] [--resume DIR] [--set SECTION.KEY=VALUE ...]
         [--coordinator HOST:PORT --num-processes N --process-id I]
 
-``--preset auto`` (the default) takes ``gpu`` when JAX's default backend is a GPU, else
-``cpu``. A preset is one ``RunConfig``: the PPO settings (``ppo.PPOConfig``), the environment's
-(``envs.push_recovery.PushRecoveryConfig``), the state bank's (``BankConfig``) and the run's
-length and checkpoint period. ``--set ppo.learning_rate=1e-4`` overrides one setting (sections
-``ppo``, ``env``, ``bank``, ``run``, ``controller``). The ``controller`` section is the walking
-controller's ``controller.ControllerConfig``; training turns on the swing path that passes the
-stance foot before it steps across (``CONTROLLER_DEFAULTS``: ``swing_cross_lag`` 0.4, which
-keeps the legs apart in cross-over steps that the straight path makes collide; it changes no
-step of the unrotated region, so the baseline is the same). A run folder without that section
-(older runs) trains with the controller's own defaults.
+The configuration has the sections of a ``config.Setup`` (``planner``, ``wbc``, ``controller``,
+``env``, ``rule``: the controlled robot and its task, from the named setup ``--setup``:
+``default``, the code's defaults, which are the default policy's controller, or ``paper``,
+the paper's RL mode) and the training's own: the PPO settings (``ppo``: ``ppo.PPOConfig``), the
+state bank's (``bank``: ``BankConfig``) and the run's length and checkpoint period (``run``:
+``RunLength``). ``--preset`` sets the batch sizes for the machine: ``auto`` (the default)
+takes ``gpu`` when JAX's default backend is a GPU, else ``cpu``. ``--set
+ppo.learning_rate=1e-4`` overrides one setting of any section (``config.apply_overrides``).
 
 ``--set ppo.init_policy=DIR`` starts the actor and the observation normaliser from a policy
 folder (``start_from_policy``; e.g. ``training.imitation``'s clone of the capture-region rule)
@@ -54,6 +52,19 @@ import signal
 import sys
 import time
 
+import jax
+
+from kangaroo_mjx import config as config_lib
+from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
+from kangaroo_mjx.envs.state_bank import StateBank, record_bank
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+from kangaroo_mjx.policy import Policy
+from kangaroo_mjx.results_io import tree_commit, write_json_atomic
+from kangaroo_mjx.training import checkpoint, distributed
+from kangaroo_mjx.training.distributed import is_primary
+from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+from kangaroo_mjx.viz.training_curve import training_curve
+
 log = logging.getLogger("kangaroo_mjx.training")
 
 
@@ -85,9 +96,7 @@ class RunLength:
     checkpoint_env_state: bool = True
 
 
-# the controller settings of a training run, over ControllerConfig's defaults (see the docstring)
-CONTROLLER_DEFAULTS = dict(swing_cross_lag=0.4)
-
+TRAIN_SECTIONS = ("ppo", "bank", "run")
 PRESETS = {
     # the 2-core CPU: 64 environments (one CPU group, see cpu_batch), 5 120 steps per iteration
     "cpu": dict(ppo=dict(num_envs=64, unroll_length=20, batch_size=64, num_minibatches=4,
@@ -101,48 +110,41 @@ PRESETS = {
 }
 
 
-def resolve_config(preset: str, overrides: list[str]) -> dict:
-    """The resolved configuration (a JSON-able dict with sections ppo, env, bank, run,
-    controller).
+def resolve_config(preset: str, overrides: list[str], setup: str = "default") -> dict:
+    """The resolved configuration: a JSON-able dict with the sections of ``config.Setup``
+    (the named ``setup`` and the overrides of its sections) and ``ppo``, ``bank``, ``run``
+    (the preset's, then the overrides of those), and the names ``preset`` and ``setup``.
 
     Raises:
-      ValueError: for an unknown preset, section or key, or a value of the wrong type.
+      ValueError: for an unknown preset or setup, section or key, or a bad value (naming it).
     """
-    from kangaroo_mjx.controller import ControllerConfig
-    from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig
-    from kangaroo_mjx.training.ppo import PPOConfig
-
     if preset not in PRESETS:
         raise ValueError(f"--preset must be one of {tuple(PRESETS)} or auto, got {preset!r}")
-    classes = dict(ppo=PPOConfig, env=PushRecoveryConfig, bank=BankConfig, run=RunLength,
-                   controller=ControllerConfig)
-    cfg = {}
-    for sec, cls in classes.items():
-        base = {f.name: f.default for f in dataclasses.fields(cls)}
-        if sec == "controller":
-            base.update(CONTROLLER_DEFAULTS)
-        base.update(PRESETS[preset].get(sec, {}))
-        cfg[sec] = base
-    for text in overrides:
-        key, sep, val = text.partition("=")
-        sec, _, name = key.partition(".")
-        if not sep or sec not in cfg or name not in cfg[sec]:
-            raise ValueError(f"--set {text!r}: expected SECTION.KEY=VALUE with SECTION in "
-                             f"{tuple(cfg)} and KEY a field of it")
-        old = cfg[sec][name]
-        try:
-            new = json.loads(val)
-        except json.JSONDecodeError:
-            new = val
-        if isinstance(old, bool) != isinstance(new, bool) or (
-                isinstance(old, (int, float)) and not isinstance(new, (int, float))):
-            raise ValueError(f"--set {text!r}: {key} takes a value like {old!r}")
-        cfg[sec][name] = type(old)(new) if isinstance(old, float) else new
-    for sec, cls in classes.items():
-        vals = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg[sec].items()}
-        cls(**vals)  # validates, raising ValueError that names the field
+    sections = config_lib.SECTIONS + TRAIN_SECTIONS
+    parsed = [(text, config_lib.parse_override(text, sections)) for text in overrides]
+    su = config_lib.resolve(setup, [t for t, (sec, _, _) in parsed
+                                    if sec in config_lib.SECTIONS])
+    cfg = su.to_dict()
+    classes = dict(ppo=PPOConfig, bank=BankConfig, run=RunLength)
+    objs = {sec: dataclasses.replace(cls(), **PRESETS[preset].get(sec, {}))
+            for sec, cls in classes.items()}
+    for text, (sec, path, value) in parsed:
+        if sec in classes:
+            try:
+                objs[sec] = config_lib.set_field(sec, objs[sec], path, value)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"--set {text!r}: {e}") from None
+    for sec, obj in objs.items():
+        cfg[sec] = {k: list(v) if isinstance(v, tuple) else v
+                    for k, v in dataclasses.asdict(obj).items()}
     cfg["preset"] = preset
+    cfg["setup"] = setup
     return cfg
+
+
+def setup_of(cfg: dict) -> config_lib.Setup:
+    """The ``config.Setup`` of a resolved configuration."""
+    return config_lib.Setup.from_dict({k: cfg[k] for k in config_lib.SECTIONS if k in cfg})
 
 
 BANK_FILE = "bank.npz"
@@ -155,15 +157,9 @@ def build(cfg: dict, run_dir=None):
     where an earlier start of the same run left it (a resume on the same machine skips the
     recording); a newly recorded bank is saved there.
     """
-    from kangaroo_mjx.controller import ControllerConfig, WalkingController
-    from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig, PushRecoveryEnv
-    from kangaroo_mjx.envs.state_bank import StateBank, record_bank
-    from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
-    from kangaroo_mjx.results_io import write_json_atomic
-    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
-
-    env_cfg = PushRecoveryConfig(**cfg["env"])
-    base = WalkingSim(cfg=SimConfig(mode="baseline"))
+    su = setup_of(cfg)
+    env_cfg = su.env
+    base = su.sim(mode="baseline")
     t0 = time.perf_counter()
     cached = pathlib.Path(run_dir) / BANK_FILE if run_dir is not None else None
     bank_key = dict(cfg["bank"], v_ref_mps=env_cfg.v_ref_mps)
@@ -181,12 +177,10 @@ def build(cfg: dict, run_dir=None):
         bank = record_bank(base, v_ref_mps=env_cfg.v_ref_mps, **cfg["bank"])
         log.info("state bank: %d walking states in %.1f s", bank.size,
                  time.perf_counter() - t0)
-        from kangaroo_mjx.training.distributed import is_primary
         if cached is not None and is_primary():
             bank.save(cached)
             write_json_atomic(cached.with_suffix(".json"), bank_key)
-    ctl = WalkingController(base.m, cfg=ControllerConfig(**cfg.get("controller", {})))
-    sim = WalkingSim(base.m, ctl, SimConfig(mode=env_cfg.controller_mode))
+    sim = WalkingSim(base.m, base.ctl, SimConfig(mode=env_cfg.controller_mode))
     env = PushRecoveryEnv(sim, bank, env_cfg)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
@@ -232,11 +226,6 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
       FileExistsError: if ``run_dir`` already holds a checkpoint and ``resume`` is False.
       ValueError: if ``resume`` and the checkpoint's configuration differs from ``cfg``.
     """
-    import jax
-
-    from kangaroo_mjx.results_io import write_json_atomic
-    from kangaroo_mjx.training import checkpoint
-
     run_dir = pathlib.Path(run_dir)
     if checkpoint.exists(run_dir) and not resume:
         raise FileExistsError(f"{run_dir} already holds a run: continue it with --resume "
@@ -263,7 +252,6 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
         wall_before = float(meta["wall_s"])
         log.info("resumed %s at iteration %d (%d env steps, %.0f s of training before)",
                  run_dir, int(ts.iteration), int(ts.env_steps), wall_before)
-    from kangaroo_mjx.training.distributed import is_primary
     primary = is_primary()  # with several processes, process 0 alone writes the run folder
     if primary:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -323,8 +311,6 @@ def start_from_policy(trainer, ts, cfg: dict):
       ValueError: if the folder is not a policy, or was made for other networks, another
         controller mode or other controller settings than ``cfg``'s.
     """
-    from kangaroo_mjx.policy import Policy
-
     path = cfg["ppo"]["init_policy"]
     try:
         pol = Policy.load(path)
@@ -337,14 +323,12 @@ def start_from_policy(trainer, ts, cfg: dict):
                 list(theirs) if isinstance(theirs, (list, tuple)) else theirs):
             raise ValueError(f"ppo.init_policy {path}: the policy has {sec}.{key} = {theirs!r}, "
                              f"this run {mine!r}")
-    from kangaroo_mjx.controller import ControllerConfig
-
-    # compared as settings, so a field added to ControllerConfig since the folder was written
-    # counts at its default
-    if pol.controller_cfg != ControllerConfig(**cfg.get("controller", {})):
-        raise ValueError(f"ppo.init_policy {path}: the policy acts through the controller "
-                         f"settings {pol.config.get('controller', {})}, this run through "
-                         f"{cfg.get('controller', {})}")
+    # compared as settings, so a field added since the folder was written counts at its default
+    mine = setup_of(cfg)
+    for sec in ("planner", "wbc", "controller"):
+        if getattr(pol.setup, sec) != getattr(mine, sec):
+            raise ValueError(f"ppo.init_policy {path}: the policy acts through other {sec} "
+                             f"settings than this run")
     params = ts.params.replace(policy=pol._params)
     log.info("actor and normaliser from %s (fingerprint %s)", path, pol.fingerprint)
     return trainer.place(ts.replace(params=params, normalizer=pol._normalizer,
@@ -396,14 +380,16 @@ def _tensorboard(run_dir):
 
 def _curve(path, rows):
     """Training curve: episode return, fall / collision rates and reward terms over steps."""
-    from kangaroo_mjx.viz.training_curve import training_curve
     training_curve(path, rows)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m kangaroo_mjx.training.train",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--preset", default="auto", help="auto, cpu or gpu")
+    ap.add_argument("--preset", default="auto", help="batch sizes: auto, cpu or gpu")
+    ap.add_argument("--setup", default="default", choices=tuple(config_lib.PRESETS),
+                    help="the controlled robot and task: default (the default policy's "
+                         "controller) or paper (the paper's RL mode)")
     ap.add_argument("--out", type=pathlib.Path, default=None,
                     help="run folder (default: runs/<preset>-<date>)")
     ap.add_argument("--resume", type=pathlib.Path, default=None, help="continue this run")
@@ -415,7 +401,6 @@ def main(argv=None) -> int:
     ap.add_argument("--process-id", type=int, default=None)
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    from kangaroo_mjx.training import distributed
     flags = (a.coordinator, a.num_processes, a.process_id)
     try:
         if any(f is not None for f in flags):
@@ -442,12 +427,11 @@ def main(argv=None) -> int:
             ap.error("--set cannot change a resumed run's configuration")
         run_dir = a.resume
     else:
-        import jax
         preset = a.preset
         if preset == "auto":
             preset = "gpu" if jax.default_backend() == "gpu" else "cpu"
         try:
-            cfg = resolve_config(preset, a.set)
+            cfg = resolve_config(preset, a.set, a.setup)
         except ValueError as e:
             ap.error(str(e))
         run_dir = a.out or pathlib.Path("runs") / f"{preset}-{datetime.date.today()}"
@@ -464,8 +448,6 @@ def main(argv=None) -> int:
 def _commit():
     """The source commit (``results_io.tree_commit``: ``KANGAROO_COMMIT`` if set, else the
     tree's short commit, ``-dirty`` where tracked files differ)."""
-    from kangaroo_mjx.results_io import tree_commit
-
     return tree_commit()
 
 

@@ -1,0 +1,174 @@
+"""Benchmark: where one PPO iteration's time goes, at several batch sizes (GPU or CPU).
+
+Usage::
+
+    python -m experiments.bench_ppo [--sizes 4096,8192,16384] [--preset gpu]
+        [--repeats 3] [--out results/bench_ppo.json] [--set SECTION.KEY=VALUE ...]
+
+For each number of environments B (``ppo.num_envs``; ``batch_size`` set so that an iteration
+is two unrolls of every environment, as the gpu preset's), in one process on one device, with
+the preset's environment (pushes on, the state bank recorded once at the start). A fresh start
+has every environment walking unpushed (the first push comes 0.5-2 s into an episode), which
+is cheaper than training's steady state of pushed, falling and restarted robots, so
+``--settle N`` iterations (default 3) are run first, untimed, and every part is timed from the
+state they reach:
+
+  - ``env_only``: the unroll's environment steps alone (``ppo._TrainingEnv.step`` with the
+    zero action, auto-resets included), the same number of steps as an iteration collects;
+  - ``unroll``: the iteration's unrolls (policy inference, environment steps, the extras
+    Brax's ``generate_unroll`` keeps);
+  - ``update``: the normaliser update and the SGD passes on one iteration's data;
+  - ``iteration``: ``PPOTrainer.iteration`` as training calls it, plus the metrics' copy to the
+    host.
+
+Each part is one jitted call, timed as the median of ``--repeats`` calls after ``--warmups``
+calls (blocking on the output); its first call (the compile) is reported apart.
+``policy_steps_per_s`` is the iteration's steps over its time, ``env_only_steps_per_s`` the
+same steps over the environment-only time, and ``ratio`` their quotient (goal: >= 0.8).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+from brax.training import acting
+from brax.training.acme import running_statistics
+
+from experiments.common import first_call, int_list, run_info, setup_logging
+from kangaroo_mjx.results_io import write_json_atomic
+from kangaroo_mjx.training import train as train_cli
+
+
+def _timeit(fn, *args, repeats: int, warmups: int) -> float:
+    """Median wall time [s] of ``fn(*args)`` over ``repeats`` calls after ``warmups`` calls,
+    blocking on the output."""
+    for _ in range(warmups):
+        jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return float(sorted(ts)[len(ts) // 2])
+
+
+def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 3) -> dict:
+    """The timings of one configuration (module docstring); the state bank is cached in
+    ``bank_dir`` (``train.build``), so several sizes record it once."""
+    t0 = time.perf_counter()
+    env, trainer = train_cli.build(cfg, bank_dir)
+    t_build = time.perf_counter() - t0
+    c = trainer.cfg
+    t0 = time.perf_counter()
+    ts = jax.block_until_ready(trainer.init())
+    t_init = time.perf_counter() - t0
+    n_unrolls = c.batch_size * c.num_minibatches // c.num_envs
+    n_steps = n_unrolls * c.unroll_length
+    tenv = trainer.env
+
+    @jax.jit
+    def env_only(state):
+        a = jnp.zeros((c.num_envs, tenv.action_size), jnp.result_type(float))
+
+        def one(st, _):
+            return tenv.step(st, a), None
+
+        return jax.lax.scan(one, state, None, length=n_steps)[0]
+
+    @jax.jit
+    def unroll(ts):
+        policy = trainer.make_policy((ts.normalizer, ts.params.policy))
+
+        def one(carry, _):
+            state, key = carry
+            key, k = jax.random.split(key)
+            state, data = acting.generate_unroll(
+                tenv, state, policy, k, c.unroll_length,
+                extra_fields=("truncation", "episode_metrics", "episode_done"))
+            return (state, key), data
+
+        (state, _), data = jax.lax.scan(one, (ts.env_state, ts.key), None, length=n_unrolls)
+        data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
+        return state, jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), data)
+
+    @jax.jit
+    def update(ts, data):
+        normalizer = running_statistics.update(ts.normalizer, data.observation)
+        return jax.lax.scan(
+            functools.partial(trainer._sgd_pass, data=data, normalizer=normalizer),
+            (ts.opt_state, ts.params, ts.key), None, length=c.num_updates_per_batch)[0]
+
+    def iteration(ts):
+        ts2, m = trainer.iteration(ts)
+        return ts2, jax.device_get(m)
+
+    if settle < 1:
+        raise ValueError(f"settle must be >= 1 (the first iteration compiles), got {settle}")
+    out = dict(num_envs=c.num_envs, steps_per_iteration=c.steps_per_iteration,
+               build_s=t_build, init_s=t_init, settle_iterations=settle)
+    out["iteration_compile_s"], (ts, _) = first_call(iteration, ts)
+    t0 = time.perf_counter()
+    for _ in range(settle - 1):
+        ts, _ = iteration(ts)
+    out["settle_s"] = time.perf_counter() - t0
+    out["env_only_compile_s"], _ = first_call(env_only, ts.env_state)
+    out["env_only_s"] = _timeit(env_only, ts.env_state, repeats=repeats, warmups=warmups)
+    out["unroll_compile_s"], (_, data) = first_call(unroll, ts)
+    out["unroll_s"] = _timeit(unroll, ts, repeats=repeats, warmups=warmups)
+    out["update_compile_s"], _ = first_call(update, ts, data)
+    out["update_s"] = _timeit(update, ts, data, repeats=repeats, warmups=warmups)
+    out["iteration_s"] = _timeit(iteration, ts, repeats=repeats, warmups=warmups)
+    n = c.steps_per_iteration
+    out["policy_steps_per_s"] = n / out["iteration_s"]
+    out["env_only_steps_per_s"] = n / out["env_only_s"]
+    out["ratio"] = out["env_only_s"] / out["iteration_s"]
+    out["rest_of_unroll_s"] = out["unroll_s"] - out["env_only_s"]
+    out["rest_of_iteration_s"] = out["iteration_s"] - out["unroll_s"] - out["update_s"]
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int_list("--sizes", 1, 1 << 20), default=[4096, 8192, 16384])
+    ap.add_argument("--preset", default="gpu", choices=tuple(train_cli.PRESETS))
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--warmups", type=int, default=2,
+                    help="calls after the first (compiling) one before the timed ones")
+    ap.add_argument("--settle", type=int, default=3,
+                    help="untimed iterations first (the first compiles), so the timed parts "
+                         "start from training's steady state")
+    ap.add_argument("--bank-dir", type=pathlib.Path, default=None,
+                    help="folder that caches the state bank between sizes and runs")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_ppo.json"))
+    a = ap.parse_args(argv)
+    if not 1 <= a.repeats <= 100:
+        ap.error(f"--repeats must be in [1, 100], got {a.repeats}")
+    setup_logging()
+    res = run_info(preset=a.preset, overrides=a.set, sizes={})
+    for B in a.sizes:
+        try:
+            cfg = train_cli.resolve_config(a.preset, list(a.set) + [
+                f"ppo.num_envs={B}", f"ppo.batch_size={2 * B // 8 if B >= 8 else 2 * B}",
+                f"ppo.num_minibatches={8 if B >= 8 else 1}"])
+        except ValueError as e:
+            ap.error(str(e))
+        r = profile(cfg, a.repeats, a.warmups, a.bank_dir, a.settle)
+        res["sizes"][str(B)] = r
+        print(f"B={B}: iteration {r['iteration_s']:.2f} s ({r['policy_steps_per_s']:.0f} steps/s), "
+              f"env only {r['env_only_s']:.2f} s ({r['env_only_steps_per_s']:.0f} steps/s, "
+              f"ratio {r['ratio']:.2f}), unroll {r['unroll_s']:.2f} s, update "
+              f"{r['update_s']:.3f} s; compiles: env {r['env_only_compile_s']:.0f} s, "
+              f"iteration {r['iteration_compile_s']:.0f} s", flush=True)
+        write_json_atomic(a.out, res)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

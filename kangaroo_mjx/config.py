@@ -1,0 +1,233 @@
+"""Configuration: one config object per concern, the named presets, one override syntax.
+
+A ``Setup`` holds the settings of one controlled robot and its task, a section each:
+
+============  ==========================================  ===================================
+section       class                                       defaults
+============  ==========================================  ===================================
+planner       ``planner_jax.PlannerConfig`` (its          ``controller.default_planner_config``
+              ``solver``: ``qp_jax.SolverOptions``)       of the robot model
+wbc           ``wbc_jax.WBCConfig`` (its ``solver``:      ``controller.default_wbc_config``
+              ``qp_jax.SolverOptions``)                   of the robot model
+controller    ``controller.ControllerConfig``             the class's
+env           ``envs.push_recovery.PushRecoveryConfig``   the class's
+rule          ``region_rule.RegionRuleConfig``            the class's
+============  ==========================================  ===================================
+
+Training adds its own sections (``ppo``, ``bank``, ``run``: ``training.train``).
+
+**Presets.** ``default``: the code's defaults, which are the controller of the default policy
+(``policy.DEFAULT_POLICY``) and the one ``make train`` trains. ``paper``: the paper's RL mode
+(``env.controller_mode = "parametrised"``: the policy alone sets the timing, the QP's timing
+term off, eta gating) on the paper's whole-body controller (no leg-clearance rows,
+``wbc.leg_clear_m = None``; the paper penalises self-collision instead).
+
+**Overrides** (``apply_overrides``, every command line's ``--set``): ``SECTION.KEY=VALUE``,
+with ``SECTION.KEY.SUBKEY=VALUE`` for a nested config (``wbc.solver.max_iter=60``), the value
+read as JSON where it parses (``0.02``, ``true``, ``null``, ``[256, 256]``) and as a string
+otherwise, then checked by the config's own ``__post_init__``, whose error names the field.
+This is Playground's ``update_from_flattened_dict``, for frozen configs.
+
+``Setup.to_dict`` gives every field's value (JSON-able), so a policy folder or a run folder
+records the full settings it was made with, and ``Setup.from_dict`` rebuilds them (a field
+missing from the dict, e.g. one added to the code since, takes its current default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+import mujoco
+
+from kangaroo_mjx import planner_jax, qp_jax, wbc_jax
+from kangaroo_mjx.controller import (
+    ControllerConfig,
+    WalkingController,
+    default_planner_config,
+    default_wbc_config,
+)
+from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig
+from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
+from kangaroo_mjx.region_rule import RegionRuleConfig
+from kangaroo_mjx.robot import RobotInfo, load_model
+
+SECTIONS = ("planner", "wbc", "controller", "env", "rule")
+PRESETS: dict[str, tuple[str, ...]] = {
+    "default": (),
+    "paper": ("env.controller_mode=\"parametrised\"", "wbc.leg_clear_m=null"),
+}
+# nested config classes, by (section, field)
+_NESTED = {("wbc", "solver"): qp_jax.SolverOptions, ("planner", "solver"): qp_jax.SolverOptions}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """The settings of one controlled robot and its task (module docstring)."""
+
+    planner: planner_jax.PlannerConfig
+    wbc: wbc_jax.WBCConfig
+    controller: ControllerConfig
+    env: PushRecoveryConfig
+    rule: RegionRuleConfig
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """{section: {field: value}}, every field, JSON-able."""
+        return {sec: _as_dict(getattr(self, sec)) for sec in SECTIONS}
+
+    @classmethod
+    def from_dict(cls, d: dict, info: RobotInfo | None = None) -> Setup:
+        """The setup of ``to_dict``'s output (sections or fields missing: defaults).
+
+        Raises:
+          ValueError: for an unknown section or field, or a value its config refuses.
+        """
+        unknown = set(d) - set(SECTIONS)
+        if unknown:
+            raise ValueError(f"unknown config sections {sorted(unknown)}; known: {SECTIONS}")
+        base = defaults(info)
+        return dataclasses.replace(base, **{
+            sec: _with_fields(sec, getattr(base, sec), d[sec]) for sec in d})
+
+    def controller_for(self, m: mujoco.MjModel) -> WalkingController:
+        """The walking controller of these settings for the model ``m``."""
+        return WalkingController(m, self.planner, self.wbc, self.controller)
+
+    def sim(self, mode: str | None = None, m: mujoco.MjModel | None = None,
+            **sim_kw) -> WalkingSim:
+        """A ``WalkingSim`` of these settings.
+
+        Args:
+          mode: ``SimConfig.mode``; None = the env's ``controller_mode`` (the policy's).
+          m: MuJoCo model (default: ``robot.load_model()``).
+          **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
+        """
+        m = m if m is not None else load_model()
+        return WalkingSim(m, self.controller_for(m),
+                          SimConfig(mode=mode or self.env.controller_mode, **sim_kw))
+
+
+def defaults(info: RobotInfo | None = None) -> Setup:
+    """The code's default setup for the robot ``info`` (default: the Kangaroo model)."""
+    info = info if info is not None else RobotInfo.from_model(load_model())
+    planner = default_planner_config(info)
+    return Setup(planner=planner,
+                 wbc=default_wbc_config(info, com_height_m=planner.com_height_m),
+                 controller=ControllerConfig(), env=PushRecoveryConfig(),
+                 rule=RegionRuleConfig())
+
+
+def resolve(preset: str = "default", overrides=(), info: RobotInfo | None = None) -> Setup:
+    """The defaults, then the preset's overrides, then ``overrides`` (``SECTION.KEY=VALUE``).
+
+    Raises:
+      ValueError: for an unknown preset, or a bad override (naming it).
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
+    return apply_overrides(defaults(info), list(PRESETS[preset]) + list(overrides))
+
+
+def parse_override(text: str, sections) -> tuple[str, tuple[str, ...], Any]:
+    """(section, key path, value) of ``SECTION.KEY[.SUBKEY]=VALUE`` (module docstring).
+
+    Raises:
+      ValueError: naming ``text`` where it is not of that form or the section is unknown.
+    """
+    key, sep, val = text.partition("=")
+    path = tuple(key.strip().split("."))
+    if not sep or len(path) < 2 or path[0] not in sections or not all(path):
+        raise ValueError(f"--set {text!r}: expected SECTION.KEY=VALUE with SECTION one of "
+                         f"{tuple(sections)}")
+    try:
+        value = json.loads(val)
+    except json.JSONDecodeError:
+        value = val
+    return path[0], path[1:], value
+
+
+def apply_overrides(setup: Setup, overrides) -> Setup:
+    """``setup`` with the ``SECTION.KEY=VALUE`` overrides applied in order.
+
+    Raises:
+      ValueError: naming the override for an unknown section or key, a value of the wrong
+        kind, or one its config refuses.
+    """
+    for text in overrides:
+        sec, path, value = parse_override(text, SECTIONS)
+        try:
+            new = set_field(sec, getattr(setup, sec), path, value)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"--set {text!r}: {e}") from None
+        setup = dataclasses.replace(setup, **{sec: new})
+    return setup
+
+
+def set_field(section: str, obj, path: tuple[str, ...], value):
+    """``obj`` (a config dataclass of ``section``) with the field ``path`` set to ``value``.
+
+    The value must be of the kind of the field's current one (a number for a number, a bool
+    for a bool, a list for a tuple; None where the field may be None); the config's own checks
+    then validate it.
+    """
+    names = {f.name for f in dataclasses.fields(obj)}
+    name = path[0]
+    if name not in names:
+        raise ValueError(f"{section} has no field {name!r}; fields: {sorted(names)}")
+    old = getattr(obj, name)
+    if len(path) > 1:
+        if (section, name) not in _NESTED:
+            raise ValueError(f"{section}.{name} is not a nested config")
+        return _replace(obj, **{name: set_field(f"{section}.{name}", old, path[1:], value)})
+    return _replace(obj, **{name: _typed(f"{section}.{name}", old, value)})
+
+
+def _typed(name: str, old, value):
+    """``value`` converted to the kind of ``old`` (the field's current value)."""
+    if value is None or old is None:
+        return value
+    if isinstance(old, bool) or isinstance(value, bool):
+        if not (isinstance(old, bool) and isinstance(value, bool)):
+            raise ValueError(f"{name} takes a value like {old!r}, got {value!r}")
+        return value
+    if isinstance(old, (int, float)):
+        if not isinstance(value, (int, float)):
+            raise ValueError(f"{name} takes a number, got {value!r}")
+        return float(value) if isinstance(old, float) else value
+    if isinstance(old, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{name} takes a list, got {value!r}")
+        return tuple(value)
+    if isinstance(old, str) and not isinstance(value, str):
+        raise ValueError(f"{name} takes a string, got {value!r}")
+    return value
+
+
+def _replace(obj, **kw):
+    return obj.replace(**kw) if hasattr(obj, "replace") else dataclasses.replace(obj, **kw)
+
+
+def _as_dict(obj) -> dict:
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        out[f.name] = (_as_dict(v) if dataclasses.is_dataclass(v)
+                       else list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def _with_fields(section: str, obj, values: dict):
+    """``obj`` with every field in ``values`` set (nested configs from their dicts)."""
+    names = {f.name for f in dataclasses.fields(obj)}
+    unknown = set(values) - names
+    if unknown:
+        raise ValueError(f"{section}: unknown fields {sorted(unknown)}")
+    kw = {}
+    for k, v in values.items():
+        nested = _NESTED.get((section, k))
+        if nested is not None:
+            kw[k] = _with_fields(f"{section}.{k}", getattr(obj, k), v)
+        else:
+            kw[k] = tuple(v) if isinstance(v, list) else v
+    return _replace(obj, **kw)

@@ -1,0 +1,88 @@
+"""config: the setup's sections, the presets, one override syntax for every command line, and
+the round trip a policy folder relies on; validation's checks name the argument."""
+
+import json
+
+import pytest
+
+from kangaroo_mjx import config as C
+from kangaroo_mjx.controller import default_planner_config, default_wbc_config
+from kangaroo_mjx.robot import RobotInfo, load_model
+from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_range
+
+INFO = RobotInfo.from_model(load_model())
+
+
+def test_defaults_are_the_models_configs_and_presets_differ_where_named():
+    su = C.resolve()
+    assert su.planner == default_planner_config(INFO)
+    assert su.wbc == default_wbc_config(INFO, com_height_m=su.planner.com_height_m)
+    assert su.wbc.leg_clear_m == 0.02 and su.env.controller_mode == "parametrised_qp"
+    paper = C.resolve("paper")
+    assert paper.env.controller_mode == "parametrised" and paper.wbc.leg_clear_m is None
+    assert (paper.planner, paper.controller, paper.rule) == (su.planner, su.controller, su.rule)
+    with pytest.raises(ValueError, match="preset must be one of"):
+        C.resolve("fast")
+
+
+def test_overrides_reach_every_section_and_nested_fields():
+    su = C.resolve("default", ["planner.T_ss_min_s=0.2", "wbc.solver.max_iter=60",
+                               "wbc.leg_clear_m=null", "controller.swing_apex_m=0.08",
+                               "env.controller_mode=parametrised", "rule.n_angles=31",
+                               "planner.solver.loop=fixed"])
+    assert su.planner.T_ss_min_s == 0.2 and su.wbc.solver.max_iter == 60
+    assert su.wbc.leg_clear_m is None and su.controller.swing_apex_m == 0.08
+    assert su.env.controller_mode == "parametrised" and su.rule.n_angles == 31
+    assert su.planner.solver.loop == "fixed"
+    assert isinstance(C.resolve("default", ["planner.T_ss_min_s=1"]).planner.T_ss_min_s, float)
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("planner.T_ss_min_s", "expected SECTION.KEY=VALUE"),
+    ("ppo.learning_rate=1", "SECTION one of"),
+    ("wbc.nope=1", "wbc has no field 'nope'"),
+    ("planner.T_ss_min_s=\"a\"", "planner.T_ss_min_s takes a number"),
+    ("planner.T_ss_min_s=true", "takes a value like"),
+    ("planner.T_ss_min_s=-1", r"T_ss_min_s must lie in \[0.001, 10.0\] s"),
+    ("wbc.mu=2.0.x", "takes a number"),
+    ("wbc.mu.x=1", "wbc.mu is not a nested config"),
+    ("wbc.solver.start=\"warm\"", "start must be one of"),
+])
+def test_bad_overrides_name_the_override(text, msg):
+    with pytest.raises(ValueError, match=msg):
+        C.resolve("default", [text])
+
+
+def test_to_dict_round_trip_and_missing_fields_take_defaults():
+    su = C.resolve("default", ["planner.T_ss_min_s=0.2", "wbc.solver.max_iter=60"])
+    d = json.loads(json.dumps(su.to_dict()))  # JSON-able
+    assert C.Setup.from_dict(d) == su
+    del d["planner"]["T_ss_max_s"], d["rule"]
+    back = C.Setup.from_dict(d)
+    assert back.planner.T_ss_max_s == C.resolve().planner.T_ss_max_s
+    assert back.planner.T_ss_min_s == 0.2 and back.rule == su.rule
+    with pytest.raises(ValueError, match="unknown config sections"):
+        C.Setup.from_dict({"optimizer": {}})
+    with pytest.raises(ValueError, match="unknown fields"):
+        C.Setup.from_dict({"planner": {"T_min": 0.1}})
+
+
+def test_sim_builds_the_setups_controller():
+    su = C.resolve("default", ["planner.T_ss_min_s=0.2"])
+    sim = su.sim(mode="baseline", max_pushes=2)
+    assert sim.ctl.planner_cfg == su.planner and sim.ctl.wbc_cfg == su.wbc
+    assert sim.cfg.mode == "baseline" and sim.cfg.max_pushes == 2
+    assert su.sim(m=sim.m).cfg.mode == su.env.controller_mode
+
+
+def test_checks_name_the_argument():
+    with pytest.raises(ValueError, match=r"speed must lie in \[0.0, 1.0\) m/s, got 2.0"):
+        check_range("speed", 2.0, 0.0, 1.0, hi_open=True, unit="m/s")
+    with pytest.raises(ValueError, match="n must be an int in"):
+        check_int("n", 2.5, 0, 3)
+    with pytest.raises(ValueError, match="n must be an int in"):
+        check_int("n", True, 0, 3)
+    with pytest.raises(ValueError, match="mode must be one of"):
+        check_choice("mode", "x", ("a", "b"))
+    with pytest.raises(ValueError, match="flag must be a bool"):
+        check_bool("flag", 1)
