@@ -31,8 +31,8 @@ them:
    absolute test: on the WBC's captured states in float64 it meets the 1e-5 relative error
    against PIQP of tests/test_wbc_jax.py; on QPs with multipliers of 1e4 and more it asks for
    slacks that the Newton solves can no longer resolve, where ``keep_best`` helps, below);
-6. one KKT factory per Newton mode (``_dense_kkt``, ``_structured_kkt``): each returns the
-   Newton solve of one iteration and its residual for one step of iterative refinement;
+6. one KKT factory per Newton mode (``qp_kkt``: dense, or structured by ``dense_head``): each
+   returns the Newton solve of one iteration and its residual for one step of refinement;
 7. ``_mehrotra_step``: predictor, centring, corrector and the step to the boundary.
 
 A lane whose residuals meet the tolerances is frozen (it takes zero steps from then on), which
@@ -120,6 +120,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from kangaroo_mjx import qp_linalg
+from kangaroo_mjx.qp_kkt import chol as _chol
+from kangaroo_mjx.qp_kkt import kkt_factory as _kkt_factory
 from kangaroo_mjx.validation import check_bool
 
 LOOPS = ("while", "fixed")
@@ -360,11 +362,6 @@ def _problem(H, g, lb, ub, A, l, u, A_eq, b_eq, opts: SolverOptions
     return QP(H, g, lb, ub, A, l, u, A_eq, b_eq), opts
 
 
-def _chol(opts: SolverOptions, A, tiny):
-    return qp_linalg.chol_inv(A, tiny, unroll_max_n=opts.unroll_max_n,
-                              chunk_cpu_lapack=opts.chunk_cpu_lapack)
-
-
 # ---------------------------------------------------------------------------- input status
 def _data_status(prob: QP, k: int | None):
     """(finite data and no NaN bound, consistent bounds, H has the dense_head structure)."""
@@ -579,112 +576,6 @@ def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOption
         res = res._replace(merit=jnp.where(ok, 0.0, jnp.where(jnp.isfinite(merit), merit,
                                                               jnp.inf)))
     return ok, jnp.maximum(viol, eq), dual, res.mu, res
-
-
-# ---------------------------------------------------------------------------- KKT factories
-# Each factory takes the iteration's weights and returns ``(kkt, residual)``:
-# ``kkt(rx, ry) -> (dx, dy, A dx)`` solves ``[K E'; E -reg] [dx; dy] = [rx; ry]`` with
-# ``K = H + diag(w_vars) + A' diag(w_rows) A`` and the equality rows E, and
-# ``residual(rx, ry, dx, dy, Adx) -> (ex, ey)`` is its residual for iterative refinement.
-
-def _eq_schur(opts, A_eq, Y, tiny):
-    """Inverse factor of the equality rows' Schur complement ``E K^-1 E' + reg I``."""
-    p = A_eq.shape[0]
-    return _chol(opts, A_eq @ Y + opts.reg * jnp.eye(p, dtype=A_eq.dtype), tiny)[0]
-
-
-def _dense_kkt(prob: QP, opts: SolverOptions, tiny, w_vars, w_rows):
-    """Dense Newton solve: the Cholesky factor of K, then the p x p equality Schur complement."""
-    H, A, A_eq = prob.H, prob.A, prob.A_eq
-    p = A_eq.shape[0]
-    K = H + jnp.diag(w_vars) + A.T @ (w_rows[:, None] * A)
-    L, _ = _chol(opts, K, tiny)
-    if p:
-        Y = qp_linalg.inv_apply(L, A_eq.T)  # K^-1 E'  [n, p]
-        Ls = _eq_schur(opts, A_eq, Y, tiny)
-
-    def kkt(rx, ry):
-        kx = qp_linalg.inv_apply(L, rx)
-        if not p:
-            return kx, jnp.zeros((0,), rx.dtype), A @ kx
-        dy = qp_linalg.inv_apply(Ls, A_eq @ kx - ry)
-        dx = kx - Y @ dy
-        return dx, dy, A @ dx
-
-    def residual(rx, ry, dx, dy, Adx):
-        return (rx - (K @ dx + A_eq.T @ dy), ry - (A_eq @ dx - opts.reg * dy))
-    return kkt, residual
-
-
-class _Head(NamedTuple):
-    """What the structured solve reuses over the iterations: the inverse factor of H's head
-    (+ reg) ``L_head [k, k]``, ``P_head = F_h B_head^-1 F_h'`` over the head columns of
-    ``F = [A; A_eq]`` [m + p, m + p], and the Hessian's diagonal tail ``h_tail [n - k]``."""
-
-    L_head: jax.Array
-    P_head: jax.Array
-    h_tail: jax.Array
-
-
-def _structured_head(prob: QP, opts: SolverOptions, tiny) -> _Head:
-    k = opts.dense_head
-    F_h = jnp.concatenate([prob.A, prob.A_eq], 0)[:, :k]
-    L_head, _ = _chol(opts, prob.H[:k, :k] + opts.reg * jnp.eye(k, dtype=prob.H.dtype), tiny)
-    return _Head(L_head, F_h @ qp_linalg.inv_apply(L_head, F_h.T), jnp.diag(prob.H)[k:])
-
-
-def _head_tail_inv(head: _Head, d_tail, r):
-    """B^-1 r for B = blockdiag(H's head + reg, diag(d_tail)): through the head's inverse
-    factor and the diagonal tail; r [n] or [n, q]."""
-    k = head.L_head.shape[0]
-    tail = r[k:] / (d_tail if r.ndim == 1 else d_tail[:, None])
-    return jnp.concatenate([qp_linalg.inv_apply(head.L_head, r[:k]), tail], 0)
-
-
-def _structured_kkt(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars, w_rows):
-    """Woodbury solve through the factors of B and of one Schur complement over the general
-    and the equality rows together, ``F = [A; A_eq]``::
-
-        S = F B^-1 F' + blockdiag(W^-1, reg I)    [(m + p) x (m + p)]
-        nu = [lam; dy] = S^-1 (F B^-1 rx - [0; ry]),   dx = B^-1 (rx - F' nu)
-
-    which is ``[B A' E'; A -W^-1 0; E 0 -reg I] [dx; lam; dy] = [rx; 0; ry]`` (the equality
-    rows carry the same ``reg`` as in the dense path): one factorisation per iteration.
-
-    ``A dx`` is returned as ``W^-1 lam``, not as the product ``A dx``: on an active row (large
-    w) the product carries a cancellation error that w would amplify into the row's multiplier
-    step.
-    """
-    k, A, A_eq = opts.dense_head, prob.A, prob.A_eq
-    m, p = A.shape[0], A_eq.shape[0]
-    dtype = prob.g.dtype
-    F = jnp.concatenate([A, A_eq], 0)
-    d_tail = head.h_tail + w_vars[k:]
-    F_t = F[:, k:]
-    w_safe = jnp.maximum(w_rows, tiny)
-    diag = jnp.concatenate([1.0 / w_safe, jnp.full((p,), opts.reg, dtype)])
-    Lw, _ = _chol(opts, head.P_head + (F_t / d_tail[None, :]) @ F_t.T + jnp.diag(diag), tiny)
-
-    def kkt(rx, ry):
-        br = _head_tail_inv(head, d_tail, rx)
-        nu = qp_linalg.inv_apply(Lw, F @ br - jnp.concatenate([jnp.zeros((m,), dtype), ry]))
-        return br - _head_tail_inv(head, d_tail, F.T @ nu), nu[m:], nu[:m] / w_safe
-
-    def residual(rx, ry, dx, dy, Adx):
-        # K dx = H dx + diag(w_vars) dx + A' W (A dx), with W (A dx) = lam from the solve
-        Kdx = prob.H @ dx + w_vars * dx + prob.A.T @ (w_rows * Adx)
-        return rx - (Kdx + prob.A_eq.T @ dy), ry - (prob.A_eq @ dx - opts.reg * dy)
-
-    return kkt, residual
-
-
-def _kkt_factory(prob: QP, opts: SolverOptions, tiny):
-    """``factory(w_vars, w_rows) -> (kkt, residual)`` for the configured Newton mode; the
-    structured modes' per-solve work (the head's factor) is done here, once."""
-    if opts.dense_head is None:
-        return lambda w_vars, w_rows: _dense_kkt(prob, opts, tiny, w_vars, w_rows)
-    head = _structured_head(prob, opts, tiny)
-    return lambda w_vars, w_rows: _structured_kkt(prob, opts, tiny, head, w_vars, w_rows)
 
 
 # ---------------------------------------------------------------------------- one iteration

@@ -255,6 +255,16 @@ class DynamicsModel:
         self._masses = jnp.asarray(m.body_mass[1:])
         self._total_mass = float(np.sum(m.body_mass[1:]))
         self.nv = m.nv
+        # static: the dofs that move each body (those of its ancestors and its own), and each
+        # body's tree root, so that every point Jacobian is a few vectorised operations
+        anc = np.zeros((m.nbody, m.nbody), bool)
+        for b in range(m.nbody):
+            a = b
+            while a > 0:
+                anc[b, a] = True
+                a = m.body_parentid[a]
+        self._dof_mask = anc[:, m.dof_bodyid].astype(np.float64)  # [nbody, nv]
+        self._root = np.asarray(m.body_rootid)
 
     def _kin(self, qpos):
         d = self._d0.replace(qpos=qpos)
@@ -262,24 +272,36 @@ class DynamicsModel:
         d = mjx.com_pos(self.mx, d)
         return d
 
+    def _point_jacs(self, d, points, bodies):
+        """Point Jacobians of ``points`` [P, 3] fixed on ``bodies`` [P] (static ids) at
+        kinematics data ``d`` (``cdof`` and ``subtree_com`` computed): (linear [P, 3, nv],
+        angular [P, 3, nv]), world frame; MJX's ``jac`` for all points at once, the dof masks
+        of the kinematic tree precomputed."""
+        mask = jnp.asarray(self._dof_mask[bodies], points.dtype)[..., None]  # [P, nv, 1]
+        off = points - d.subtree_com[self._root[bodies]]  # [P, 3]
+        rot, lin = d.cdof[:, :3], d.cdof[:, 3:]  # [nv, 3] each
+        jp = (lin[None] + jnp.cross(rot[None], off[:, None])) * mask
+        jr = jnp.broadcast_to(rot[None], jp.shape) * mask
+        return jp.swapaxes(1, 2), jr.swapaxes(1, 2)
+
     def _jacs(self, d):
         """(J_sole [2, 6, nv], J_com [3, nv], J_base_ang [3, nv]) at kinematics data d; with
         ``leg_capsules`` also J_leg [2, 3, 2, 3, nv] and the end points p_leg [2, 3, 2, 3]."""
-        def site_jac(site, body):
-            jp, jr = mjx.jac(self.mx, d, d.site_xpos[site], body)
-            return jnp.concatenate([jp.T, jr.T], 0)
-        J_sole = jnp.stack([site_jac(s, b) for s, b in zip(self._sole_sites, self._sole_bodies,
-                                                              strict=True)])
-        jps = [mjx.jac(self.mx, d, d.xipos[b], b)[0].T for b in self._bodies]
-        J_com = jnp.einsum("b,bij->ij", self._masses, jnp.stack(jps)) / self._total_mass
-        _, jr_base = mjx.jac(self.mx, d, d.xpos[self.info.base_body_id], self.info.base_body_id)
+        base = self.info.base_body_id
+        nb = self._bodies.size
+        pts = [d.site_xpos[self._sole_sites], d.xipos[self._bodies], d.xpos[base][None]]
+        ids = [self._sole_bodies, self._bodies, np.array([base])]
+        if self.leg_capsules:
+            p_leg = self._leg_ends(d)
+            pts.append(p_leg.reshape(-1, 3))
+            ids.append(np.repeat(self._leg_bodies.reshape(-1), 2))  # two ends per capsule
+        jp, jr = self._point_jacs(d, jnp.concatenate(pts, 0), np.concatenate(ids))
+        J_sole = jnp.concatenate([jp[:2], jr[:2]], 1)
+        J_com = jnp.einsum("b,bij->ij", self._masses, jp[2:2 + nb]) / self._total_mass
+        J_base_ang = jr[2 + nb]
         if not self.leg_capsules:
-            return J_sole, J_com, jr_base.T
-        p_leg = self._leg_ends(d)
-        J_leg = jnp.stack([jnp.stack([jnp.stack([
-            mjx.jac(self.mx, d, p_leg[i, j, e], int(self._leg_bodies[i, j]))[0].T
-            for e in range(2)]) for j in range(3)]) for i in range(2)])
-        return J_sole, J_com, jr_base.T, J_leg, p_leg
+            return J_sole, J_com, J_base_ang
+        return J_sole, J_com, J_base_ang, jp[3 + nb:].reshape(2, 3, 2, 3, -1), p_leg
 
     def _leg_ends(self, d):
         """[2, 3, 2, 3] end points of the leg capsules' axes at kinematics data d [m]."""

@@ -313,25 +313,26 @@ def leg_clearance_rows(cfg: WBCConfig, dyn: DynamicsQuantities):
     kp = cfg.kp_leg_clear
     v_leg = jnp.einsum("...kn,n->...k", dyn.J_leg, dyn.qvel)  # [2, 3, 2, 3] end velocities
 
-    def along(x, side, k, u):  # x [2 sides, 3 capsules, 2 ends, ...] at u of capsule k's axis
-        return (1 - u) * x[side, k, 0] + u * x[side, k, 1]
+    i, j = np.divmod(np.arange(9), 3)  # the (left, right) capsule pairs, row-major
 
-    rows, lows, gaps = [], [], []
-    for i in range(3):
-        for j in range(3):
-            s, t = segment_closest_points(*dyn.p_leg_W[0, i], *dyn.p_leg_W[1, j])
-            rel = [along(x, 1, j, t) - along(x, 0, i, s)
-                   for x in (dyn.p_leg_W, dyn.J_leg, v_leg, dyn.dJqd_leg)]
-            dPQ, J_rel, v_rel, dJqd_rel = rel  # Q - P and its Jacobian, velocity, Jdot qd
-            dist = jnp.sqrt(dPQ @ dPQ + jnp.finfo(dtype).tiny)
-            n = dPQ / dist
-            gap = dist - dyn.r_leg_m[0, i] - dyn.r_leg_m[1, j]
-            h, h_d = gap - cfg.leg_clear_m, n @ v_rel
-            low = -kp * h - 2.0 * math.sqrt(kp) * jnp.minimum(h_d, 0.0) - n @ dJqd_rel
-            rows.append(n @ J_rel)
-            lows.append(jnp.where(gap < cfg.leg_clear_act_m, low, -jnp.inf))
-            gaps.append(gap)
-    return jnp.stack(rows), jnp.stack(lows).astype(dtype), jnp.stack(gaps)
+    def pair(P0, P1, Q0, Q1, JP, JQ, vP, vQ, aP, aQ, rP, rQ):
+        s, t = segment_closest_points(P0, P1, Q0, Q1)
+        dPQ = ((1 - t) * Q0 + t * Q1) - ((1 - s) * P0 + s * P1)  # Q - P
+        J_rel = ((1 - t) * JQ[0] + t * JQ[1]) - ((1 - s) * JP[0] + s * JP[1])
+        v_rel = ((1 - t) * vQ[0] + t * vQ[1]) - ((1 - s) * vP[0] + s * vP[1])
+        dJqd_rel = ((1 - t) * aQ[0] + t * aQ[1]) - ((1 - s) * aP[0] + s * aP[1])
+        dist = jnp.sqrt(dPQ @ dPQ + jnp.finfo(dtype).tiny)
+        n = dPQ / dist
+        gap = dist - rP - rQ
+        h, h_d = gap - cfg.leg_clear_m, n @ v_rel
+        low = -kp * h - 2.0 * math.sqrt(kp) * jnp.minimum(h_d, 0.0) - n @ dJqd_rel
+        return n @ J_rel, jnp.where(gap < cfg.leg_clear_act_m, low, -jnp.inf), gap
+
+    L, R = dyn.p_leg_W[0, i], dyn.p_leg_W[1, j]  # [9, 2 ends, 3]
+    rows, lows, gaps = jax.vmap(pair)(
+        L[:, 0], L[:, 1], R[:, 0], R[:, 1], dyn.J_leg[0, i], dyn.J_leg[1, j], v_leg[0, i],
+        v_leg[1, j], dyn.dJqd_leg[0, i], dyn.dJqd_leg[1, j], dyn.r_leg_m[0, i], dyn.r_leg_m[1, j])
+    return rows, lows.astype(dtype), gaps
 
 
 def contact_generators(cfg: WBCConfig, dyn: DynamicsQuantities, in_contact):
@@ -339,16 +340,16 @@ def contact_generators(cfg: WBCConfig, dyn: DynamicsQuantities, in_contact):
     ``J_corner' R e_k``, zeroed for a foot out of contact."""
     dtype = dyn.M.dtype
     corners, edges = generator_directions(cfg, dtype)
-    cols = []
-    for f in range(2):
-        R = dyn.R_sole_W[f]
-        Jl, Ja = dyn.J_sole[f, :3], dyn.J_sole[f, 3:]
-        for c in range(N_CORNERS):
-            r_W = R @ jnp.concatenate([corners[c], jnp.zeros(1, dtype)])
-            Jc = Jl - skew(r_W) @ Ja  # point Jacobian of the corner
-            for k in range(N_EDGES):
-                cols.append(Jc.T @ (R @ edges[k]) * in_contact[f].astype(dtype))
-    return jnp.stack(cols, 1)
+    corners3 = jnp.concatenate([corners, jnp.zeros((N_CORNERS, 1), dtype)], 1)  # [4, 3]
+    R = dyn.R_sole_W  # [2, 3, 3]
+    Jl, Ja = dyn.J_sole[:, :3], dyn.J_sole[:, 3:]  # [2, 3, nv]
+    r_W = jnp.einsum("fij,cj->fci", R, corners3)  # [2, 4, 3] corner offsets, world
+    # point Jacobians of the corners, J_lin - [r]x J_ang (r x w = -[w]x r): [2, 4, 3, nv]
+    Jc = Jl[:, None] - jnp.einsum("fcij,fjn->fcin", jax.vmap(jax.vmap(skew))(r_W), Ja)
+    e_W = jnp.einsum("fij,kj->fki", R, edges)  # [2, 4 edges, 3] pyramid edges, world
+    cols = jnp.einsum("fcin,fki->nfck", Jc, e_W)  # [nv, 2, 4, 4]: (foot, corner, edge)
+    cols = cols * in_contact.astype(dtype)[None, :, None, None]
+    return cols.reshape(cols.shape[0], -1)
 
 
 def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCQP:
