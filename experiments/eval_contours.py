@@ -71,9 +71,9 @@ from experiments.common import choice_list, run_info, setup_logging
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.runners import ChunkRunner
-from kangaroo_mjx.evaluate import run_trials
 from kangaroo_mjx.evaluation import contours as C
 from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
+from kangaroo_mjx.evaluation.trials import run_trials
 from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 

@@ -9,8 +9,11 @@ so two commits' files say whether the outputs are the same bit for bit.
 
 Usage (from the repository root of the commit to pin)::
 
-    python lab/pin_defaults.py OUT.json
+    python lab/pin_defaults.py OUT.json [SECTION.KEY=VALUE ...]
     python lab/pin_defaults.py --compare A.json B.json
+
+Overrides (``config.apply_overrides``, where the commit has it) change the baseline's
+controller, e.g. ``wbc.leg_clear_m=null`` to run the baseline without the leg-clearance rows.
 """
 
 import hashlib
@@ -28,7 +31,7 @@ def _digest(tree):
     return h.hexdigest()[:16]
 
 
-def run(out_path):
+def run(out_path, overrides=()):
     import jax.numpy as jnp
     import numpy as np
 
@@ -40,7 +43,12 @@ def run(out_path):
     from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
 
     res = {}
-    sim = WalkingSim(cfg=SimConfig(mode="baseline"))
+    if overrides:
+        from kangaroo_mjx import config
+
+        sim = config.resolve("default", overrides).sim(mode="baseline")
+    else:
+        sim = WalkingSim(cfg=SimConfig(mode="baseline"))
     runner = ChunkRunner(sim, chunk_s=1.0)
     v = jnp.asarray([0.3, 0.0])
     for name, push, secs in (("walk_20s", [], 20.0), ("demo_push_150N", [(150.0, 90.0, 3.05)],
@@ -76,4 +84,4 @@ if __name__ == "__main__":
     if sys.argv[1] == "--compare":
         compare(sys.argv[2], sys.argv[3])
     else:
-        run(sys.argv[1])
+        run(sys.argv[1], sys.argv[2:])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from experiments import eval_contours as E
+from kangaroo_mjx import config as config_lib
 
 
 def _records(radius_N, n, seed):
@@ -88,12 +89,11 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
     contours equal those of an uninterrupted run. The simulation is replaced by a stand-in
     with run_trials' batching contract (sorted by onset, ``batch`` at a time, ``resume``,
     ``on_batch``); the real batching is checked in tests/test_evaluate.py."""
-    from kangaroo_mjx import evaluate
 
     calls = dict(windows=0, batches=[])
     stop_after = [None]
 
-    def windows(vref_mps, policy=None):
+    def windows(vref_mps, policy=None, **kw):
         calls["windows"] += 1
         return dict(DS1=(3.0, 3.05), DS2=(3.05, 3.1), SS1=(3.1, 3.35), SS2=(3.35, 3.6))
 
@@ -113,7 +113,7 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
         return out
 
     monkeypatch.setattr(E, "quarter_windows", windows)
-    monkeypatch.setattr(evaluate, "run_trials", run_trials)
+    monkeypatch.setattr(E, "run_trials", run_trials)
     args = ["--methods", "baseline", "--trials-per-quarter", "12", "--batch", "16",
             "--n-boot", "3", "--engine-check", "0", "--quiet", "--out"]
     assert E.main(args + [str(tmp_path / "straight")]) == 0
@@ -182,7 +182,6 @@ def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_pat
     batch by batch, a check run alone (``--engine-check-only``) is reused by a later full run
     (which checks only the policy), and a disagreement is listed with both fall times. The
     simulation is a stand-in with run_trials' batching contract, as above."""
-    from kangaroo_mjx import evaluate
 
     calls = dict(mujoco=[])
     stop_after = [None]
@@ -213,10 +212,11 @@ def test_the_engine_check_resumes_and_is_reused_by_a_run_of_both_methods(tmp_pat
     class FakePolicy:
         fingerprint = "f00d"
         path = tmp_path / "policy"
+        setup = config_lib.resolve()
 
-    monkeypatch.setattr(E, "quarter_windows", lambda vref_mps, policy=None: dict(
+    monkeypatch.setattr(E, "quarter_windows", lambda vref_mps, policy=None, **kw: dict(
         DS1=(3.0, 3.05), DS2=(3.05, 3.1), SS1=(3.1, 3.35), SS2=(3.35, 3.6)))
-    monkeypatch.setattr(evaluate, "run_trials", run_trials)
+    monkeypatch.setattr(E, "run_trials", run_trials)
     from kangaroo_mjx import policy as policy_mod
     monkeypatch.setattr(policy_mod.Policy, "load", staticmethod(lambda path: FakePolicy()))
     out = tmp_path / "run"
