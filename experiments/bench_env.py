@@ -30,19 +30,19 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from mujoco import mjx
 
-from experiments.common import cpu_batch_error, first_call, int_list, run_info, tile, timeit
+from experiments.common import (
+    cpu_batch_error,
+    first_call,
+    int_list,
+    parse_variant,
+    run_info,
+    tile,
+    timeit,
+)
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
-
-
-def parse_variant(text: str) -> tuple[str, list[str]]:
-    """``NAME:SECTION.KEY=VALUE,...`` -> (name, overrides); ``NAME`` alone has none."""
-    name, _, rest = text.partition(":")
-    if not name.strip():
-        raise argparse.ArgumentTypeError(f"--variant needs a NAME before ':', got {text!r}")
-    return name.strip(), [x.strip() for x in rest.split(",") if x.strip()]
 
 
 def _time_calls(fn, args, repeats):

@@ -130,3 +130,11 @@ def cpu_batch_error(sizes, nv: int, platform_name: str, arg: str = "--sizes") ->
         return None
     return (f"{arg}: on the CPU a vmap of more than {g} lanes (nv = {nv}) can hang in jaxlib "
             f"0.10's LAPACK kernels (see kangaroo_mjx/cpu_batch.py); got {big}")
+
+
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """``NAME:SECTION.KEY=VALUE,...`` -> (name, overrides); ``NAME`` alone has none."""
+    name, _, rest = text.partition(":")
+    if not name.strip():
+        raise argparse.ArgumentTypeError(f"--variant needs a NAME before ':', got {text!r}")
+    return name.strip(), [x.strip() for x in rest.split(",") if x.strip()]

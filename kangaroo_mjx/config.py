@@ -20,7 +20,15 @@ Training adds its own sections (``ppo``, ``bank``, ``run``: ``training.train``).
 (``policy.DEFAULT_POLICY``) and the one ``make train`` trains. ``paper``: the paper's RL mode
 (``env.controller_mode = "parametrised"``: the policy alone sets the timing, the QP's timing
 term off, eta gating) on the paper's whole-body controller (no leg-clearance rows,
-``wbc.leg_clear_m = None``; the paper penalises self-collision instead).
+``wbc.leg_clear_m = None``; the paper penalises self-collision instead). ``capacity``: the
+default controller with the steps a policy may ask for widened to what the leg can do
+(docs/design.md, "Recovery capacity"): phases down to 0.15 s (single) and 0.02 s (double
+support) and f up to 5 Hz for a policy's faster cycle (``planner.T_ss_floor_s``,
+``T_ds_floor_s``, ``f_max_hz``; the baseline's nominal cycle keeps the paper's minima), the
+footstep and cross-over region derived from the leg (``robot.step_region``), and a swing
+re-planned from the measured swing foot (``controller.swing_replan``). Its headroom is in
+docs/benchmarks.md; it becomes the default once a policy trained on it beats the default
+policy.
 
 **Overrides** (``apply_overrides``, every command line's ``--set``): ``SECTION.KEY=VALUE``,
 with ``SECTION.KEY.SUBKEY=VALUE`` for a nested config (``wbc.solver.max_iter=60``), the value
@@ -51,12 +59,23 @@ from kangaroo_mjx.controller import (
 from kangaroo_mjx.envs.push_recovery import PushRecoveryConfig
 from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
 from kangaroo_mjx.region_rule import RegionRuleConfig
-from kangaroo_mjx.robot import RobotInfo, load_model
+from kangaroo_mjx.robot import RobotInfo, load_model, step_region
 
 SECTIONS = ("planner", "wbc", "controller", "env", "rule")
-PRESETS: dict[str, tuple[str, ...]] = {
+
+
+def capacity_overrides(info: RobotInfo) -> tuple[str, ...]:
+    """The ``capacity`` preset (module docstring) for the robot ``info``."""
+    region = step_region(info)
+    return ("planner.T_ss_floor_s=0.15", "planner.T_ds_floor_s=0.02", "planner.f_max_hz=5.0",
+            *(f"planner.{k}={v!r}" for k, v in region.items()), "controller.swing_replan=true")
+
+
+# a preset's overrides, or a function of the robot's figures that gives them
+PRESETS: dict[str, Any] = {
     "default": (),
     "paper": ("env.controller_mode=\"parametrised\"", "wbc.leg_clear_m=null"),
+    "capacity": capacity_overrides,
 }
 # nested config classes, by (section, field)
 _NESTED = {("wbc", "solver"): qp_jax.SolverOptions, ("planner", "solver"): qp_jax.SolverOptions}
@@ -101,9 +120,11 @@ class Setup:
         Args:
           mode: ``SimConfig.mode``; None = the env's ``controller_mode`` (the policy's).
           m: MuJoCo model (default: ``robot.load_model()``).
-          **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``).
+          **sim_kw: other ``SimConfig`` fields (e.g. ``max_pushes``); the push point is the
+            env's (``env.push_point``) unless given.
         """
         m = m if m is not None else load_model()
+        sim_kw = dict(dict(push_point=self.env.push_point), **sim_kw)
         return WalkingSim(m, self.controller_for(m),
                           SimConfig(mode=mode or self.env.controller_mode, **sim_kw))
 
@@ -126,7 +147,9 @@ def resolve(preset: str = "default", overrides=(), info: RobotInfo | None = None
     """
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
-    return apply_overrides(defaults(info), list(PRESETS[preset]) + list(overrides))
+    info = info if info is not None else RobotInfo.from_model(load_model())
+    own = PRESETS[preset](info) if callable(PRESETS[preset]) else PRESETS[preset]
+    return apply_overrides(defaults(info), list(own) + list(overrides))
 
 
 def parse_override(text: str, sections) -> tuple[str, tuple[str, ...], Any]:

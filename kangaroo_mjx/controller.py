@@ -38,7 +38,7 @@ from kangaroo_mjx import planner_jax as P
 from kangaroo_mjx import wbc_jax
 from kangaroo_mjx.frames import yaw_rotation_W
 from kangaroo_mjx.robot import DynamicsModel, DynamicsQuantities, RobotInfo
-from kangaroo_mjx.swing import swing_reference
+from kangaroo_mjx.swing import swing_reference, swing_replan
 from kangaroo_mjx.validation import check_choice, check_range
 
 # baseline: the paper's model-based timing, theta = 0; parametrised: the paper's RL mode (f, r,
@@ -83,17 +83,27 @@ class ControllerConfig:
       touchdown_min_frac: in single support, a swing-foot contact counts as touchdown only once
         this fraction of the planned single support has passed (so the lift-off contact of the
         first milliseconds is not taken for a touchdown).
+      swing_replan: the horizontal swing reference re-planned every tick from the measured
+        swing foot (``swing.swing_replan``) instead of a quintic from the lift-off point over
+        the planned swing time (``swing.swing_reference``).
+      swing_acc_max_mps2: the re-planned reference's acceleration cap [m/s^2].
     """
 
     swing_apex_m: float = struct.field(pytree_node=False, default=0.06)
     com_height_ref_m: float | None = struct.field(pytree_node=False, default=None)
     touchdown_min_frac: float = struct.field(pytree_node=False, default=0.5)
+    swing_replan: bool = struct.field(pytree_node=False, default=False)
+    swing_acc_max_mps2: float = struct.field(pytree_node=False, default=60.0)
 
     def __post_init__(self):
         check_range("swing_apex_m", self.swing_apex_m, 0.0, 0.5, unit="m")
         if self.com_height_ref_m is not None:
             check_range("com_height_ref_m", self.com_height_ref_m, 0.3, 1.5, unit="m")
         check_range("touchdown_min_frac", self.touchdown_min_frac, 0.0, 1.0)
+        if not isinstance(self.swing_replan, bool):
+            raise ValueError(f"swing_replan must be a bool, got {self.swing_replan!r}")
+        check_range("swing_acc_max_mps2", self.swing_acc_max_mps2, 0.0, 1e4, lo_open=True,
+                    unit="m/s^2")
 
 
 @struct.dataclass
@@ -104,6 +114,8 @@ class ControllerState:
       xi_step_W: [2] step part of the DCM error at the last tick [m] (drives the eta gating).
       n_touchdowns: [] int32 touchdowns detected from contacts.
       n_planned_switches: [] int32 SS -> DS switches at the planned time without contact.
+      swing_acc_W: [2] the last tick's horizontal swing reference acceleration [m/s^2] (the
+        re-planned swing starts from it; zero at lift-off).
     """
 
     planner: P.PlannerState
@@ -111,6 +123,7 @@ class ControllerState:
     xi_step_W: jax.Array
     n_touchdowns: jax.Array
     n_planned_switches: jax.Array
+    swing_acc_W: jax.Array
 
 
 @struct.dataclass
@@ -243,7 +256,7 @@ class WalkingController:
         z = jnp.zeros((), jnp.int32)
         return ControllerState(planner=ps, t_s=jnp.zeros((), qvel.dtype),
                                xi_step_W=jnp.zeros(2, qvel.dtype), n_touchdowns=z,
-                               n_planned_switches=z)
+                               n_planned_switches=z, swing_acc_W=jnp.zeros(2, qvel.dtype))
 
     def wbc_targets(self, state: ControllerState, qpos, qvel, v_ref_W, *,
                     mode: str = "baseline", params: StepParams | None = None):
@@ -293,6 +306,12 @@ class WalkingController:
                                jnp.array([True, True]))
         p, v, a = swing_reference(ps.p_trail_W, refs.footsteps_W[0], ps.t_phase_s,
                                   ps.t_phase_s + refs.T_rem_s, self.cfg.swing_apex_m)
+        if self.cfg.swing_replan:  # static: the horizontal part from the measured swing foot
+            sw = jnp.where(ps.swing_left, 0, 1)
+            ph, vh, ah = swing_replan(dyn.p_sole_W[sw, :2], dyn.v_sole_W[sw, :2],
+                                      state.swing_acc_W, refs.footsteps_W[0], refs.T_rem_s,
+                                      pcfg.dt_s, self.cfg.swing_acc_max_mps2)
+            p, v, a = (jnp.concatenate([x, y[2:]]) for x, y in ((ph, p), (vh, v), (ah, a)))
         # the swing reference applies to whichever foot is out of contact
         tgt = wbc_jax.WBCTargets(
             v_cmd_W=v_cmd, com_z_ref_m=jnp.asarray(self.com_height_ref_m, dtype),
@@ -348,10 +367,13 @@ class WalkingController:
         ps_next, switch = P.advance_phase(pcfg, ps, tk.planner, refs, v_ref_W, tk.f_hz, tk.r_ss,
                                           p_swing, touchdown=touchdown, p_liftoff_W=p_swing)
         land = switch & ps.in_ss
+        # the swing's acceleration carries over within a single support, from rest at lift-off
+        swing_acc = jnp.where(ps.in_ss & ~switch, tk.tgt.a_swing_ref_W[0, :2], 0.0)
         new = ControllerState(
             planner=ps_next, t_s=state.t_s + pcfg.dt_s, xi_step_W=refs.xi_step_W,
             n_touchdowns=state.n_touchdowns + (land & touchdown).astype(jnp.int32),
-            n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32))
+            n_planned_switches=state.n_planned_switches + (land & ~touchdown).astype(jnp.int32),
+            swing_acc_W=swing_acc.astype(state.swing_acc_W.dtype))
         info = StepInfo(refs=refs, wbc=out, xi_W=tk.xi_W, in_contact=tk.tgt.in_contact,
                         p_sole_W=tk.dyn.p_sole_W, f_hz=tk.f_hz, r_ss=tk.r_ss,
                         theta_rad=tk.theta_rad, eta=tk.eta, touchdown=land,

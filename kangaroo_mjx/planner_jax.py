@@ -82,6 +82,7 @@ from kangaroo_mjx.frames import heading_axes, rot2d
 from kangaroo_mjx.step_qp import (
     StepQP,
     build_step_qp,
+    cross_limit_rows,
     first_phase_dcm,
     footstep_map,
     pin_timing,
@@ -104,7 +105,8 @@ __all__ = [
     "next_sample_references", "phase_durations", "selection_matrices", "nominal_plan",
     "split_dcm_error", "gate_timing", "region_bounds", "timing_window", "timing_bounds",
     "terminal_weight_scale", "footstep_map", "first_phase_dcm", "terminal_dcm_map",
-    "step_cost", "pin_timing", "build_step_qp", "side_signs", "init_state", "switch_phase",
+    "step_cost", "pin_timing", "build_step_qp", "cross_limit_rows", "side_signs", "init_state",
+    "switch_phase",
     "step_problem", "plan_tick", "advance_phase",
 ]
 
@@ -149,11 +151,18 @@ class PlannerConfig:
     step_x_max_m: float = struct.field(pytree_node=False, default=0.40)
     step_y_in_m: float = struct.field(pytree_node=False, default=0.18)
     step_y_out_m: float = struct.field(pytree_node=False, default=0.45)
-    # timing bounds [s]
+    # the farthest footstep 1 may lie across the stance foot's line when its region is turned
+    # (a cross-over step; step_qp.cross_limit_rows) [m]; None: no limit
+    step_cross_max_m: float | None = struct.field(pytree_node=False, default=None)
+    # timing bounds [s]; the minima follow a commanded faster cycle down to the floors
+    # (step_qp.timing_window)
     T_ss_min_s: float = struct.field(pytree_node=False, default=0.25)
     T_ss_max_s: float = struct.field(pytree_node=False, default=1.0)
     T_ds_min_s: float = struct.field(pytree_node=False, default=0.05)
     T_ds_max_s: float = struct.field(pytree_node=False, default=0.30)
+    # None: the minimum itself (no phase shorter than T_ss_min_s / T_ds_min_s)
+    T_ss_floor_s: float | None = struct.field(pytree_node=False, default=None)
+    T_ds_floor_s: float | None = struct.field(pytree_node=False, default=None)
     ds_lin_max_dev_s: float = struct.field(pytree_node=False, default=0.04)
     # QP weights
     w_gamma: float = struct.field(pytree_node=False, default=1.0)
@@ -193,10 +202,16 @@ class PlannerConfig:
         check_range("step_y_in_m", self.step_y_in_m, -5.0, 5.0, unit="m")
         check_range("step_y_out_m", self.step_y_out_m, self.step_y_in_m, 5.0, lo_open=True,
                     unit="m")
+        if self.step_cross_max_m is not None:
+            check_range("step_cross_max_m", self.step_cross_max_m, 0.0, 2.0, unit="m")
         check_range("T_ss_min_s", self.T_ss_min_s, self.dt_s, 10.0, unit="s")
         check_range("T_ss_max_s", self.T_ss_max_s, self.T_ss_min_s, 10.0, lo_open=True, unit="s")
         check_range("T_ds_min_s", self.T_ds_min_s, self.dt_s, 10.0, unit="s")
         check_range("T_ds_max_s", self.T_ds_max_s, self.T_ds_min_s, 10.0, lo_open=True, unit="s")
+        for name in ("T_ss_floor_s", "T_ds_floor_s"):
+            if getattr(self, name) is not None:
+                check_range(name, getattr(self, name), self.dt_s,
+                            getattr(self, name.replace("floor", "min")), unit="s")
         check_range("ds_lin_max_dev_s", self.ds_lin_max_dev_s, 0.0, 1.0, lo_open=True, unit="s")
         for name in ("w_gamma", "w_T", "w_xi"):
             check_range(name, getattr(self, name), 0.0, math.inf)
@@ -574,7 +589,8 @@ def plan_tick(cfg: PlannerConfig, state: PlannerState, xi_meas_W, v_ref_W, *, f_
     b = cfg.b_s
     nom, qp, xi1, f, r = prob.nominal, prob.qp, prob.xi1_W, prob.f_hz, prob.r_ss
     T_lo, T_hi, T_cur = prob.T_lo_s, prob.T_hi_s, prob.T_lin_s
-    res = qp_jax.solve_box_qp(qp.H, qp.g, qp.lb, qp.ub, **dataclasses.asdict(cfg.solver))
+    res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u,
+                          **dataclasses.asdict(cfg.solver))
     x = jnp.where(res.converged, res.x, qp.x_nom)
     tau = x[0]
     T_star = jnp.where(state.in_ss, step_time_from_gamma(tau, b), tau)

@@ -66,8 +66,13 @@ def write_json_atomic(path, obj, *, indent: int = 1) -> pathlib.Path:
     Raises:
       TypeError: if ``obj`` is not JSON-serialisable (``path`` is left untouched).
     """
+    return write_text_atomic(path, json_text(obj, indent=indent))  # fails before writing
+
+
+def write_text_atomic(path, text: str) -> pathlib.Path:
+    """Write ``text`` to ``path`` atomically (a temporary file, then a rename), creating
+    parent folders; returns the path."""
     path = pathlib.Path(path)
-    text = json_text(obj, indent=indent)  # fails before anything is touched
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)

@@ -19,6 +19,7 @@ on both engines. Jdot qd is the exact directional derivative of ``J(q) qd`` alon
 from __future__ import annotations
 
 import contextlib
+import math
 import pathlib
 import sys
 from dataclasses import dataclass
@@ -79,6 +80,14 @@ class RobotInfo:
       timestep_s: the model's physics timestep [s].
       tau_max: [12] effort limits of the actuators, in actuator order [Nm, N].
       q_posture: [12] actuated joint positions of the stance keyframe [rad, m].
+      hip_height_m: the hip pitch / roll axes' height above the soles in the stance keyframe [m].
+      ankle_height_m: the ankle joints' height above the soles [m].
+      hip_to_knee_m: [2] the fixed (lateral, down) offset [m] from the hip axes to where the
+        leg-length slide starts; the ankle lies ``leg length`` further down.
+      leg_length_range_m: [2] the leg-length joint's range [m].
+      sole_lateral_m: the soles' lateral offset from the base's centre in the keyframe [m].
+      hip_roll_max_rad: the hip roll's range, symmetric [rad].
+      leg_capsule_radius_m: [3] radii of the thigh, shank and ankle-cap collision capsules [m].
     """
 
     joint_ids: dict
@@ -100,6 +109,13 @@ class RobotInfo:
     timestep_s: float
     tau_max: np.ndarray
     q_posture: np.ndarray
+    hip_height_m: float
+    ankle_height_m: float
+    hip_to_knee_m: tuple
+    leg_length_range_m: tuple
+    sole_lateral_m: float
+    hip_roll_max_rad: float
+    leg_capsule_radius_m: tuple
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel) -> RobotInfo:
@@ -133,6 +149,18 @@ class RobotInfo:
         if not (gravity[2] < 0.0 and np.allclose(gravity[:2], 0.0)):
             raise ValueError(f"the model's gravity must point along -z, got {gravity}")
         qpos_adr = np.array([m.jnt_qposadr[j] for j in order])
+        # the left leg's geometry (the right one mirrors it): hip axes, slide, ankle
+        hip = joint_ids["left_hip_pitch"]
+        slide = joint_ids["left_length"]
+        ankle = joint_ids["left_ankle_pitch"]
+        if m.jnt_type[slide] != mujoco.mjtJoint.mjJNT_SLIDE:
+            raise ValueError("the leg-length joint must be a slide")
+        hip_W = d.xanchor[hip]
+        ankle_W = d.xanchor[ankle]
+        L0 = float(d.qpos[m.jnt_qposadr[slide]])  # the keyframe's leg length
+        knee_W = ankle_W + np.array([0.0, 0.0, L0])  # the slide runs along -z in the keyframe
+        roll = joint_ids["left_hip_roll"]
+        leg_geoms = tuple(oid(G, f"leg_left_{g}") for g in ("thigh_col", "shank_col", "foot_cap"))
         return cls(
             joint_ids=joint_ids,
             qpos_adr=qpos_adr,
@@ -154,7 +182,88 @@ class RobotInfo:
             timestep_s=float(m.opt.timestep),
             tau_max=np.asarray(m.actuator_ctrlrange[np.array(acts), 1], float),
             q_posture=np.asarray(m.key_qpos[key][qpos_adr], float),
+            hip_height_m=float(hip_W[2] - sole_z),
+            ankle_height_m=float(ankle_W[2] - sole_z),
+            hip_to_knee_m=(float(knee_W[1] - hip_W[1]), float(hip_W[2] - knee_W[2])),
+            leg_length_range_m=tuple(float(x) for x in m.jnt_range[slide]),
+            sole_lateral_m=float(d.site_xpos[soles["left"], 1] - d.xpos[base, 1]),
+            hip_roll_max_rad=float(min(-m.jnt_range[roll, 0], m.jnt_range[roll, 1])),
+            leg_capsule_radius_m=tuple(float(m.geom_size[g, 0]) for g in leg_geoms),
         )
+
+
+def _segment_distance(p0, p1, q0, q1, n: int = 201) -> float:
+    """Smallest distance between the segments p0-p1 and q0-q1 [m], by dense sampling of the
+    first and the exact closest point on the second (numpy; a derivation, not a hot path)."""
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    P = p0 + s * (p1 - p0)
+    d = q1 - q0
+    t = np.clip(((P - q0) @ d) / (d @ d), 0.0, 1.0)[:, None]
+    return float(np.min(np.linalg.norm(P - (q0 + t * d), axis=1)))
+
+
+def step_region(info: RobotInfo, *, leg_margin_m: float = 0.05, side_gap_m: float = 0.03,
+                cross_fore_aft_m: float = 0.30) -> dict:
+    """The footstep region that the legs reach, derived from the model's leg (``RobotInfo``).
+
+    The region bounds footstep k's offset from its predecessor, in the predecessor's heading
+    frame (``planner_jax.PlannerConfig``'s ``step_*`` fields; ``y`` toward the stepping foot's
+    own side). With the hips at their stance height, an ankle reaches a horizontal distance
+    ``rho = sqrt(d_max^2 - (h_hip - h_ankle)^2)`` from the point below its hip, ``d_max`` the
+    hip-ankle distance at the leg-length joint's upper limit less ``leg_margin_m`` (kept for
+    the CoM height control). With the pelvis anywhere between the feet, the two feet's
+    separation then lies in the disc of radius ``2 rho`` about the nominal stance's ``(0, 2
+    w)`` (``w`` the soles' lateral offset): the region is the box inscribed in it whose inner
+    side keeps the soles ``side_gap_m`` apart side by side (``y_in = sole width + gap``) and
+    whose outer side lies as far beyond ``2 w`` (``y_out = 4 w - y_in``), so ``x_max = -x_min
+    = sqrt((2 rho)^2 - (2 w - y_in)^2)``. The hip roll's range reaches farther sideways than
+    the leg length does on the Kangaroo (``h tan(roll_max)`` against ``rho``); the smaller of
+    the two is used.
+
+    A region turned by theta (a cross-over step) may put the foot across the stance foot's
+    line. ``step_cross_max_m`` is how far: the largest crossing at which, for a step
+    ``cross_fore_aft_m`` ahead (the fore-and-aft separation a crossing swing needs to pass the
+    stance foot, ``region_rule``'s path keep-out), the two legs' axes (hip to ankle, straight,
+    the pelvis midway between the feet) stay the two thigh capsules' radii apart.
+
+    Returns:
+      dict of ``PlannerConfig`` fields, rounded to the millimetre: ``step_x_min_m``,
+      ``step_x_max_m``, ``step_y_in_m``, ``step_y_out_m``, ``step_cross_max_m``.
+    """
+    o_y, o_z = info.hip_to_knee_m
+    h = info.hip_height_m - info.ankle_height_m
+    L_max = info.leg_length_range_m[1] - leg_margin_m
+    d_max = math.hypot(o_y, o_z + L_max)
+    if d_max <= h:
+        raise ValueError(f"leg_margin_m = {leg_margin_m} leaves the leg shorter than the hip "
+                         f"height ({d_max:.3f} <= {h:.3f} m)")
+    rho = min(math.sqrt(d_max**2 - h**2), h * math.tan(info.hip_roll_max_rad))
+    w = info.sole_lateral_m
+    y_in = 2.0 * info.foot_half_width_m + side_gap_m
+    x_max = math.sqrt(max((2.0 * rho) ** 2 - (2.0 * w - y_in) ** 2, 0.0))
+    # cross-over: the left foot X ahead of the right (stance) foot, c across its line
+    hip_y = w - o_y  # the hip axes' lateral offset from the pelvis centre
+    need = info.leg_capsule_radius_m[0] * 2.0
+
+    def clear(c):
+        left_a = np.array([cross_fore_aft_m, -c, info.ankle_height_m])
+        right_a = np.array([0.0, 0.0, info.ankle_height_m])
+        mid = 0.5 * (left_a + right_a)
+        left_h = np.array([mid[0], mid[1] + hip_y, info.hip_height_m])
+        right_h = np.array([mid[0], mid[1] - hip_y, info.hip_height_m])
+        return _segment_distance(left_h, left_a, right_h, right_a) >= need
+
+    lo, hi = 0.0, 0.5
+    if not clear(lo):
+        cross = 0.0
+    else:
+        for _ in range(40):
+            mid_c = 0.5 * (lo + hi)
+            lo, hi = (mid_c, hi) if clear(mid_c) else (lo, mid_c)
+        cross = lo
+    out = dict(step_x_min_m=-x_max, step_x_max_m=x_max, step_y_in_m=y_in,
+               step_y_out_m=4.0 * w - y_in, step_cross_max_m=cross)
+    return {k: round(v, 3) for k, v in out.items()}
 
 
 # ----------------------------------------------------------------------------------------------

@@ -106,10 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="FORCE_N,DIR_DEG,T_S", help="a push on the torso (repeatable)")
     p.add_argument("--push-duration", type=_ranged("--push-duration", 0.001, 2.0, " s"),
                    default=0.1, help="duration of every push [s]")
-    p.add_argument("--f", type=_ranged("--f", 0.8, 3.0, " Hz"), default=None,
-                   help="parametrised modes: step frequency [Hz]")
-    p.add_argument("--r", type=_ranged("--r", 0.5, 0.95), default=None,
-                   help="parametrised modes: single-support ratio")
+    p.add_argument("--f", type=_ranged("--f", 0.1, 20.0, " Hz"), default=None,
+                   help="parametrised modes: step frequency [Hz], within the planner's "
+                        "[f_min_hz, f_max_hz]")
+    p.add_argument("--r", type=_ranged("--r", 0.01, 0.99), default=None,
+                   help="parametrised modes: single-support ratio, within the planner's "
+                        "[r_ss_min, r_ss_max]")
     p.add_argument("--theta", type=_ranged("--theta", -90.0, 90.0, " deg"), default=0.0,
                    help="parametrised modes: region angle [deg]")
     p.add_argument("--window", type=_window_arg, default=None, metavar="T0,T1",
@@ -156,6 +158,12 @@ def main(argv=None) -> int:
     cfg = sim.cfg
     pcfg = sim.ctl.planner_cfg
     params = None
+    if args.f is not None and not pcfg.f_min_hz <= args.f <= pcfg.f_max_hz:
+        parser.error(f"--f must lie in the planner's [{pcfg.f_min_hz:g}, {pcfg.f_max_hz:g}] Hz "
+                     f"(planner.f_min_hz, planner.f_max_hz), got {args.f:g}")
+    if args.r is not None and not pcfg.r_ss_min <= args.r <= pcfg.r_ss_max:
+        parser.error(f"--r must lie in the planner's [{pcfg.r_ss_min:g}, {pcfg.r_ss_max:g}] "
+                     f"(planner.r_ss_min, planner.r_ss_max), got {args.r:g}")
     if fixed:
         params = StepParams(
             f_hz=jnp.asarray(pcfg.f_nom_hz if args.f is None else args.f, jnp.float32),

@@ -27,10 +27,12 @@ if TYPE_CHECKING:  # annotations only: planner_jax imports this module
 
 
 class StepQP(NamedTuple):
-    """The condensed step-and-timing box QP of one tick (see ``build_step_qp``).
+    """The condensed step-and-timing QP of one tick (see ``build_step_qp``).
 
     Attributes:
       H: [n, n], g: [n], lb: [n], ub: [n] with n = 2K + 1 (1/2 x'Hx + g'x, lb <= x <= ub).
+      A: [m, n], l: [m], u: [m] general rows ``l <= A x <= u``: the cross-over limit of
+        footstep 1 (``PlannerConfig.step_cross_max_m``; m = 0 without it).
       x_nom: [n] the nominal decision (tau_d, d_1,d, ...), used as fallback.
       u0_W: [2K] footsteps at d = 0 (the stance foot repeated) [m].
       M: [2K, 2K] footsteps u = u0 + M d.
@@ -41,6 +43,9 @@ class StepQP(NamedTuple):
     g: jax.Array
     lb: jax.Array
     ub: jax.Array
+    A: jax.Array
+    l: jax.Array
+    u: jax.Array
     x_nom: jax.Array
     u0_W: jax.Array
     M: jax.Array
@@ -80,10 +85,26 @@ def region_bounds(cfg: PlannerConfig, swing_left, dtype=jnp.float32):
 def timing_window(cfg: PlannerConfig, state: PlannerState, T_ss, T_ds):
     """Allowed remaining time [lo, hi] of the current phase and its nominal value [s].
 
-    ``lo`` never drops below one sample ``dt_s``, so a phase always ends (``T_rem -> 0``).
+    The phase's shortest duration is ``T_ss_min_s`` (``T_ds_min_s``) at the nominal cycle and
+    follows a commanded faster one (a policy's f and r) in proportion, down to the absolute
+    floor ``T_ss_floor_s`` (``T_ds_floor_s``; None: the minimum itself):
+    ``clip(T_min T / T_nom, T_floor, T_min)`` with
+    ``T`` the commanded phase duration, so the baseline's window (nominal f and r) is the
+    paper's ``[T_min, T_max]`` and a policy may step faster than the baseline can. ``lo``
+    never drops below one sample ``dt_s``, so a phase always ends (``T_rem -> 0``).
     """
     t = state.t_phase_s
-    T_min = jnp.where(state.in_ss, cfg.T_ss_min_s, cfg.T_ds_min_s)
+    T_ss_nom = cfg.r_ss_nom / cfg.f_nom_hz
+    T_ds_nom = (1.0 - cfg.r_ss_nom) / cfg.f_nom_hz
+    def floor(T, T_nom, T_min, T_floor):  # the nominal cycle exactly (no rounding) at T_nom
+        ratio = jnp.where(jnp.abs(T - T_nom) <= 1e-6 * T_nom, 1.0, T / T_nom)
+        return jnp.clip(T_min * ratio, T_floor, T_min)
+
+    ss_floor = cfg.T_ss_min_s if cfg.T_ss_floor_s is None else cfg.T_ss_floor_s
+    ds_floor = cfg.T_ds_min_s if cfg.T_ds_floor_s is None else cfg.T_ds_floor_s
+    ss_min = floor(T_ss, T_ss_nom, cfg.T_ss_min_s, ss_floor)
+    ds_min = floor(T_ds, T_ds_nom, cfg.T_ds_min_s, ds_floor)
+    T_min = jnp.where(state.in_ss, ss_min, ds_min)
     T_max = jnp.where(state.in_ss, cfg.T_ss_max_s, cfg.T_ds_max_s)
     lo = jnp.maximum(T_min - t, cfg.dt_s)
     hi = jnp.maximum(T_max - t, lo + 1e-3)
@@ -280,4 +301,26 @@ def build_step_qp(cfg: PlannerConfig, state: PlannerState, nom: NominalPlan, xi1
     x_nom = jnp.concatenate([jnp.reshape(tau_d, (1,)), jnp.clip(d_nom, d_lb.reshape(-1),
                                                                 d_ub.reshape(-1))])
     x_nom = x_nom.at[0].set(jnp.clip(x_nom[0], lb[0], ub[0]))
-    return StepQP(*(a.astype(dtype) for a in (H, g, lb, ub, x_nom, u0, M, J, r0)))
+    A, l, u = cross_limit_rows(cfg, state.swing_left, theta_rad, 2 * K + 1, dtype)
+    return StepQP(*(a.astype(dtype) for a in (H, g, lb, ub, A, l, u, x_nom, u0, M, J, r0)))
+
+
+def cross_limit_rows(cfg: PlannerConfig, swing_left, theta_rad, n: int, dtype):
+    """The cross-over limit as a general row of the QP: footstep 1 may lie at most
+    ``step_cross_max_m`` across the stance foot's line (heading frame).
+
+    Footstep 1's lateral offset from the stance foot in the heading frame, toward the swing
+    foot's own side, is ``s (R(theta) d_1)_y = s (sin(theta) d_1x + cos(theta) d_1y)`` (``s`` =
+    +1 for a left swing foot); the row keeps it ``>= -step_cross_max_m``. With theta = 0 the
+    region's ``step_y_in_m`` bound already keeps it positive, so the row is inactive.
+
+    Returns:
+      (A [m, n], l [m], u [m]) with m = 1, or m = 0 where ``step_cross_max_m`` is None.
+    """
+    if cfg.step_cross_max_m is None:  # static: no row
+        return jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype), jnp.zeros((0,), dtype)
+    s = jnp.where(swing_left, 1.0, -1.0).astype(dtype)
+    th = jnp.asarray(theta_rad, dtype)
+    row = jnp.zeros((1, n), dtype).at[0, 1].set(s * jnp.sin(th)).at[0, 2].set(s * jnp.cos(th))
+    return (row, jnp.full((1,), -cfg.step_cross_max_m, dtype),
+            jnp.full((1,), jnp.inf, dtype))

@@ -1,4 +1,4 @@
-"""The default outputs, pinned: run at two commits and compare (issue: the product and the lab apart).
+"""The default outputs, pinned: run at two commits and compare (the product and the lab apart).
 
 Runs, on the CPU in float32 as a user would:
   1. the baseline walking 20 s at 0.3 m/s from rest (mean speed, lateral drift);

@@ -7,7 +7,7 @@ import pytest
 
 from kangaroo_mjx import config as C
 from kangaroo_mjx.controller import default_planner_config, default_wbc_config
-from kangaroo_mjx.robot import RobotInfo, load_model
+from kangaroo_mjx.robot import RobotInfo, load_model, step_region
 from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_range
 
 INFO = RobotInfo.from_model(load_model())
@@ -21,6 +21,15 @@ def test_defaults_are_the_models_configs_and_presets_differ_where_named():
     paper = C.resolve("paper")
     assert paper.env.controller_mode == "parametrised" and paper.wbc.leg_clear_m is None
     assert (paper.planner, paper.controller, paper.rule) == (su.planner, su.controller, su.rule)
+    # capacity: the region of robot.step_region, the floors and f range, the re-planned swing
+    cap = C.resolve("capacity")
+    region = step_region(INFO)
+    assert {k: getattr(cap.planner, k) for k in region} == region
+    assert (cap.planner.T_ss_floor_s, cap.planner.T_ds_floor_s, cap.planner.f_max_hz) == (
+        0.15, 0.02, 5.0)
+    assert cap.controller.swing_replan and not su.controller.swing_replan
+    assert (cap.wbc, cap.env, cap.rule) == (su.wbc, su.env, su.rule)
+    assert cap.planner.T_ss_min_s == su.planner.T_ss_min_s  # the baseline's cycle: the paper's
     with pytest.raises(ValueError, match="preset must be one of"):
         C.resolve("fast")
 
@@ -34,7 +43,7 @@ def test_overrides_reach_every_section_and_nested_fields():
     assert su.wbc.leg_clear_m is None and su.controller.swing_apex_m == 0.08
     assert su.env.controller_mode == "parametrised" and su.rule.n_angles == 31
     assert su.planner.solver.loop == "fixed"
-    assert isinstance(C.resolve("default", ["planner.T_ss_min_s=1"]).planner.T_ss_min_s, float)
+    assert isinstance(C.resolve("default", ["planner.T_ss_max_s=2"]).planner.T_ss_max_s, float)
 
 
 @pytest.mark.parametrize("text, msg", [

@@ -18,7 +18,7 @@ from kangaroo_mjx.controller import (
     default_wbc_config,
 )
 from kangaroo_mjx.robot import RobotInfo, load_model
-from kangaroo_mjx.swing import swing_reference
+from kangaroo_mjx.swing import swing_reference, swing_replan
 
 
 def test_swing_reference_endpoints_and_derivatives():
@@ -38,6 +38,35 @@ def test_swing_reference_endpoints_and_derivatives():
         _, v, a = swing_reference(p0, p1, t, T, apex)
         np.testing.assert_allclose(v, (pp - pm) / (2 * h), atol=1e-6)
         np.testing.assert_allclose(a, (vp - vm) / (2 * h), atol=1e-4)
+
+
+def test_swing_replan_is_the_quintic_of_its_boundary_conditions():
+    """One re-planned tick against the quintic solved by numpy from its six boundary
+    conditions (measured position, velocity and last acceleration; the target at rest), and
+    ticks tracked exactly land on the target at the end with no speed; the cap bounds the
+    acceleration."""
+    p, v, a0, p1 = np.array([0.0, 0.1]), np.array([0.8, -0.2]), np.array([3.0, 1.0]), \
+        np.array([0.35, -0.05])
+    T, dt = 0.3, 0.001
+    A = np.array([[T**k if k >= 0 else 0 for k in range(6)],
+                  [k * T**(k - 1) if k >= 1 else 0 for k in range(6)],
+                  [k * (k - 1) * T**(k - 2) if k >= 2 else 0 for k in range(6)]], float)
+    rows = np.vstack([[[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0]], A])
+    for ax in range(2):
+        c = np.linalg.solve(rows, [p[ax], v[ax], a0[ax], p1[ax], 0.0, 0.0])
+        acc_dt = sum(k * (k - 1) * c[k] * dt**(k - 2) for k in range(2, 6))
+        _, _, a = swing_replan(jnp.asarray(p), jnp.asarray(v), jnp.asarray(a0),
+                               jnp.asarray(p1), T, dt, 1e4)
+        assert float(a[ax]) == pytest.approx(acc_dt, rel=1e-9)
+    step = jax.jit(lambda p, v, a, T: swing_replan(p, v, a, jnp.asarray(p1), T, dt, 1e4))
+    x, xd, xa = jnp.asarray(p), jnp.asarray(v), jnp.asarray(a0)
+    for k in range(int(round(T / dt))):
+        x, xd, xa = step(x, xd, xa, T - k * dt)
+    np.testing.assert_allclose(np.asarray(x), p1, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(xd), 0.0, atol=1e-3)
+    _, _, a = swing_replan(jnp.asarray(p), jnp.asarray(v), jnp.asarray(a0), jnp.asarray(p1),
+                           0.05, dt, 20.0)
+    assert float(jnp.linalg.norm(a)) == pytest.approx(20.0, rel=1e-9)
 
 
 def _walk_2s(m, ctl, v_ref, on_tick=None):

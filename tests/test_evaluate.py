@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from kangaroo_mjx import evaluate, simulate
+from kangaroo_mjx.evaluation.trials import side_at
 
 
 def _csv(tmp_path, text):
@@ -56,6 +57,11 @@ def test_quarter_from_phase_start_and_nominal_duration():
     assert evaluate.quarter_at(log, 0.07) == "DS2"
     assert evaluate.quarter_at(log, 0.2) == "SS1"
     assert evaluate.quarter_at(log, 0.38) == "SS2"
+    # the side: the right foot swings (the left one stands) until 0.3 s, then the left one
+    log.swing_left = t > 0.3 + 1e-9
+    assert [side_at(log, 0.2, d) for d in (90.0, 270.0, 20.0, 160.0, 135.0)] == [
+        "stance", "swing", "sagittal", "sagittal", "stance"]
+    assert [side_at(log, 0.35, d) for d in (90.0, -90.0)] == ["swing", "stance"]
 
 
 def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
@@ -116,9 +122,10 @@ def test_one_trial_equals_simulate(tmp_path, capsys):
                                   on_batch=lambda idx, recs: simulated.extend(idx.tolist()))
     assert sorted(simulated) == [0, 2]
     assert resumed == straight
-    # the second of two workers simulates the second batch alone, as the straight run did
+    # the second of two workers simulates the second batch alone, as the straight run did,
+    # also with the walk recorded in the trials' own batched program (as on a GPU)
     second = evaluate.run_trials(rows4, mode="baseline", batch=2, start="branch",
-                                 worker=(1, 2))
+                                 worker=(1, 2), walk_in_batch=True)
     assert second == [straight[0], None, straight[2], None]
     with pytest.raises(ValueError, match="worker must be"):
         evaluate.run_trials(rows4, mode="baseline", worker=(2, 2))

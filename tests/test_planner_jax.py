@@ -261,6 +261,56 @@ def test_lateral_push_with_rotated_region_gives_cross_over(walking_states):
     assert e1 < e0
 
 
+def test_cross_over_limit_row_holds_and_matches_piqp(walking_states):
+    """``step_cross_max_m``: footstep 1 of a turned region lies at most that far across the
+    stance foot's line; the QP with its row matches PIQP; with theta = 0 the row is inactive
+    and the plan is the box QP's."""
+    cfg = dataclasses.replace(CFG, step_cross_max_m=0.05)
+    tick_c = jax.jit(functools.partial(P.plan_tick, cfg))
+    s, xi = pick(walking_states, in_ss=True, swing_left=False, min_t=0.05)
+    xi_push = jnp.asarray(xi) + jnp.array([0.0, 0.25])
+    _, free = tick(s, xi_push, V_REF, theta_rad=math.radians(70))
+    _, lim = tick_c(s, xi_push, V_REF, theta_rad=math.radians(70))
+
+    def across(r):  # footstep 1's offset across the stance foot's line (right swing: +y)
+        return float((rot2d(s.yaw_rad).T @ (r.footsteps_W[0] - s.p_stance_W))[1])
+
+    assert across(free) > 0.05 + 1e-3  # without the row it crosses farther
+    assert across(lim) <= 0.05 + 1e-6
+    qp = P.step_problem(cfg, s, xi_push, V_REF, theta_rad=math.radians(70)).qp
+    assert qp.A.shape == (1, qp.H.shape[0])
+    res = qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u)
+    assert int(res.status) == qp_jax.SOLVED
+    ref = piqp_solve(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u)
+    assert rel_err(res.x, ref) <= 1e-6
+    _, r0 = tick(s, xi_push, V_REF, theta_rad=0.0)
+    _, r0c = tick_c(s, xi_push, V_REF, theta_rad=0.0)
+    np.testing.assert_allclose(r0c.footsteps_W, r0.footsteps_W, atol=1e-7)
+    with pytest.raises(ValueError, match="step_cross_max_m"):
+        dataclasses.replace(CFG, step_cross_max_m=-0.1)
+
+
+def test_timing_floors_follow_a_faster_cycle(walking_states):
+    """The shortest phase follows a commanded faster cycle down to the floors: with nominal
+    f and r the window is [T_ss_min, T_ss_max]; at twice the nominal frequency its lower end
+    halves (within the floor), and never drops below the floor."""
+    cfg = dataclasses.replace(CFG, T_ss_floor_s=0.15, T_ds_floor_s=0.02)
+    s, _ = pick(walking_states, in_ss=True, min_t=0.0)
+    t = float(s.t_phase_s)
+    T_ss_nom = CFG.r_ss_nom / CFG.f_nom_hz
+    lo, _, _ = P.timing_window(cfg, s, jnp.asarray(T_ss_nom), jnp.asarray(0.1))
+    assert float(lo) == pytest.approx(max(CFG.T_ss_min_s - t, CFG.dt_s), abs=1e-12)
+    lo, _, _ = P.timing_window(cfg, s, jnp.asarray(T_ss_nom / 1.5), jnp.asarray(0.1))
+    assert float(lo) == pytest.approx(max(CFG.T_ss_min_s / 1.5 - t, CFG.dt_s), abs=1e-9)
+    lo, _, _ = P.timing_window(cfg, s, jnp.asarray(T_ss_nom / 4.0), jnp.asarray(0.1))
+    assert float(lo) == pytest.approx(max(0.15 - t, CFG.dt_s), abs=1e-9)
+    # the default floors are the minima: a faster command does not shorten the baseline's
+    lo, _, _ = P.timing_window(CFG, s, jnp.asarray(T_ss_nom / 2.0), jnp.asarray(0.1))
+    assert float(lo) == pytest.approx(max(CFG.T_ss_min_s - t, CFG.dt_s), abs=1e-12)
+    with pytest.raises(ValueError, match="T_ss_floor_s"):
+        dataclasses.replace(CFG, T_ss_floor_s=0.3)
+
+
 def test_small_error_is_left_to_the_ankle(walking_states):
     for in_ss in (True, False):
         s, xi = pick(walking_states, in_ss)

@@ -63,7 +63,7 @@ from brax.envs.base import Env, State
 from flax import struct
 
 from kangaroo_mjx.controller import MODES, PARAMETRISED_MODES, StepParams
-from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.pushes import PUSH_POINTS, Pushes
 from kangaroo_mjx.envs.state_bank import StateBank
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.frames import rot2d
@@ -87,6 +87,8 @@ class PushRecoveryConfig:
       v_ref_mps: forward reference speed [m/s].
       push_force_min_N, push_force_max_N: push force range [N].
       push_duration_s: duration of each push [s].
+      push_point: where a push's line of action passes (``pushes.PUSH_POINTS``; the
+        simulations of a ``config.Setup`` take it, ``SimConfig.push_point``).
       push_period_s: time between push onsets [s].
       first_push_min_s: earliest first push after the episode start [s].
       theta_max_rad: |theta| at |a_2| = 1 [rad].
@@ -107,6 +109,7 @@ class PushRecoveryConfig:
     push_force_min_N: float = struct.field(pytree_node=False, default=200.0)
     push_force_max_N: float = struct.field(pytree_node=False, default=400.0)
     push_duration_s: float = struct.field(pytree_node=False, default=0.1)
+    push_point: str = struct.field(pytree_node=False, default="torso_com")
     push_period_s: float = struct.field(pytree_node=False, default=1.5)
     first_push_min_s: float = struct.field(pytree_node=False, default=0.5)
     theta_max_rad: float = struct.field(pytree_node=False, default=math.pi / 2)
@@ -124,6 +127,7 @@ class PushRecoveryConfig:
 
     def __post_init__(self):
         check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)
+        check_choice("push_point", self.push_point, PUSH_POINTS)
         check_int("ticks_per_step", self.ticks_per_step, 1, 1000)
         check_int("episode_length", self.episode_length, 1, 10**7)
         check_range("v_ref_mps", self.v_ref_mps, -1.0, 1.0, unit="m/s")

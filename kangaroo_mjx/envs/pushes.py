@@ -64,3 +64,27 @@ def push_force_W(pushes: Pushes, t_s, yaw_rad, duration_s: float):
     on = (t_s >= pushes.t_onset_s - 1e-9) & (t_s < pushes.t_onset_s + duration_s - 1e-9)
     u = push_direction_W(pushes.dir_deg, yaw_rad)
     return jnp.sum(jnp.where(on[:, None], pushes.force_N[:, None] * u, 0.0), axis=0)
+
+
+PUSH_POINTS = ("torso_com", "pelvis", "com")
+
+
+def push_wrench_W(f_push_W, point: str, torso_com_W, pelvis_W, com_W):
+    """[6] the (force, torque) of ``xfrc_applied`` on the base body for a push ``f_push_W`` [3]
+    [N] whose line of action passes through ``point``: the base body's own CoM
+    (``"torso_com"``: no torque; the torso lumps most of the base's mass, 0.33 m above the
+    whole-body CoM), the base frame's origin (``"pelvis"``, between the hip joints) or the
+    whole-body CoM (``"com"``: no moment about it). MuJoCo applies ``xfrc_applied`` at the
+    body's CoM, so a push through a point ``p`` adds the torque ``(p - torso_com) x f``.
+
+    Args:
+      f_push_W: [3] push force [N]; point: one of ``PUSH_POINTS``.
+      torso_com_W, pelvis_W, com_W: [3] the base body's CoM, its frame origin, the whole-body
+        CoM [m].
+    """
+    f = jnp.asarray(f_push_W)
+    if point == "torso_com":  # static: the default graph has no torque
+        return jnp.concatenate([f, jnp.zeros_like(f)])
+    p = {"pelvis": pelvis_W, "com": com_W}[point]
+    return jnp.concatenate([f, jnp.cross(jnp.asarray(p) - jnp.asarray(torso_com_W), f)])
+

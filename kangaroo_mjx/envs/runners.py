@@ -22,7 +22,7 @@ import numpy as np
 
 from kangaroo_mjx.controller import StepParams
 from kangaroo_mjx.cpu_batch import group_vmap
-from kangaroo_mjx.envs.pushes import Pushes, push_force_W
+from kangaroo_mjx.envs.pushes import Pushes, push_force_W, push_wrench_W
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim, tick_log
 from kangaroo_mjx.validation import check_int, check_range
 
@@ -122,8 +122,10 @@ def mujoco_step(sim: WalkingSim, d: mujoco.MjData, tau, f_push_W):
     """
     d.ctrl[:] = 0.0
     d.ctrl[sim.info.actuator_ids] = tau
+    b = sim.base_body
     d.xfrc_applied[:] = 0.0
-    d.xfrc_applied[sim.base_body, :3] = f_push_W
+    d.xfrc_applied[b] = np.asarray(push_wrench_W(f_push_W, sim.cfg.push_point, d.xipos[b],
+                                                 d.xpos[b], d.subtree_com[b]))
     mujoco.mj_step(sim.m, d)
     flags = sim.sensor.from_mujoco(d)
     finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))

@@ -2,7 +2,8 @@
 
 ``WalkingSim`` couples ``controller.WalkingController`` to MJX physics at 1 kHz: a tick is
 (contact flags from the last physics step) -> controller tick -> torques and the push force on
-the torso (``xfrc_applied`` of the base body, at its CoM) -> ``mjx.step`` -> events -> a log
+the base body (``xfrc_applied``, its line of action through ``SimConfig.push_point``) ->
+``mjx.step`` -> events -> a log
 sample. ``WalkingSim.step`` is those stages, each a small method. Everything is a pure
 function of a small ``SimState`` pytree, so ``jax.vmap`` runs thousands of robots at once and
 ``rollout`` scans a chunk of ticks in one compiled call (``runners.ChunkRunner`` runs long
@@ -33,7 +34,7 @@ from flax import struct
 from kangaroo_mjx.controller import MODES, ControllerState, StepInfo, StepParams, WalkingController
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.envs.contacts import ContactFlags, ContactSensor
-from kangaroo_mjx.envs.pushes import Pushes, push_force_W
+from kangaroo_mjx.envs.pushes import PUSH_POINTS, Pushes, push_force_W, push_wrench_W
 
 # mjx through robot, which keeps MJX's import notes off stdout
 from kangaroo_mjx.robot import load_model, mjx
@@ -53,6 +54,9 @@ class SimConfig:
       mode: ``"baseline"`` or ``"parametrised"`` (see ``controller.WalkingController.step``).
       fall_com_height_m: a CoM below this height is a fall [m] (the stance CoM is at about 0.83 m).
       push_duration_s: duration of every push [s] (the paper's 0.1 s).
+      push_point: where the push's line of action passes (``pushes.push_wrench_W``):
+        ``"torso_com"`` (the base body's CoM, 1.16 m high), ``"pelvis"`` (the base frame
+        origin, 0.96 m) or ``"com"`` (the whole-body CoM, 0.83 m).
       max_pushes: push slots per robot.
       log_every: ticks between two log samples.
       settle_xi_step_m: a push counts as recovered once the step part of the DCM error stays
@@ -65,6 +69,7 @@ class SimConfig:
     mode: str = struct.field(pytree_node=False, default="baseline")
     fall_com_height_m: float = struct.field(pytree_node=False, default=0.55)
     push_duration_s: float = struct.field(pytree_node=False, default=0.1)
+    push_point: str = struct.field(pytree_node=False, default="torso_com")
     max_pushes: int = struct.field(pytree_node=False, default=4)
     log_every: int = struct.field(pytree_node=False, default=10)
     settle_xi_step_m: float = struct.field(pytree_node=False, default=0.005)
@@ -73,6 +78,7 @@ class SimConfig:
 
     def __post_init__(self):
         check_choice("mode", self.mode, MODES)
+        check_choice("push_point", self.push_point, PUSH_POINTS)
         check_range("fall_com_height_m", self.fall_com_height_m, 0.0, 2.0, lo_open=True,
                     unit="m")
         check_range("push_duration_s", self.push_duration_s, 0.0, 10.0, lo_open=True, unit="s")
@@ -264,14 +270,16 @@ class WalkingSim:
 
     # ---------------------------------------------------------------------------- tick
     def apply_push(self, d: mjx.Data, pushes: Pushes, t_s, yaw_rad):
-        """(data with the push force on the torso at time t_s, that force [3] [N]).
+        """(data with the push force on the base body at time t_s, that force [3] [N]).
 
-        The force acts on the base body at its CoM (``xfrc_applied``) from each onset for
-        ``push_duration_s``; any other applied wrench is cleared.
+        The force acts from each onset for ``push_duration_s``, its line of action through
+        ``SimConfig.push_point`` (``pushes.push_wrench_W``, from the kinematics of ``d``); any
+        other applied wrench is cleared.
         """
+        b = self.base_body
         f_push = push_force_W(pushes, t_s, yaw_rad, self.cfg.push_duration_s)
-        xfrc = jnp.zeros_like(d.xfrc_applied).at[self.base_body, :3].set(
-            f_push.astype(d.xfrc_applied.dtype))
+        w = push_wrench_W(f_push, self.cfg.push_point, d.xipos[b], d.xpos[b], d.subtree_com[b])
+        xfrc = jnp.zeros_like(d.xfrc_applied).at[b].set(w.astype(d.xfrc_applied.dtype))
         return d.replace(xfrc_applied=xfrc), f_push
 
     def _controller_inputs(self, s: SimState):

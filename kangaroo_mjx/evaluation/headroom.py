@@ -13,7 +13,9 @@ constant schedule of the grid ``--theta-deg x --f-hz x --r``: the step parameter
 push's onset for ``--hold-s`` seconds (``controller.StepSchedule``), the nominal ones before and
 after, through the environment's controller mode (``env.controller_mode``: ``parametrised_qp``
 by default, ``parametrised`` with ``--setup paper``), eta-gated as a policy's action is. Every
-(trial, schedule) pair is one robot, batched as lanes of ``evaluation.trials.run_trials``.
+(trial, schedule) pair is one robot, batched as lanes of ``evaluation.trials.run_trials``; in
+``parametrised_qp`` the baseline's trials are lanes of the same batches (the nominal
+parameters into the same timing QP are the baseline's law), so one program is compiled.
 Success is the evaluator's: no fall within 3 s of the onset. The best schedule of a trial is a
 surviving one if there is one (recovered first, then without a leg contact, then the shortest
 recovery time), else the one that falls last. So the survival of the best schedules bounds from
@@ -47,6 +49,7 @@ from kangaroo_mjx.controller import StepSchedule
 from kangaroo_mjx.evaluation.trials import (
     ENGINES,
     QUARTERS,
+    SIDES,
     TrialFileError,
     read_trials,
     run_trials,
@@ -98,6 +101,7 @@ def trial_summary(rows, base_recs, grid_recs, schedules) -> list[dict]:
         b = recs[k]
         out.append(dict(force_N=float(row[0]), direction_deg=float(row[1]),
                         onset_s=float(row[2]), quarter=base_recs[i]["quarter"],
+                        side=base_recs[i]["side"],
                         baseline_fell=base_recs[i]["fell"],
                         baseline_self_collision=base_recs[i]["self_collision"],
                         survived_schedules=sum(not x["fell"] for x in recs), n_schedules=s,
@@ -108,8 +112,10 @@ def trial_summary(rows, base_recs, grid_recs, schedules) -> list[dict]:
 
 
 def summarize(trials: list[dict]) -> dict:
-    """Counts overall, per quarter and per 100 N force band: trials, baseline survivals, best
-    schedule survivals and the best schedules' leg contacts."""
+    """Counts overall, per quarter, per 100 N force band and per quarter and side
+    (``evaluation.trials.side_at``): trials, baseline survivals, best schedule survivals and
+    the best schedules' leg contacts; ``max_survived_N``: per quarter and side, the largest
+    push the baseline's / the best schedule survived (None: none)."""
     def counts(ts):
         return dict(n=len(ts), baseline_survived=sum(not t["baseline_fell"] for t in ts),
                     best_survived=sum(not t["best"]["fell"] for t in ts),
@@ -120,14 +126,29 @@ def summarize(trials: list[dict]) -> dict:
                 per_quarter={q: counts([t for t in trials if t["quarter"] == q])
                              for q in QUARTERS},
                 per_band={f"{int(b * BAND_N)}-{int((b + 1) * BAND_N)}": counts(
-                    [t for t in trials if int(t["force_N"] // BAND_N) == b]) for b in bands})
+                    [t for t in trials if int(t["force_N"] // BAND_N) == b]) for b in bands},
+                per_quarter_side={q: {sd: dict(counts(ts), max_survived_N=dict(
+                    baseline=top(ts, lambda t: not t["baseline_fell"]),
+                    best=top(ts, lambda t: not t["best"]["fell"])))
+                    for sd in SIDES if (ts := [t for t in trials if t["quarter"] == q
+                                               and t["side"] == sd])}
+                    for q in QUARTERS})
+
+
+def top(trials, survived):
+    """The largest force of the ``survived`` trials [N], None if there is none."""
+    f = [t["force_N"] for t in trials if survived(t)]
+    return max(f) if f else None
 
 
 def headroom(rows: np.ndarray, schedules, *, hold_s: float = 1.0, setup=None,
              engine: str = "mjx", batch: int | None = None, start: str = "branch",
-             vref_mps: float = 0.3) -> dict:
+             vref_mps: float = 0.3, walk_in_batch: bool | None = None) -> dict:
     """The headroom of ``rows`` ([N, 3]) over ``schedules`` [(theta_deg, f_hz, r)]: ``{trials,
     summary, records}`` (``records``: the baseline's and the grid's raw trial records).
+
+    In the ``parametrised_qp`` mode the baseline's lanes run in the grid's batches (the
+    nominal parameters throughout); ``walk_in_batch`` as for ``evaluation.trials.run_trials``.
 
     Raises:
       ValueError: for an empty grid or a hold time outside (0, 3] s.
@@ -137,14 +158,29 @@ def headroom(rows: np.ndarray, schedules, *, hold_s: float = 1.0, setup=None,
     if not 0.0 < hold_s <= 3.0:
         raise ValueError(f"hold_s must lie in (0, 3] s, got {hold_s}")
     setup = setup if setup is not None else config_lib.resolve()
-    base = run_trials(rows, mode="baseline", setup=setup, engine=engine, batch=batch,
-                      start=start if engine == "mjx" else "rest", vref_mps=vref_mps)
-    lanes, params = schedule_rows(rows, schedules, hold_s)
+    mode = setup.env.controller_mode
+    start = start if engine == "mjx" else "rest"
+    pc = setup.planner
+    # parametrised_qp with the nominal parameters is the baseline's law (the same f, r and
+    # theta = 0 into the same timing QP; tests/test_controller.py): its lanes join the grid's
+    # program, one compile for both. The paper's parametrised mode pins the timing: apart.
+    joined = mode == "parametrised_qp"
+    sched = ([(0.0, pc.f_nom_hz, pc.r_ss_nom)] if joined else []) + list(schedules)
+    lanes, params = schedule_rows(rows, sched, hold_s)
+    if joined:  # the baseline's lanes: an empty window, the nominal parameters throughout
+        params = params.replace(t_end_s=np.where(np.arange(len(lanes)) % len(sched) == 0,
+                                                 params.t_start_s, params.t_end_s))
     dtype = jnp.result_type(float)
     params = jax.tree.map(lambda x: np.asarray(x, dtype), params)
-    recs = run_trials(lanes, mode=setup.env.controller_mode, params=params, setup=setup,
-                      engine=engine, batch=batch, start=start if engine == "mjx" else "rest",
-                      vref_mps=vref_mps)
+    recs = run_trials(lanes, mode=mode, params=params, setup=setup, engine=engine,
+                      batch=batch, start=start, vref_mps=vref_mps, walk_in_batch=walk_in_batch)
+    if joined:
+        s = len(sched)
+        base = [recs[i * s] for i in range(len(rows))]
+        recs = [r for k, r in enumerate(recs) if k % s]
+    else:
+        base = run_trials(rows, mode="baseline", setup=setup, engine=engine, batch=batch,
+                          start=start, vref_mps=vref_mps, walk_in_batch=walk_in_batch)
     trials = trial_summary(rows, base, recs, schedules)
     return dict(trials=trials, summary=summarize(trials),
                 records=dict(baseline=base, grid=recs))
@@ -239,12 +275,19 @@ def main(argv=None) -> int:
 def table(summary: dict, n_schedules: int) -> str:
     """The summary as a text table: survivals of the baseline and of the best of the grid."""
     lines = [f"best of {n_schedules} schedules against the baseline (no fall within 3 s)",
-             f"{'':>10s} {'trials':>7s} {'baseline':>9s} {'best':>6s} {'best, legs touched':>19s}"]
+             f"{'':>14s} {'trials':>7s} {'baseline':>9s} {'best':>6s} {'best, legs touched':>19s}"]
     rows = [("all", summary["all"])] + list(summary["per_quarter"].items()) + list(
         summary["per_band"].items())
+    rows += [(f"{q} {sd}", c) for q, per in summary["per_quarter_side"].items()
+             for sd, c in per.items()]
     for name, c in rows:
-        lines.append(f"{name:>10s} {c['n']:7d} {c['baseline_survived']:9d} "
-                     f"{c['best_survived']:6d} {c['best_self_collision']:19d}")
+        line = (f"{name:>14s} {c['n']:7d} {c['baseline_survived']:9d} "
+                f"{c['best_survived']:6d} {c['best_self_collision']:19d}")
+        if "max_survived_N" in c:
+            m = c["max_survived_N"]
+            line += "  largest survived [N]: " + " / ".join(
+                "-" if m[k] is None else f"{m[k]:.0f}" for k in ("baseline", "best"))
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -37,9 +37,10 @@ from kangaroo_mjx.evaluation.metrics import summarize
 from kangaroo_mjx.policy import PolicyDriver
 
 COLUMNS = ("force_N", "direction_deg", "onset_s")
-TRIAL_KEYS = ("force_N", "direction_deg", "onset_s", "quarter", "recovered", "fell",
+TRIAL_KEYS = ("force_N", "direction_deg", "onset_s", "quarter", "side", "recovered", "fell",
               "fall_time_s", "self_collision", "recovery_time_s")
 QUARTERS = ("DS1", "DS2", "SS1", "SS2")
+SIDES = ("stance", "swing", "sagittal")  # side_at
 RANGES = dict(force_N=(0.0, 5000.0, "N"), direction_deg=(-360.0, 360.0, "deg"),
               onset_s=(0.0, 120.0, "s"))
 MODES = ("baseline", "rl") + PARAMETRISED_MODES
@@ -112,9 +113,26 @@ def quarter_at(log_one, onset_s: float) -> str:
     return f"{'SS' if ss[k] else 'DS'}{half}"
 
 
-def trial_result(log_one, row, sim_cfg, vref_mps: float, quarter: str | None = None) -> dict:
+def side_at(log_one, onset_s: float, direction_deg: float) -> str:
+    """Where a push at ``onset_s`` points relative to the feet (``SIDES``): ``"stance"`` where
+    its lateral part (more than sin 30 deg of it) points to the stance foot's side, ``"swing"``
+    where to the other side, else ``"sagittal"``. The stance foot is the one not stepping
+    next at the last sample before the onset (``swing_left``; in double support the foot
+    that steps next swings). A push toward the stance side must be caught by a step across
+    the stance foot, or two steps later."""
+    t = np.asarray(log_one.t_s)
+    k = max(int(np.searchsorted(t, onset_s + 1e-9)) - 1, 0)
+    lateral = math.sin(math.radians(direction_deg))  # + = to the left
+    if abs(lateral) <= 0.5:
+        return "sagittal"
+    stance_left = not bool(np.asarray(log_one.swing_left)[k])
+    return "stance" if (lateral > 0) == stance_left else "swing"
+
+
+def trial_result(log_one, row, sim_cfg, vref_mps: float, quarter: str | None = None,
+                 side: str | None = None) -> dict:
     """One trial's record from its robot's log (cut at the end of its window); ``quarter``
-    given, or read from the log (which must then start at rest)."""
+    and ``side`` given, or read from the log (which must then start at rest)."""
     force, direction, onset = (float(x) for x in row)
     t_end = onset + sim_cfg.recovery_window_s
     t = np.asarray(log_one.t_s)
@@ -128,7 +146,8 @@ def trial_result(log_one, row, sim_cfg, vref_mps: float, quarter: str | None = N
     else:
         recovered, rec_t = (not s["fell"]) and float(t[keep][-1]) >= t_end - 2e-3, None
     return dict(force_N=force, direction_deg=direction, onset_s=onset,
-                quarter=quarter or quarter_at(log_one, onset), recovered=bool(recovered),
+                quarter=quarter or quarter_at(log_one, onset),
+                side=side or side_at(log_one, onset, direction), recovered=bool(recovered),
                 fell=s["fell"], fall_time_s=s["fall_time_s"], self_collision=s["self_collision"],
                 recovery_time_s=rec_t)
 
@@ -146,7 +165,8 @@ def summary(trials: list[dict]) -> dict:
 
 
 def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
-                every_s: float = BRANCH_EVERY_S, params=None):
+                every_s: float = BRANCH_EVERY_S, params=None, runner=None, lanes=None,
+                place=None):
     """One unpushed robot walking from rest (as ``simulate`` starts), with its state kept every
     ``every_s`` from ``t_from_s`` on.
 
@@ -156,30 +176,52 @@ def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
       t_to_s: the walk's end [s]; t_from_s: the first kept state's earliest time [s].
       every_s: spacing of the kept states [s] (whole policy steps with a driver).
       params: the step parameters of a parametrised simulation (the unpushed walk's: nominal).
+      runner: a batched ``ChunkRunner`` of ``sim`` with chunks of ``every_s`` to walk in, as
+        ``lanes`` identical robots (``lanes`` [int] > 0; lane 0 is kept): the trials' own
+        compiled program, where a batch costs about what one robot does (a GPU). None: an
+        unbatched runner of its own.
+      place: with ``runner``, puts the batched inputs where the trials' are
+        (``jax.device_put`` with their sharding), so that the program is the same.
 
     Returns:
       (times_s [K], states: the SimState / PolicyCarry pytree with a leading [K] axis, log:
       the walk's whole TickLog), ``times_s[k]`` being the time of state ``k``.
     """
-    runner = ChunkRunner(sim, chunk_s=every_s, driver=driver)
+    batched = runner is not None
+    if batched and abs(runner.n_ticks * sim.dt_s - every_s) > 1e-9:
+        raise ValueError(f"the runner's chunks ({runner.n_ticks * sim.dt_s:g} s) must be "
+                         f"every_s = {every_s:g} s long")
+    runner = runner if batched else ChunkRunner(sim, chunk_s=every_s, driver=driver)
     dt_chunk = runner.n_ticks * sim.dt_s
     kept, times = [], []
+    lane0 = (lambda st: jax.tree.map(lambda x: x[0], st)) if batched else (lambda st: st)
 
     def keep(i, n, st):
         if i * dt_chunk >= t_from_s - 1e-9:
-            kept.append(st)
+            kept.append(lane0(st))
             times.append(i * dt_chunk)
 
     s0 = sim.reset() if driver is None else driver.init(sim.reset())
+    pushes = Pushes.make([], sim.cfg.max_pushes, *((v_ref_W.dtype,) if batched else ()))
     if t_from_s <= 0.0:
         kept.append(s0)
         times.append(0.0)
-    _, lg, _ = runner.run(s0, t_to_s, v_ref_W, Pushes.make([], sim.cfg.max_pushes), params,
+    if batched:
+        def tile(x):  # strong types, as the trials' inputs (a weak type would recompile)
+            x = jnp.asarray(x)
+            return jnp.broadcast_to(jnp.asarray(x, dtype=x.dtype), (lanes,) + x.shape)
+
+        s0, v_ref_W, pushes, params = jax.tree.map(tile, (s0, v_ref_W, pushes, params))
+        if place is not None:
+            s0, v_ref_W, pushes, params = place((s0, v_ref_W, pushes, params))
+    _, lg, _ = runner.run(s0, t_to_s, v_ref_W, pushes, params,
                           label="walk for branching", on_chunk=keep,
                           progress_every=max(1, round(0.5 / dt_chunk)))  # a line per 0.5 s
     if not kept:
         raise ValueError(f"no state kept: t_from_s = {t_from_s:g} s is after the walk's end "
                          f"{t_to_s:g} s")
+    if batched:
+        lg = jax.tree.map(lambda x: x[0], lg)
     return np.asarray(times), jax.tree.map(lambda *x: jnp.stack(x), *kept), lg
 
 
@@ -228,13 +270,18 @@ def _take(params, idx, dtype):
 
 def run_batches_mjx(rows, batches, sim, driver, *, vref_mps: float, params=None,
                     chunk_s: float = 0.5, devices=None, start: str = "rest", report=None,
-                    size: int | None = None):
+                    size: int | None = None, walk_in_batch: bool | None = None):
     """Simulate ``batches`` (arrays of row indices) in MJX: {row: record}.
 
     Each batch is padded to ``size`` robots (default: the largest batch's; one compile; a
     padded lane repeats the batch's last row), sharded over ``devices``
     (default ``jax.local_devices()``) along the robot axis, and run until every robot has
     fallen or reached the end of its window. ``report(idx, records)`` is called after each.
+
+    ``walk_in_batch`` (``start="branch"``): record the walk in the trials' own compiled program,
+    as a batch of identical robots, with the trials run in chunks of ``BRANCH_EVERY_S``: one
+    compile instead of two, at a batch's cost for the walk. None: on accelerators (where a
+    batch costs about what one robot does), not on the CPU (where the walk runs unbatched).
     """
     cfg = sim.cfg
     window = cfg.recovery_window_s
@@ -243,15 +290,21 @@ def run_batches_mjx(rows, batches, sim, driver, *, vref_mps: float, params=None,
     v_ref = jnp.asarray([vref_mps, 0.0], jnp.result_type(float))
     lanes = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("robots",)),
                                        jax.sharding.PartitionSpec("robots"))
-    runner = ChunkRunner(sim, chunk_s=chunk_s, batched=True, driver=driver)
+    if walk_in_batch is None:
+        walk_in_batch = devices[0].platform != "cpu"
+    walk_in_batch = walk_in_batch and start == "branch"
+    runner = ChunkRunner(sim, chunk_s=BRANCH_EVERY_S if walk_in_batch else chunk_s,
+                         batched=True, driver=driver)
     nominal = None
     if params is not None:  # the unpushed walk of a branched start: nominal parameters
         nominal = jax.tree.map(lambda x: jnp.asarray(x[0]), params).replace(
-            t_start_s=jnp.asarray(-1.0), t_end_s=jnp.asarray(-1.0))
+            t_start_s=jnp.asarray(-1.0, v_ref.dtype), t_end_s=jnp.asarray(-1.0, v_ref.dtype))
     if start == "branch":
         walk_t, walk_s, walk_log = record_walk(
             sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
-            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0), params=nominal)
+            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0), params=nominal,
+            runner=runner if walk_in_batch else None, lanes=size,
+            place=lambda tree: jax.device_put(tree, lanes))
         walk_one = jax.tree.map(np.asarray, walk_log)
     out = {}
     for n_b, idx in enumerate(batches):
@@ -278,12 +331,14 @@ def run_batches_mjx(rows, batches, sim, driver, *, vref_mps: float, params=None,
                                | (np.asarray(sim_s.ctl.t_s) >= t_end - 1e-6)))
 
         _, lg, _ = runner.run(s, seconds, v_batch, pushes, prm, until=finished,
-                              label=f"trials batch {n_b + 1}/{len(batches)}")
+                              label=f"trials batch {n_b + 1}/{len(batches)}",
+                              progress_every=max(1, round(0.5 / (runner.n_ticks * sim.dt_s))))
         for j in range(n_real):
             one = jax.tree.map(lambda x, j=j: x[j], lg)
             row = rows[idx[j]]
             q = quarter_at(walk_one, float(row[2])) if start == "branch" else None
-            out[int(idx[j])] = trial_result(one, row, cfg, vref_mps, quarter=q)
+            sd = side_at(walk_one, float(row[2]), float(row[1])) if start == "branch" else None
+            out[int(idx[j])] = trial_result(one, row, cfg, vref_mps, quarter=q, side=sd)
         if report is not None:
             report(idx, [out[int(i)] for i in idx])
     return out
@@ -319,7 +374,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5,
                devices=None, start: str = "rest", resume: dict | None = None,
                on_batch=None, worker: tuple[int, int] = (0, 1), params=None,
-               setup=None) -> list:
+               setup=None, walk_in_batch: bool | None = None) -> list:
     """The trial records of ``rows`` ([N, 3] force_N, direction_deg, onset_s), in their order.
 
     Args:
@@ -342,6 +397,8 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
       params: a ``controller.StepSchedule`` with leaves [N] (one per row), the parametrised
         modes only.
       setup: the ``config.Setup`` of the baseline and parametrised modes (default: the code's).
+      walk_in_batch: mjx, ``start="branch"``: where the walk is recorded
+        (``run_batches_mjx``; None: in the trials' program on accelerators only).
 
     Raises:
       ValueError: for an unknown mode, engine or start, a policy without ``rl`` (or ``rl``
@@ -403,5 +460,5 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
     else:
         run_batches_mjx(rows, todo, sim, driver, vref_mps=vref_mps, params=params,
                         chunk_s=chunk_s, devices=devices, start=start, report=report,
-                        size=batch)
+                        size=batch, walk_in_batch=walk_in_batch)
     return out
