@@ -40,22 +40,9 @@ import jax.numpy as jnp
 from brax.training import acting
 from brax.training.acme import running_statistics
 
-from experiments.common import first_call, int_list, run_info, setup_logging
+from experiments.common import first_call, int_list, run_info, setup_logging, timeit
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.training import train as train_cli
-
-
-def _timeit(fn, *args, repeats: int, warmups: int) -> float:
-    """Median wall time [s] of ``fn(*args)`` over ``repeats`` calls after ``warmups`` calls,
-    blocking on the output."""
-    for _ in range(warmups):
-        jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return float(sorted(ts)[len(ts) // 2])
 
 
 def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 3) -> dict:
@@ -118,12 +105,12 @@ def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 
         ts, _ = iteration(ts)
     out["settle_s"] = time.perf_counter() - t0
     out["env_only_compile_s"], _ = first_call(env_only, ts.env_state)
-    out["env_only_s"] = _timeit(env_only, ts.env_state, repeats=repeats, warmups=warmups)
+    out["env_only_s"] = timeit(env_only, ts.env_state, repeats=repeats, warmups=warmups)
     out["unroll_compile_s"], (_, data) = first_call(unroll, ts)
-    out["unroll_s"] = _timeit(unroll, ts, repeats=repeats, warmups=warmups)
+    out["unroll_s"] = timeit(unroll, ts, repeats=repeats, warmups=warmups)
     out["update_compile_s"], _ = first_call(update, ts, data)
-    out["update_s"] = _timeit(update, ts, data, repeats=repeats, warmups=warmups)
-    out["iteration_s"] = _timeit(iteration, ts, repeats=repeats, warmups=warmups)
+    out["update_s"] = timeit(update, ts, data, repeats=repeats, warmups=warmups)
+    out["iteration_s"] = timeit(iteration, ts, repeats=repeats, warmups=warmups)
     n = c.steps_per_iteration
     out["policy_steps_per_s"] = n / out["iteration_s"]
     out["env_only_steps_per_s"] = n / out["env_only_s"]

@@ -55,10 +55,10 @@ def robot_log(log, i: int):
     return jax.tree.map(lambda a: np.asarray(a[i]), log)
 
 
-def timeit(fn, *args, repeats: int = 5) -> float:
-    """Median wall time [s] of ``fn(*args)``, blocking on the output, after two warm-ups (the
-    outputs of a first call can retrace once)."""
-    for _ in range(2):
+def timeit(fn, *args, repeats: int = 5, warmups: int = 2) -> float:
+    """Median wall time [s] of ``fn(*args)``, blocking on the output, after ``warmups`` calls
+    (two by default: the outputs of a first call can retrace once)."""
+    for _ in range(warmups):
         jax.block_until_ready(fn(*args))
     ts = []
     for _ in range(repeats):

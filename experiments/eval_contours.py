@@ -5,6 +5,7 @@ Usage::
     python -m experiments.eval_contours [--preset {cpu,gpu}] [--trials-per-quarter N]
         [--methods baseline,rl] [--policy DIR] [--n-boot B] [--engine-check K]
         [--engine-check-only] [--batch N] [--worker I/N] [--seed 0] [--out results/contours]
+        [--setup {default,paper,capacity}] [--set SECTION.KEY=VALUE ...]
 
 The paper's protocol (section "Experiments"): walking at 0.3 m/s, one push of 0.1 s per
 robot at a uniformly random time within a phase quarter (DS1, DS2, SS1, SS2: the halves of a
@@ -42,9 +43,10 @@ b % N == I into ``records_<method>.partial.wIofN.json``, and a run without ``--w
 up every partial file and assembles the records, the report and the engine check.
 
 Both methods run on the same controller settings: the policy's (``Policy.setup``), or the
-code's defaults where no policy is loaded (``--methods baseline`` without ``--policy``); the
-baseline's records name those settings by their content, so records of another controller are
-not reused.
+code's defaults where no policy is loaded (``--methods baseline`` without ``--policy``);
+``--setup`` and ``--set`` replace them (the policy then acts through the settings given,
+``Policy.with_setup``). The baseline's records name those settings by their content, so
+records of another controller are not reused.
 
 Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
 cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
@@ -476,6 +478,10 @@ def main(argv=None) -> int:
                          "of N processes sharing the same --out; a run without it assembles")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/contours"))
+    ap.add_argument("--setup", default=None, choices=tuple(config_lib.PRESETS),
+                    help="the controller settings of both methods (default: the policy's)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override one setting of both methods' controller (repeatable)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     setup_logging(a.quiet)
@@ -511,8 +517,17 @@ def main(argv=None) -> int:
             pol = Policy.load(a.policy or DEFAULT_POLICY)
         except (FileNotFoundError, ValueError) as e:
             ap.error(str(e))
-    # both methods on one controller: the policy's, or the code's defaults without one
+    # both methods on one controller: the policy's, or the code's defaults without one, or
+    # the --setup / --set given
     setup = pol.setup if pol is not None else config_lib.resolve()
+    if a.setup is not None or a.set:
+        try:
+            setup = config_lib.apply_overrides(
+                config_lib.resolve(a.setup) if a.setup is not None else setup, a.set)
+        except ValueError as e:
+            ap.error(str(e))
+        if pol is not None:
+            pol = pol.with_setup(setup)
     setup_fp = setup_fingerprint(setup)
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

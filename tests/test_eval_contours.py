@@ -90,7 +90,7 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
     with run_trials' batching contract (sorted by onset, ``batch`` at a time, ``resume``,
     ``on_batch``); the real batching is checked in tests/test_evaluate.py."""
 
-    calls = dict(windows=0, batches=[])
+    calls = dict(windows=0, batches=[], setups=[])
     stop_after = [None]
 
     def windows(vref_mps, policy=None, **kw):
@@ -99,6 +99,7 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
 
     def run_trials(rows, *, mode, policy=None, start, batch, resume=None, on_batch=None,
                    worker=(0, 1), **kw):
+        calls["setups"].append(kw["setup"])
         out = [None] * len(rows)
         for b, idx in _todo(rows, batch, resume, out, worker):
             for i in idx:
@@ -118,8 +119,15 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
             "--n-boot", "3", "--engine-check", "0", "--quiet", "--out"]
     assert E.main(args + [str(tmp_path / "straight")]) == 0
     assert calls["batches"] == [0, 1, 2] and calls["windows"] == 1
+    assert calls["setups"] == [config_lib.resolve()]  # no policy: the code's defaults
+    # --setup and --set replace the settings both methods run on
+    assert E.main(args + [str(tmp_path / "capacity"), "--setup", "capacity", "--set",
+                          "planner.f_max_hz=4.5"]) == 0
+    assert calls["setups"][-1] == config_lib.resolve("capacity", ["planner.f_max_hz=4.5"])
+    with pytest.raises(SystemExit):
+        E.main(args + [str(tmp_path / "bad"), "--set", "planner.T_ss_min_s=-1"])
 
-    calls.update(windows=0, batches=[])
+    calls.update(windows=0, batches=[], setups=[])
     stop_after[0] = 2
     out = tmp_path / "interrupted"
     with pytest.raises(KeyboardInterrupt):

@@ -122,10 +122,9 @@ def test_one_trial_equals_simulate(tmp_path, capsys):
                                   on_batch=lambda idx, recs: simulated.extend(idx.tolist()))
     assert sorted(simulated) == [0, 2]
     assert resumed == straight
-    # the second of two workers simulates the second batch alone, as the straight run did,
-    # also with the walk recorded in the trials' own batched program (as on a GPU)
+    # the second of two workers simulates the second batch alone, as the straight run did
     second = evaluate.run_trials(rows4, mode="baseline", batch=2, start="branch",
-                                 worker=(1, 2), walk_in_batch=True)
+                                 worker=(1, 2))
     assert second == [straight[0], None, straight[2], None]
     with pytest.raises(ValueError, match="worker must be"):
         evaluate.run_trials(rows4, mode="baseline", worker=(2, 2))

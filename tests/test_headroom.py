@@ -110,12 +110,13 @@ def test_push_point_wrench_against_mujocos_angular_momentum(point):
 
 @pytest.mark.slow
 def test_a_reported_trial_replays_in_simulate(tmp_path, capsys):
-    """One push, two schedules, from rest: each schedule's outcome equals simulate's with the
-    same constant parameters over the same window (parametrised_qp mode), and the baseline's
-    (run as a lane of the grid's batch) equals simulate's baseline."""
+    """One push, two schedules, branched from a walk recorded in the trials' own batch (as on
+    a GPU): each schedule's outcome equals simulate's (from rest) with the same constant
+    parameters over the same window (parametrised_qp mode), and the baseline's (a lane of the
+    grid's batch) equals simulate's baseline."""
     rows = np.array([[280.0, 90.0, 0.7]])
     sched = [(0.0, 1.6, 0.8), (-45.0, 2.4, 0.8)]
-    res = H.headroom(rows, sched, hold_s=1.0, start="rest", batch=2)
+    res = H.headroom(rows, sched, hold_s=1.0, start="branch", batch=3, walk_in_batch=True)
     recs = res["records"]["grid"]
     assert res["trials"][0]["n_schedules"] == 2
     for (theta, f, r), rec in zip(sched, recs, strict=True):
