@@ -19,7 +19,7 @@ SET        ?=
 JAX_CACHE ?= $(CURDIR)/.cache/jax
 CACHED    := JAX_COMPILATION_CACHE_DIR=$${JAX_COMPILATION_CACHE_DIR:-$(JAX_CACHE)}
 
-.PHONY: install test demo bench train eval-contours lint clean
+.PHONY: install test test-all demo bench train eval-contours lint clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python >= 3.11 is needed, found " + sys.version' 
@@ -30,7 +30,12 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# the suite without the long integration tests (marked slow), about 15 minutes on 2 cores;
+# test-all runs them too
 test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+test-all: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)

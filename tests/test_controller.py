@@ -69,41 +69,43 @@ def test_swing_replan_is_the_quintic_of_its_boundary_conditions():
     assert float(jnp.linalg.norm(a)) == pytest.approx(20.0, rel=1e-9)
 
 
-def _walk_2s(m, ctl, v_ref, on_tick=None):
-    """2 s of walking in plain MuJoCo from the stance keyframe, asserting no fall and the
-    base's mean forward speed over the last 1.25 s (two steps) within 20 % of 0.3 m/s;
-    ``on_tick(state_before, state, info)`` after each tick. Returns (the jitted step, the
-    final controller state, the final MjData)."""
+def _walk(m, ctl, v_ref, n_ticks):
+    """``n_ticks`` of walking in plain MuJoCo from the stance keyframe, asserting no fall.
+    Returns (the jitted step, the final controller state, the final MjData, the base
+    positions [n_ticks, 3])."""
     step = jax.jit(lambda s, q, v: ctl.step(s, q, v, v_ref))
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, ctl.info.stance_key_id)
     state = ctl.init(jnp.asarray(d.qpos), jnp.asarray(d.qvel))
     x = []
-    for _ in range(2000):
-        before = state
-        state, tau, info = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
-        if on_tick is not None:
-            on_tick(before, state, info)
+    for _ in range(n_ticks):
+        state, tau, _ = step(state, jnp.asarray(d.qpos), jnp.asarray(d.qvel))
         d.ctrl[ctl.info.actuator_ids] = np.asarray(tau)
         mujoco.mj_step(m, d)
         x.append(d.qpos[:3].copy())
         assert d.qpos[2] > 0.85, "fell"
-    x = np.array(x)
-    speed = (x[-1, 0] - x[749, 0]) / 1.25
-    print(f"mean forward speed over 0.75-2.0 s: {speed:.3f} m/s")
-    assert abs(speed - 0.3) <= 0.06, speed
-    return step, state, d
+    return step, state, d, np.array(x)
 
 
+@pytest.mark.slow
 def test_walks_forward_in_plain_mujoco():
     """2 s of walking at 0.3 m/s in plain MuJoCo from the stance keyframe: no fall, and the
-    base advances at the reference speed (within 20 %) over the last 1.25 s (two steps).
-    At the end, ``wbc_targets`` gives the WBC exactly the inputs of ``step``: solving them
-    reproduces step's torques."""
+    base advances at the reference speed (within 20 %) over the last 1.25 s (two steps)."""
+    m = load_model()
+    _, _, _, x = _walk(m, WalkingController(m), jnp.array([0.3, 0.0]), 2000)
+    speed = (x[-1, 0] - x[749, 0]) / 1.25
+    assert abs(speed - 0.3) <= 0.06, speed
+
+
+def test_modes_and_wbc_targets_on_a_walking_state():
+    """On the state after 0.4 s of walking in plain MuJoCo (the first single support):
+    ``wbc_targets`` gives the WBC exactly the inputs of ``step`` (solving them reproduces
+    step's torques), and the modes agree where they must on a pushed state."""
     m = load_model()
     ctl = WalkingController(m)
     v_ref = jnp.array([0.3, 0.0])
-    step, state, d = _walk_2s(m, ctl, v_ref)
+    step, state, d, _ = _walk(m, ctl, v_ref, 400)
+    assert bool(state.planner.in_ss)
 
     q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
     _, tau_step, _ = step(state, q, qd)

@@ -96,6 +96,7 @@ def test_qp_factorisations_under_vmap_do_not_hang():
 MJX_STEP_GROUPED = "group_vmap(lambda x: mjx.step(sim.mx, x), sim.m.nv)"
 
 
+@pytest.mark.slow
 def test_grouped_mjx_step_over_256_lanes_does_not_hang():
     out = _run(_MJX_SCRIPT.replace("STEP", MJX_STEP_GROUPED), timeout_s=300)
     finite, t, dt = out.strip().splitlines()[-1].split()

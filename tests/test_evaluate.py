@@ -84,6 +84,19 @@ def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
     assert out == [dict(row=0), dict(row=1), None]
 
 
+def test_branched_trials_equal_trials_from_rest_in_one_program():
+    """Trials branched from a walk recorded in the trials' own batched program equal the
+    same trials walked from rest in that program, record by record (a robot's lanes do not
+    depend on where it started its walk); a 0.3 s window keeps it short."""
+    rows = np.asarray([[250.0, 90.0, 0.3], [0.0, 0.0, 0.3], [120.0, 180.0, 0.32]])
+    kw = dict(mode="baseline", batch=3, sim_kw=dict(recovery_window_s=0.3))
+    branched = evaluate.run_trials(rows, start="branch", walk_in_batch=True, **kw)
+    rest = evaluate.run_trials(rows, start="rest", chunk_s=0.02, **kw)
+    assert branched == rest
+    assert [r["onset_s"] for r in rest] == [0.3, 0.3, 0.32]
+    assert not rest[1]["fell"] and rest[1]["quarter"] in evaluate.QUARTERS
+
+
 @pytest.mark.slow
 def test_one_trial_equals_simulate(tmp_path, capsys):
     """The same push through simulate (one robot) and through the batched evaluator, walked

@@ -36,7 +36,8 @@ def base_sim():
 
 @pytest.fixture(scope="module")
 def bank(base_sim):
-    return record_bank(base_sim, n_robots=2, seconds=3.0, t_from_s=2.6, every_s=0.1, seed=1)
+    # walking states of the first steps (a short recording keeps the suite fast)
+    return record_bank(base_sim, n_robots=2, seconds=0.7, t_from_s=0.3, every_s=0.1, seed=1)
 
 
 @pytest.fixture(scope="module")
@@ -66,11 +67,11 @@ def rollout(env, fns):
 
 
 def test_bank_holds_walking_states(bank):
-    # 4 snapshots (2.7-3.0 s, every 0.1 s) x 2 robots, snapshot-major, none fallen
+    # 4 snapshots (0.4-0.7 s, every 0.1 s) x 2 robots, snapshot-major, none fallen
     assert bank.size == 8
     assert not np.asarray(bank.state.fell).any()
     t = np.asarray(bank.state.ctl.t_s).reshape(4, 2)
-    np.testing.assert_allclose(t, np.array([[2.7] * 2, [2.8] * 2, [2.9] * 2, [3.0] * 2]),
+    np.testing.assert_allclose(t, np.array([[0.4] * 2, [0.5] * 2, [0.6] * 2, [0.7] * 2]),
                                atol=1e-9)
     np.testing.assert_allclose(np.asarray(bank.log.t_s).reshape(4, 2), t, atol=1e-9)
 

@@ -242,18 +242,18 @@ def branch_from(walk_t, walk_s, onsets_s, window_s: float):
             float(np.max(onsets_s + window_s - np.asarray(walk_t)[k])))
 
 
-def trial_sim(mode: str, policy=None, setup=None):
+def trial_sim(mode: str, policy=None, setup=None, **sim_kw):
     """(WalkingSim with one push slot, PolicyDriver or None) of a trial method.
 
     ``"baseline"`` and the parametrised modes run the controller of ``setup`` (default:
     ``config.resolve()``, the code's defaults); ``"rl"`` runs ``policy`` through its own
-    simulation (``Policy.make_sim``).
+    simulation (``Policy.make_sim``). ``sim_kw``: other ``SimConfig`` fields.
     """
     if mode == "rl":
-        sim = policy.make_sim(max_pushes=1)
+        sim = policy.make_sim(max_pushes=1, **sim_kw)
         return sim, PolicyDriver(sim, policy)
     setup = setup if setup is not None else config_lib.resolve()
-    return setup.sim(mode=mode, max_pushes=1), None
+    return setup.sim(mode=mode, max_pushes=1, **sim_kw), None
 
 
 def _row_pushes(sub, dtype) -> Pushes:
@@ -374,7 +374,8 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
                vref_mps: float = 0.3, batch: int | None = None, chunk_s: float = 0.5,
                devices=None, start: str = "rest", resume: dict | None = None,
                on_batch=None, worker: tuple[int, int] = (0, 1), params=None,
-               setup=None, walk_in_batch: bool | None = None) -> list:
+               setup=None, walk_in_batch: bool | None = None,
+               sim_kw: dict | None = None) -> list:
     """The trial records of ``rows`` ([N, 3] force_N, direction_deg, onset_s), in their order.
 
     Args:
@@ -399,6 +400,8 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
       setup: the ``config.Setup`` of the baseline and parametrised modes (default: the code's).
       walk_in_batch: mjx, ``start="branch"``: where the walk is recorded
         (``run_batches_mjx``; None: in the trials' program on accelerators only).
+      sim_kw: other ``SimConfig`` fields of the trials' simulation (e.g. a shorter
+        ``recovery_window_s``, as the tests use).
 
     Raises:
       ValueError: for an unknown mode, engine or start, a policy without ``rl`` (or ``rl``
@@ -453,7 +456,7 @@ def run_trials(rows: np.ndarray, *, mode: str, policy=None, engine: str = "mjx",
         log.info("[evaluate %s %s] %d/%d trials  wall %.0f s  ETA %.0f s", engine, mode,
                  done[0], total, el, el / max(done[0] - n_resumed, 1) * (total - done[0]))
 
-    sim, driver = trial_sim(mode, policy, setup)
+    sim, driver = trial_sim(mode, policy, setup, **(sim_kw or {}))
     if engine == "mujoco":
         run_batches_mujoco(rows, todo, sim, driver, vref_mps=vref_mps, params=params,
                            report=report)
