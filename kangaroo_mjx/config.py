@@ -28,7 +28,11 @@ support) and f up to 5 Hz for a policy's faster cycle (``planner.T_ss_floor_s``,
 footstep and cross-over region derived from the leg (``robot.step_region``), and a swing
 re-planned from the measured swing foot (``controller.swing_replan``). Its headroom is in
 docs/benchmarks.md; it becomes the default once a policy trained on it beats the default
-policy.
+policy. ``learn``: ``capacity`` with the task that PPO is to learn from
+(``envs.push_recovery``): the terminal DCM error observed and rewarded as its residual at the
+preview's start (``env.dcm_error = "residual"``, clipped at 0.5 m, ``lam_dcm`` 10 per metre
+for centimetres), a leg contact that costs the penalty once per touch and does not end the
+episode, and the first push within one gait cycle (0.1-0.725 s) of the reset.
 
 **Overrides** (``apply_overrides``, every command line's ``--set``): ``SECTION.KEY=VALUE``,
 with ``SECTION.KEY.SUBKEY=VALUE`` for a nested config (``wbc.solver.max_iter=60``), the value
@@ -71,11 +75,24 @@ def capacity_overrides(info: RobotInfo) -> tuple[str, ...]:
             *(f"planner.{k}={v!r}" for k, v in region.items()), "controller.swing_replan=true")
 
 
+# the task PPO learns from (issue of a policy that learns; docs/design.md, "The training task")
+LEARN_ENV = ('env.dcm_error="residual"', "env.dcm_residual_clip_m=0.5", "env.lam_dcm=10.0",
+             "env.colli_ends_episode=false", "env.first_push_min_s=0.1",
+             "env.first_push_window_s=0.625")
+
+
+def learn_overrides(info: RobotInfo) -> tuple[str, ...]:
+    """The ``learn`` preset (module docstring): ``capacity`` and the training task's
+    ``LEARN_ENV``."""
+    return capacity_overrides(info) + LEARN_ENV
+
+
 # a preset's overrides, or a function of the robot's figures that gives them
 PRESETS: dict[str, Any] = {
     "default": (),
     "paper": ("env.controller_mode=\"parametrised\"", "wbc.leg_clear_m=null"),
     "capacity": capacity_overrides,
+    "learn": learn_overrides,
 }
 # nested config classes, by (section, field)
 _NESTED = {("wbc", "solver"): qp_jax.SolverOptions, ("planner", "solver"): qp_jax.SolverOptions}

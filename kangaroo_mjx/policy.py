@@ -61,11 +61,13 @@ FORMAT = "kangaroo_mjx-policy-1"
 
 
 def _networks(obs_size: int, act_size: int, ppo_cfg: dict):
-    from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
 
-    normalize = (running_statistics.normalize if ppo_cfg.get("normalize_observations", True)
-                 else (lambda x, y: x))
+    from kangaroo_mjx.training.ppo import observation_normalizer
+
+    # policies written before the clip existed were trained unclipped
+    normalize = observation_normalizer(ppo_cfg.get("normalize_observations", True),
+                                       ppo_cfg.get("obs_clip_std", 0.0))
     return ppo_networks.make_ppo_networks(
         obs_size, act_size, preprocess_observations_fn=normalize,
         policy_hidden_layer_sizes=tuple(ppo_cfg["policy_hidden_layer_sizes"]),

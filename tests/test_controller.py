@@ -98,13 +98,14 @@ def test_walks_forward_in_plain_mujoco():
 
 
 def test_modes_and_wbc_targets_on_a_walking_state():
-    """On the state after 0.4 s of walking in plain MuJoCo (the first single support):
+    """On the state after 0.3 s of walking in plain MuJoCo (the first single support, 0.05 to
+    0.39 s):
     ``wbc_targets`` gives the WBC exactly the inputs of ``step`` (solving them reproduces
     step's torques), and the modes agree where they must on a pushed state."""
     m = load_model()
     ctl = WalkingController(m)
     v_ref = jnp.array([0.3, 0.0])
-    step, state, d, _ = _walk(m, ctl, v_ref, 400)
+    step, state, d, _ = _walk(m, ctl, v_ref, 300)
     assert bool(state.planner.in_ss)
 
     q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
@@ -117,14 +118,14 @@ def test_modes_and_wbc_targets_on_a_walking_state():
     with pytest.raises(ValueError, match="params"):
         ctl.wbc_targets(state, q, qd, v_ref, mode="parametrised")
 
-    # the modes on a pushed state (0.6 m/s added to the base's lateral velocity): with the
-    # nominal step parameters, parametrised_qp is the baseline (its QP adapts the timing), and
-    # parametrised pins the remaining time to the nominal one; a schedule outside its window
-    # is the nominal parameters, inside it its own
+    # the modes on a pushed state (0.8 m/s forward and 0.6 m/s to the left added to the base's
+    # velocity): with the nominal step parameters, parametrised_qp is the baseline (its QP
+    # adapts the timing), and parametrised pins the remaining time to the nominal one; a
+    # schedule outside its window is the nominal parameters, inside it its own
     pcfg = ctl.planner_cfg
     nominal = StepParams(f_hz=jnp.asarray(pcfg.f_nom_hz), r_ss=jnp.asarray(pcfg.r_ss_nom),
                          theta_rad=jnp.asarray(0.0))
-    qd_pushed = qd.at[1].add(0.6)
+    qd_pushed = qd.at[0].add(0.8).at[1].add(0.6)
 
     t = float(state.t_s)
     sched_on = StepSchedule(f_hz=jnp.asarray(2.2), r_ss=jnp.asarray(0.7),

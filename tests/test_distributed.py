@@ -72,6 +72,7 @@ def _run_code(run_dir, devices, dist):
     """)
 
 
+@pytest.mark.slow
 def test_two_processes_on_loopback_equal_one_process(tmp_path):
     one = tmp_path / "one"
     r = subprocess.run([sys.executable, "-c", _run_code(one, 4, None)], capture_output=True,

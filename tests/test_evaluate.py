@@ -84,6 +84,7 @@ def test_run_trials_with_every_batch_resumed_builds_no_simulator(monkeypatch):
     assert out == [dict(row=0), dict(row=1), None]
 
 
+@pytest.mark.slow
 def test_branched_trials_equal_trials_from_rest_in_one_program():
     """Trials branched from a walk recorded in the trials' own batched program equal the
     same trials walked from rest in that program, record by record (a robot's lanes do not

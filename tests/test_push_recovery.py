@@ -18,6 +18,7 @@ from kangaroo_mjx.envs.push_recovery import (
     REWARD_TERMS,
     PushRecoveryConfig,
     PushRecoveryEnv,
+    dcm_end_error,
     reward_dcm,
     reward_freq,
     reward_reg,
@@ -109,7 +110,7 @@ def test_reward_terms_are_the_papers_formulas(env, rollout):
     assert float(reward_freq(cfg, 0.7)) == pytest.approx(2.0 * math.exp(-0.7))
     assert float(reward_ss(cfg, -0.2)) == pytest.approx(1.0 * math.exp(-5 * 0.2))
     assert float(reward_reg(cfg, 1.2)) == pytest.approx(0.1 * math.exp(-2 * 1.2))
-    assert float(reward_dcm(cfg, jnp.array([0.3, 0.4]), jnp.zeros(2))) == pytest.approx(
+    assert float(reward_dcm(cfg, jnp.array([0.3, 0.4]))) == pytest.approx(
         10.0 * math.exp(-0.5))
     # in the rollout, the step's reward is the sum of its terms, each as the formula gives it
     states, actions = rollout
@@ -229,3 +230,65 @@ def test_config_errors_name_the_argument(base_sim, bank, env):
         record_bank(env.sim)
     with pytest.raises(ValueError, match="every_s"):
         record_bank(base_sim, every_s=0.0005)
+
+
+def test_dcm_residual_is_the_terminal_error_carried_back_over_the_preview(env, rollout):
+    """``dcm_error="residual"``: the terminal error divided by exp(T_h / b), T_h = T_rem + K / f
+    the preview's length, against the recursion's own amplification: a DCM error e at the
+    preview's start grows to e exp(T_h / b) at its end with the VRPs held (the closed form
+    xi(t) = v + (xi_0 - v) exp(t / b), integrated here with scipy)."""
+    from scipy.integrate import solve_ivp
+
+    pc = env.sim.ctl.planner_cfg
+    b = math.sqrt(pc.com_height_m / pc.gravity_mps2)
+    res_cfg = PushRecoveryConfig(dcm_error="residual", dcm_residual_clip_m=0.05)
+    states, _ = rollout
+    log = states[-1].pipeline_state.log
+    T_h = float(log.T_rem_s) + pc.n_preview_steps / float(log.f_hz)
+    e_end = np.asarray(log.xi_end_W - log.xi_end_des_W, np.float64)
+    # d xi / dt = (xi - v) / b from xi - v = e_back: reaches e_end at T_h
+    e_back = np.asarray(dcm_end_error(res_cfg.replace(dcm_residual_clip_m=100.0), log, b,
+                                      pc.n_preview_steps), np.float64)
+    sol = solve_ivp(lambda t, x: x / b, (0.0, T_h), e_back, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(sol.y[:, -1], e_end, rtol=2e-4, atol=1e-6)
+    clipped = np.asarray(dcm_end_error(res_cfg, log, b, pc.n_preview_steps))
+    np.testing.assert_allclose(clipped, np.clip(e_back, -0.05, 0.05), rtol=1e-5, atol=1e-7)
+    # the terminal form is the error itself
+    np.testing.assert_array_equal(np.asarray(dcm_end_error(CFG, log, b, 3)), e_end.astype(
+        np.float32))
+    with pytest.raises(ValueError, match="dcm_error"):
+        PushRecoveryConfig(dcm_error="raw")
+
+
+def test_leg_touches_cost_once_each_and_end_no_episode(env, fns, monkeypatch):
+    """``colli_ends_episode=False``: a touch costs colli_penalty on its first policy step only,
+    the episode goes on, and the metric counts touches; the default ends the episode. The
+    simulation is replaced by one that reports contact on a fixed schedule."""
+    reset, _ = fns
+    st0 = reset(jax.random.PRNGKey(1))
+    schedule = [False, True, True, False, True, False]
+
+    def run(cfg):
+        e = PushRecoveryEnv(env.sim, env.bank, cfg)
+        calls = iter(schedule)
+
+        def advance(sim, n, v_ref, push, params):
+            touch = next(calls)
+            assert not bool(sim.self_collision) or cfg.colli_ends_episode
+            return sim.replace(self_collision=sim.self_collision | touch), st0.pipeline_state.log
+
+        monkeypatch.setattr(e.sim, "advance", advance)
+        st, out = st0, []
+        for _ in schedule:
+            st = e.step(st, jnp.zeros(3))
+            out.append((float(st.metrics["reward/colli"]), float(st.done),
+                        float(st.metrics["self_collision"])))
+        monkeypatch.undo()
+        return out
+
+    going_on = run(CFG.replace(colli_ends_episode=False))
+    assert [c for c, _, _ in going_on] == [0.0, -200.0, 0.0, 0.0, -200.0, 0.0]
+    assert [d for _, d, _ in going_on] == [0.0] * 6
+    assert [m for _, _, m in going_on] == [0.0, 1.0, 0.0, 0.0, 1.0, 0.0]
+    ending = run(CFG)
+    assert ending[1] == (-200.0, 1.0, 1.0)

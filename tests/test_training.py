@@ -58,6 +58,7 @@ def test_tiny_ppo_improves_its_return(tmp_path):
     assert r[-5:].mean() > 0.9, r
 
 
+@pytest.mark.slow
 def test_resume_in_a_fresh_process_equals_the_straight_run(tmp_path):
     _toy_run(tmp_path / "straight", 4)
     _toy_run(tmp_path / "halves", 2)

@@ -75,6 +75,7 @@ OBS_NAMES = (
     "v_base_x_H", "v_base_y_H", "v_base_z", "w_base_x_B", "w_base_y_B", "w_base_z_B",
     "xi_end_err_x_H", "xi_end_err_y_H", "prev_f", "prev_r", "prev_theta")
 REWARD_TERMS = ("freq", "ss", "reg", "dcm", "fall", "colli")
+DCM_ERRORS = ("terminal", "residual")
 
 
 @struct.dataclass
@@ -95,6 +96,18 @@ class PushRecoveryConfig:
       w_freq, lam_freq, w_ss, lam_ss, w_reg, lam_reg, w_dcm, lam_dcm: omega and lambda of the
         exponential rewards.
       fall_penalty, colli_penalty: the fall and self-collision penalties (subtracted).
+      dcm_error: what ``xi_end_err_*`` observes and ``R_dcm`` rewards: ``"terminal"`` (the
+        paper's ``xi_n - xi_n,d`` [m], amplified about ``exp(T_preview / b)``, some 600 times,
+        over the preview) or ``"residual"``, the same error carried back to the preview's start,
+        ``(xi_n - xi_n,d) exp(-(T_rem + K / f) / b)`` [m] (the part of the present DCM error that
+        the adapted plan does not absorb: centimetres in walking), clipped to
+        ``+-dcm_residual_clip_m`` per axis.
+      dcm_residual_clip_m: the clip of the residual [m].
+      colli_ends_episode: a leg-to-leg contact ends the episode (True, the paper's task as first
+        built) or costs ``colli_penalty`` once per touch (a policy step in contact after one
+        that was not) and the episode goes on; only a fall ends it then.
+      first_push_window_s: the first push comes ``U(first_push_min_s, first_push_min_s +
+        first_push_window_s)`` after the reset; None: ``push_period_s``.
       controller_mode: the controller mode the policy acts through
         (``controller.PARAMETRISED_MODES``): ``"parametrised_qp"`` (the default: the QP's
         model-based timing adaptation kept on around the policy's f and r, so that action 0 is
@@ -124,9 +137,21 @@ class PushRecoveryConfig:
     fall_penalty: float = struct.field(pytree_node=False, default=200.0)
     colli_penalty: float = struct.field(pytree_node=False, default=200.0)
     controller_mode: str = struct.field(pytree_node=False, default="parametrised_qp")
+    dcm_error: str = struct.field(pytree_node=False, default="terminal")
+    dcm_residual_clip_m: float = struct.field(pytree_node=False, default=0.5)
+    colli_ends_episode: bool = struct.field(pytree_node=False, default=True)
+    first_push_window_s: float | None = struct.field(pytree_node=False, default=None)
 
     def __post_init__(self):
         check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)
+        check_choice("dcm_error", self.dcm_error, DCM_ERRORS)
+        check_range("dcm_residual_clip_m", self.dcm_residual_clip_m, 0.0, 100.0, lo_open=True,
+                    unit="m")
+        if not isinstance(self.colli_ends_episode, bool):
+            raise ValueError(f"colli_ends_episode must be true or false, got "
+                             f"{self.colli_ends_episode!r}")
+        if self.first_push_window_s is not None:
+            check_range("first_push_window_s", self.first_push_window_s, 0.0, 60.0, unit="s")
         check_choice("push_point", self.push_point, PUSH_POINTS)
         check_int("ticks_per_step", self.ticks_per_step, 1, 1000)
         check_int("episode_length", self.episode_length, 1, 10**7)
@@ -153,6 +178,7 @@ class PushRecoveryState:
       push: Pushes with one slot: the current (or last) push.
       t_next_push_s: [] onset of the next push, on the simulation clock [s].
       prev_action: [3] the previous action.
+      touching: [] bool the legs touched during the last policy step.
     """
 
     sim: SimState
@@ -160,6 +186,7 @@ class PushRecoveryState:
     push: Pushes
     t_next_push_s: jax.Array
     prev_action: jax.Array
+    touching: jax.Array
 
 
 # ---------------------------------------------------------------------------- reward terms
@@ -178,9 +205,26 @@ def reward_reg(cfg: PushRecoveryConfig, theta_rad):
     return cfg.w_reg * jnp.exp(-cfg.lam_reg * jnp.abs(theta_rad))
 
 
-def reward_dcm(cfg: PushRecoveryConfig, xi_end_W, xi_end_des_W):
-    """R_dcm = w exp(-lambda ||xi_n - xi_n,d||) [m]."""
-    return cfg.w_dcm * jnp.exp(-cfg.lam_dcm * jnp.linalg.norm(xi_end_W - xi_end_des_W, axis=-1))
+def reward_dcm(cfg: PushRecoveryConfig, dcm_err_W):
+    """R_dcm = w exp(-lambda ||e||), e [2] the DCM error of ``dcm_error`` [m]
+    (``dcm_end_error``)."""
+    return cfg.w_dcm * jnp.exp(-cfg.lam_dcm * jnp.linalg.norm(dcm_err_W, axis=-1))
+
+
+def dcm_end_error(cfg: PushRecoveryConfig, log: TickLog, b_s: float, n_preview: int):
+    """[2] the terminal DCM error of ``cfg.dcm_error`` (world axes) [m]: ``xi_n - xi_n,d``, or
+    its residual ``(xi_n - xi_n,d) exp(-(T_rem + K / f) / b)`` clipped per axis.
+
+    Args:
+      log: the tick's log sample (``xi_end_W``, ``xi_end_des_W``, ``T_rem_s``, ``f_hz``).
+      b_s: the pendulum's time constant sqrt(z_c / g) [s]; n_preview: K, the previewed steps.
+    """
+    e = log.xi_end_W - log.xi_end_des_W
+    if cfg.dcm_error == "terminal":  # static
+        return e
+    T_h = log.T_rem_s + n_preview / jnp.maximum(log.f_hz, 1e-3)
+    c = cfg.dcm_residual_clip_m
+    return jnp.clip(e * jnp.exp(-T_h / b_s), -c, c)
 
 
 def cost_fall(fell_now):
@@ -220,6 +264,8 @@ class PushRecoveryEnv(Env):
         self._r = (pc.r_ss_nom, pc.r_ss_min, pc.r_ss_max)
         self.sole_site_ids = tuple(int(sim.info.sole_site_ids[s]) for s in ("left", "right"))
         self._soles = jnp.asarray(self.sole_site_ids)
+        self._b_s = math.sqrt(pc.com_height_m / pc.gravity_mps2)
+        self._n_preview = pc.n_preview_steps
 
     # ------------------------------------------------------------------ brax interface
     @property
@@ -242,11 +288,14 @@ class PushRecoveryEnv(Env):
         sim_state, log = self.bank.sample(k_bank)
         dtype = log.t_s.dtype
         t0 = sim_state.ctl.t_s
-        t_first = t0 + self.cfg.first_push_min_s + self.cfg.push_period_s * jax.random.uniform(
+        window = (self.cfg.push_period_s if self.cfg.first_push_window_s is None
+                  else self.cfg.first_push_window_s)
+        t_first = t0 + self.cfg.first_push_min_s + window * jax.random.uniform(
             k_first, (), dtype)
         ps = PushRecoveryState(
             sim=sim_state, log=log, push=Pushes(*(jnp.zeros((1,), dtype) for _ in range(3))),
-            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype))
+            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype),
+            touching=jnp.zeros((), bool))
         zero = jnp.zeros((), dtype)
         metrics = {f"reward/{k}": zero for k in REWARD_TERMS}
         metrics.update(fell=zero, self_collision=zero, pushes=zero)
@@ -264,22 +313,30 @@ class PushRecoveryEnv(Env):
         push, t_next, new_push = self._next_push(ps, k_push)
         params = self.step_params(a)
         v_ref = jnp.asarray([cfg.v_ref_mps, 0.0], dtype)
-        sim_new, log = self.sim.advance(ps.sim, cfg.ticks_per_step, v_ref, push, params)
+        sim_in = ps.sim
+        if not cfg.colli_ends_episode:  # static: the latch holds this step's touch only
+            sim_in = sim_in.replace(self_collision=jnp.zeros_like(sim_in.self_collision))
+        sim_new, log = self.sim.advance(sim_in, cfg.ticks_per_step, v_ref, push, params)
         fell_now = sim_new.fell & ~ps.sim.fell
-        coll_now = sim_new.self_collision & ~ps.sim.self_collision
+        touching = sim_new.self_collision
+        coll_now = touching & ~(ps.sim.self_collision if cfg.colli_ends_episode
+                                else ps.touching)
         terms = dict(freq=reward_freq(cfg, f_hat), ss=reward_ss(cfg, r_hat),
                      reg=reward_reg(cfg, theta),
-                     dcm=reward_dcm(cfg, log.xi_end_W, log.xi_end_des_W),
+                     dcm=reward_dcm(cfg, dcm_end_error(cfg, log, self._b_s, self._n_preview)),
                      fall=-cfg.fall_penalty * cost_fall(fell_now),
                      colli=-cfg.colli_penalty * cost_colli(coll_now))
         ps_new = PushRecoveryState(sim=sim_new, log=log, push=push, t_next_push_s=t_next,
-                                   prev_action=a)
+                                   prev_action=a, touching=touching)
         obs = self.observation(ps_new)
-        done = sim_new.fell | sim_new.self_collision | ~jnp.all(jnp.isfinite(obs))
+        ends = sim_new.fell | (sim_new.self_collision if cfg.colli_ends_episode else False)
+        done = ends | ~jnp.all(jnp.isfinite(obs))
         metrics = dict(state.metrics)  # keep reset's keys (Brax's wrappers add their own)
         metrics.update({f"reward/{k}": v.astype(dtype) for k, v in terms.items()})
+        # self_collision: the latch where a touch ends the episode, else 1 per touch
         metrics.update(fell=sim_new.fell.astype(dtype),
-                       self_collision=sim_new.self_collision.astype(dtype),
+                       self_collision=(sim_new.self_collision if cfg.colli_ends_episode
+                                       else coll_now).astype(dtype),
                        pushes=new_push.astype(dtype))
         info = dict(state.info)
         info["push_key"] = key
@@ -348,5 +405,5 @@ class PushRecoveryEnv(Env):
             jnp.stack([sign, phase]), h(log.xi_W - log.xi1_des_W), h(log.xi_step_W),
             jnp.reshape(log.T_rem_s, (1,)), h(log.footstep_W - p_st), h(p_swing - p_st),
             h(log.com_W[:2] - p_st), log.com_W[2:3], h(v_base[:2]), v_base[2:3], qvel[3:6],
-            h(log.xi_end_W - log.xi_end_des_W), prev_action])
+            h(dcm_end_error(self.cfg, log, self._b_s, self._n_preview)), prev_action])
         return obs.astype(dtype)

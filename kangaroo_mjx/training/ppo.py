@@ -90,6 +90,14 @@ def initial_policy_params(params, action_std: float, mean_scale: float):
     return {**params, "params": {**layers, last: new_last}}
 
 
+def observation_normalizer(normalize: bool, clip_std: float):
+    """The networks' observation preprocessing: Brax's running-statistics normalisation,
+    clipped to ``+-clip_std`` (0: unclipped), or none (``normalize`` False)."""
+    if not normalize:
+        return lambda x, _: x
+    return functools.partial(running_statistics.normalize, max_abs_value=clip_std or None)
+
+
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
     """PPO hyper-parameters (Brax's names; see ``brax.training.agents.ppo.train``).
@@ -110,12 +118,14 @@ class PPOConfig:
     num_updates_per_batch: int = 4
     learning_rate: float = 3e-4
     entropy_cost: float = 1e-3
-    discounting: float = 0.97
+    discounting: float = 0.99
     gae_lambda: float = 0.95
     clipping_epsilon: float = 0.2
     reward_scaling: float = 0.1
     max_grad_norm: float = 1.0
     normalize_observations: bool = True
+    # normalised observations clipped to +-obs_clip_std (Brax's max_abs_value); 0 = unclipped
+    obs_clip_std: float = 5.0
     policy_hidden_layer_sizes: tuple = (256, 256)
     value_hidden_layer_sizes: tuple = (256, 256)
     # the initial policy (see PPOTrainer.init): its pre-tanh action std, and the factor on the
@@ -142,6 +152,7 @@ class PPOConfig:
         check_range("clipping_epsilon", self.clipping_epsilon, 0.0, 1.0, lo_open=True)
         check_range("reward_scaling", self.reward_scaling, 0.0, 1e3, lo_open=True)
         check_range("max_grad_norm", self.max_grad_norm, 0.0, 1e6, lo_open=True)
+        check_range("obs_clip_std", self.obs_clip_std, 0.0, 1e6)
         check_range("init_action_std", self.init_action_std, 0.01, 2.0)
         check_range("init_mean_scale", self.init_mean_scale, 0.0, 1.0)
         if not isinstance(self.init_policy, str):
@@ -250,8 +261,7 @@ class PPOTrainer:
         self._shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("envs"))
         self._replicate = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
         self.env = _TrainingEnv(env, episode_length, env.sim.m.nv if nv is None else nv)
-        normalize = (running_statistics.normalize if cfg.normalize_observations
-                     else (lambda x, y: x))
+        normalize = observation_normalizer(cfg.normalize_observations, cfg.obs_clip_std)
         self.networks = ppo_networks.make_ppo_networks(
             env.observation_size, env.action_size, preprocess_observations_fn=normalize,
             policy_hidden_layer_sizes=tuple(cfg.policy_hidden_layer_sizes),
