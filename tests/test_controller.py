@@ -97,17 +97,21 @@ def test_walks_forward_in_plain_mujoco():
     assert abs(speed - 0.3) <= 0.06, speed
 
 
-def test_modes_and_wbc_targets_on_a_walking_state():
-    """On the state after 0.3 s of walking in plain MuJoCo (the first single support, 0.05 to
-    0.39 s):
-    ``wbc_targets`` gives the WBC exactly the inputs of ``step`` (solving them reproduces
-    step's torques), and the modes agree where they must on a pushed state."""
+def _walking_state():
+    """(controller, v_ref, jitted baseline step, controller state, MjData) after 0.3 s of
+    walking in plain MuJoCo: the first single support (0.05 to 0.39 s)."""
     m = load_model()
     ctl = WalkingController(m)
     v_ref = jnp.array([0.3, 0.0])
     step, state, d, _ = _walk(m, ctl, v_ref, 300)
     assert bool(state.planner.in_ss)
+    return ctl, v_ref, step, state, d
 
+
+def test_wbc_targets_are_the_inputs_of_step():
+    """On a walking state, ``wbc_targets`` gives the WBC exactly the inputs of ``step``:
+    solving them reproduces step's torques."""
+    ctl, v_ref, step, state, d = _walking_state()
     q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
     _, tau_step, _ = step(state, q, qd)
     solve = jax.jit(lambda s, q, v: wbc_jax.solve_wbc(ctl.wbc_cfg, *ctl.wbc_targets(s, q, v, v_ref),
@@ -118,6 +122,13 @@ def test_modes_and_wbc_targets_on_a_walking_state():
     with pytest.raises(ValueError, match="params"):
         ctl.wbc_targets(state, q, qd, v_ref, mode="parametrised")
 
+
+@pytest.mark.slow
+def test_modes_agree_where_they_must_on_a_pushed_state():
+    """On a walking state with a push added, the controller modes agree where they must
+    (below); five controller steps in one program (a long compile)."""
+    ctl, v_ref, _, state, d = _walking_state()
+    q, qd = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
     # the modes on a pushed state (0.8 m/s forward and 0.6 m/s to the left added to the base's
     # velocity): with the nominal step parameters, parametrised_qp is the baseline (its QP
     # adapts the timing), and parametrised pins the remaining time to the nominal one; a

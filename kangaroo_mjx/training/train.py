@@ -2,17 +2,18 @@
 
 Usage::
 
-    python -m kangaroo_mjx.training.train [--preset {auto,cpu,gpu}] [--setup {default,paper}]
+    python -m kangaroo_mjx.training.train [--preset {auto,cpu,gpu}] [--setup NAME]
         [--out DIR] [--iterations N] [--resume DIR] [--set SECTION.KEY=VALUE ...]
         [--coordinator HOST:PORT --num-processes N --process-id I]
 
 The configuration has the sections of a ``config.Setup`` (``planner``, ``wbc``, ``controller``,
 ``env``, ``rule``: the controlled robot and its task, from the named setup ``--setup``:
-``default``, the code's defaults, which are the default policy's controller, or ``paper``,
-the paper's RL mode) and the training's own: the PPO settings (``ppo``: ``ppo.PPOConfig``), the
-state bank's (``bank``: ``BankConfig``) and the run's length and checkpoint period (``run``:
-``RunLength``). ``--preset`` sets the batch sizes for the machine: ``auto`` (the default)
-takes ``gpu`` when JAX's default backend is a GPU, else ``cpu``. ``--set
+``default``, the code's defaults, which are the default policy's controller, ``paper``,
+the paper's RL mode, ``capacity`` or ``learn``: ``config.PRESETS``) and the training's own:
+the PPO settings (``ppo``: ``ppo.PPOConfig``), the state bank's (``bank``: ``BankConfig``)
+and the run's length and checkpoint period (``run``: ``RunLength``). ``--preset`` sets the
+batch sizes for the machine: ``auto`` (the default) takes ``gpu`` when JAX's default backend
+is a GPU, else ``cpu``. ``--set
 ppo.learning_rate=1e-4`` overrides one setting of any section (``config.apply_overrides``).
 
 ``--set ppo.init_policy=DIR`` starts the actor and the observation normaliser from a policy
