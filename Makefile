@@ -30,13 +30,15 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the suite without the long integration tests (marked slow), about 15 minutes on 2 cores;
-# test-all runs them too
+# the suite without the long integration tests (marked slow), in two worker processes (a
+# test file each: its compiled fixtures stay shared), about 15 minutes on 2 cores; test-all
+# runs the slow ones too
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" -n $(TEST_WORKERS) --dist loadfile
 
 test-all: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 demo: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(CACHED) $(PY) -m experiments.demo_walk --out results
