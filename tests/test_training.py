@@ -56,6 +56,12 @@ def test_tiny_ppo_improves_its_return(tmp_path):
     assert len(r) == 30
     assert r[-5:].mean() > r[:3].mean() + 0.1, r
     assert r[-5:].mean() > 0.9, r
+    # PPO's health, logged: an explained variance (at most 1; the toy's returns barely vary,
+    # so it is far below 0) and the clip fraction of mostly unclipped updates
+    ev = np.array([float(x[head.index("explained_variance")]) for x in body])
+    clip = np.array([float(x[head.index("clip_fraction")]) for x in body])
+    assert np.all(np.isfinite(ev)) and np.all(ev <= 1.0), ev
+    assert np.all((clip >= 0) & (clip <= 1)) and clip.mean() < 0.5, clip
 
 
 @pytest.mark.slow
@@ -227,3 +233,41 @@ def test_initial_std_out_of_range_is_refused():
         PPOConfig(init_action_std=0.0)
     with pytest.raises(ValueError, match="init_mean_scale"):
         PPOConfig(init_mean_scale=2.0)
+
+
+def test_ppo_diagnostics_against_their_definitions():
+    """The logged explained variance is 0 for any constant critic ("no better than the
+    returns' mean"), whatever the constant, and the clip fraction is 0 for the behaviour
+    policy itself and about 1 for a policy whose mean moved far from it."""
+    import jax
+    import jax.numpy as jnp
+    from brax.training import acting
+    from toy_envs import HalfTarget
+
+    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+
+    cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in TOY.items()})
+    trainer = PPOTrainer(HalfTarget(), cfg, episode_length=10, nv=1)
+    ts = trainer.init()
+    policy = trainer.make_policy((ts.normalizer, ts.params.policy), deterministic=False)
+    _, data = acting.generate_unroll(trainer.env, ts.env_state, policy, jax.random.PRNGKey(2),
+                                     cfg.unroll_length, extra_fields=(
+                                         "truncation", "episode_metrics", "episode_done"))
+    data = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [B, T, ...], as the loop
+
+    def with_value_bias(params, c):
+        v = jax.tree.map(jnp.zeros_like, params.value)
+        last = max(v["params"], key=lambda k: int(k.split("_")[-1]))
+        v["params"][last]["bias"] = jnp.full_like(v["params"][last]["bias"], c)
+        return params.replace(value=v)
+
+    for c in (0.0, 3.0):
+        p = with_value_bias(ts.params, c)
+        out = trainer._diagnostics(p, p, ts.normalizer, data)
+        assert abs(float(out["explained_variance"])) < 1e-6, (c, out)
+        assert float(out["clip_fraction"]) == 0.0
+    pol = jax.tree.map(lambda x: x, ts.params.policy)
+    last = max(pol["params"], key=lambda k: int(k.split("_")[-1]))
+    pol["params"][last]["bias"] = pol["params"][last]["bias"].at[0].add(5.0)  # the mean
+    moved = trainer._diagnostics(ts.params, ts.params.replace(policy=pol), ts.normalizer, data)
+    assert float(moved["clip_fraction"]) > 0.9, moved

@@ -359,10 +359,38 @@ class PPOTrainer:
             (ts.opt_state, ts.params, k_sgd), None, length=cfg.num_updates_per_batch)
         metrics = {k: jnp.mean(v) for k, v in losses.items()}
         metrics.update(_unroll_metrics(data))
+        metrics.update(self._diagnostics(ts.params, params, normalizer, data))
         new = TrainState(params=params, normalizer=normalizer, opt_state=opt_state,
                          env_state=env_state, key=k_next, iteration=ts.iteration + 1,
                          env_steps=ts.env_steps + cfg.steps_per_iteration)
         return new, metrics
+
+
+    def _diagnostics(self, old: ppo_losses.PPONetworkParams, new: ppo_losses.PPONetworkParams,
+                     normalizer, data: types.Transition) -> dict:
+        """PPO's health on this iteration's data [B, T, ...]: the explained variance of the
+        critic before the update, ``1 - Var(v_target - V) / Var(v_target)`` with the GAE value
+        targets of Brax's loss (1: the critic predicts the returns, 0: no better than their
+        mean), and the clip fraction of the updated policy, the share of transitions whose
+        probability ratio to the behaviour policy lies outside ``1 +- clipping_epsilon``."""
+        cfg = self.cfg
+        d = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)  # time-major [T, B, ...]
+        value = functools.partial(self.networks.value_network.apply, normalizer, old.value)
+        baseline = value(d.observation)
+        bootstrap = value(d.next_observation[-1])
+        truncation = d.extras["state_extras"]["truncation"]
+        vs, _ = ppo_losses.compute_gae(
+            truncation=truncation, termination=(1 - d.discount) * (1 - truncation),
+            rewards=d.reward * cfg.reward_scaling, values=baseline, bootstrap_value=bootstrap,
+            lambda_=cfg.gae_lambda, discount=cfg.discounting)
+        explained = 1.0 - jnp.var(vs - baseline) / jnp.maximum(jnp.var(vs), 1e-12)
+        logits = self.networks.policy_network.apply(normalizer, new.policy, d.observation)
+        log_p = self.networks.parametric_action_distribution.log_prob(
+            logits, d.extras["policy_extras"]["raw_action"])
+        ratio = jnp.exp(log_p - d.extras["policy_extras"]["log_prob"])
+        clipped = jnp.abs(ratio - 1.0) > cfg.clipping_epsilon
+        return {"explained_variance": explained,
+                "clip_fraction": jnp.mean(clipped.astype(jnp.float32))}
 
 
 def _unroll_metrics(data: types.Transition) -> dict:
@@ -379,11 +407,14 @@ def _unroll_metrics(data: types.Transition) -> dict:
     for k, v in em.items():
         if k.startswith("reward/"):
             out[k] = jnp.sum(v * done) / jnp.maximum(jnp.sum(em["length"] * done), 1.0)
-    # fall and self-collision flags end an episode, so an episode sums them to 0 or 1; the
-    # pushes metric is 1 on each step where a push starts
+    # the fall flag ends an episode, so an episode sums it to 0 or 1; self_collision is the
+    # same where a touch ends the episode, else 1 per touch (the rate: episodes with one);
+    # the pushes metric is 1 on each step where a push starts
     for k in ("fell", "self_collision"):
         if k in em:
             out[f"{k}_rate"] = jnp.sum(jnp.minimum(em[k], 1.0) * done) / ended
+    if "self_collision" in em:
+        out["touches_per_episode"] = jnp.sum(em["self_collision"] * done) / ended
     if "pushes" in em:
         out["pushes_per_episode"] = jnp.sum(em["pushes"] * done) / ended
     return out

@@ -213,7 +213,8 @@ CSV_KEYS = ("iteration", "env_steps", "wall_s", "steps_per_s", "episode_return",
             "episode_length", "episodes_ended", "fell_rate", "self_collision_rate",
             "pushes_per_episode", "step_reward", "reward/freq", "reward/ss", "reward/reg",
             "reward/dcm", "reward/fall", "reward/colli", "total_loss", "policy_loss", "v_loss",
-            "entropy_loss")
+            "entropy_loss", "kl_mean", "policy_dist_mean_std", "explained_variance",
+            "clip_fraction", "touches_per_episode")
 
 
 def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None,
@@ -235,7 +236,11 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
     if resume:
         checkpoint.check_config(run_dir, train_cfg)  # before the (long) build
     env, trainer = (build_fn(cfg) if build_fn else build(cfg, run_dir))
+    log.info("%d environments: compiling their reset", trainer.cfg.num_envs)
+    t_init = time.perf_counter()
     ts = trainer.init()
+    log.info("environments ready in %.0f s; the first iteration compiles the unroll and the "
+             "update (minutes on a CPU) before its line", time.perf_counter() - t_init)
     if not resume and cfg["ppo"].get("init_policy"):
         ts = start_from_policy(trainer, ts, cfg)
     wall_before = 0.0
