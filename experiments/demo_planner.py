@@ -16,6 +16,7 @@ Writes ``results/planner_demo.png`` and ``results/planner_demo.json`` and prints
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import math
 import pathlib
@@ -234,7 +235,7 @@ def main(argv=None):
     print(f"[demo] 3 closed-loop runs of {n} ticks in {time.time() - t0:.1f} s "
           f"(including compilation)", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    summary = {"config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
+    summary = {"config": dataclasses.asdict(cfg),  # with the nested solver options
                "push": dict(force_N=args.push_force, dir_deg=args.push_dir, t_s=args.push_at,
                             duration_s=args.push_duration), "runs": {}}
     for name, log in runs.items():

@@ -38,6 +38,13 @@ and with them each lambda normalises its distance to order one over the action r
 to 1.4 Hz, r_hat up to 0.3, theta up to 1.57 rad; the terminal DCM error is centimetres in
 walking, decimetres after a strong push). Signs and weights are in the config.
 
+The ``learn`` task (``config`` preset; docs/design.md, "The training task") changes four of
+these through ``PushRecoveryConfig``: ``dcm_error="residual"`` observes and rewards the
+terminal DCM error carried back to the preview's start (``dcm_end_error``) instead of the
+error itself, which the preview amplifies some 600 times; ``colli_ends_episode=False`` makes
+a leg contact cost once per touch without ending the episode; ``first_push_window_s`` brings
+the first push within a gait cycle of the reset.
+
 Episodes: a fall or a self-collision terminates (``done``); the 20 s limit is truncation, left
 to Brax's ``EpisodeWrapper`` (``episode_length`` 1000 steps), so PPO bootstraps on timeouts. A
 non-finite state counts as a fall (``WalkingSim`` freezes it) and its observation is zeroed, so

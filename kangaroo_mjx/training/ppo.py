@@ -365,7 +365,6 @@ class PPOTrainer:
                          env_steps=ts.env_steps + cfg.steps_per_iteration)
         return new, metrics
 
-
     def _diagnostics(self, old: ppo_losses.PPONetworkParams, new: ppo_losses.PPONetworkParams,
                      normalizer, data: types.Transition) -> dict:
         """PPO's health on this iteration's data [B, T, ...]: the explained variance of the
