@@ -93,8 +93,7 @@ def test_capture_point_inside_the_region_keeps_theta_zero():
     assert th == 0.0
 
 
-@pytest.mark.parametrize("seed", [0])
-def test_rule_equals_the_grid_minimum_of_the_geometric_reference(seed):
+def test_rule_equals_the_grid_minimum_of_the_geometric_reference(seed=0):
     rng = np.random.default_rng(seed)
     cfg = RegionRuleConfig(path_clear_x_m=0.0, n_angles=25, w_theta_m_per_rad=0.1)
     grid = np.linspace(-math.pi / 2, math.pi / 2, cfg.n_angles)
@@ -171,8 +170,7 @@ def test_theta_limit_caps_the_turn_and_stays_on_the_reference_minimum():
     assert grid[int(np.argmin(cost))] == pytest.approx(capped, abs=1e-6)
 
 
-@pytest.mark.parametrize("seed", [0])
-def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot(seed):
+def test_keep_out_leaves_out_turns_whose_target_crosses_close_to_the_stance_foot(seed=0):
     """With a keep-out, the rule's angle minimises the reference cost over theta = 0 and the
     turns whose nearest box point lies outside |x| < keep_out_x, s y < keep_out_y; the draws
     include states where the keep-out changes the angle."""
@@ -246,8 +244,7 @@ def test_segment_crosses_box_against_dense_sampling():
     np.testing.assert_array_equal(got, ref)
 
 
-@pytest.mark.parametrize("seed", [0])
-def test_path_keep_out_leaves_out_turns_whose_straight_swing_crosses_the_stance_foot(seed):
+def test_path_keep_out_leaves_out_turns_whose_straight_swing_crosses_the_stance_foot(seed=0):
     """With a path keep-out the rule's angle minimises the reference cost over theta = 0 and
     the turns whose nearest box point the swing sole reaches on a straight segment that stays
     out of |x| < path_clear_x, |y| < path_clear_y (checked by sampling the segment); the draws
