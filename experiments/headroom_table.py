@@ -129,10 +129,8 @@ def main(argv=None) -> int:
     for name, preset, overrides in variants:
         setup = setups[name]
         sched = variant_grid(setup, a.theta_deg, a.f_hz, a.r)
-        key = dict(trials_sha256=trials_sha, overrides=overrides, hold_s=a.hold_s,
-                   grid=[list(g) for g in sched], engine=a.engine)
-        if preset != "default":  # the files of variants on the code's defaults name none
-            key["preset"] = preset
+        key = dict(trials_sha256=trials_sha, preset=preset, overrides=overrides,
+                   hold_s=a.hold_s, grid=[list(g) for g in sched], engine=a.engine)
         path = a.out / f"{name}.json"
         if path.exists():
             old = json.loads(path.read_text())

@@ -185,7 +185,6 @@ class PushRecoveryState:
       push: Pushes with one slot: the current (or last) push.
       t_next_push_s: [] onset of the next push, on the simulation clock [s].
       prev_action: [3] the previous action.
-      touching: [] bool the legs touched during the last policy step.
     """
 
     sim: SimState
@@ -193,7 +192,6 @@ class PushRecoveryState:
     push: Pushes
     t_next_push_s: jax.Array
     prev_action: jax.Array
-    touching: jax.Array
 
 
 # ---------------------------------------------------------------------------- reward terms
@@ -301,8 +299,7 @@ class PushRecoveryEnv(Env):
             k_first, (), dtype)
         ps = PushRecoveryState(
             sim=sim_state, log=log, push=Pushes(*(jnp.zeros((1,), dtype) for _ in range(3))),
-            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype),
-            touching=jnp.zeros((), bool))
+            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype))
         zero = jnp.zeros((), dtype)
         metrics = {f"reward/{k}": zero for k in REWARD_TERMS}
         metrics.update(fell=zero, self_collision=zero, pushes=zero)
@@ -321,29 +318,28 @@ class PushRecoveryEnv(Env):
         params = self.step_params(a)
         v_ref = jnp.asarray([cfg.v_ref_mps, 0.0], dtype)
         sim_in = ps.sim
-        if not cfg.colli_ends_episode:  # static: the latch holds this step's touch only
+        if not cfg.colli_ends_episode:  # static: the latch then holds one policy step's touch
             sim_in = sim_in.replace(self_collision=jnp.zeros_like(sim_in.self_collision))
         sim_new, log = self.sim.advance(sim_in, cfg.ticks_per_step, v_ref, push, params)
         fell_now = sim_new.fell & ~ps.sim.fell
-        touching = sim_new.self_collision
-        coll_now = touching & ~(ps.sim.self_collision if cfg.colli_ends_episode
-                                else ps.touching)
+        # a touch starts where the last step had none (the episode's first, where one ends it)
+        coll_now = sim_new.self_collision & ~ps.sim.self_collision
         terms = dict(freq=reward_freq(cfg, f_hat), ss=reward_ss(cfg, r_hat),
                      reg=reward_reg(cfg, theta),
                      dcm=reward_dcm(cfg, dcm_end_error(cfg, log, self._b_s, self._n_preview)),
                      fall=-cfg.fall_penalty * cost_fall(fell_now),
                      colli=-cfg.colli_penalty * cost_colli(coll_now))
         ps_new = PushRecoveryState(sim=sim_new, log=log, push=push, t_next_push_s=t_next,
-                                   prev_action=a, touching=touching)
+                                   prev_action=a)
         obs = self.observation(ps_new)
         ends = sim_new.fell | (sim_new.self_collision if cfg.colli_ends_episode else False)
         done = ends | ~jnp.all(jnp.isfinite(obs))
         metrics = dict(state.metrics)  # keep reset's keys (Brax's wrappers add their own)
         metrics.update({f"reward/{k}": v.astype(dtype) for k, v in terms.items()})
-        # self_collision: the latch where a touch ends the episode, else 1 per touch
+        # self_collision: 1 on the first step of each touch (where a touch ends the episode,
+        # that step is its last)
         metrics.update(fell=sim_new.fell.astype(dtype),
-                       self_collision=(sim_new.self_collision if cfg.colli_ends_episode
-                                       else coll_now).astype(dtype),
+                       self_collision=coll_now.astype(dtype),
                        pushes=new_push.astype(dtype))
         info = dict(state.info)
         info["push_key"] = key
