@@ -14,15 +14,19 @@ import numpy as np
 import pytest
 
 from kangaroo_mjx.envs.push_recovery import (
+    CELL_NAMES,
+    N_CELLS,
     OBS_NAMES,
     REWARD_TERMS,
     PushRecoveryConfig,
     PushRecoveryEnv,
     dcm_end_error,
+    push_cell,
     reward_dcm,
     reward_freq,
     reward_reg,
     reward_ss,
+    update_push_levels,
 )
 from kangaroo_mjx.envs.state_bank import StateBank, record_bank
 from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
@@ -169,7 +173,7 @@ def test_push_schedule(env, fns):
         onsets = []
         for _ in range(300):  # 6 s of policy steps, the clock advanced by hand
             key, sub = jax.random.split(key)
-            push, t_next, new = nxt(ps, sub)
+            push, t_next, new, _, _ = nxt(ps, sub)
             if bool(new):
                 onsets.append(float(push.t_onset_s[0]))
                 assert 200.0 <= float(push.force_N[0]) <= 400.0
@@ -292,3 +296,81 @@ def test_leg_touches_cost_once_each_and_end_no_episode(env, fns, monkeypatch):
     assert [m for _, _, m in going_on] == [0.0, 1.0, 0.0, 0.0, 1.0, 0.0]
     ending = run(CFG)
     assert ending[1] == (-200.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("dir_deg, swing_left, in_ss, second, name", [
+    (0.0, True, False, False, "DS1/fwd"),
+    (90.0, True, True, False, "SS1/swing"),     # left push, left foot swings
+    (90.0, False, True, True, "SS2/stance"),    # left push, right foot swings
+    (270.0, False, False, True, "DS2/swing"),
+    (225.0, True, True, True, "SS2/back_stance"),  # back and right, the right foot stands
+    (225.0, False, True, True, "SS2/back_swing"),
+    (337.0, True, False, False, "DS1/fwd_stance"),
+    (359.0, False, True, False, "SS1/fwd"),
+])
+def test_push_cell_names_the_quarter_and_the_side(dir_deg, swing_left, in_ss, second, name):
+    """The cell of a push: its phase quarter and its 45-deg sector measured toward the swing
+    foot's side, so a push to the left with the left foot swinging is toward the swing side."""
+    assert CELL_NAMES[int(push_cell(jnp.float32(dir_deg), swing_left, in_ss, second))] == name
+
+
+def test_push_levels_move_toward_the_target_survival():
+    """update_push_levels against the rule written out: a cell with more survivals than the
+    target moves up, fewer down, by gain (rate - target) / 0.5 scaled by the pushes it
+    resolved (min_pushes for the full step), clipped to the bounds; paper-range pushes and
+    steps without a resolved push do not count."""
+    cfg = PushRecoveryConfig(push_curriculum=True, curriculum_gain_N=40.0,
+                             curriculum_min_pushes=4, curriculum_force_max_N=420.0)
+    levels = jnp.full((N_CELLS,), 400.0)
+    # cell 0: 4 pushes, 3 survive; cell 1: 2 pushes, none survives; cell 2: 4 of 4 (clipped);
+    # cell 3: only paper pushes; the rest: none
+    cells = np.array([0, 0, 0, 0, 1, 1, 2, 2, 2, 2, 3, 3, -1, -1])
+    ok = np.array([1, 1, 1, 0, 0, 0, 1, 1, 1, 1, 0, 0, 1, 0])
+    paper = np.array([0] * 10 + [1, 1, 0, 0])
+    new, n, rate = update_push_levels(cfg, levels, jnp.asarray(cells), jnp.asarray(ok),
+                                      jnp.asarray(paper))
+    want = np.full(N_CELLS, 400.0)
+    want[0] = 400.0 + 40.0 * 1.0 * (0.75 - 0.5) / 0.5
+    want[1] = 400.0 + 40.0 * 0.5 * (0.0 - 0.5) / 0.5
+    want[2] = 420.0
+    np.testing.assert_allclose(np.asarray(new), want, rtol=1e-6)
+    assert list(np.asarray(n)[:4]) == [4, 2, 4, 0] and float(jnp.sum(n)) == 10
+    np.testing.assert_allclose(np.asarray(rate)[:3], [0.75, 0.0, 1.0])
+
+
+def test_curriculum_draws_from_the_level_and_resolves_each_push_once(env, fns, monkeypatch):
+    """With the curriculum, pushes come at their cell's level +- spread (none from the paper's
+    range at share 0), each push is resolved once: survived where the next one starts, failed
+    where the robot falls. The simulation is replaced by a clock that falls on step 13."""
+    reset, _ = fns
+    cfg = CFG.replace(push_curriculum=True, curriculum_paper_share=0.0, push_period_s=0.1,
+                      first_push_min_s=0.0, first_push_window_s=0.01, colli_ends_episode=False)
+    e = PushRecoveryEnv(env.sim, env.bank, cfg)
+    st = e.reset(jax.random.PRNGKey(2))
+    assert st.info["push_level_N"].shape == (N_CELLS,)
+    st.info["push_level_N"] = jnp.full((N_CELLS,), 700.0)
+    log0 = st.pipeline_state.log
+    calls = iter(range(100))
+
+    def advance(sim, n, v_ref, push, params):
+        k = next(calls)
+        return sim.replace(fell=sim.fell | (k == 13),
+                           ctl=sim.ctl.replace(t_s=sim.ctl.t_s + 0.02)), log0
+
+    monkeypatch.setattr(e.sim, "advance", advance)
+    starts, resolved = 0, []
+    for _ in range(14):
+        st = e.step(st, jnp.zeros(3))
+        if float(st.metrics["pushes"]):
+            starts += 1
+            assert 650.0 <= float(st.pipeline_state.push.force_N[0]) <= 750.0
+        c = int(st.info["push_resolved_cell"])
+        if c >= 0:
+            resolved.append((c, float(st.info["push_resolved_ok"])))
+            assert float(st.info["push_resolved_paper"]) == 0.0
+    # a push every 5 steps from step 1: pushes at steps 1, 6, 11; the fall on step 14 fails
+    # the third; the first two survive
+    assert starts == 3
+    assert [ok for _, ok in resolved] == [1.0, 1.0, 0.0]
+    assert all(0 <= c < N_CELLS for c, _ in resolved)
+    assert not bool(st.pipeline_state.push_open)

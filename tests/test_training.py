@@ -27,7 +27,7 @@ def _python(code, timeout_s=600):
     return r
 
 
-def _toy_run(run_dir, iterations, resume=False, env_state=True):
+def _toy_run(run_dir, iterations, resume=False, env_state=True, build="build"):
     sets = [f"ppo.{k}={json.dumps(v)}" for k, v in TOY.items()]
     return _python(f"""
         import logging, sys
@@ -39,7 +39,7 @@ def _toy_run(run_dir, iterations, resume=False, env_state=True):
         cfg["run"]["iterations"] = {iterations}
         cfg["run"]["checkpoint_every"] = 2
         cfg["run"]["checkpoint_env_state"] = {env_state}
-        row = train.train(cfg, {str(run_dir)!r}, resume={resume}, build_fn=toy_envs.build)
+        row = train.train(cfg, {str(run_dir)!r}, resume={resume}, build_fn=toy_envs.{build})
         print(row["step_reward"])
     """)
 
@@ -96,6 +96,38 @@ def test_compact_checkpoint_resumes_with_fresh_episodes(tmp_path):
     assert "fresh episode" in r.stderr
     after, meta = checkpoint_leaves(tmp_path / "compact")
     assert meta["iteration"] == 4 and len(after) == len(compact)
+
+
+def test_push_curriculum_moves_each_cell_to_its_capacity(tmp_path):
+    """The curriculum through the training loop (PushThreshold: survival below a known force
+    per cell): after 24 iterations every cell's level lies near its capacity, the force it
+    survives half the time; curriculum.csv logs the cells; a resume from a compact checkpoint
+    goes on from the saved levels, not from the initial 300 N."""
+    from kangaroo_mjx.envs.push_recovery import CELL_NAMES
+
+    run = tmp_path / "cur"
+    _toy_run(run, 24, env_state=False, build="build_curriculum")
+    cap = 250.0 + 10.0 * np.arange(len(CELL_NAMES))
+
+    def levels(row):
+        return np.array([float(row[f"cell/{n}/level_N"]) for n in CELL_NAMES])
+
+    import csv
+    with (run / "curriculum.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 24
+    last = np.mean([levels(r) for r in rows[-5:]], axis=0)
+    assert np.all(np.abs(last - cap) < 40.0), np.round(last - cap)
+    with (run / "progress.csv").open() as f:
+        prog = list(csv.DictReader(f))
+    success = float(prog[-1]["push_success_curriculum"])
+    assert 0.35 < success < 0.65, success
+    r = _toy_run(run, 25, resume=True, env_state=False, build="build_curriculum")
+    assert "fresh episode" in r.stderr
+    with (run / "curriculum.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 25
+    assert np.all(np.abs(levels(rows[-1]) - levels(rows[-2])) <= 40.0 + 1e-3)
 
 
 def test_changed_configuration_is_refused(tmp_path):

@@ -55,3 +55,54 @@ def build(cfg):
     env = HalfTarget()
     ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg["ppo"].items()})
     return env, PPOTrainer(env, ppo, episode_length=10, nv=1)
+
+
+class PushThreshold(Env):
+    """The push curriculum's bookkeeping without a robot: each step resolves one push in a
+    random cell, whose force comes from the cell's level (or the paper's range, for a share
+    of them) and which survives where the force is below the cell's capacity ``CAPACITY_N``
+    (250 N + 10 N per cell index). A curriculum that holds survival at 50 % moves each level
+    to its cell's capacity."""
+
+    observation_size = 1
+    action_size = 1
+    backend = "none"
+
+    def __init__(self):
+        from kangaroo_mjx.envs.push_recovery import N_CELLS, PushRecoveryConfig
+
+        self.cfg = PushRecoveryConfig(push_curriculum=True, curriculum_gain_N=40.0,
+                                      curriculum_min_pushes=4, curriculum_spread_N=50.0)
+        self.n_cells = N_CELLS
+        self.capacity_N = 250.0 + 10.0 * jnp.arange(N_CELLS)
+
+    def reset(self, rng):
+        zero = jnp.zeros(())
+        info = {"key": rng, "push_level_N": jnp.full((self.n_cells,), 300.0),
+                "push_resolved_cell": -jnp.ones((), jnp.int32), "push_resolved_ok": zero,
+                "push_resolved_paper": zero}
+        return State(pipeline_state=None, obs=jnp.zeros(1), reward=zero, done=zero,
+                     metrics={}, info=info)
+
+    def step(self, state, action):
+        cfg = self.cfg
+        key, k_c, k_p, k_f, k_u = jax.random.split(state.info["key"], 5)
+        cell = jax.random.randint(k_c, (), 0, self.n_cells)
+        paper = jax.random.uniform(k_p) < cfg.curriculum_paper_share
+        force = jnp.where(paper, jax.random.uniform(k_f, (), minval=200.0, maxval=400.0),
+                          state.info["push_level_N"][cell] + cfg.curriculum_spread_N
+                          * jax.random.uniform(k_u, (), minval=-1.0, maxval=1.0))
+        info = dict(state.info)
+        info.update(key=key, push_resolved_cell=cell.astype(jnp.int32),
+                    push_resolved_ok=(force < self.capacity_N[cell]).astype(jnp.float32),
+                    push_resolved_paper=paper.astype(jnp.float32))
+        return state.replace(reward=-jnp.mean(action ** 2), info=info)
+
+
+def build_curriculum(cfg):
+    """``train.train``'s build_fn for PushThreshold (episodes of 10 steps)."""
+    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+
+    env = PushThreshold()
+    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg["ppo"].items()})
+    return env, PPOTrainer(env, ppo, episode_length=10, nv=1)

@@ -56,6 +56,19 @@ direction; the first push ``U(first_push_min_s, first_push_min_s + push_period_s
 episode starts, so pushes land in every phase. Force and direction are drawn at each push from
 ``State.info["push_key"]``, which Brax's auto-reset keeps, so episodes differ.
 
+A push curriculum (``push_curriculum=True``, the ``learn`` task): the pushes are sorted into
+``N_CELLS`` cells, the phase quarter at the onset (``QUARTERS``: the first and second half of
+double and single support) times eight 45-deg direction sectors measured from the walking
+direction toward the swing side (``DIRECTIONS``: 90 deg points to the swing foot's side, 270 deg
+to the stance foot's, mirrored so the left and right steps share a cell). Each cell has a force
+level [N] (``State.info["push_level_N"]``, the same in every environment); a curriculum push is
+``level + U(-spread, spread)`` N, and a share ``curriculum_paper_share`` of the pushes keeps the
+paper's ``U(push_force_min_N, push_force_max_N)``. A push is resolved on the step where the
+robot falls (failed) or where the next push starts without a fall (survived); the step reports
+it in ``State.info`` (``push_resolved_cell``, ``push_resolved_ok``, ``push_resolved_paper``)
+and the trainer moves each level after an iteration toward the force that the policy survives
+with probability ``curriculum_target`` (``update_push_levels``).
+
 Resets cost nothing: ``reset`` draws an entry of a ``state_bank.StateBank`` (walking states
 recorded once from the baseline controller) and the first push time.
 """
@@ -82,6 +95,14 @@ OBS_NAMES = (
     "v_base_x_H", "v_base_y_H", "v_base_z", "w_base_x_B", "w_base_y_B", "w_base_z_B",
     "xi_end_err_x_H", "xi_end_err_y_H", "prev_f", "prev_r", "prev_theta")
 REWARD_TERMS = ("freq", "ss", "reg", "dcm", "fall", "colli")
+# the curriculum's cells: phase quarter at the onset x direction sector (module docstring)
+QUARTERS = ("DS1", "DS2", "SS1", "SS2")
+DIRECTIONS = ("fwd", "fwd_swing", "swing", "back_swing", "back", "back_stance", "stance",
+              "fwd_stance")
+N_CELLS = len(QUARTERS) * len(DIRECTIONS)
+CELL_NAMES = tuple(f"{q}/{d}" for q in QUARTERS for d in DIRECTIONS)
+CURRICULUM_INFO = ("push_level_N", "push_resolved_cell", "push_resolved_ok",
+                   "push_resolved_paper")
 DCM_ERRORS = ("terminal", "residual")
 
 
@@ -115,6 +136,17 @@ class PushRecoveryConfig:
         that was not) and the episode goes on; only a fall ends it then.
       first_push_window_s: the first push comes ``U(first_push_min_s, first_push_min_s +
         first_push_window_s)`` after the reset; None: ``push_period_s``.
+      push_curriculum: draw the pushes from the per-cell curriculum (module docstring)
+        instead of ``U(push_force_min_N, push_force_max_N)`` alone.
+      curriculum_target: the survival rate each cell's level is moved toward, in (0, 1).
+      curriculum_paper_share: the share of pushes drawn from the paper's range instead.
+      curriculum_force_init_N, curriculum_force_min_N, curriculum_force_max_N: a level's start
+        and bounds [N].
+      curriculum_spread_N: half-width of the uniform force around a cell's level [N].
+      curriculum_gain_N: a level's change in one update at survival 0 or 1 [N]; it moves by
+        ``gain (rate - target) / max(target, 1 - target)``, scaled down where the cell
+        resolved fewer than ``curriculum_min_pushes`` pushes (none: no change).
+      curriculum_min_pushes: pushes of a cell in one update for its full step.
       controller_mode: the controller mode the policy acts through
         (``controller.PARAMETRISED_MODES``): ``"parametrised_qp"`` (the default: the QP's
         model-based timing adaptation kept on around the policy's f and r, so that action 0 is
@@ -148,6 +180,15 @@ class PushRecoveryConfig:
     dcm_residual_clip_m: float = struct.field(pytree_node=False, default=0.5)
     colli_ends_episode: bool = struct.field(pytree_node=False, default=True)
     first_push_window_s: float | None = struct.field(pytree_node=False, default=None)
+    push_curriculum: bool = struct.field(pytree_node=False, default=False)
+    curriculum_target: float = struct.field(pytree_node=False, default=0.5)
+    curriculum_paper_share: float = struct.field(pytree_node=False, default=0.2)
+    curriculum_force_init_N: float = struct.field(pytree_node=False, default=300.0)
+    curriculum_force_min_N: float = struct.field(pytree_node=False, default=100.0)
+    curriculum_force_max_N: float = struct.field(pytree_node=False, default=1000.0)
+    curriculum_spread_N: float = struct.field(pytree_node=False, default=50.0)
+    curriculum_gain_N: float = struct.field(pytree_node=False, default=50.0)
+    curriculum_min_pushes: int = struct.field(pytree_node=False, default=16)
 
     def __post_init__(self):
         check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)
@@ -160,6 +201,21 @@ class PushRecoveryConfig:
         if self.first_push_window_s is not None:
             check_range("first_push_window_s", self.first_push_window_s, 0.0, 60.0, unit="s")
         check_choice("push_point", self.push_point, PUSH_POINTS)
+        if not isinstance(self.push_curriculum, bool):
+            raise ValueError(f"push_curriculum must be true or false, got "
+                             f"{self.push_curriculum!r}")
+        check_range("curriculum_target", self.curriculum_target, 0.0, 1.0, lo_open=True,
+                    hi_open=True)
+        check_range("curriculum_paper_share", self.curriculum_paper_share, 0.0, 1.0)
+        check_range("curriculum_force_min_N", self.curriculum_force_min_N, 0.0, 5000.0,
+                    unit="N")
+        check_range("curriculum_force_max_N", self.curriculum_force_max_N,
+                    self.curriculum_force_min_N, 5000.0, unit="N")
+        check_range("curriculum_force_init_N", self.curriculum_force_init_N,
+                    self.curriculum_force_min_N, self.curriculum_force_max_N, unit="N")
+        check_range("curriculum_spread_N", self.curriculum_spread_N, 0.0, 5000.0, unit="N")
+        check_range("curriculum_gain_N", self.curriculum_gain_N, 0.0, 5000.0, unit="N")
+        check_int("curriculum_min_pushes", self.curriculum_min_pushes, 1, 10**6)
         check_int("ticks_per_step", self.ticks_per_step, 1, 1000)
         check_int("episode_length", self.episode_length, 1, 10**7)
         check_range("v_ref_mps", self.v_ref_mps, -1.0, 1.0, unit="m/s")
@@ -185,6 +241,9 @@ class PushRecoveryState:
       push: Pushes with one slot: the current (or last) push.
       t_next_push_s: [] onset of the next push, on the simulation clock [s].
       prev_action: [3] the previous action.
+      push_open: [] bool, the current push is not yet resolved (curriculum).
+      push_cell: [] int32, its cell (``CELL_NAMES``).
+      push_paper: [] bool, its force came from the paper's range.
     """
 
     sim: SimState
@@ -192,6 +251,9 @@ class PushRecoveryState:
     push: Pushes
     t_next_push_s: jax.Array
     prev_action: jax.Array
+    push_open: jax.Array
+    push_cell: jax.Array
+    push_paper: jax.Array
 
 
 # ---------------------------------------------------------------------------- reward terms
@@ -230,6 +292,40 @@ def dcm_end_error(cfg: PushRecoveryConfig, log: TickLog, b_s: float, n_preview: 
     T_h = log.T_rem_s + n_preview / jnp.maximum(log.f_hz, 1e-3)
     c = cfg.dcm_residual_clip_m
     return jnp.clip(e * jnp.exp(-T_h / b_s), -c, c)
+
+
+def push_cell(dir_deg, swing_left, in_ss, second_half):
+    """[] int32 cell index (``CELL_NAMES``) of a push: the quarter from the phase (``in_ss``)
+    and its half, the sector of the direction (heading frame, 90 deg = left) measured toward
+    the swing side (``swing_left``: the left foot swings now, or next in double support)."""
+    d_rel = jnp.where(swing_left, dir_deg, -dir_deg)
+    sector = jnp.mod(jnp.floor(jnp.mod(d_rel, 360.0) / 45.0 + 0.5), len(DIRECTIONS))
+    quarter = 2 * jnp.asarray(in_ss, jnp.int32) + jnp.asarray(second_half, jnp.int32)
+    return (quarter * len(DIRECTIONS) + sector.astype(jnp.int32)).astype(jnp.int32)
+
+
+def update_push_levels(cfg: PushRecoveryConfig, levels_N, cells, ok, paper):
+    """The curriculum's update after an iteration: (new levels [C] [N], curriculum pushes
+    resolved per cell [C], their survival rate per cell [C] (0 where none)).
+
+    Args:
+      levels_N: [C] the cells' force levels [N].
+      cells, ok, paper: [...] per step, the resolved push's cell (-1: none resolved), whether
+        it survived, whether its force came from the paper's range (those do not move the
+        levels).
+    """
+    cells = jnp.ravel(cells)
+    use = (cells >= 0) & (jnp.ravel(paper) < 0.5)
+    idx = jnp.where(use, cells, 0)
+    w = use.astype(levels_N.dtype)
+    n = jax.ops.segment_sum(w, idx, N_CELLS)
+    s = jax.ops.segment_sum(w * jnp.ravel(ok).astype(levels_N.dtype), idx, N_CELLS)
+    rate = s / jnp.maximum(n, 1.0)
+    t = cfg.curriculum_target
+    weight = jnp.minimum(n / cfg.curriculum_min_pushes, 1.0)
+    step = cfg.curriculum_gain_N * weight * (rate - t) / max(t, 1.0 - t)
+    new = jnp.clip(levels_N + step, cfg.curriculum_force_min_N, cfg.curriculum_force_max_N)
+    return new, n, rate
 
 
 def cost_fall(fell_now):
@@ -299,12 +395,20 @@ class PushRecoveryEnv(Env):
             k_first, (), dtype)
         ps = PushRecoveryState(
             sim=sim_state, log=log, push=Pushes(*(jnp.zeros((1,), dtype) for _ in range(3))),
-            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype))
+            t_next_push_s=t_first, prev_action=jnp.zeros(3, dtype),
+            push_open=jnp.zeros((), bool), push_cell=jnp.zeros((), jnp.int32),
+            push_paper=jnp.zeros((), bool))
         zero = jnp.zeros((), dtype)
         metrics = {f"reward/{k}": zero for k in REWARD_TERMS}
         metrics.update(fell=zero, self_collision=zero, pushes=zero)
+        info = {"push_key": k_push}
+        if self.cfg.push_curriculum:  # static
+            info.update(push_level_N=jnp.full((N_CELLS,), self.cfg.curriculum_force_init_N,
+                                              dtype),
+                        push_resolved_cell=-jnp.ones((), jnp.int32), push_resolved_ok=zero,
+                        push_resolved_paper=zero)
         return State(pipeline_state=ps, obs=self.observation(ps), reward=zero, done=zero,
-                     metrics=metrics, info={"push_key": k_push})
+                     metrics=metrics, info=info)
 
     def step(self, state: State, action) -> State:
         """One policy step: the action's step parameters for ``ticks_per_step`` ticks."""
@@ -314,7 +418,8 @@ class PushRecoveryEnv(Env):
         a = jnp.clip(jnp.asarray(action, dtype), -1.0, 1.0)
         f_hat, r_hat, theta = self.action_to_step(a)
         key, k_push = jax.random.split(state.info["push_key"])
-        push, t_next, new_push = self._next_push(ps, k_push)
+        push, t_next, new_push, cell, paper = self._next_push(
+            ps, k_push, state.info.get("push_level_N"))
         params = self.step_params(a)
         v_ref = jnp.asarray([cfg.v_ref_mps, 0.0], dtype)
         sim_in = ps.sim
@@ -329,8 +434,13 @@ class PushRecoveryEnv(Env):
                      dcm=reward_dcm(cfg, dcm_end_error(cfg, log, self._b_s, self._n_preview)),
                      fall=-cfg.fall_penalty * cost_fall(fell_now),
                      colli=-cfg.colli_penalty * cost_colli(coll_now))
-        ps_new = PushRecoveryState(sim=sim_new, log=log, push=push, t_next_push_s=t_next,
-                                   prev_action=a)
+        # the open push is resolved by a fall, or survived where the next one starts
+        resolved = ps.push_open & (fell_now | new_push)
+        ps_new = PushRecoveryState(
+            sim=sim_new, log=log, push=push, t_next_push_s=t_next, prev_action=a,
+            push_open=jnp.where(new_push, ~sim_new.fell, ps.push_open & ~fell_now),
+            push_cell=jnp.where(new_push, cell, ps.push_cell),
+            push_paper=jnp.where(new_push, paper, ps.push_paper))
         obs = self.observation(ps_new)
         ends = sim_new.fell | (sim_new.self_collision if cfg.colli_ends_episode else False)
         done = ends | ~jnp.all(jnp.isfinite(obs))
@@ -343,6 +453,10 @@ class PushRecoveryEnv(Env):
                        pushes=new_push.astype(dtype))
         info = dict(state.info)
         info["push_key"] = key
+        if cfg.push_curriculum:  # static
+            info.update(push_resolved_cell=jnp.where(resolved, ps.push_cell, -1),
+                        push_resolved_ok=(resolved & ~fell_now).astype(dtype),
+                        push_resolved_paper=ps.push_paper.astype(dtype))
         return state.replace(pipeline_state=ps_new, obs=jnp.where(jnp.isfinite(obs), obs, 0.0),
                              reward=sum(terms.values()).astype(dtype), done=done.astype(dtype),
                              metrics=metrics, info=info)
@@ -361,9 +475,11 @@ class PushRecoveryEnv(Env):
         f_hat, r_hat, theta = self.action_to_step(a)
         return StepParams(f_hz=self._f[0] + f_hat, r_ss=self._r[0] + r_hat, theta_rad=theta)
 
-    def _next_push(self, ps: PushRecoveryState, key):
-        """(the push in effect during this step, the next onset, a new push starts []): a push
-        whose onset falls before this step's end is drawn now (force and direction)."""
+    def _next_push(self, ps: PushRecoveryState, key, levels_N=None):
+        """(the push in effect during this step, the next onset, a new push starts [], its
+        cell [] and whether its force is the paper's []): a push whose onset falls before
+        this step's end is drawn now (force and direction; with the curriculum, the force
+        from its cell's level ``levels_N`` [C] or, for a share of them, the paper's range)."""
         cfg = self.cfg
         dtype = ps.log.t_s.dtype
         t = ps.sim.ctl.t_s
@@ -371,11 +487,22 @@ class PushRecoveryEnv(Env):
         k_f, k_d = jax.random.split(key)
         force = jax.random.uniform(k_f, (), dtype, cfg.push_force_min_N, cfg.push_force_max_N)
         direction = jax.random.uniform(k_d, (), dtype, 0.0, 360.0)
+        pl = ps.sim.ctl.planner
+        second_half = pl.t_phase_s >= 0.5 * (pl.t_phase_s + ps.log.T_rem_nom_s)
+        cell = push_cell(direction, pl.swing_left, pl.in_ss, second_half)
+        paper = jnp.ones((), bool)
+        if cfg.push_curriculum:  # static
+            k_share, k_level = jax.random.split(jax.random.fold_in(key, 1))
+            paper = jax.random.uniform(k_share, (), dtype) < cfg.curriculum_paper_share
+            level = levels_N[cell] + cfg.curriculum_spread_N * jax.random.uniform(
+                k_level, (), dtype, -1.0, 1.0)
+            level = jnp.clip(level, cfg.curriculum_force_min_N, cfg.curriculum_force_max_N)
+            force = jnp.where(paper, force, level)
         new = Pushes(force_N=force[None], dir_deg=direction[None],
                      t_onset_s=ps.t_next_push_s[None].astype(dtype))
         push = jax.tree.map(lambda n, o: jnp.where(starts, n, o), new, ps.push)
         t_next = jnp.where(starts, ps.t_next_push_s + cfg.push_period_s, ps.t_next_push_s)
-        return push, t_next, starts
+        return push, t_next, starts, cell, paper
 
     def observation(self, ps: PushRecoveryState):
         """[25] observation (``OBS_NAMES``) of a state."""

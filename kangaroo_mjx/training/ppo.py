@@ -53,6 +53,12 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import struct
 
 from kangaroo_mjx.cpu_batch import group_vmap
+from kangaroo_mjx.envs.push_recovery import (
+    CELL_NAMES,
+    CURRICULUM_INFO,
+    N_CELLS,
+    update_push_levels,
+)
 from kangaroo_mjx.training import jax_compat
 from kangaroo_mjx.validation import check_int, check_range
 
@@ -178,6 +184,9 @@ class TrainState:
       key: PRNG key of the next iteration.
       iteration: [] iterations done.
       env_steps: [] environment steps collected.
+      push_level_N: [C] the push curriculum's force levels per cell [N]
+        (``envs.push_recovery``, ``push_curriculum``), None without one. They live here, not
+        only in the environments' states, so that a compact checkpoint keeps them.
     """
 
     params: ppo_losses.PPONetworkParams
@@ -187,6 +196,7 @@ class TrainState:
     key: jax.Array
     iteration: jax.Array
     env_steps: jax.Array
+    push_level_N: jax.Array | None = None
 
 
 class _TrainingEnv:
@@ -276,6 +286,10 @@ class PPOTrainer:
             clipping_epsilon=cfg.clipping_epsilon, normalize_advantage=True)
         self._loss_and_grad = gradients.loss_and_pgrad(loss_fn, pmap_axis_name=None,
                                                        has_aux=True)
+        env_cfg = getattr(env, "cfg", None)
+        self.curriculum = env_cfg if getattr(env_cfg, "push_curriculum", False) else None
+        self._extra_fields = ("truncation", "episode_metrics", "episode_done") + (
+            CURRICULUM_INFO[1:] if self.curriculum is not None else ())
         self.iteration = jax.jit(self._iteration)
 
     def place(self, ts: TrainState) -> TrainState:
@@ -297,10 +311,13 @@ class PPOTrainer:
                                          self.cfg.init_action_std, self.cfg.init_mean_scale),
             value=self.networks.value_network.init(k_val))
         env_state = self.reset_envs(k_env)
+        levels = None
+        if self.curriculum is not None:
+            levels = jnp.full((N_CELLS,), self.curriculum.curriculum_force_init_N, jnp.float32)
         return self.place(TrainState(params=params, normalizer=normalizer,
                                      opt_state=self.optimizer.init(params), env_state=env_state,
                                      key=k_next, iteration=jnp.zeros((), jnp.int32),
-                                     env_steps=jnp.zeros((), jnp.int32)))
+                                     env_steps=jnp.zeros((), jnp.int32), push_level_N=levels))
 
     def reset_envs(self, key):
         """A fresh episode in each of the ``num_envs`` environments (batched state)."""
@@ -344,11 +361,14 @@ class PPOTrainer:
             key, k = jax.random.split(key)
             state, data = acting.generate_unroll(
                 self.env, state, policy, k, cfg.unroll_length,
-                extra_fields=("truncation", "episode_metrics", "episode_done"))
+                extra_fields=self._extra_fields)
             return (state, key), data
 
         n_unrolls = cfg.batch_size * cfg.num_minibatches // cfg.num_envs
-        (env_state, _), data = jax.lax.scan(unroll, (ts.env_state, k_unroll), None,
+        env_state = ts.env_state
+        if self.curriculum is not None:  # the levels of the train state into every env
+            env_state = _with_levels(env_state, ts.push_level_N)
+        (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None,
                                             length=n_unrolls)
         # [n_unrolls, T, num_envs, ...] -> [n_unrolls * num_envs, T, ...]
         data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
@@ -360,9 +380,16 @@ class PPOTrainer:
         metrics = {k: jnp.mean(v) for k, v in losses.items()}
         metrics.update(_unroll_metrics(data))
         metrics.update(self._diagnostics(ts.params, params, normalizer, data))
+        levels = ts.push_level_N
+        if self.curriculum is not None:
+            levels, m_cur = curriculum_step(self.curriculum, levels,
+                                            data.extras["state_extras"])
+            metrics.update(m_cur)
+            env_state = _with_levels(env_state, levels)
         new = TrainState(params=params, normalizer=normalizer, opt_state=opt_state,
                          env_state=env_state, key=k_next, iteration=ts.iteration + 1,
-                         env_steps=ts.env_steps + cfg.steps_per_iteration)
+                         env_steps=ts.env_steps + cfg.steps_per_iteration,
+                         push_level_N=levels)
         return new, metrics
 
     def _diagnostics(self, old: ppo_losses.PPONetworkParams, new: ppo_losses.PPONetworkParams,
@@ -417,3 +444,37 @@ def _unroll_metrics(data: types.Transition) -> dict:
     if "pushes" in em:
         out["pushes_per_episode"] = jnp.sum(em["pushes"] * done) / ended
     return out
+
+
+def _with_levels(env_state, levels_N):
+    """The batched environment state with every environment's curriculum levels set."""
+    info = dict(env_state.info)
+    info["push_level_N"] = jnp.broadcast_to(levels_N.astype(info["push_level_N"].dtype),
+                                            info["push_level_N"].shape)
+    return env_state.replace(info=info)
+
+
+def curriculum_step(env_cfg, levels_N, state_extras: dict):
+    """The push curriculum's update from one iteration's unrolls (``update_push_levels``):
+    (new levels [C] [N], metrics). The metrics: the survival rate of the resolved pushes from
+    the paper's range (``push_success_paper``) and of the curriculum's
+    (``push_success_curriculum``), their counts, the mean level, and per cell (``cell/<name>/``
+    + ``level_N``, ``pushes``, ``success``; ``CELL_NAMES``) the new level, the curriculum
+    pushes it resolved and their survival rate (NaN where none)."""
+    cells = state_extras["push_resolved_cell"]
+    ok = state_extras["push_resolved_ok"]
+    paper = state_extras["push_resolved_paper"]
+    new, n, rate = update_push_levels(env_cfg, levels_N, cells, ok, paper)
+    resolved = (cells >= 0).astype(jnp.float32)
+    is_paper = resolved * (paper > 0.5)
+    n_paper, n_cur = jnp.sum(is_paper), jnp.sum(resolved - is_paper)
+    out = {"pushes_resolved_paper": n_paper, "pushes_resolved_curriculum": n_cur,
+           "push_success_paper": jnp.sum(is_paper * ok) / jnp.maximum(n_paper, 1.0),
+           "push_success_curriculum": jnp.sum((resolved - is_paper) * ok)
+           / jnp.maximum(n_cur, 1.0),
+           "push_level_mean_N": jnp.mean(new)}
+    for i, name in enumerate(CELL_NAMES):
+        out[f"cell/{name}/level_N"] = new[i]
+        out[f"cell/{name}/pushes"] = n[i]
+        out[f"cell/{name}/success"] = jnp.where(n[i] > 0, rate[i], jnp.nan)
+    return new, out

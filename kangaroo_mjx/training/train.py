@@ -30,7 +30,10 @@ without the environment states (``RunLength.checkpoint_env_state``), so a run ca
 machines as a chain of short resumed runs. The state bank is kept in ``DIR/bank.npz`` (a cache,
 not committed): a resume on the same machine loads it instead of recording it again.
 Progress: one line per iteration (stderr), a CSV (``DIR/progress.csv``), TensorBoard events
-(``DIR/tb``) and the training curve (``DIR/training_curve.png``).
+(``DIR/tb``) and the training curve (``DIR/training_curve.png``). With the push curriculum
+(``env.push_curriculum``, the ``learn`` setup) the line adds the survival of the pushes from
+the paper's range and of the curriculum's, and ``DIR/curriculum.csv`` holds each cell's level,
+pushes and survival per iteration (``CELL_KEYS``).
 
 Devices: the environments are sharded over every device JAX sees (``ppo.PPOTrainer``). Several
 processes (hosts) train one run when each is started with ``--coordinator HOST:PORT
@@ -56,7 +59,7 @@ import time
 import jax
 
 from kangaroo_mjx import config as config_lib
-from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
+from kangaroo_mjx.envs.push_recovery import CELL_NAMES, PushRecoveryEnv
 from kangaroo_mjx.envs.state_bank import StateBank, record_bank
 from kangaroo_mjx.envs.walking_sim import WalkingSim
 from kangaroo_mjx.policy import Policy
@@ -214,7 +217,12 @@ CSV_KEYS = ("iteration", "env_steps", "wall_s", "steps_per_s", "episode_return",
             "pushes_per_episode", "step_reward", "reward/freq", "reward/ss", "reward/reg",
             "reward/dcm", "reward/fall", "reward/colli", "total_loss", "policy_loss", "v_loss",
             "entropy_loss", "kl_mean", "policy_dist_mean_std", "explained_variance",
-            "clip_fraction", "touches_per_episode")
+            "clip_fraction", "touches_per_episode", "push_success_paper",
+            "push_success_curriculum", "pushes_resolved_paper", "pushes_resolved_curriculum",
+            "push_level_mean_N")
+# the push curriculum's cells, one row per iteration (DIR/curriculum.csv)
+CELL_KEYS = ("iteration", "env_steps") + tuple(
+    f"cell/{name}/{k}" for name in CELL_NAMES for k in ("level_N", "pushes", "success"))
 
 
 def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None,
@@ -265,9 +273,10 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
     device = str(jax.devices()[0].device_kind)
     n_iter = int(cfg["run"]["iterations"])
     every = int(cfg["run"]["checkpoint_every"])
-    csv_path = run_dir / "progress.csv"
+    csv_path, cell_path = run_dir / "progress.csv", run_dir / "curriculum.csv"
     rows = _read_rows(csv_path)
     rows = [r for r in rows if int(float(r["iteration"])) <= int(ts.iteration)]
+    cell_rows = [r for r in _read_rows(cell_path) if int(r["iteration"]) <= int(ts.iteration)]
     tb = _tensorboard(run_dir) if primary else None
     t_start = time.perf_counter()
     row = rows[-1] if rows else {}
@@ -291,8 +300,12 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                        steps_per_s=trainer.cfg.steps_per_iteration / dt)
             rows.append(row)
             _log_line(row, n_iter, dt)
+            if trainer.curriculum is not None:
+                cell_rows.append(row)
             if primary:
                 _write_rows(csv_path, rows)
+                if cell_rows:
+                    _write_rows(cell_path, cell_rows, CELL_KEYS)
             if tb is not None:
                 for k in CSV_KEYS[3:]:
                     if k in row and math.isfinite(row[k]):
@@ -344,12 +357,18 @@ def start_from_policy(trainer, ts, cfg: dict):
 def _log_line(row, n_iter, dt):
     eta = (n_iter - row["iteration"]) * dt
     terms = " ".join(f"{k[7:]} {row.get(k, float('nan')):.3f}" for k in CSV_KEYS[11:17])
+    cur = ""
+    if "push_success_paper" in row:
+        cur = (f"  pushes survived: paper range {row['push_success_paper']:.2f} of "
+               f"{row['pushes_resolved_paper']:.0f}, curriculum "
+               f"{row['push_success_curriculum']:.2f} at {row['push_level_mean_N']:.0f} N mean")
     log.info("it %d/%d  steps %d  %.0f steps/s  ETA %s  return %.1f (len %.0f, %d ended)  "
-             "fall %.2f  colli %.2f  per-step %s", row["iteration"], n_iter, row["env_steps"],
-             row["steps_per_s"], _hms(eta), row.get("episode_return", float("nan")),
-             row.get("episode_length", float("nan")), row.get("episodes_ended", 0),
-             row.get("fell_rate", float("nan")), row.get("self_collision_rate", float("nan")),
-             terms)
+             "fall %.2f  colli %.2f  EV %.2f  per-step %s%s", row["iteration"], n_iter,
+             row["env_steps"], row["steps_per_s"], _hms(eta),
+             row.get("episode_return", float("nan")), row.get("episode_length", float("nan")),
+             row.get("episodes_ended", 0), row.get("fell_rate", float("nan")),
+             row.get("self_collision_rate", float("nan")),
+             row.get("explained_variance", float("nan")), terms, cur)
 
 
 def _hms(s):
@@ -365,13 +384,13 @@ def _read_rows(path):
                 for r in csv.DictReader(f)]
 
 
-def _write_rows(path, rows):
+def _write_rows(path, rows, keys=CSV_KEYS):
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_KEYS, extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         for r in rows:
-            w.writerow({k: r.get(k, "") for k in CSV_KEYS})
+            w.writerow({k: r.get(k, "") for k in keys})
     tmp.replace(path)
 
 
