@@ -18,7 +18,8 @@ grid, setup, with the raw records), and ``DIR/table.md`` holds per trials file o
 variant: best-of-grid and
 baseline survivals, leg contacts, and per quarter the largest push toward the stance side
 each survived. A variant whose JSON is in ``DIR`` with the same trials, grid and overrides is
-read back instead of run again.
+read back instead of run again, its trials and summaries scored again from its raw records
+(``rescored``: the current rule of ``headroom.best_of``).
 """
 
 from __future__ import annotations
@@ -78,6 +79,16 @@ HEADER = ("| variant | schedules | trials | baseline survived | best of grid sur
           + " |\n|" + " --- |" * (6 + len(QUARTERS)))
 
 
+def rescored(res: dict, rows: np.ndarray, sched, files, bounds) -> dict:
+    """A variant's result with its trials, summary and per-file summaries made again from its
+    records (``records.baseline`` [N], ``records.grid`` [N * S]) by ``headroom``'s current
+    scoring."""
+    trials = H.trial_summary(rows, res["records"]["baseline"], res["records"]["grid"], sched)
+    return dict(res, trials=trials, summary=H.summarize(trials),
+                per_file={f: H.summarize(trials[bounds[i]:bounds[i + 1]])
+                          for i, f in enumerate(files)})
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.headroom_table",
                                  description=__doc__.split("\n\n")[0])
@@ -135,8 +146,8 @@ def main(argv=None) -> int:
         if path.exists():
             old = json.loads(path.read_text())
             if old.get("key") == key:
-                log.info("%s: read back from %s", name, path)
-                add_rows(name, old)
+                log.info("%s: read back from %s (scored again from its records)", name, path)
+                add_rows(name, rescored(old, rows, sched, files, bounds))
                 continue
         lanes = len(rows) * (len(sched) + 1)
         batch = a.batch or math.ceil(lanes / 2)

@@ -34,12 +34,13 @@ def test_grid_and_lanes():
 
 
 def test_best_schedule_and_summary_by_hand():
-    # a survivor beats any fall; recovered beats not settled; no contact beats a contact;
+    # a survivor beats any fall; no contact beats a contact; recovered beats not settled;
     # then the shorter recovery; among falls, the latest
     recs = [_rec(True, fall_t=3.9), _rec(False, coll=True, recovered=True, rec_t=0.5),
             _rec(False, recovered=True, rec_t=0.9), _rec(False, recovered=True, rec_t=0.7)]
     assert H.best_of(recs) == 3
     assert H.best_of([_rec(False), _rec(False, recovered=True, rec_t=2.0)]) == 1
+    assert H.best_of([_rec(False, coll=True, recovered=True, rec_t=0.3), _rec(False)]) == 1
     assert H.best_of([_rec(True, fall_t=3.5), _rec(True, fall_t=4.0)]) == 1
     rows = np.array([[250.0, 0.0, 3.2], [350.0, 90.0, 3.5]])
     g = [(0.0, 1.6, 0.8), (60.0, 1.6, 0.8)]
@@ -148,14 +149,15 @@ def test_headroom_table_cuts_grids_to_each_variant_and_reads_back(tmp_path, monk
 
     def fake(rows, sched, *, setup, **kw):
         calls.append((setup.planner.f_max_hz, sorted({f for _, f, _ in sched})))
-        trials = [dict(force_N=float(f), direction_deg=float(d), onset_s=float(t),
-                       quarter="SS1", side="stance", baseline_fell=f > 250,
-                       baseline_self_collision=False, survived_schedules=1,
-                       n_schedules=len(sched), best=dict(theta_deg=0.0, f_hz=1.6, r=0.8,
-                                                         fell=False, recovery_time_s=0.5,
-                                                         self_collision=False))
-                  for f, d, t in rows]
-        return dict(trials=trials, summary=H.summarize(trials), records={})
+        # the first schedule survives each push with a leg contact, the second without one
+        # and without settling; the baseline falls above 250 N
+        base = [_rec(f > 250, fall_t=4.0) for f, _, _ in rows]
+        grid_recs = [_rec(False, coll=j == 0, recovered=j == 0, rec_t=0.5 if j == 0 else None)
+                     if j < 2 else _rec(True, fall_t=3.6)
+                     for _ in rows for j in range(len(sched))]
+        trials = H.trial_summary(rows, base, grid_recs, sched)
+        return dict(trials=trials, summary=H.summarize(trials),
+                    records=dict(baseline=base, grid=grid_recs))
 
     monkeypatch.setattr(H, "headroom", fake)
     csv, csv2 = tmp_path / "t.csv", tmp_path / "u.csv"
@@ -173,5 +175,14 @@ def test_headroom_table_cuts_grids_to_each_variant_and_reads_back(tmp_path, monk
     assert "| fast | 6 | 2 |" in t_part
     assert "| default | 4 | 1 | 0 (0 %) | 1 (100 %) | 0 | - / - | - / - | - / 450 |" in u_part
     assert T.main(argv) == 0 and len(calls) == 3  # read back
+    # a file whose summaries were written under another rule (altered here to say 2 best
+    # schedules touched) is scored again from its records: the table says 0
+    path = tmp_path / "out" / "default.json"
+    res = json.loads(path.read_text())
+    res["per_file"]["t.csv"]["all"]["best_self_collision"] = 2
+    path.write_text(json.dumps(res))
+    assert T.main(argv) == 0 and len(calls) == 3
+    assert "| default | 4 | 2 | 1 (50 %) | 2 (100 %) | 0 |" in (
+        tmp_path / "out" / "table.md").read_text()
     with pytest.raises(SystemExit):
         T.main(argv[:-4] + ["--variant", "fast:planner.f_max_hz=-5"])

@@ -17,7 +17,7 @@ by default, ``parametrised`` with ``--setup paper``), eta-gated as a policy's ac
 ``parametrised_qp`` the baseline's trials are lanes of the same batches (the nominal
 parameters into the same timing QP are the baseline's law), so one program is compiled.
 Success is the evaluator's: no fall within 3 s of the onset. The best schedule of a trial is a
-surviving one if there is one (recovered first, then without a leg contact, then the shortest
+surviving one if there is one (without a leg contact first, then recovered, then the shortest
 recovery time), else the one that falls last. So the survival of the best schedules bounds from
 below what a policy acting on the same controller could reach on these pushes: it could at
 least pick the best constant schedule.
@@ -78,13 +78,13 @@ def schedule_rows(rows: np.ndarray, schedules, hold_s: float):
 
 
 def best_of(records: list[dict]) -> int:
-    """Index of the best record (module docstring): a survivor if any (recovered, then without
-    a leg contact, then the shortest recovery time), else the latest fall."""
+    """Index of the best record (module docstring): a survivor if any (without a leg contact,
+    then recovered, then the shortest recovery time), else the latest fall."""
     def key(k):
         r = records[k]
         if not r["fell"]:
             rec = r["recovery_time_s"] if r["recovered"] else math.inf
-            return (0, not r["recovered"], r["self_collision"], rec)
+            return (0, r["self_collision"], not r["recovered"], rec)
         return (1, -(r["fall_time_s"] or 0.0))
     return min(range(len(records)), key=key)
 
