@@ -135,7 +135,8 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
     def one_step(carry, _):
         st, alive, end, contact, pushes, k = carry
         alive = alive & (k < n_steps)  # the last chunk may run past the episodes' length
-        nst = env.step(st, act(st.obs))
+        obs = st.obs["state"] if isinstance(st.obs, dict) else st.obs  # privileged critic
+        nst = env.step(st, act(obs))
         pushes = pushes + jnp.where(alive, nst.metrics["pushes"], 0.0)
         coll = nst.pipeline_state.sim.self_collision
         contact = jnp.where(alive & coll & (contact == n_steps), k + 1, contact)

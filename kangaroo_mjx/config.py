@@ -34,7 +34,8 @@ preview's start (``env.dcm_error = "residual"``, clipped at 0.5 m, ``lam_dcm`` 1
 for centimetres), a leg contact that costs the penalty once per touch and does not end the
 episode, the first push within one gait cycle (0.1-0.725 s) of the reset, and a push
 curriculum per phase quarter and direction that holds each cell's survival near 50 %, a fifth
-of the pushes kept in the paper's 200-400 N (``env.push_curriculum``).
+of the pushes kept in the paper's 200-400 N (``env.push_curriculum``), and a critic that
+also sees the push, the timing and the base's tilt (``env.privileged_critic``).
 
 **Overrides** (``apply_overrides``, every command line's ``--set``): ``SECTION.KEY=VALUE``,
 with ``SECTION.KEY.SUBKEY=VALUE`` for a nested config (``wbc.solver.max_iter=60``), the value
@@ -80,7 +81,8 @@ def capacity_overrides(info: RobotInfo) -> tuple[str, ...]:
 # the task PPO learns from (issue of a policy that learns; docs/design.md, "The training task")
 LEARN_ENV = ('env.dcm_error="residual"', "env.dcm_residual_clip_m=0.5", "env.lam_dcm=10.0",
              "env.colli_ends_episode=false", "env.first_push_min_s=0.1",
-             "env.first_push_window_s=0.625", "env.push_curriculum=true")
+             "env.first_push_window_s=0.625", "env.push_curriculum=true",
+             "env.privileged_critic=true")
 
 
 def learn_overrides(info: RobotInfo) -> tuple[str, ...]:

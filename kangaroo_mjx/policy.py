@@ -68,10 +68,13 @@ def _networks(obs_size: int, act_size: int, ppo_cfg: dict):
     # policies written before the clip existed were trained unclipped
     normalize = observation_normalizer(ppo_cfg.get("normalize_observations", True),
                                        ppo_cfg.get("obs_clip_std", 0.0))
+    # a dict of sizes: the training's observation with a privileged critic (its obs keys)
+    keys = (dict(policy_obs_key="state", value_obs_key="privileged_state")
+            if isinstance(obs_size, dict) else {})
     return ppo_networks.make_ppo_networks(
         obs_size, act_size, preprocess_observations_fn=normalize,
         policy_hidden_layer_sizes=tuple(ppo_cfg["policy_hidden_layer_sizes"]),
-        value_hidden_layer_sizes=tuple(ppo_cfg["value_hidden_layer_sizes"]))
+        value_hidden_layer_sizes=tuple(ppo_cfg["value_hidden_layer_sizes"]), **keys)
 
 
 def _template(networks, obs_size: int):

@@ -165,3 +165,36 @@ def test_settings_travel_with_the_policy(committed, tmp_path):
     moved = pol.with_setup(committed.setup)
     P.PolicyDriver(committed.make_sim(m=sim.m), moved)
     assert pol.setup.planner.T_ss_min_s == 0.2  # the original is untouched
+
+
+def test_export_of_a_privileged_critic_run(tmp_path):
+    """A run whose critic reads the privileged observation (a dict normaliser, a wider value
+    network) exports a policy folder like any other: the actor acts on the 25 observations as
+    Brax's dict-observation networks act on their "state" entry."""
+    from brax.training.acme import running_statistics
+
+    from kangaroo_mjx.envs.push_recovery import PRIVILEGED_NAMES
+    from kangaroo_mjx.training.ppo import observation_spec
+
+    cfg = train.resolve_config("cpu", ["env.privileged_critic=true"])
+    sizes = {"state": len(OBS_NAMES),
+             "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
+    networks = P._networks(sizes, 3, cfg["ppo"])
+    rng = np.random.default_rng(3)
+    data = {k: jax.numpy.asarray(rng.normal(size=(64, n)) * 2.0 + 0.5, jax.numpy.float32)
+            for k, n in sizes.items()}
+    normalizer = running_statistics.update(
+        running_statistics.init_state(observation_spec(sizes)), data)
+    params = ppo_losses.PPONetworkParams(
+        policy=networks.policy_network.init(jax.random.PRNGKey(1)),
+        value=networks.value_network.init(jax.random.PRNGKey(2)))
+    run = tmp_path / "priv"
+    checkpoint.save(run, (params, normalizer), dict(config=cfg, iteration=1, env_steps=5120,
+                                                    wall_s=1.0, device="cpu"))
+    (run / "config.json").write_text(json.dumps(cfg))
+    pol = P.Policy.load(export.export(run, tmp_path / "out"))
+    obs = rng.normal(size=(4, len(OBS_NAMES))).astype(np.float32)
+    infer = ppo_networks_inference(networks, normalizer, params.policy)
+    full = {"state": obs, "privileged_state": np.zeros((4, sizes["privileged_state"]),
+                                                       np.float32)}
+    np.testing.assert_allclose(np.asarray(pol.act(obs)), np.asarray(infer(full)), atol=1e-6)

@@ -17,6 +17,7 @@ from kangaroo_mjx.envs.push_recovery import (
     CELL_NAMES,
     N_CELLS,
     OBS_NAMES,
+    PRIVILEGED_NAMES,
     REWARD_TERMS,
     PushRecoveryConfig,
     PushRecoveryEnv,
@@ -374,3 +375,42 @@ def test_curriculum_draws_from_the_level_and_resolves_each_push_once(env, fns, m
     assert [ok for _, ok in resolved] == [1.0, 1.0, 0.0]
     assert all(0 <= c < N_CELLS for c, _ in resolved)
     assert not bool(st.pipeline_state.push_open)
+
+
+def test_privileged_inputs_against_mujoco_and_the_push(env, rollout):
+    """The critic's extra inputs on rollout states: gravity in the base frame against MuJoCo's
+    quaternion-to-matrix, the base height, and the push terms by hand for a push 30 ms into
+    its 0.1 s; the dict observation of ``privileged_critic`` holds the actor's 25 first."""
+    import mujoco
+
+    states, _ = rollout
+    for st in states[::10]:
+        ps = st.pipeline_state
+        priv = np.asarray(env.privileged(ps))
+        assert priv.shape == (len(PRIVILEGED_NAMES),)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, np.asarray(ps.sim.data.qpos[3:7], np.float64))
+        g_B = R.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
+        i = PRIVILEGED_NAMES.index("gravity_x_B")
+        np.testing.assert_allclose(priv[i:i + 3], g_B, atol=1e-5)
+        assert priv[PRIVILEGED_NAMES.index("base_z")] == pytest.approx(
+            float(ps.sim.data.qpos[2]))
+    ps = states[5].pipeline_state
+    t = float(ps.sim.ctl.t_s)
+    yaw = float(ps.sim.ctl.planner.yaw_rad)
+    ps = ps.replace(push=ps.push.replace(force_N=jnp.asarray([300.0]),
+                                         dir_deg=jnp.asarray([90.0]),
+                                         t_onset_s=jnp.asarray([t - 0.03])))
+    p = dict(zip(PRIVILEGED_NAMES, np.asarray(env.privileged(ps)), strict=True))
+    # the heading-frame force of a push at 90 deg (to the left) is +y whatever the yaw
+    assert (p["push_x_H_N"], p["push_y_H_N"]) == (pytest.approx(0.0, abs=1e-3),
+                                                  pytest.approx(300.0, rel=1e-5))
+    assert p["t_since_push_s"] == pytest.approx(0.03, abs=1e-5)
+    assert p["impulse_left_Ns"] == pytest.approx(300.0 * 0.07, rel=1e-4)
+    assert p["t_to_next_push_s"] == pytest.approx(float(ps.t_next_push_s) - t, abs=1e-6)
+    assert abs(yaw) < 1.0
+    e = PushRecoveryEnv(env.sim, env.bank, CFG.replace(privileged_critic=True))
+    assert e.observation_size == {"state": 25, "privileged_state": 25 + len(PRIVILEGED_NAMES)}
+    out = e._obs_out(ps, env.observation(ps))
+    np.testing.assert_array_equal(np.asarray(out["privileged_state"][:25]),
+                                  np.asarray(out["state"]))

@@ -64,6 +64,22 @@ def test_tiny_ppo_improves_its_return(tmp_path):
     assert np.all((clip >= 0) & (clip <= 1)) and clip.mean() < 0.5, clip
 
 
+def test_tiny_ppo_learns_with_a_privileged_critic(tmp_path):
+    """A dict observation (the actor's "state", the critic's "privileged_state"): the same
+    task is learned, and the checkpoint's value network reads the wider input."""
+    _toy_run(tmp_path / "priv", 30, build="build_privileged")
+    rows = [line.split(",") for line in (tmp_path / "priv" / "progress.csv").read_text()
+            .splitlines()]
+    head, body = rows[0], rows[1:]
+    r = np.array([float(x[head.index("step_reward")]) for x in body])
+    assert r[-5:].mean() > 0.9, r
+    leaves, _ = checkpoint_leaves(tmp_path / "priv")
+    # the first layers' kernels (and their optimiser moments): the actor's [1, 32], the
+    # critic's [2, 32]
+    assert {a.shape for a in leaves if a.ndim == 2 and a.shape[1] == 32
+            and a.shape[0] < 32} == {(1, 32), (2, 32)}
+
+
 @pytest.mark.slow
 def test_resume_in_a_fresh_process_equals_the_straight_run(tmp_path):
     _toy_run(tmp_path / "straight", 4)

@@ -48,6 +48,32 @@ class HalfTarget(Env):
                              reward=r, metrics=metrics, info=info)
 
 
+class HalfTargetPrivileged(HalfTarget):
+    """HalfTarget with a dict observation: the actor's ``"state"`` and, for the critic,
+    ``"privileged_state"`` (the observation and a constant)."""
+
+    observation_size = {"state": 1, "privileged_state": 2}
+
+    def _wrap(self, st):
+        return st.replace(obs={"state": st.obs,
+                               "privileged_state": jnp.concatenate([st.obs, jnp.ones(1)])})
+
+    def reset(self, rng):
+        return self._wrap(super().reset(rng))
+
+    def step(self, state, action):
+        return self._wrap(super().step(state.replace(obs=state.obs["state"]), action))
+
+
+def build_privileged(cfg):
+    """``train.train``'s build_fn for HalfTargetPrivileged."""
+    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+
+    env = HalfTargetPrivileged()
+    ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg["ppo"].items()})
+    return env, PPOTrainer(env, ppo, episode_length=10, nv=1)
+
+
 def build(cfg):
     """``train.train``'s build_fn for HalfTarget (episodes of 10 steps)."""
     from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer

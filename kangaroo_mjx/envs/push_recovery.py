@@ -101,6 +101,11 @@ DIRECTIONS = ("fwd", "fwd_swing", "swing", "back_swing", "back", "back_stance", 
               "fwd_stance")
 N_CELLS = len(QUARTERS) * len(DIRECTIONS)
 CELL_NAMES = tuple(f"{q}/{d}" for q in QUARTERS for d in DIRECTIONS)
+# what the critic sees besides the observation (``privileged_critic``), heading frame ``_H``
+PRIVILEGED_NAMES = (
+    "push_x_H_N", "push_y_H_N", "t_since_push_s", "impulse_left_Ns", "t_to_next_push_s",
+    "footstep_adapt_x_H", "footstep_adapt_y_H", "eta", "qp_ok", "gravity_x_B", "gravity_y_B",
+    "gravity_z_B", "base_z")
 CURRICULUM_INFO = ("push_level_N", "push_resolved_cell", "push_resolved_ok",
                    "push_resolved_paper")
 DCM_ERRORS = ("terminal", "residual")
@@ -147,6 +152,13 @@ class PushRecoveryConfig:
         ``gain (rate - target) / max(target, 1 - target)``, scaled down where the cell
         resolved fewer than ``curriculum_min_pushes`` pushes (none: no change).
       curriculum_min_pushes: pushes of a cell in one update for its full step.
+      privileged_critic: the observation is a dict: ``"state"`` (``OBS_NAMES``, the actor's
+        input) and ``"privileged_state"``, the same followed by ``PRIVILEGED_NAMES`` (the
+        last push's force in the heading frame [N], the time since its onset [s, up to 3],
+        the impulse still to come [N s], the time to the next push [s], the QP's footstep
+        adaptation [m], the step strategy's eta, the planner QP's success, gravity's
+        direction in the base frame and the base height [m]) for the critic (Brax's
+        ``value_obs_key``); a policy exported from such a run acts on ``"state"`` alone.
       controller_mode: the controller mode the policy acts through
         (``controller.PARAMETRISED_MODES``): ``"parametrised_qp"`` (the default: the QP's
         model-based timing adaptation kept on around the policy's f and r, so that action 0 is
@@ -189,6 +201,7 @@ class PushRecoveryConfig:
     curriculum_spread_N: float = struct.field(pytree_node=False, default=50.0)
     curriculum_gain_N: float = struct.field(pytree_node=False, default=50.0)
     curriculum_min_pushes: int = struct.field(pytree_node=False, default=16)
+    privileged_critic: bool = struct.field(pytree_node=False, default=False)
 
     def __post_init__(self):
         check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)
@@ -201,6 +214,9 @@ class PushRecoveryConfig:
         if self.first_push_window_s is not None:
             check_range("first_push_window_s", self.first_push_window_s, 0.0, 60.0, unit="s")
         check_choice("push_point", self.push_point, PUSH_POINTS)
+        if not isinstance(self.privileged_critic, bool):
+            raise ValueError(f"privileged_critic must be true or false, got "
+                             f"{self.privileged_critic!r}")
         if not isinstance(self.push_curriculum, bool):
             raise ValueError(f"push_curriculum must be true or false, got "
                              f"{self.push_curriculum!r}")
@@ -370,7 +386,11 @@ class PushRecoveryEnv(Env):
 
     # ------------------------------------------------------------------ brax interface
     @property
-    def observation_size(self) -> int:
+    def observation_size(self):
+        """25 (``OBS_NAMES``), or with ``privileged_critic`` the sizes of the dict's entries."""
+        if self.cfg.privileged_critic:
+            return {"state": len(OBS_NAMES),
+                    "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
         return len(OBS_NAMES)
 
     @property
@@ -407,8 +427,8 @@ class PushRecoveryEnv(Env):
                                               dtype),
                         push_resolved_cell=-jnp.ones((), jnp.int32), push_resolved_ok=zero,
                         push_resolved_paper=zero)
-        return State(pipeline_state=ps, obs=self.observation(ps), reward=zero, done=zero,
-                     metrics=metrics, info=info)
+        return State(pipeline_state=ps, obs=self._obs_out(ps, self.observation(ps)),
+                     reward=zero, done=zero, metrics=metrics, info=info)
 
     def step(self, state: State, action) -> State:
         """One policy step: the action's step parameters for ``ticks_per_step`` ticks."""
@@ -457,7 +477,8 @@ class PushRecoveryEnv(Env):
             info.update(push_resolved_cell=jnp.where(resolved, ps.push_cell, -1),
                         push_resolved_ok=(resolved & ~fell_now).astype(dtype),
                         push_resolved_paper=ps.push_paper.astype(dtype))
-        return state.replace(pipeline_state=ps_new, obs=jnp.where(jnp.isfinite(obs), obs, 0.0),
+        obs = self._obs_out(ps_new, jnp.where(jnp.isfinite(obs), obs, 0.0))
+        return state.replace(pipeline_state=ps_new, obs=obs,
                              reward=sum(terms.values()).astype(dtype), done=done.astype(dtype),
                              metrics=metrics, info=info)
 
@@ -503,6 +524,41 @@ class PushRecoveryEnv(Env):
         push = jax.tree.map(lambda n, o: jnp.where(starts, n, o), new, ps.push)
         t_next = jnp.where(starts, ps.t_next_push_s + cfg.push_period_s, ps.t_next_push_s)
         return push, t_next, starts, cell, paper
+
+    def _obs_out(self, ps: PushRecoveryState, obs):
+        """The state's observation as Brax sees it: ``obs`` [25], or the dict of
+        ``privileged_critic`` (non-finite privileged values zeroed)."""
+        if not self.cfg.privileged_critic:  # static
+            return obs
+        priv = self.privileged(ps)
+        priv = jnp.where(jnp.isfinite(priv), priv, 0.0)
+        return {"state": obs, "privileged_state": jnp.concatenate([obs, priv])}
+
+    def privileged(self, ps: PushRecoveryState):
+        """[13] the critic's extra inputs (``PRIVILEGED_NAMES``) of a state."""
+        cfg = self.cfg
+        dtype = ps.log.t_s.dtype
+        pl, log = ps.sim.ctl.planner, ps.log
+        R = rot2d(pl.yaw_rad).astype(dtype)
+        t = ps.sim.ctl.t_s
+        started = ps.push.force_N[0] > 0
+        rel = jnp.radians(ps.push.dir_deg[0])
+        f_H = jnp.where(started, ps.push.force_N[0], 0.0) * jnp.stack([jnp.cos(rel),
+                                                                     jnp.sin(rel)])
+        since = jnp.where(started, jnp.clip(t - ps.push.t_onset_s[0], 0.0, 3.0), 3.0)
+        left = jnp.clip(ps.push.t_onset_s[0] + cfg.push_duration_s - t, 0.0,
+                        cfg.push_duration_s)
+        q = ps.sim.data.qpos[3:7]  # base orientation (w, x, y, z), world from base
+        w, v = q[0], q[1:]
+        g_W = jnp.asarray([0.0, 0.0, -1.0], dtype)
+        # gravity's direction in the base frame: R(q)^T g
+        g_B = g_W + 2.0 * jnp.cross(v, jnp.cross(v, g_W) - w * g_W)
+        return jnp.concatenate([
+            f_H, jnp.stack([since, jnp.where(started, ps.push.force_N[0] * left, 0.0),
+                            ps.t_next_push_s - t]),
+            R.T @ (log.footstep_W - log.footstep_nom_W),
+            jnp.stack([log.eta, log.qp_ok.astype(dtype)]).astype(dtype), g_B.astype(dtype),
+            ps.sim.data.qpos[2:3]]).astype(dtype)
 
     def observation(self, ps: PushRecoveryState):
         """[25] observation (``OBS_NAMES``) of a state."""

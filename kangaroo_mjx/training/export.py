@@ -11,7 +11,8 @@ written over, others such as a README kept): ``policy.msgpack``, ``config.json``
 ``metrics.json`` (iteration, policy steps, training wall time, device, commit and date of the
 checkpoint, and the last iteration's training statistics) and the training curve. The
 checkpoint's layout is ``TrainState``'s: its first leaves are the parameters (policy, value)
-and the normaliser.
+and the normaliser. A run with a privileged critic (``env.privileged_critic``) exports the
+actor with the ``"state"`` part of its normaliser: the policy folder is the same as any other.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ import jax
 import jax.numpy as jnp
 
 from kangaroo_mjx import policy as P
-from kangaroo_mjx.envs.push_recovery import OBS_NAMES
+from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PRIVILEGED_NAMES
 from kangaroo_mjx.training import checkpoint
+from kangaroo_mjx.training.ppo import actor_normalizer, observation_spec
 
 LAST_ROW_KEYS = ("episode_return", "episode_length", "fell_rate", "self_collision_rate",
                  "steps_per_s", "pushes_per_episode")
@@ -42,6 +44,7 @@ def export(run_dir, out_dir) -> pathlib.Path:
       FileNotFoundError: if ``run_dir`` holds no checkpoint or config.json.
       ValueError: if the checkpoint's arrays do not fit the configuration's networks.
     """
+    from brax.training.acme import running_statistics
     from brax.training.agents.ppo import losses as ppo_losses
 
     run_dir, out_dir = pathlib.Path(run_dir), pathlib.Path(out_dir)
@@ -52,15 +55,22 @@ def export(run_dir, out_dir) -> pathlib.Path:
     cfg = json.loads((run_dir / "config.json").read_text())
     blob = flax.serialization.msgpack_restore(path.read_bytes())
     meta = json.loads(blob["meta"])
-    networks = P._networks(len(OBS_NAMES), 3, cfg["ppo"])
-    normalizer, policy_params = P._template(networks, len(OBS_NAMES))
+    obs_size = len(OBS_NAMES)
+    if cfg.get("env", {}).get("privileged_critic", False):  # the trainer's dict observation
+        obs_size = {"state": len(OBS_NAMES),
+                    "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
+    networks = P._networks(obs_size, 3, cfg["ppo"])
+    normalizer = running_statistics.init_state(observation_spec(obs_size))
+    policy_params = networks.policy_network.init(jax.random.PRNGKey(0))
     value_params = networks.value_network.init(jax.random.PRNGKey(0))
     head = (ppo_losses.PPONetworkParams(policy=policy_params, value=value_params), normalizer)
     ref, treedef = jax.tree.flatten(head)
     leaves = [blob["leaves"][k] for k in sorted(blob["leaves"])][:len(ref)]
-    if any(a.shape != jnp.shape(r) for a, r in zip(leaves, ref, strict=True)):
+    if len(leaves) < len(ref) or any(a.shape != jnp.shape(r)
+                                     for a, r in zip(leaves, ref, strict=True)):
         raise ValueError(f"{path}: its first arrays do not fit the networks of config.json")
     params, normalizer = jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
+    normalizer = actor_normalizer(normalizer)  # the policy acts on the actor's observation
     metrics = {k: meta.get(k) for k in ("iteration", "env_steps", "wall_s", "device", "commit",
                                         "date")}
     metrics["run"] = run_dir.name

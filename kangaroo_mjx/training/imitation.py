@@ -82,7 +82,7 @@ def gather(env, drive, teacher, key, n_envs: int, n_steps: int, noise: float):
 
     def one(carry, k):
         st, ended = carry
-        obs = st.obs
+        obs = st.obs["state"] if isinstance(st.obs, dict) else st.obs  # privileged critic
         a = jnp.clip(drive(obs) + noise * jax.random.normal(k, (n_envs, 3), obs.dtype),
                      -1.0, 1.0)
         nst = env.step(st, a)

@@ -238,7 +238,7 @@ class _TrainingEnv:
         info["steps"] = jnp.where(done, 0.0, nstate.info["steps"])
         return nstate.replace(pipeline_state=jax.tree.map(pick, fresh.pipeline_state,
                                                           nstate.pipeline_state),
-                              obs=pick(fresh.obs, nstate.obs), info=info)
+                              obs=jax.tree.map(pick, fresh.obs, nstate.obs), info=info)
 
     def step(self, state, action):
         return self._step(state, action)
@@ -272,10 +272,15 @@ class PPOTrainer:
         self._replicate = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
         self.env = _TrainingEnv(env, episode_length, env.sim.m.nv if nv is None else nv)
         normalize = observation_normalizer(cfg.normalize_observations, cfg.obs_clip_std)
+        # a dict observation (``privileged_critic``): the actor reads "state", the critic
+        # "privileged_state" (Brax's obs keys)
+        self.privileged = isinstance(env.observation_size, dict)
+        keys = (dict(policy_obs_key="state", value_obs_key="privileged_state")
+                if self.privileged else {})
         self.networks = ppo_networks.make_ppo_networks(
             env.observation_size, env.action_size, preprocess_observations_fn=normalize,
             policy_hidden_layer_sizes=tuple(cfg.policy_hidden_layer_sizes),
-            value_hidden_layer_sizes=tuple(cfg.value_hidden_layer_sizes))
+            value_hidden_layer_sizes=tuple(cfg.value_hidden_layer_sizes), **keys)
         self.make_policy = ppo_networks.make_inference_fn(self.networks)
         self.optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
                                      optax.adam(cfg.learning_rate))
@@ -304,8 +309,7 @@ class PPOTrainer:
         """A fresh run: initial parameters, normaliser, optimiser, environments."""
         key = jax.random.PRNGKey(self.cfg.seed) if key is None else key
         k_pol, k_val, k_env, k_next = jax.random.split(key, 4)
-        obs_size = self.env.observation_size
-        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
+        normalizer = running_statistics.init_state(observation_spec(self.env.observation_size))
         params = ppo_losses.PPONetworkParams(
             policy=initial_policy_params(self.networks.policy_network.init(k_pol),
                                          self.cfg.init_action_std, self.cfg.init_mean_scale),
@@ -325,7 +329,8 @@ class PPOTrainer:
         return jax.jit(self.env.reset, out_shardings=self._shard)(keys)
 
     def policy(self, ts: TrainState, deterministic: bool = True):
-        """The policy ``obs -> (action, extras)`` of a train state."""
+        """The policy ``obs -> (action, extras)`` of a train state (``obs`` as the environment
+        gives it: with a privileged critic, the dict)."""
         return self.make_policy((ts.normalizer, ts.params.policy), deterministic=deterministic)
 
     # ------------------------------------------------------------------ one iteration
@@ -403,7 +408,7 @@ class PPOTrainer:
         d = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), data)  # time-major [T, B, ...]
         value = functools.partial(self.networks.value_network.apply, normalizer, old.value)
         baseline = value(d.observation)
-        bootstrap = value(d.next_observation[-1])
+        bootstrap = value(jax.tree.map(lambda x: x[-1], d.next_observation))
         truncation = d.extras["state_extras"]["truncation"]
         vs, _ = ppo_losses.compute_gae(
             truncation=truncation, termination=(1 - d.discount) * (1 - truncation),
@@ -444,6 +449,23 @@ def _unroll_metrics(data: types.Transition) -> dict:
     if "pushes" in em:
         out["pushes_per_episode"] = jnp.sum(em["pushes"] * done) / ended
     return out
+
+
+def observation_spec(observation_size):
+    """Brax's spec of the observations: one array, or a dict of them (privileged critic)."""
+    if isinstance(observation_size, dict):
+        return {k: specs.Array((n,), jnp.float32) for k, n in observation_size.items()}
+    return specs.Array((observation_size,), jnp.float32)
+
+
+def actor_normalizer(normalizer):
+    """The actor's part of the observation normaliser (a policy folder's): the normaliser
+    itself, or its ``"state"`` entry where the observation is a dict (privileged critic)."""
+    if isinstance(normalizer.mean, dict):
+        return running_statistics.RunningStatisticsState(
+            count=normalizer.count, mean=normalizer.mean["state"],
+            summed_variance=normalizer.summed_variance["state"], std=normalizer.std["state"])
+    return normalizer
 
 
 def _with_levels(env_state, levels_N):

@@ -328,9 +328,13 @@ def start_from_policy(trainer, ts, cfg: dict):
 
     Raises:
       ValueError: if the folder is not a policy, or was made for other networks, another
-        controller mode or other controller settings than ``cfg``'s.
+        controller mode or other controller settings than ``cfg``'s, or the run has a
+        privileged critic (whose normaliser a policy folder cannot start).
     """
     path = cfg["ppo"]["init_policy"]
+    if trainer.privileged:
+        raise ValueError("ppo.init_policy cannot start a run with env.privileged_critic = true: "
+                         "the policy folder holds no statistics of the critic's inputs")
     try:
         pol = Policy.load(path)
     except FileNotFoundError as e:
