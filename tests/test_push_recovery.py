@@ -337,6 +337,17 @@ def test_push_levels_move_toward_the_target_survival():
     np.testing.assert_allclose(np.asarray(new), want, rtol=1e-6)
     assert list(np.asarray(n)[:4]) == [4, 2, 4, 0] and float(jnp.sum(n)) == 10
     np.testing.assert_allclose(np.asarray(rate)[:3], [0.75, 0.0, 1.0])
+    # the trainer's step: the same update where the episodes have settled, none before
+    from kangaroo_mjx.training.ppo import curriculum_step
+    extras = dict(push_resolved_cell=jnp.asarray(cells), push_resolved_ok=jnp.asarray(ok),
+                  push_resolved_paper=jnp.asarray(paper))
+    moved, m = curriculum_step(cfg, levels, extras, jnp.asarray(True))
+    np.testing.assert_allclose(np.asarray(moved), want, rtol=1e-6)
+    assert float(m["push_success_paper"]) == 0.0 and float(m["pushes_resolved_paper"]) == 2
+    assert float(m["push_success_curriculum"]) == pytest.approx(7 / 10)
+    waited, m = curriculum_step(cfg, levels, extras, jnp.asarray(False))
+    np.testing.assert_array_equal(np.asarray(waited), np.asarray(levels))
+    assert float(m["curriculum_settled"]) == 0.0
 
 
 def test_curriculum_draws_from_the_level_and_resolves_each_push_once(env, fns, monkeypatch):
@@ -347,6 +358,7 @@ def test_curriculum_draws_from_the_level_and_resolves_each_push_once(env, fns, m
     cfg = CFG.replace(push_curriculum=True, curriculum_paper_share=0.0, push_period_s=0.1,
                       first_push_min_s=0.0, first_push_window_s=0.01, colli_ends_episode=False)
     e = PushRecoveryEnv(env.sim, env.bank, cfg)
+    assert e.curriculum_settle_steps == 10  # two push periods of 0.1 s at 20 ms
     st = e.reset(jax.random.PRNGKey(2))
     assert st.info["push_level_N"].shape == (N_CELLS,)
     st.info["push_level_N"] = jnp.full((N_CELLS,), 700.0)

@@ -67,7 +67,9 @@ paper's ``U(push_force_min_N, push_force_max_N)``. A push is resolved on the ste
 robot falls (failed) or where the next push starts without a fall (survived); the step reports
 it in ``State.info`` (``push_resolved_cell``, ``push_resolved_ok``, ``push_resolved_paper``)
 and the trainer moves each level after an iteration toward the force that the policy survives
-with probability ``curriculum_target`` (``update_push_levels``).
+with probability ``curriculum_target`` (``update_push_levels``), once the oldest episode has
+run ``curriculum_settle_steps`` (before, the falls, resolved sooner, would outweigh the
+survivals).
 
 Resets cost nothing: ``reset`` draws an entry of a ``state_bank.StateBank`` (walking states
 recorded once from the baseline controller) and the first push time.
@@ -385,6 +387,14 @@ class PushRecoveryEnv(Env):
         self._n_preview = pc.n_preview_steps
 
     # ------------------------------------------------------------------ brax interface
+    @property
+    def curriculum_settle_steps(self) -> int:
+        """Policy steps (two push periods) that the oldest episode must have run before the
+        trainer moves the curriculum's levels: a fall resolves its push within about a second,
+        a survival only when the next push starts, so while every episode is young (a fresh
+        start or a compact resume) the resolved pushes are mostly falls."""
+        return math.ceil(2 * self.cfg.push_period_s / (self.cfg.ticks_per_step * self.sim.dt_s))
+
     @property
     def observation_size(self):
         """25 (``OBS_NAMES``), or with ``privileged_critic`` the sizes of the dict's entries."""

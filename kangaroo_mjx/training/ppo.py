@@ -293,6 +293,7 @@ class PPOTrainer:
                                                        has_aux=True)
         env_cfg = getattr(env, "cfg", None)
         self.curriculum = env_cfg if getattr(env_cfg, "push_curriculum", False) else None
+        self._settle_steps = int(getattr(env, "curriculum_settle_steps", 0))
         self._extra_fields = ("truncation", "episode_metrics", "episode_done") + (
             CURRICULUM_INFO[1:] if self.curriculum is not None else ())
         self.iteration = jax.jit(self._iteration)
@@ -387,8 +388,11 @@ class PPOTrainer:
         metrics.update(self._diagnostics(ts.params, params, normalizer, data))
         levels = ts.push_level_N
         if self.curriculum is not None:
+            # while every episode is younger than the settling time (after a fresh start or
+            # a compact resume), the falls resolve before the survivals: the levels wait
+            settled = jnp.max(ts.env_state.info["steps"]) >= self._settle_steps
             levels, m_cur = curriculum_step(self.curriculum, levels,
-                                            data.extras["state_extras"])
+                                            data.extras["state_extras"], settled)
             metrics.update(m_cur)
             env_state = _with_levels(env_state, levels)
         new = TrainState(params=params, normalizer=normalizer, opt_state=opt_state,
@@ -476,17 +480,19 @@ def _with_levels(env_state, levels_N):
     return env_state.replace(info=info)
 
 
-def curriculum_step(env_cfg, levels_N, state_extras: dict):
+def curriculum_step(env_cfg, levels_N, state_extras: dict, settled=True):
     """The push curriculum's update from one iteration's unrolls (``update_push_levels``):
-    (new levels [C] [N], metrics). The metrics: the survival rate of the resolved pushes from
-    the paper's range (``push_success_paper``) and of the curriculum's
-    (``push_success_curriculum``), their counts, the mean level, and per cell (``cell/<name>/``
-    + ``level_N``, ``pushes``, ``success``; ``CELL_NAMES``) the new level, the curriculum
-    pushes it resolved and their survival rate (NaN where none)."""
+    (new levels [C] [N], metrics); the levels stay where ``settled`` [] is False. The metrics:
+    the survival rate of the resolved pushes from the paper's range (``push_success_paper``)
+    and of the curriculum's (``push_success_curriculum``), their counts, the mean level,
+    whether the levels moved (``curriculum_settled``), and per cell (``cell/<name>/`` +
+    ``level_N``, ``pushes``, ``success``; ``CELL_NAMES``) the new level, the curriculum pushes
+    it resolved and their survival rate (NaN where none)."""
     cells = state_extras["push_resolved_cell"]
     ok = state_extras["push_resolved_ok"]
     paper = state_extras["push_resolved_paper"]
     new, n, rate = update_push_levels(env_cfg, levels_N, cells, ok, paper)
+    new = jnp.where(settled, new, levels_N)
     resolved = (cells >= 0).astype(jnp.float32)
     is_paper = resolved * (paper > 0.5)
     n_paper, n_cur = jnp.sum(is_paper), jnp.sum(resolved - is_paper)
@@ -494,7 +500,8 @@ def curriculum_step(env_cfg, levels_N, state_extras: dict):
            "push_success_paper": jnp.sum(is_paper * ok) / jnp.maximum(n_paper, 1.0),
            "push_success_curriculum": jnp.sum((resolved - is_paper) * ok)
            / jnp.maximum(n_cur, 1.0),
-           "push_level_mean_N": jnp.mean(new)}
+           "push_level_mean_N": jnp.mean(new),
+           "curriculum_settled": jnp.asarray(settled, jnp.float32)}
     for i, name in enumerate(CELL_NAMES):
         out[f"cell/{name}/level_N"] = new[i]
         out[f"cell/{name}/pushes"] = n[i]
