@@ -20,7 +20,12 @@ Differences from Brax's loop, on purpose:
     episode ended, instead of restoring each lane's first state: every episode starts from a new
     bank entry and first-push time;
   - ``TrainState`` holds everything a resume needs: parameters, normaliser, optimiser state,
-    environment states, the random key, the iteration and step counters.
+    environment states, the random key, the iteration and step counters, and the push
+    curriculum's levels (``curriculum_step``, an environment with ``push_curriculum``: the
+    resolved pushes of an iteration's unrolls move them, and every environment draws from
+    them in the next);
+  - an environment whose observation is a dict (``privileged_critic``) gets Brax's obs keys:
+    the actor reads ``"state"``, the critic ``"privileged_state"``.
 
 Several devices (GPUs, or CPU devices under
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N``, of one process or of several joined by
