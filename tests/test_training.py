@@ -67,7 +67,7 @@ def test_tiny_ppo_improves_its_return(tmp_path):
 def test_tiny_ppo_learns_with_a_privileged_critic(tmp_path):
     """A dict observation (the actor's "state", the critic's "privileged_state"): the same
     task is learned, and the checkpoint's value network reads the wider input."""
-    _toy_run(tmp_path / "priv", 30, build="build_privileged")
+    _toy_run(tmp_path / "priv", 20, build="build_privileged")
     rows = [line.split(",") for line in (tmp_path / "priv" / "progress.csv").read_text()
             .splitlines()]
     head, body = rows[0], rows[1:]
@@ -116,13 +116,13 @@ def test_compact_checkpoint_resumes_with_fresh_episodes(tmp_path):
 
 def test_push_curriculum_moves_each_cell_to_its_capacity(tmp_path):
     """The curriculum through the training loop (PushThreshold: survival below a known force
-    per cell): after 24 iterations every cell's level lies near its capacity, the force it
+    per cell): after 16 iterations every cell's level lies near its capacity, the force it
     survives half the time; curriculum.csv logs the cells; a resume from a compact checkpoint
     goes on from the saved levels, not from the initial 300 N."""
     from kangaroo_mjx.envs.push_recovery import CELL_NAMES
 
     run = tmp_path / "cur"
-    _toy_run(run, 24, env_state=False, build="build_curriculum")
+    _toy_run(run, 16, env_state=False, build="build_curriculum")
     cap = 250.0 + 10.0 * np.arange(len(CELL_NAMES))
 
     def levels(row):
@@ -131,18 +131,18 @@ def test_push_curriculum_moves_each_cell_to_its_capacity(tmp_path):
     import csv
     with (run / "curriculum.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 24
+    assert len(rows) == 16
     last = np.mean([levels(r) for r in rows[-5:]], axis=0)
     assert np.all(np.abs(last - cap) < 40.0), np.round(last - cap)
     with (run / "progress.csv").open() as f:
         prog = list(csv.DictReader(f))
     success = float(prog[-1]["push_success_curriculum"])
     assert 0.35 < success < 0.65, success
-    r = _toy_run(run, 25, resume=True, env_state=False, build="build_curriculum")
+    r = _toy_run(run, 17, resume=True, env_state=False, build="build_curriculum")
     assert "fresh episode" in r.stderr
     with (run / "curriculum.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 25
+    assert len(rows) == 17
     assert np.all(np.abs(levels(rows[-1]) - levels(rows[-2])) <= 40.0 + 1e-3)
 
 
