@@ -319,3 +319,29 @@ def test_ppo_diagnostics_against_their_definitions():
     pol["params"][last]["bias"] = pol["params"][last]["bias"].at[0].add(5.0)  # the mean
     moved = trainer._diagnostics(ts.params, ts.params.replace(policy=pol), ts.normalizer, data)
     assert float(moved["clip_fraction"]) > 0.9, moved
+
+
+def test_critic_warmup_leaves_the_actor_where_it_was():
+    """``critic_warmup_iterations``: the first iterations move the critic alone (the actor's
+    parameters stay bit for bit), the next ones both."""
+    import jax
+    from toy_envs import HalfTarget
+
+    from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
+
+    cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in TOY.items()},
+                    critic_warmup_iterations=2)
+    trainer = PPOTrainer(HalfTarget(), cfg, episode_length=10, nv=1)
+    ts0 = trainer.init()
+    ts, out = ts0, []
+    for _ in range(3):
+        ts, m = trainer.iteration(ts)
+        same_actor = all(np.array_equal(a, b) for a, b in zip(
+            jax.tree.leaves(ts.params.policy), jax.tree.leaves(ts0.params.policy),
+            strict=True))
+        same_critic = all(np.array_equal(a, b) for a, b in zip(
+            jax.tree.leaves(ts.params.value), jax.tree.leaves(ts0.params.value), strict=True))
+        out.append((same_actor, same_critic, float(m["actor_updated"])))
+    assert out == [(True, False, 0.0), (True, False, 0.0), (False, False, 1.0)]
+    with pytest.raises(ValueError, match="critic_warmup_iterations"):
+        PPOConfig(critic_warmup_iterations=-1)

@@ -146,6 +146,10 @@ class PPOConfig:
     # a policy folder (``policy.save_policy``, e.g. from ``training.imitation``) whose actor and
     # observation normaliser start the run instead (``train.start_from_policy``); "" = none
     init_policy: str = ""
+    # the first iterations update the critic alone (the actor's parameters stay; its Adam
+    # moments do follow its gradients): a critic that starts cold under a good actor, e.g.
+    # one from init_policy, first learns that actor's values
+    critic_warmup_iterations: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -166,6 +170,7 @@ class PPOConfig:
         check_range("obs_clip_std", self.obs_clip_std, 0.0, 1e6)
         check_range("init_action_std", self.init_action_std, 0.01, 2.0)
         check_range("init_mean_scale", self.init_mean_scale, 0.0, 1.0)
+        check_int("critic_warmup_iterations", self.critic_warmup_iterations, 0, 10**6)
         if not isinstance(self.init_policy, str):
             raise ValueError(f"init_policy must be a policy folder's path (a string) or '', "
                              f"got {self.init_policy!r}")
@@ -340,14 +345,17 @@ class PPOTrainer:
         return self.make_policy((ts.normalizer, ts.params.policy), deterministic=deterministic)
 
     # ------------------------------------------------------------------ one iteration
-    def _minibatch(self, carry, data, normalizer):
+    def _minibatch(self, carry, data, normalizer, actor_on):
         opt_state, params, key = carry
         key, k_loss = jax.random.split(key)
         (_, metrics), grads = self._loss_and_grad(params, normalizer, data, k_loss)
         updates, opt_state = self.optimizer.update(grads, opt_state)
+        # critic warm-up: the actor's step is zero
+        updates = updates.replace(policy=jax.tree.map(
+            lambda u: jnp.where(actor_on, u, jnp.zeros_like(u)), updates.policy))
         return (opt_state, optax.apply_updates(params, updates), key), metrics
 
-    def _sgd_pass(self, carry, _, data, normalizer):
+    def _sgd_pass(self, carry, _, data, normalizer, actor_on):
         opt_state, params, key = carry
         key, k_perm, k_grad = jax.random.split(key, 3)
         n_mb = self.cfg.num_minibatches
@@ -357,7 +365,7 @@ class PPOTrainer:
             return jnp.reshape(x, (n_mb, -1) + x.shape[1:])
 
         (opt_state, params, _), metrics = jax.lax.scan(
-            functools.partial(self._minibatch, normalizer=normalizer),
+            functools.partial(self._minibatch, normalizer=normalizer, actor_on=actor_on),
             (opt_state, params, k_grad), jax.tree.map(shuffle, data), length=n_mb)
         return (opt_state, params, key), metrics
 
@@ -385,10 +393,13 @@ class PPOTrainer:
         data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
         data = jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), data)
         normalizer = running_statistics.update(ts.normalizer, data.observation)
+        actor_on = ts.iteration >= cfg.critic_warmup_iterations
         (opt_state, params, _), losses = jax.lax.scan(
-            functools.partial(self._sgd_pass, data=data, normalizer=normalizer),
+            functools.partial(self._sgd_pass, data=data, normalizer=normalizer,
+                              actor_on=actor_on),
             (ts.opt_state, ts.params, k_sgd), None, length=cfg.num_updates_per_batch)
         metrics = {k: jnp.mean(v) for k, v in losses.items()}
+        metrics["actor_updated"] = actor_on.astype(jnp.float32)
         metrics.update(_unroll_metrics(data))
         metrics.update(self._diagnostics(ts.params, params, normalizer, data))
         levels = ts.push_level_N

@@ -219,7 +219,7 @@ CSV_KEYS = ("iteration", "env_steps", "wall_s", "steps_per_s", "episode_return",
             "entropy_loss", "kl_mean", "policy_dist_mean_std", "explained_variance",
             "clip_fraction", "touches_per_episode", "push_success_paper",
             "push_success_curriculum", "pushes_resolved_paper", "pushes_resolved_curriculum",
-            "push_level_mean_N", "curriculum_settled")
+            "push_level_mean_N", "curriculum_settled", "actor_updated")
 # the push curriculum's cells, one row per iteration (DIR/curriculum.csv)
 CELL_KEYS = ("iteration", "env_steps") + tuple(
     f"cell/{name}/{k}" for name in CELL_NAMES for k in ("level_N", "pushes", "success"))
