@@ -85,8 +85,12 @@ def rescored(res: dict, rows: np.ndarray, sched, files, bounds) -> dict:
     scoring."""
     trials = H.trial_summary(rows, res["records"]["baseline"], res["records"]["grid"], sched)
     return dict(res, trials=trials, summary=H.summarize(trials),
-                per_file={f: H.summarize(trials[bounds[i]:bounds[i + 1]])
-                          for i, f in enumerate(files)})
+                per_file=per_file(trials, files, bounds))
+
+
+def per_file(trials: list[dict], files, bounds) -> dict:
+    """The summary of each trials file's part of ``trials`` (``bounds``: their offsets)."""
+    return {f: H.summarize(trials[bounds[i]:bounds[i + 1]]) for i, f in enumerate(files)}
 
 
 def main(argv=None) -> int:
@@ -161,8 +165,7 @@ def main(argv=None) -> int:
                    key=key, variant=name, wall_s=time.perf_counter() - t0, batch=batch,
                    grid=[dict(theta_deg=t, f_hz=f, r=r) for t, f, r in sched],
                    trials=res["trials"], summary=res["summary"], setup=setup.to_dict(),
-                   per_file={f: H.summarize(res["trials"][bounds[i]:bounds[i + 1]])
-                             for i, f in enumerate(files)},
+                   per_file=per_file(res["trials"], files, bounds),
                    records=res["records"])
         write_json_atomic(path, out)
         add_rows(name, out)

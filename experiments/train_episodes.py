@@ -75,7 +75,7 @@ from scipy.stats import wilcoxon
 from experiments.common import choice_list, float_list, run_info, setup_logging
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.cpu_batch import cpu_group_size, group_vmap
-from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv
+from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv, actor_observation
 from kangaroo_mjx.envs.state_bank import StateBank, record_bank
 from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
 from kangaroo_mjx.region_rule import CaptureRegionRule
@@ -135,7 +135,7 @@ def run_episodes(env, act, keys, n_steps: int, chunk: int = 50, label: str = "",
     def one_step(carry, _):
         st, alive, end, contact, pushes, k = carry
         alive = alive & (k < n_steps)  # the last chunk may run past the episodes' length
-        obs = st.obs["state"] if isinstance(st.obs, dict) else st.obs  # privileged critic
+        obs = actor_observation(st.obs)
         nst = env.step(st, act(obs))
         pushes = pushes + jnp.where(alive, nst.metrics["pushes"], 0.0)
         coll = nst.pipeline_state.sim.self_collision

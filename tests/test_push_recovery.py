@@ -391,8 +391,9 @@ def test_curriculum_draws_from_the_level_and_resolves_each_push_once(env, fns, m
 
 def test_privileged_inputs_against_mujoco_and_the_push(env, rollout):
     """The critic's extra inputs on rollout states: gravity in the base frame against MuJoCo's
-    quaternion-to-matrix, the base height, and the push terms by hand for a push 30 ms into
-    its 0.1 s; the dict observation of ``privileged_critic`` holds the actor's 25 first."""
+    quaternion-to-matrix of the base body's orientation, the base height, and the push terms
+    by hand for a push 30 ms into its 0.1 s; the dict observation of ``privileged_critic``
+    holds the actor's 25 first."""
     import mujoco
 
     states, _ = rollout
@@ -401,7 +402,7 @@ def test_privileged_inputs_against_mujoco_and_the_push(env, rollout):
         priv = np.asarray(env.privileged(ps))
         assert priv.shape == (len(PRIVILEGED_NAMES),)
         R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, np.asarray(ps.sim.data.qpos[3:7], np.float64))
+        mujoco.mju_quat2Mat(R, np.asarray(ps.sim.data.xquat[env.sim.base_body], np.float64))
         g_B = R.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
         i = PRIVILEGED_NAMES.index("gravity_x_B")
         np.testing.assert_allclose(priv[i:i + 3], g_B, atol=1e-5)

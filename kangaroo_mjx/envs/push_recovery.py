@@ -89,7 +89,7 @@ from kangaroo_mjx.envs.pushes import PUSH_POINTS, Pushes
 from kangaroo_mjx.envs.state_bank import StateBank
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.frames import rot2d
-from kangaroo_mjx.validation import check_choice, check_int, check_range
+from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_range
 
 OBS_NAMES = (
     "swing_left", "in_ss", "xi_err_x_H", "xi_err_y_H", "xi_step_x_H", "xi_step_y_H", "T_rem_s",
@@ -108,8 +108,8 @@ PRIVILEGED_NAMES = (
     "push_x_H_N", "push_y_H_N", "t_since_push_s", "impulse_left_Ns", "t_to_next_push_s",
     "footstep_adapt_x_H", "footstep_adapt_y_H", "eta", "qp_ok", "gravity_x_B", "gravity_y_B",
     "gravity_z_B", "base_z")
-CURRICULUM_INFO = ("push_level_N", "push_resolved_cell", "push_resolved_ok",
-                   "push_resolved_paper")
+# what a step reports of the push it resolved (``State.info``; the trainer's extra fields)
+RESOLVED_INFO = ("push_resolved_cell", "push_resolved_ok", "push_resolved_paper")
 DCM_ERRORS = ("terminal", "residual")
 
 
@@ -210,18 +210,12 @@ class PushRecoveryConfig:
         check_choice("dcm_error", self.dcm_error, DCM_ERRORS)
         check_range("dcm_residual_clip_m", self.dcm_residual_clip_m, 0.0, 100.0, lo_open=True,
                     unit="m")
-        if not isinstance(self.colli_ends_episode, bool):
-            raise ValueError(f"colli_ends_episode must be true or false, got "
-                             f"{self.colli_ends_episode!r}")
+        check_bool("colli_ends_episode", self.colli_ends_episode)
         if self.first_push_window_s is not None:
             check_range("first_push_window_s", self.first_push_window_s, 0.0, 60.0, unit="s")
         check_choice("push_point", self.push_point, PUSH_POINTS)
-        if not isinstance(self.privileged_critic, bool):
-            raise ValueError(f"privileged_critic must be true or false, got "
-                             f"{self.privileged_critic!r}")
-        if not isinstance(self.push_curriculum, bool):
-            raise ValueError(f"push_curriculum must be true or false, got "
-                             f"{self.push_curriculum!r}")
+        check_bool("privileged_critic", self.privileged_critic)
+        check_bool("push_curriculum", self.push_curriculum)
         check_range("curriculum_target", self.curriculum_target, 0.0, 1.0, lo_open=True,
                     hi_open=True)
         check_range("curriculum_paper_share", self.curriculum_paper_share, 0.0, 1.0)
@@ -346,6 +340,20 @@ def update_push_levels(cfg: PushRecoveryConfig, levels_N, cells, ok, paper):
     return new, n, rate
 
 
+def observation_size(privileged_critic: bool):
+    """25 (``OBS_NAMES``), or with a privileged critic the sizes of the dict's entries."""
+    if privileged_critic:
+        return {"state": len(OBS_NAMES),
+                "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
+    return len(OBS_NAMES)
+
+
+def actor_observation(obs):
+    """The actor's observation [..., 25] of an environment state's ``obs`` (the ``"state"``
+    entry where a privileged critic makes it a dict)."""
+    return obs["state"] if isinstance(obs, dict) else obs
+
+
 def cost_fall(fell_now):
     """1 on the step where the robot falls (the penalty's weight is in the config)."""
     return fell_now.astype(jnp.result_type(float))
@@ -397,11 +405,8 @@ class PushRecoveryEnv(Env):
 
     @property
     def observation_size(self):
-        """25 (``OBS_NAMES``), or with ``privileged_critic`` the sizes of the dict's entries."""
-        if self.cfg.privileged_critic:
-            return {"state": len(OBS_NAMES),
-                    "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
-        return len(OBS_NAMES)
+        """``observation_size(cfg.privileged_critic)``."""
+        return observation_size(self.cfg.privileged_critic)
 
     @property
     def action_size(self) -> int:
@@ -558,11 +563,8 @@ class PushRecoveryEnv(Env):
         since = jnp.where(started, jnp.clip(t - ps.push.t_onset_s[0], 0.0, 3.0), 3.0)
         left = jnp.clip(ps.push.t_onset_s[0] + cfg.push_duration_s - t, 0.0,
                         cfg.push_duration_s)
-        q = ps.sim.data.qpos[3:7]  # base orientation (w, x, y, z), world from base
-        w, v = q[0], q[1:]
-        g_W = jnp.asarray([0.0, 0.0, -1.0], dtype)
-        # gravity's direction in the base frame: R(q)^T g
-        g_B = g_W + 2.0 * jnp.cross(v, jnp.cross(v, g_W) - w * g_W)
+        # gravity's direction in the base frame: R_WB^T (0, 0, -1), minus R_WB's last row
+        g_B = -jnp.reshape(ps.sim.data.xmat[self.sim.base_body], (3, 3))[2]
         return jnp.concatenate([
             f_H, jnp.stack([since, jnp.where(started, ps.push.force_N[0] * left, 0.0),
                             ps.t_next_push_s - t]),

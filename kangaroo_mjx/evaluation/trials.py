@@ -31,6 +31,7 @@ import numpy as np
 
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.controller import PARAMETRISED_MODES, StepSchedule
+from kangaroo_mjx.envs.push_recovery import QUARTERS
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco_batch
 from kangaroo_mjx.evaluation.metrics import summarize
@@ -39,7 +40,6 @@ from kangaroo_mjx.policy import PolicyDriver
 COLUMNS = ("force_N", "direction_deg", "onset_s")
 TRIAL_KEYS = ("force_N", "direction_deg", "onset_s", "quarter", "side", "recovered", "fell",
               "fall_time_s", "self_collision", "recovery_time_s")
-QUARTERS = ("DS1", "DS2", "SS1", "SS2")
 SIDES = ("stance", "swing", "sagittal")  # side_at
 RANGES = dict(force_N=(0.0, 5000.0, "N"), direction_deg=(-360.0, 360.0, "deg"),
               onset_s=(0.0, 120.0, "s"))

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from kangaroo_mjx import policy as P
-from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PRIVILEGED_NAMES
+from kangaroo_mjx.envs.push_recovery import observation_size
 from kangaroo_mjx.training import checkpoint
 from kangaroo_mjx.training.ppo import actor_normalizer, observation_spec
 
@@ -55,10 +55,7 @@ def export(run_dir, out_dir) -> pathlib.Path:
     cfg = json.loads((run_dir / "config.json").read_text())
     blob = flax.serialization.msgpack_restore(path.read_bytes())
     meta = json.loads(blob["meta"])
-    obs_size = len(OBS_NAMES)
-    if cfg.get("env", {}).get("privileged_critic", False):  # the trainer's dict observation
-        obs_size = {"state": len(OBS_NAMES),
-                    "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
+    obs_size = observation_size(cfg.get("env", {}).get("privileged_critic", False))
     networks = P._networks(obs_size, 3, cfg["ppo"])
     normalizer = running_statistics.init_state(observation_spec(obs_size))
     policy_params = networks.policy_network.init(jax.random.PRNGKey(0))

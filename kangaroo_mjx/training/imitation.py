@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from kangaroo_mjx.envs.push_recovery import actor_observation
 from kangaroo_mjx.policy import save_policy
 from kangaroo_mjx.region_rule import CaptureRegionRule
 from kangaroo_mjx.results_io import write_json_atomic
@@ -82,7 +83,7 @@ def gather(env, drive, teacher, key, n_envs: int, n_steps: int, noise: float):
 
     def one(carry, k):
         st, ended = carry
-        obs = st.obs["state"] if isinstance(st.obs, dict) else st.obs  # privileged critic
+        obs = actor_observation(st.obs)
         a = jnp.clip(drive(obs) + noise * jax.random.normal(k, (n_envs, 3), obs.dtype),
                      -1.0, 1.0)
         nst = env.step(st, a)

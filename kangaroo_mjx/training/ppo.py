@@ -52,6 +52,7 @@ import numpy as np
 import optax
 from brax.envs.wrappers.training import EpisodeWrapper
 from brax.training import acting, gradients, types
+from brax.training import networks as brax_networks
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
@@ -60,8 +61,8 @@ from flax import struct
 from kangaroo_mjx.cpu_batch import group_vmap
 from kangaroo_mjx.envs.push_recovery import (
     CELL_NAMES,
-    CURRICULUM_INFO,
     N_CELLS,
+    RESOLVED_INFO,
     update_push_levels,
 )
 from kangaroo_mjx.training import jax_compat
@@ -305,7 +306,7 @@ class PPOTrainer:
         self.curriculum = env_cfg if getattr(env_cfg, "push_curriculum", False) else None
         self._settle_steps = int(getattr(env, "curriculum_settle_steps", 0))
         self._extra_fields = ("truncation", "episode_metrics", "episode_done") + (
-            CURRICULUM_INFO[1:] if self.curriculum is not None else ())
+            RESOLVED_INFO if self.curriculum is not None else ())
         self.iteration = jax.jit(self._iteration)
 
     def place(self, ts: TrainState) -> TrainState:
@@ -409,8 +410,7 @@ class PPOTrainer:
             settled = jnp.max(ts.env_state.info["steps"]) >= self._settle_steps
             levels, m_cur = curriculum_step(self.curriculum, levels,
                                             data.extras["state_extras"], settled)
-            metrics.update(m_cur)
-            env_state = _with_levels(env_state, levels)
+            metrics.update(m_cur)  # (the next iteration hands the levels to the envs)
         new = TrainState(params=params, normalizer=normalizer, opt_state=opt_state,
                          env_state=env_state, key=k_next, iteration=ts.iteration + 1,
                          env_steps=ts.env_steps + cfg.steps_per_iteration,
@@ -480,11 +480,10 @@ def observation_spec(observation_size):
 
 def actor_normalizer(normalizer):
     """The actor's part of the observation normaliser (a policy folder's): the normaliser
-    itself, or its ``"state"`` entry where the observation is a dict (privileged critic)."""
+    itself, or its ``"state"`` entry where the observation is a dict (privileged critic;
+    Brax's ``normalizer_select``, as its policy network reads it)."""
     if isinstance(normalizer.mean, dict):
-        return running_statistics.RunningStatisticsState(
-            count=normalizer.count, mean=normalizer.mean["state"],
-            summed_variance=normalizer.summed_variance["state"], std=normalizer.std["state"])
+        return brax_networks.normalizer_select(normalizer, "state")
     return normalizer
 
 
