@@ -514,7 +514,7 @@ def main(argv=None) -> int:
             ("rl", sim_rl, lambda obs: jnp.clip(pol.act(obs), -1.0, 1.0))):
         if name not in a.methods:
             continue
-        env = PushRecoveryEnv(sim, bank, cfg)
+        env = PushRecoveryEnv(sim, bank, cfg, pol.setup.rule)
         r = run_episodes(env, act, keys, n_steps, label=name, end_at=a.end_at,
                          compact=False if a.no_compact else None)
         out[name] = summarize(r, n_steps, dt_step)

@@ -36,6 +36,9 @@ episode, the first push within one gait cycle (0.1-0.725 s) of the reset, and a 
 curriculum per phase quarter and direction that holds each cell's survival near 50 %, a fifth
 of the pushes kept in the paper's 200-400 N (``env.push_curriculum``), and a critic that
 also sees the push, the timing and the base's tilt (``env.privileged_critic``).
+``learn_residual``: ``learn`` with the action a correction added to the capture-region
+rule's (``env.action_mode = "rule_residual"``; the rule's settings are the ``rule``
+section), so that PPO starts from the rule on the same controller.
 
 **Overrides** (``apply_overrides``, every command line's ``--set``): ``SECTION.KEY=VALUE``,
 with ``SECTION.KEY.SUBKEY=VALUE`` for a nested config (``wbc.solver.max_iter=60``), the value
@@ -91,12 +94,18 @@ def learn_overrides(info: RobotInfo) -> tuple[str, ...]:
     return capacity_overrides(info) + LEARN_ENV
 
 
+def learn_residual_overrides(info: RobotInfo) -> tuple[str, ...]:
+    """The ``learn_residual`` preset (module docstring): ``learn`` acting around the rule."""
+    return learn_overrides(info) + ('env.action_mode="rule_residual"',)
+
+
 # a preset's overrides, or a function of the robot's figures that gives them
 PRESETS: dict[str, Any] = {
     "default": (),
     "paper": ("env.controller_mode=\"parametrised\"", "wbc.leg_clear_m=null"),
     "capacity": capacity_overrides,
     "learn": learn_overrides,
+    "learn_residual": learn_residual_overrides,
 }
 # nested config classes, by (section, field)
 _NESTED = {("wbc", "solver"): qp_jax.SolverOptions, ("planner", "solver"): qp_jax.SolverOptions}

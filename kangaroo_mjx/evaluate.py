@@ -2,9 +2,9 @@
 
 Usage::
 
-    python -m kangaroo_mjx.evaluate --mode {baseline,rl} [--policy DIR]
+    python -m kangaroo_mjx.evaluate --mode {baseline,rl} [--policy DIR|rule]
         [--engine {mjx,mujoco}] --trials FILE.csv [--vref 0.3] [--batch N]
-        [--start {rest,branch}] [--setup {default,paper}] [--set SECTION.KEY=VALUE ...]
+        [--start {rest,branch}] [--setup PRESET] [--set SECTION.KEY=VALUE ...]
         [--json]
 
 ``FILE.csv`` has the header ``force_N,direction_deg,onset_s`` and one pushed robot per row:
@@ -29,18 +29,21 @@ controller settings (``Policy.setup``); ``--mode baseline`` the model-based step
 theta = 0 on the controller of ``--setup`` (``config.PRESETS``, default ``default``). ``--set
 SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of that controller, or of the
 policy's with ``--mode rl`` (the policy then acts through a controller it was not trained on).
+``--mode rl --policy rule`` runs the capture-region rule (``region_rule.CaptureRegionRule``,
+the default policy's teacher) instead of a folder, on the controller of ``--setup`` and
+``--set``: the rule on the same controller as a policy trained there (``--setup learn``).
 
 stdout (with ``--json``) is one JSON object: ``mode``, ``engine``, ``start``, ``policy`` (the
-folder, or null), ``vref_mps``, ``device``, ``wall_s``, ``trials`` (per row, in the file's order:
-``force_N``, ``direction_deg``, ``onset_s``, ``quarter`` (``DS1``, ``DS2``, ``SS1`` or ``SS2``:
-the half of the double or single support the onset falls in, from the phase's start and its
-nominal duration), ``recovered``, ``fell``, ``fall_time_s``, ``self_collision``,
-``recovery_time_s``) and ``summary`` (``n``, ``recovered``, ``fell``, ``self_collision``, and
-the same counts per quarter). ``fell`` and ``self_collision`` count only up to the end of the
-row's window; ``recovered`` means what it means in ``simulate`` (no fall and the step part of
-the DCM error settled within the window). Without ``--json`` a short table is printed. A bad
-file is a usage error that names the row and the column.
-"""
+folder, ``rule:capture-region``, or null), ``setup`` (the preset of the baseline's or the rule's
+controller; null for a policy folder), ``overrides``, ``vref_mps``, ``device``, ``wall_s``,
+``trials`` (per row, in the file's order: ``force_N``, ``direction_deg``, ``onset_s``, ``quarter``
+(``DS1``, ``DS2``, ``SS1`` or ``SS2``: the half of the double or single support the onset falls in,
+from the phase's start and its nominal duration), ``recovered``, ``fell``, ``fall_time_s``,
+``self_collision``, ``recovery_time_s``) and ``summary`` (``n``, ``recovered``, ``fell``,
+``self_collision``, and the same counts per quarter). ``fell`` and ``self_collision`` count only up
+to the end of the row's window; ``recovered`` means what it means in ``simulate`` (no fall and the
+step part of the DCM error settled within the window). Without ``--json`` a short table is printed.
+A bad file is a usage error that names the row and the column. """
 
 from __future__ import annotations
 
@@ -70,6 +73,7 @@ from kangaroo_mjx.evaluation.trials import (  # noqa: F401  (the evaluator's API
     trial_result,
 )
 from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+from kangaroo_mjx.region_rule import CaptureRegionRule
 from kangaroo_mjx.results_io import json_text
 
 
@@ -78,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--mode", choices=("baseline", "rl"), required=True)
     p.add_argument("--policy", type=pathlib.Path, default=None,
-                   help="policy folder (--mode rl; default: "
+                   help="policy folder, or 'rule' for the capture-region rule on --setup's "
+                        "controller (--mode rl; default: "
                         "assets/policies/capture-region-bc-path)")
     p.add_argument("--engine", choices=("mjx", "mujoco"), default="mjx")
     p.add_argument("--trials", type=pathlib.Path, required=True,
@@ -91,12 +96,28 @@ def build_parser() -> argparse.ArgumentParser:
                         "trials start from one recorded walk's states (faster; see the module "
                         "docstring for how the outcomes compare)")
     p.add_argument("--setup", default="default", choices=tuple(config_lib.PRESETS),
-                   help="the baseline's controller settings (config.PRESETS)")
+                   help="the controller settings of the baseline and of --policy rule "
+                        "(config.PRESETS)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting of the controller (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
+
+
+def load_policy(policy: pathlib.Path | None, setup: str = "default", overrides=()):
+    """What ``--mode rl`` runs: the policy folder ``policy`` (None: ``DEFAULT_POLICY``) on its
+    own controller with ``overrides`` applied, or (``policy`` = ``rule``) the capture-region
+    rule on the controller of the preset ``setup`` and ``overrides``.
+
+    Raises:
+      FileNotFoundError, ValueError: for a folder that is not a policy, an unknown preset or
+        a bad override (naming it).
+    """
+    if str(policy) == "rule":
+        return CaptureRegionRule(config_lib.resolve(setup, overrides))
+    pol = Policy.load(policy or DEFAULT_POLICY)
+    return pol.with_setup(config_lib.apply_overrides(pol.setup, overrides)) if overrides else pol
 
 
 def main(argv=None) -> int:
@@ -116,12 +137,13 @@ def main(argv=None) -> int:
         parser.error(str(e))
     logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
     logging.getLogger("kangaroo_mjx").setLevel(logging.WARNING if a.quiet else logging.INFO)
+    if a.mode == "rl" and a.setup != "default" and str(a.policy) != "rule":
+        parser.error("--setup applies to --mode baseline and --policy rule; a policy folder "
+                     "brings its own controller (change one setting with --set)")
     pol = setup = None
     try:
         if a.mode == "rl":
-            pol = Policy.load(a.policy or DEFAULT_POLICY)
-            if a.set:
-                pol = pol.with_setup(config_lib.apply_overrides(pol.setup, a.set))
+            pol = load_policy(a.policy, a.setup, a.set)
         else:
             setup = config_lib.resolve(a.setup, a.set)
     except (FileNotFoundError, ValueError) as e:
@@ -130,7 +152,9 @@ def main(argv=None) -> int:
     trials = run_trials(rows, mode=a.mode, policy=pol, engine=a.engine, vref_mps=a.vref,
                         batch=a.batch, start=a.start, setup=setup)
     res = dict(mode=a.mode, engine=a.engine, start=a.start,
-               policy=str(pol.path) if pol else None, overrides=a.set,
+               policy=str(pol.path) if pol else None,
+               setup=a.setup if (pol is None or str(a.policy) == "rule") else None,
+               overrides=a.set,
                vref_mps=a.vref, device=str(jax.devices()[0].platform),
                wall_s=time.perf_counter() - t0, trials=[{k: t[k] for k in TRIAL_KEYS}
                                                        for t in trials],

@@ -15,7 +15,9 @@ A policy folder (``assets/policies/<name>/``, written by ``training.export``) ho
 
 ``Policy.load(dir)`` rebuilds Brax's PPO networks from the configuration (actor MLP, 2 x 256
 in the paper's setting) and restores the parameters into them; ``Policy.act(obs)`` is the
-deterministic action (the tanh of the Gaussian mean), ``[..., 25] -> [..., 3]`` in [-1, 1].
+deterministic action (the tanh of the Gaussian mean), ``[..., 25] -> [..., 3]`` in [-1, 1]
+(``[..., 26]`` for a policy trained as a residual around the capture-region rule,
+``env.action_mode = "rule_residual"``: ``PolicyDriver`` adds the rule's action to its own).
 
 ``PolicyDriver`` closes the loop as ``envs.push_recovery.PushRecoveryEnv.step`` does (the same
 observation, action map and eta gating, 20 ticks of 1 ms per action), but with a given push
@@ -42,7 +44,7 @@ from flax import struct
 
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.controller import StepParams
-from kangaroo_mjx.envs.push_recovery import OBS_NAMES, PushRecoveryEnv
+from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv, obs_names
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.results_io import json_text, write_json_atomic
@@ -97,7 +99,8 @@ def save_policy(path, normalizer, policy_params, config: dict, metrics: dict) ->
     path = pathlib.Path(path)
     path.mkdir(parents=True, exist_ok=True)
     leaves = [np.asarray(x) for x in jax.tree.leaves((normalizer, policy_params))]
-    header = dict(format=FORMAT, obs_names=list(OBS_NAMES), action_size=3)
+    names = obs_names(config.get("env", {}).get("action_mode", "direct"))
+    header = dict(format=FORMAT, obs_names=list(names), action_size=3)
     blob = flax.serialization.msgpack_serialize(
         {"leaves": {f"{k:06d}": x for k, x in enumerate(leaves)}, "header": json_text(header)})
     tmp = path / (POLICY_FILE + ".tmp")
@@ -153,14 +156,15 @@ class Policy:
         if header.get("format") != FORMAT:
             raise ValueError(f"{path / POLICY_FILE} is not a {FORMAT} file "
                              f"(format {header.get('format')!r})")
-        if tuple(header["obs_names"]) != OBS_NAMES:
-            raise ValueError(f"{path}: the policy observes {header['obs_names']}, this "
-                             f"environment gives {list(OBS_NAMES)}")
         config = json.loads((path / "config.json").read_text())
+        names = obs_names(config.get("env", {}).get("action_mode", "direct"))
+        if tuple(header["obs_names"]) != names:
+            raise ValueError(f"{path}: the policy observes {header['obs_names']}, this "
+                             f"environment gives {list(names)}")
         metrics_path = path / "metrics.json"
         metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-        networks = _networks(len(OBS_NAMES), header["action_size"], config["ppo"])
-        ref, treedef = jax.tree.flatten(_template(networks, len(OBS_NAMES)))
+        networks = _networks(len(names), header["action_size"], config["ppo"])
+        ref, treedef = jax.tree.flatten(_template(networks, len(names)))
         leaves = [blob["leaves"][k] for k in sorted(blob["leaves"])]
         if len(leaves) != len(ref) or any(a.shape != jnp.shape(r) for a, r in
                                           zip(leaves, ref, strict=False)):
@@ -204,8 +208,8 @@ class Policy:
         return h.hexdigest()[:16]
 
     def act(self, obs):
-        """[..., 3] deterministic action in [-1, 1] for observations [..., 25] (float32 inside:
-        the networks' parameters are float32)."""
+        """[..., 3] deterministic action in [-1, 1] for observations [..., 25] (26 for a
+        residual policy; float32 inside: the networks' parameters are float32)."""
         a, _ = self._infer(jnp.asarray(obs, jnp.float32), jax.random.PRNGKey(0))
         return a.astype(jnp.asarray(obs).dtype)
 
@@ -253,7 +257,8 @@ class PolicyDriver:
                 raise ValueError(f"the policy {policy.path} acts through other {name} "
                                  f"settings than the simulation's (build it with "
                                  f"Policy.make_sim)")
-        self.env = PushRecoveryEnv(sim, None, policy.env_cfg)  # observation and action map
+        # the observation and the action map (and the rule a residual policy acts around)
+        self.env = PushRecoveryEnv(sim, None, policy.env_cfg, policy.setup.rule)
         self.sim = sim
         self.policy = policy
         self.ticks = policy.env_cfg.ticks_per_step
@@ -272,14 +277,16 @@ class PolicyDriver:
         return PolicyCarry(sim=s, log=log, prev_action=a0, started=jnp.zeros((), bool))
 
     def act_on(self, obs):
-        """[3] the action for an observation [25] (a non-finite entry is read as 0, as the
-        training environment zeroes it)."""
+        """[3] the policy's output for an observation [25 or 26] (a non-finite entry is read
+        as 0, as the training environment zeroes it)."""
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return jnp.clip(self.policy.act(obs), -1.0, 1.0)
 
     def action(self, c: PolicyCarry):
-        """[3] the action the policy takes in carry ``c`` (0 before the first step)."""
-        a = self.act_on(self.env.observe(c.sim, c.log, c.prev_action))
+        """[3] the action applied in carry ``c`` (``PushRecoveryEnv.applied_action`` of the
+        policy's: with a residual policy, the rule's plus its own; 0 before the first step)."""
+        obs = self.env.observe(c.sim, c.log, c.prev_action)
+        a = self.env.applied_action(self.act_on(obs), jnp.where(jnp.isfinite(obs), obs, 0.0))
         return jnp.where(c.started, a, 0.0)
 
     def policy_step(self, c: PolicyCarry, v_ref_W, pushes: Pushes):

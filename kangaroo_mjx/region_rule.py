@@ -57,7 +57,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from kangaroo_mjx.envs.push_recovery import OBS_NAMES
+from kangaroo_mjx.envs.observation_names import OBS_NAMES
 from kangaroo_mjx.validation import check_int, check_range
 
 _I = {n: i for i, n in enumerate(OBS_NAMES)}
@@ -211,6 +211,9 @@ class CaptureRegionRule:
     """
 
     def __init__(self, setup):
+        if setup.env.action_mode != "direct":
+            raise ValueError(f"the capture-region rule acts with env.action_mode 'direct' (its "
+                             f"action is theta itself), got {setup.env.action_mode!r}")
         self.setup = setup
         self.cfg = setup.rule
         self.env_cfg = setup.env

@@ -41,10 +41,32 @@ def test_other_usage_errors(tmp_path, capsys):
             (["--mode", "baseline", "--trials", str(tmp_path / "none.csv")], "no such file"),
             (["--mode", "baseline", "--policy", "x", "--trials", good], "only with --mode rl"),
             (["--mode", "rl", "--policy", str(tmp_path), "--trials", good], "policy.msgpack"),
-            (["--mode", "baseline", "--vref", "3", "--trials", good], "--vref must be in")):
+            (["--mode", "baseline", "--vref", "3", "--trials", good], "--vref must be in"),
+            (["--mode", "rl", "--setup", "learn", "--trials", good], "brings its own controller"),
+            (["--mode", "rl", "--policy", "rule", "--set", "planner.f_max_hz=-1", "--trials",
+              good], "f_max_hz")):
         with pytest.raises(SystemExit):
             evaluate.main(argv)
         assert needle in capsys.readouterr().err
+
+
+def test_policy_rule_acts_through_the_named_setup():
+    """``--policy rule`` is the capture-region rule on ``--setup``'s controller and ``--set``'s
+    changes (the capacity floors of ``learn``, a changed rule setting), a folder keeps its own."""
+    from kangaroo_mjx import config as config_lib
+    from kangaroo_mjx.policy import DEFAULT_POLICY
+    from kangaroo_mjx.region_rule import CaptureRegionRule
+    rule = evaluate.load_policy("rule", "learn", ["rule.path_clear_x_m=0.3"])
+    assert isinstance(rule, CaptureRegionRule)
+    learn = config_lib.resolve("learn")
+    assert rule.setup.planner == learn.planner and rule.setup.wbc == learn.wbc
+    assert rule.setup.planner.T_ss_floor_s == pytest.approx(0.15)
+    assert rule.setup.rule.path_clear_x_m == pytest.approx(0.3)
+    assert rule.sim_mode == learn.env.controller_mode
+    pol = evaluate.load_policy(None)
+    assert pol.path.resolve() == DEFAULT_POLICY.resolve()
+    assert evaluate.load_policy(None, "default", ["planner.f_max_hz=4.0"]).setup.planner.f_max_hz \
+        == pytest.approx(4.0)
 
 
 def test_quarter_from_phase_start_and_nominal_duration():

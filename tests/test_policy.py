@@ -30,8 +30,9 @@ def _reference_action(path, obs):
     biases in layer order)."""
     blob = flax.serialization.msgpack_restore((path / P.POLICY_FILE).read_bytes())
     arrs = [np.asarray(blob["leaves"][k], np.float64) for k in sorted(blob["leaves"])]
-    vec = [a for a in arrs if a.shape == (len(OBS_NAMES),)]
-    mean, std = vec[0], vec[1]  # RunningStatisticsState(mean, std, ...): the first two [25]
+    n_obs = len(json.loads(blob["header"])["obs_names"])  # 25, or 26 for a residual policy
+    vec = [a for a in arrs if a.shape == (n_obs,)]
+    mean, std = vec[0], vec[1]  # RunningStatisticsState(mean, std, ...): the first two
     mats = [a for a in arrs if a.ndim == 2]
     biases = [a for a in arrs if a.ndim == 1 and a.shape[0] in (256, 6)]
     x = (obs - mean) / std
@@ -198,3 +199,41 @@ def test_export_of_a_privileged_critic_run(tmp_path):
     full = {"state": obs, "privileged_state": np.zeros((4, sizes["privileged_state"]),
                                                        np.float32)}
     np.testing.assert_allclose(np.asarray(pol.act(obs)), np.asarray(infer(full)), atol=1e-6)
+
+
+def test_export_of_a_rule_residual_run(tmp_path):
+    """A run that acts around the capture-region rule (``env.action_mode`` ``rule_residual``)
+    exports a folder whose actor reads the 26 inputs (the rule's theta last), as Brax's own
+    inference does, and whose header names them; a folder whose header disagrees with its
+    configuration is refused."""
+    from brax.training.acme import running_statistics
+
+    from kangaroo_mjx.envs.push_recovery import RULE_OBS_NAMES
+    from kangaroo_mjx.training.ppo import observation_spec
+
+    cfg = train.resolve_config("cpu", ['env.action_mode="rule_residual"'])
+    n = len(OBS_NAMES) + len(RULE_OBS_NAMES)
+    networks = P._networks(n, 3, cfg["ppo"])
+    rng = np.random.default_rng(4)
+    data = jax.numpy.asarray(rng.normal(size=(64, n)) * 2.0 + 0.5, jax.numpy.float32)
+    normalizer = running_statistics.update(running_statistics.init_state(observation_spec(n)),
+                                           data)
+    params = ppo_losses.PPONetworkParams(
+        policy=networks.policy_network.init(jax.random.PRNGKey(1)),
+        value=networks.value_network.init(jax.random.PRNGKey(2)))
+    run = tmp_path / "res"
+    checkpoint.save(run, (params, normalizer), dict(config=cfg, iteration=1, env_steps=5120,
+                                                    wall_s=1.0, device="cpu"))
+    (run / "config.json").write_text(json.dumps(cfg))
+    folder = export.export(run, tmp_path / "out")
+    pol = P.Policy.load(folder)
+    assert pol.env_cfg.action_mode == "rule_residual"
+    obs = rng.normal(size=(4, n)).astype(np.float32)
+    infer = ppo_networks_inference(networks, normalizer, params.policy)
+    np.testing.assert_allclose(np.asarray(pol.act(obs)), np.asarray(infer(obs)), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(pol.act(obs)), _reference_action(folder, obs),
+                               atol=2e-5)
+    cfg_direct = dict(cfg, env=dict(cfg["env"], action_mode="direct"))
+    (folder / "config.json").write_text(json.dumps(cfg_direct))
+    with pytest.raises(ValueError, match="rule_theta"):
+        P.Policy.load(folder)

@@ -427,3 +427,71 @@ def test_privileged_inputs_against_mujoco_and_the_push(env, rollout):
     out = e._obs_out(ps, env.observation(ps))
     np.testing.assert_array_equal(np.asarray(out["privileged_state"][:25]),
                                   np.asarray(out["state"]))
+
+
+def test_rule_residual_acts_around_the_rule(env, rollout, monkeypatch):
+    """``action_mode="rule_residual"``: the 26th input is the capture-region rule's theta
+    (``region_rule.rule_theta`` on the 25), action 0 gives the controller the same step
+    parameters, rewards and previous action as the direct mode given the rule's action, a
+    correction adds to it and the sum is clipped; ``PolicyDriver`` applies the same sum. The
+    state is a rollout state with a lateral base velocity toward the stance side (a capture
+    point outside the unturned region, so that the rule turns), and the simulation is replaced
+    by one that records the step parameters."""
+    import types
+
+    from kangaroo_mjx import config as config_lib
+    from kangaroo_mjx.policy import PolicyCarry, PolicyDriver
+    from kangaroo_mjx.region_rule import RegionRuleConfig, rule_theta
+
+    rule_cfg = RegionRuleConfig(w_theta_m_per_rad=0.05)
+    res = PushRecoveryEnv(env.sim, env.bank, CFG.replace(action_mode="rule_residual"),
+                          rule_cfg)
+    assert res.observation_size == 26 and env.observation_size == 25
+    states, _ = rollout
+    st = states[30]
+    ps = st.pipeline_state
+    toward_stance = -1.0 if bool(ps.sim.ctl.planner.swing_left) else 1.0
+    y = float(ps.sim.ctl.planner.yaw_rad)
+    R = np.array([[math.cos(y), -math.sin(y)], [math.sin(y), math.cos(y)]])
+    v_W = R @ np.array([0.2, 0.9 * toward_stance])
+    qvel = ps.sim.data.qvel.at[0].set(v_W[0]).at[1].set(v_W[1])
+    ps = ps.replace(sim=ps.sim.replace(data=ps.sim.data.replace(qvel=qvel)))
+    obs25, obs26 = env.observation(ps), res.observation(ps)
+    np.testing.assert_array_equal(np.asarray(obs26[:25]), np.asarray(obs25))
+    th = float(rule_theta(obs25, planner_cfg=env.sim.ctl.planner_cfg,
+                          theta_max_rad=CFG.theta_max_rad, cfg=rule_cfg))
+    assert abs(th) > 0.2  # the rule turns the region here
+    assert float(obs26[25]) == pytest.approx(th / CFG.theta_max_rad, rel=1e-6)
+
+    seen = []
+
+    def advance(sim, n, v_ref, push, params):
+        seen.append(params)
+        return sim, ps.log
+
+    monkeypatch.setattr(env.sim, "advance", advance)  # the two environments share the sim
+    out_res = res.step(st.replace(pipeline_state=ps, obs=obs26), jnp.zeros(3))
+    a_rule = jnp.asarray([0.0, 0.0, th / CFG.theta_max_rad])
+    out_dir = env.step(st.replace(pipeline_state=ps, obs=obs25), a_rule)
+    for k in ("f_hz", "r_ss", "theta_rad"):
+        assert float(getattr(seen[0], k)) == pytest.approx(float(getattr(seen[1], k)), abs=1e-6)
+    assert float(seen[0].theta_rad) == pytest.approx(th, abs=1e-6)
+    assert float(out_res.reward) == pytest.approx(float(out_dir.reward), abs=1e-5)
+    np.testing.assert_allclose(np.asarray(out_res.pipeline_state.prev_action), a_rule, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(res.applied_action(jnp.asarray([0.1, -0.2, 2.0]),
+                                                             obs26)), [0.1, -0.2, 1.0])
+    np.testing.assert_allclose(np.asarray(res.applied_action(jnp.asarray([0.1, -0.2, -0.3]),
+                                                             obs26)),
+                               [0.1, -0.2, np.clip(th / CFG.theta_max_rad - 0.3, -1, 1)],
+                               atol=1e-6)
+    # the closed loop of a policy trained so: its zero output applies the rule's action
+    setup = config_lib.resolve("default", ['env.action_mode="rule_residual"',
+                                           "rule.w_theta_m_per_rad=0.05"])
+    stub = types.SimpleNamespace(setup=setup, env_cfg=setup.env, path="stub",
+                                 sim_mode=env.sim.cfg.mode, act=lambda o: jnp.zeros(3, o.dtype))
+    drv = PolicyDriver(env.sim, stub)
+    c = PolicyCarry(sim=ps.sim, log=ps.log, prev_action=ps.prev_action,
+                    started=jnp.ones((), bool))
+    np.testing.assert_allclose(np.asarray(drv.action(c)), a_rule, atol=1e-6)
+    with pytest.raises(ValueError, match="action_mode"):
+        PushRecoveryConfig(action_mode="residual")

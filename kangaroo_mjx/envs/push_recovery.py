@@ -19,7 +19,10 @@ reach the planner's bounds:
     theta = a_2 theta_max, theta_max = 90 deg (the paper's range)          [rad]
 
 and applied as ``f = f_nom + eta f_hat``, ``r = r_nom + eta r_hat`` (eta = 1 only while the step
-strategy is active, paper eq. timing), theta as given.
+strategy is active, paper eq. timing), theta as given. With ``action_mode = "rule_residual"``
+(not in the paper) the policy's action is a correction added to that of the capture-region
+rule (``region_rule``: theta turned toward the capture point, f and r nominal) before the
+clip, and the rule's theta is a 26th input (``PushRecoveryEnv.applied_action``).
 
 Observation (``OBS_NAMES``, 25 values, heading frame ``_H`` of the walking direction, relative
 to the stance foot of the planner where a position is given): swing foot (+1 left, -1 right)
@@ -85,17 +88,20 @@ from brax.envs.base import Env, State
 from flax import struct
 
 from kangaroo_mjx.controller import MODES, PARAMETRISED_MODES, StepParams
+from kangaroo_mjx.envs.observation_names import (  # noqa: F401  (re-exported)
+    ACTION_MODES,
+    OBS_NAMES,
+    PRIVILEGED_NAMES,
+    RULE_OBS_NAMES,
+    obs_names,
+)
 from kangaroo_mjx.envs.pushes import PUSH_POINTS, Pushes
 from kangaroo_mjx.envs.state_bank import StateBank
 from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.frames import rot2d
+from kangaroo_mjx.region_rule import RegionRuleConfig, rule_theta
 from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_range
 
-OBS_NAMES = (
-    "swing_left", "in_ss", "xi_err_x_H", "xi_err_y_H", "xi_step_x_H", "xi_step_y_H", "T_rem_s",
-    "footstep_x_H", "footstep_y_H", "swing_x_H", "swing_y_H", "com_x_H", "com_y_H", "com_z",
-    "v_base_x_H", "v_base_y_H", "v_base_z", "w_base_x_B", "w_base_y_B", "w_base_z_B",
-    "xi_end_err_x_H", "xi_end_err_y_H", "prev_f", "prev_r", "prev_theta")
 REWARD_TERMS = ("freq", "ss", "reg", "dcm", "fall", "colli")
 # the curriculum's cells: phase quarter at the onset x direction sector (module docstring)
 QUARTERS = ("DS1", "DS2", "SS1", "SS2")
@@ -103,11 +109,6 @@ DIRECTIONS = ("fwd", "fwd_swing", "swing", "back_swing", "back", "back_stance", 
               "fwd_stance")
 N_CELLS = len(QUARTERS) * len(DIRECTIONS)
 CELL_NAMES = tuple(f"{q}/{d}" for q in QUARTERS for d in DIRECTIONS)
-# what the critic sees besides the observation (``privileged_critic``), heading frame ``_H``
-PRIVILEGED_NAMES = (
-    "push_x_H_N", "push_y_H_N", "t_since_push_s", "impulse_left_Ns", "t_to_next_push_s",
-    "footstep_adapt_x_H", "footstep_adapt_y_H", "eta", "qp_ok", "gravity_x_B", "gravity_y_B",
-    "gravity_z_B", "base_z")
 # what a step reports of the push it resolved (``State.info``; the trainer's extra fields)
 RESOLVED_INFO = ("push_resolved_cell", "push_resolved_ok", "push_resolved_paper")
 DCM_ERRORS = ("terminal", "residual")
@@ -161,6 +162,13 @@ class PushRecoveryConfig:
         adaptation [m], the step strategy's eta, the planner QP's success, gravity's
         direction in the base frame and the base height [m]) for the critic (Brax's
         ``value_obs_key``); a policy exported from such a run acts on ``"state"`` alone.
+      action_mode: ``"direct"`` (the paper's: the action is (f, r, theta) as mapped above) or
+        ``"rule_residual"``: the action is added to the capture-region rule's
+        (``region_rule.rule_theta`` on the 25 inputs, with the rule settings the environment
+        is built with; f and r nominal) and the sum clipped to [-1, 1]; the rule's
+        ``theta / theta_max`` follows the 25 inputs (``RULE_OBS_NAMES``), so that action 0 is
+        the rule and PPO learns a correction of it. ``prev_*`` and the rewards read the action
+        applied (the sum) in both modes.
       controller_mode: the controller mode the policy acts through
         (``controller.PARAMETRISED_MODES``): ``"parametrised_qp"`` (the default: the QP's
         model-based timing adaptation kept on around the policy's f and r, so that action 0 is
@@ -204,9 +212,11 @@ class PushRecoveryConfig:
     curriculum_gain_N: float = struct.field(pytree_node=False, default=50.0)
     curriculum_min_pushes: int = struct.field(pytree_node=False, default=16)
     privileged_critic: bool = struct.field(pytree_node=False, default=False)
+    action_mode: str = struct.field(pytree_node=False, default="direct")
 
     def __post_init__(self):
         check_choice("controller_mode", self.controller_mode, PARAMETRISED_MODES)
+        check_choice("action_mode", self.action_mode, ACTION_MODES)
         check_choice("dcm_error", self.dcm_error, DCM_ERRORS)
         check_range("dcm_residual_clip_m", self.dcm_residual_clip_m, 0.0, 100.0, lo_open=True,
                     unit="m")
@@ -340,17 +350,18 @@ def update_push_levels(cfg: PushRecoveryConfig, levels_N, cells, ok, paper):
     return new, n, rate
 
 
-def observation_size(privileged_critic: bool):
-    """25 (``OBS_NAMES``), or with a privileged critic the sizes of the dict's entries."""
+def observation_size(privileged_critic: bool, action_mode: str = "direct"):
+    """The actor's input size (25, ``OBS_NAMES``; 26 with ``action_mode`` ``rule_residual``:
+    ``obs_names``), or with a privileged critic the sizes of the dict's entries."""
+    n = len(obs_names(action_mode))
     if privileged_critic:
-        return {"state": len(OBS_NAMES),
-                "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
-    return len(OBS_NAMES)
+        return {"state": n, "privileged_state": n + len(PRIVILEGED_NAMES)}
+    return n
 
 
 def actor_observation(obs):
-    """The actor's observation [..., 25] of an environment state's ``obs`` (the ``"state"``
-    entry where a privileged critic makes it a dict)."""
+    """The actor's observation [..., 25 or 26] of an environment state's ``obs`` (the
+    ``"state"`` entry where a privileged critic makes it a dict)."""
     return obs["state"] if isinstance(obs, dict) else obs
 
 
@@ -376,10 +387,14 @@ class PushRecoveryEnv(Env):
         simulation of the same model); None for an environment used only for its observation
         and action map (``policy.PolicyDriver``), whose ``reset`` then raises.
       cfg: PushRecoveryConfig.
+      rule_cfg: the capture-region rule's settings (``region_rule.RegionRuleConfig``, a
+        ``config.Setup``'s ``rule``) that ``cfg.action_mode = "rule_residual"`` acts around;
+        None: the class's defaults.
     """
 
     def __init__(self, sim: WalkingSim, bank: StateBank | None,
-                 cfg: PushRecoveryConfig | None = None):
+                 cfg: PushRecoveryConfig | None = None,
+                 rule_cfg: RegionRuleConfig | None = None):
         if sim.cfg.mode not in MODES:
             raise ValueError(f"PushRecoveryEnv needs a simulation in one of the modes {MODES}, "
                              f"got mode {sim.cfg.mode!r}")
@@ -393,6 +408,8 @@ class PushRecoveryEnv(Env):
         self._soles = jnp.asarray(self.sole_site_ids)
         self._b_s = math.sqrt(pc.com_height_m / pc.gravity_mps2)
         self._n_preview = pc.n_preview_steps
+        self.rule_cfg = rule_cfg or RegionRuleConfig()
+        self._residual = self.cfg.action_mode == "rule_residual"
 
     # ------------------------------------------------------------------ brax interface
     @property
@@ -405,8 +422,8 @@ class PushRecoveryEnv(Env):
 
     @property
     def observation_size(self):
-        """``observation_size(cfg.privileged_critic)``."""
-        return observation_size(self.cfg.privileged_critic)
+        """``observation_size(cfg.privileged_critic, cfg.action_mode)``."""
+        return observation_size(self.cfg.privileged_critic, self.cfg.action_mode)
 
     @property
     def action_size(self) -> int:
@@ -450,7 +467,7 @@ class PushRecoveryEnv(Env):
         cfg = self.cfg
         ps = state.pipeline_state
         dtype = ps.log.t_s.dtype
-        a = jnp.clip(jnp.asarray(action, dtype), -1.0, 1.0)
+        a = self.applied_action(action, actor_observation(state.obs))
         f_hat, r_hat, theta = self.action_to_step(a)
         key, k_push = jax.random.split(state.info["push_key"])
         push, t_next, new_push, cell, paper = self._next_push(
@@ -498,6 +515,21 @@ class PushRecoveryEnv(Env):
                              metrics=metrics, info=info)
 
     # ------------------------------------------------------------------ pieces
+    def applied_action(self, action, obs):
+        """[3] the action the controller gets: ``action`` clipped to [-1, 1] (``direct``), or
+        the rule's action plus ``action``, clipped (``rule_residual``; the rule's theta is the
+        observation's ``rule_theta``, its f and r are 0).
+
+        Args:
+          action: [3] the policy's output.
+          obs: [25 or 26] the actor's observation of the state it acts in.
+        """
+        dtype = jnp.asarray(obs).dtype
+        a = jnp.asarray(action, dtype)
+        if self._residual:  # static
+            a = a + jnp.zeros(3, dtype).at[2].set(obs[len(OBS_NAMES)])
+        return jnp.clip(a, -1.0, 1.0)
+
     def action_to_step(self, a):
         """(f_hat [Hz], r_hat [-], theta [rad]) of an action in [-1, 1]^3 (module docstring)."""
         (f_nom, f_min, f_max), (r_nom, r_min, r_max) = self._f, self._r
@@ -573,17 +605,17 @@ class PushRecoveryEnv(Env):
             ps.sim.data.qpos[2:3]]).astype(dtype)
 
     def observation(self, ps: PushRecoveryState):
-        """[25] observation (``OBS_NAMES``) of a state."""
+        """[25 or 26] observation (``obs_names(cfg.action_mode)``) of a state."""
         return self.observe(ps.sim, ps.log, ps.prev_action)
 
     def observe(self, sim: SimState, log: TickLog, prev_action):
-        """[25] observation (``OBS_NAMES``) of a simulation state, the log sample of its last
-        tick and the previous action [3]."""
+        """[25 or 26] observation (``obs_names(cfg.action_mode)``) of a simulation state, the
+        log sample of its last tick and the previous action [3]."""
         return self.observe_arrays(sim.ctl.planner, sim.data.site_xpos[self._soles],
                                    sim.data.qvel, log, prev_action)
 
     def observe_arrays(self, planner, soles_W, qvel, log: TickLog, prev_action):
-        """[25] observation from the planner state, the world positions of the left and right
+        """[25 or 26] observation from the planner state, the world positions of the left and right
         sole sites [2, 3] [m], the generalised velocity [nv], the last tick's log sample and
         the previous action [3] (the plain-MuJoCo loop calls this with MuJoCo's arrays)."""
         dtype = log.t_s.dtype
@@ -604,4 +636,8 @@ class PushRecoveryEnv(Env):
             jnp.reshape(log.T_rem_s, (1,)), h(log.footstep_W - p_st), h(p_swing - p_st),
             h(log.com_W[:2] - p_st), log.com_W[2:3], h(v_base[:2]), v_base[2:3], qvel[3:6],
             h(dcm_end_error(self.cfg, log, self._b_s, self._n_preview)), prev_action])
+        if self._residual:  # static: the rule's theta on the 25, as an action component
+            th = rule_theta(obs, planner_cfg=self.sim.ctl.planner_cfg,
+                            theta_max_rad=self.cfg.theta_max_rad, cfg=self.rule_cfg)
+            obs = jnp.concatenate([obs, (th / max(self.cfg.theta_max_rad, 1e-9))[None]])
         return obs.astype(dtype)

@@ -55,7 +55,9 @@ def export(run_dir, out_dir) -> pathlib.Path:
     cfg = json.loads((run_dir / "config.json").read_text())
     blob = flax.serialization.msgpack_restore(path.read_bytes())
     meta = json.loads(blob["meta"])
-    obs_size = observation_size(cfg.get("env", {}).get("privileged_critic", False))
+    env_cfg = cfg.get("env", {})
+    obs_size = observation_size(env_cfg.get("privileged_critic", False),
+                                env_cfg.get("action_mode", "direct"))
     networks = P._networks(obs_size, 3, cfg["ppo"])
     normalizer = running_statistics.init_state(observation_spec(obs_size))
     policy_params = networks.policy_network.init(jax.random.PRNGKey(0))

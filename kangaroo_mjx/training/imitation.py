@@ -181,10 +181,10 @@ def run(cfg: dict, out_dir, *, n_envs: int, n_steps: int, rounds: int, noise: fl
     from brax.training.agents.ppo import networks as ppo_networks
 
     t_start = time.perf_counter()
+    rule = CaptureRegionRule(setup_of(cfg))  # (refuses a residual action: nothing to clone)
     # the training run's environment and networks (state bank, controller mode and settings)
     env, trainer = build(cfg)
     env_cfg, ppo_cfg = env.cfg, trainer.cfg
-    rule = CaptureRegionRule(setup_of(cfg))
     networks = trainer.networks
     key = jax.random.PRNGKey(seed)
     key, k_init = jax.random.split(key)

@@ -185,7 +185,7 @@ def build(cfg: dict, run_dir=None):
             bank.save(cached)
             write_json_atomic(cached.with_suffix(".json"), bank_key)
     sim = WalkingSim(base.m, base.ctl, base.cfg.replace(mode=env_cfg.controller_mode))
-    env = PushRecoveryEnv(sim, bank, env_cfg)
+    env = PushRecoveryEnv(sim, bank, env_cfg, su.rule)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
     return env, PPOTrainer(env, ppo_cfg, env_cfg.episode_length)
