@@ -43,7 +43,8 @@ from the phase's start and its nominal duration), ``recovered``, ``fell``, ``fal
 ``self_collision``, and the same counts per quarter). ``fell`` and ``self_collision`` count only up
 to the end of the row's window; ``recovered`` means what it means in ``simulate`` (no fall and the
 step part of the DCM error settled within the window). Without ``--json`` a short table is printed.
-A bad file is a usage error that names the row and the column. """
+A bad file is a usage error that names the row and the column.
+"""
 
 from __future__ import annotations
 
