@@ -3,9 +3,9 @@
 Usage::
 
     python -m experiments.eval_contours [--preset {cpu,gpu}] [--trials-per-quarter N]
-        [--methods baseline,rl] [--policy DIR] [--n-boot B] [--engine-check K]
+        [--methods baseline,rl] [--policy DIR|rule] [--n-boot B] [--engine-check K]
         [--engine-check-only] [--batch N] [--worker I/N] [--seed 0] [--out results/contours]
-        [--setup {default,paper,capacity}] [--set SECTION.KEY=VALUE ...]
+        [--setup PRESET] [--set SECTION.KEY=VALUE ...]
 
 The paper's protocol (section "Experiments"): walking at 0.3 m/s, one push of 0.1 s per
 robot at a uniformly random time within a phase quarter (DS1, DS2, SS1, SS2: the halves of a
@@ -45,8 +45,10 @@ up every partial file and assembles the records, the report and the engine check
 Both methods run on the same controller settings: the policy's (``Policy.setup``), or the
 code's defaults where no policy is loaded (``--methods baseline`` without ``--policy``);
 ``--setup`` and ``--set`` replace them (the policy then acts through the settings given,
-``Policy.with_setup``). The baseline's records name those settings by their content, so
-records of another controller are not reused.
+``Policy.with_setup``). ``--policy rule`` makes the "rl" method the capture-region rule
+(``region_rule.CaptureRegionRule``) on the controller of ``--setup`` and ``--set``. The
+baseline's records name those settings by their content, so records of another controller are
+not reused.
 
 Presets: ``cpu`` 16 trials per quarter and method in MJX batches of 64 (a pipeline check on 2
 cores, about 10 minutes per method), ``gpu`` the paper's 1000 in one batch of 4000 per method.
@@ -77,6 +79,7 @@ from kangaroo_mjx.evaluation import contours as C
 from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
 from kangaroo_mjx.evaluation.trials import run_trials
 from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
+from kangaroo_mjx.region_rule import CaptureRegionRule
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 matplotlib.use("Agg")
@@ -512,15 +515,17 @@ def main(argv=None) -> int:
             ap.error("--worker shares the MJX trials; it does not apply with "
                      "--engine-check-only")
     pol = None
+    rule = str(a.policy) == "rule"
     if "rl" in a.methods or a.policy is not None:
         try:
-            pol = Policy.load(a.policy or DEFAULT_POLICY)
+            pol = (CaptureRegionRule(config_lib.resolve(a.setup or "default", a.set)) if rule
+                   else Policy.load(a.policy or DEFAULT_POLICY))
         except (FileNotFoundError, ValueError) as e:
             ap.error(str(e))
     # both methods on one controller: the policy's, or the code's defaults without one, or
-    # the --setup / --set given
+    # the --setup / --set given (the rule's is already that)
     setup = pol.setup if pol is not None else config_lib.resolve()
-    if a.setup is not None or a.set:
+    if (a.setup is not None or a.set) and not rule:
         try:
             setup = config_lib.apply_overrides(
                 config_lib.resolve(a.setup) if a.setup is not None else setup, a.set)

@@ -126,6 +126,21 @@ def test_an_interrupted_run_continues_to_the_same_result(tmp_path, monkeypatch):
     assert calls["setups"][-1] == config_lib.resolve("capacity", ["planner.f_max_hz=4.5"])
     with pytest.raises(SystemExit):
         E.main(args + [str(tmp_path / "bad"), "--set", "planner.T_ss_min_s=-1"])
+    # --policy rule: the capture-region rule on the controller of --setup and --set
+    from kangaroo_mjx.region_rule import CaptureRegionRule
+    seen = []
+
+    def run_rule(rows, *, mode, policy=None, **kw):
+        seen.append(policy)
+        return run_trials(rows, mode=mode, policy=policy, **kw)
+
+    monkeypatch.setattr(E, "run_trials", run_rule)
+    assert E.main(["--methods", "rl"] + args[2:] + [str(tmp_path / "rule"), "--policy", "rule",
+                                                    "--setup", "learn", "--set",
+                                                    "rule.path_clear_x_m=0.3"]) == 0
+    assert isinstance(seen[0], CaptureRegionRule)
+    assert seen[0].setup == config_lib.resolve("learn", ["rule.path_clear_x_m=0.3"])
+    monkeypatch.setattr(E, "run_trials", run_trials)
 
     calls.update(windows=0, batches=[], setups=[])
     stop_after[0] = 2
