@@ -282,11 +282,16 @@ class PolicyDriver:
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return jnp.clip(self.policy.act(obs), -1.0, 1.0)
 
+    def applied_action(self, obs):
+        """[3] the action applied for an observation [25 or 26]: the policy's output through
+        ``PushRecoveryEnv.applied_action`` (with a residual policy, the rule's action plus the
+        policy's; every closed loop, MJX or plain MuJoCo, acts through this)."""
+        return self.env.applied_action(self.act_on(obs), jnp.where(jnp.isfinite(obs), obs, 0.0))
+
     def action(self, c: PolicyCarry):
-        """[3] the action applied in carry ``c`` (``PushRecoveryEnv.applied_action`` of the
-        policy's: with a residual policy, the rule's plus its own; 0 before the first step)."""
-        obs = self.env.observe(c.sim, c.log, c.prev_action)
-        a = self.env.applied_action(self.act_on(obs), jnp.where(jnp.isfinite(obs), obs, 0.0))
+        """[3] the action applied in carry ``c`` (``applied_action``; 0 before the first
+        step)."""
+        a = self.applied_action(self.env.observe(c.sim, c.log, c.prev_action))
         return jnp.where(c.started, a, 0.0)
 
     def policy_step(self, c: PolicyCarry, v_ref_W, pushes: Pushes):

@@ -493,5 +493,7 @@ def test_rule_residual_acts_around_the_rule(env, rollout, monkeypatch):
     c = PolicyCarry(sim=ps.sim, log=ps.log, prev_action=ps.prev_action,
                     started=jnp.ones((), bool))
     np.testing.assert_allclose(np.asarray(drv.action(c)), a_rule, atol=1e-6)
+    # (the plain-MuJoCo loops act through the same method)
+    np.testing.assert_allclose(np.asarray(drv.applied_action(obs26)), a_rule, atol=1e-6)
     with pytest.raises(ValueError, match="action_mode"):
         PushRecoveryConfig(action_mode="residual")

@@ -178,7 +178,7 @@ def run_mujoco(sim: WalkingSim, seconds: float, v_ref_W, pushes: Pushes, qpos=No
 
         @jax.jit
         def act(planner, soles, qv, lg, prev):
-            a = driver.act_on(driver.env.observe_arrays(planner, soles, qv, lg, prev))
+            a = driver.applied_action(driver.env.observe_arrays(planner, soles, qv, lg, prev))
             return a, driver.env.step_params(a)
 
         nominal = jax.jit(driver.env.step_params)
@@ -288,7 +288,7 @@ def run_mujoco_batch(sim: WalkingSim, seconds, v_ref_W, pushes: Pushes, driver=N
         sole_ids = list(driver.env.sole_site_ids)
 
         def act1(planner, soles, qv, lg, prev):
-            a = driver.act_on(driver.env.observe_arrays(planner, soles, qv, lg, prev))
+            a = driver.applied_action(driver.env.observe_arrays(planner, soles, qv, lg, prev))
             return a, driver.env.step_params(a)
 
         act = jax.jit(jax.vmap(act1))
