@@ -168,31 +168,43 @@ def test_settings_travel_with_the_policy(committed, tmp_path):
     assert pol.setup.planner.T_ss_min_s == 0.2  # the original is untouched
 
 
-def test_export_of_a_privileged_critic_run(tmp_path):
-    """A run whose critic reads the privileged observation (a dict normaliser, a wider value
-    network) exports a policy folder like any other: the actor acts on the 25 observations as
-    Brax's dict-observation networks act on their "state" entry."""
+def _fake_run(run, cfg: dict, sizes, rng):
+    """A run folder with a checkpoint of fresh networks for the observation ``sizes`` (an int
+    or Brax's dict of sizes) and a normaliser fitted to random data: (run, networks,
+    normalizer, params)."""
     from brax.training.acme import running_statistics
 
-    from kangaroo_mjx.envs.push_recovery import PRIVILEGED_NAMES
     from kangaroo_mjx.training.ppo import observation_spec
 
-    cfg = train.resolve_config("cpu", ["env.privileged_critic=true"])
-    sizes = {"state": len(OBS_NAMES),
-             "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
     networks = P._networks(sizes, 3, cfg["ppo"])
-    rng = np.random.default_rng(3)
-    data = {k: jax.numpy.asarray(rng.normal(size=(64, n)) * 2.0 + 0.5, jax.numpy.float32)
-            for k, n in sizes.items()}
+
+    def draw(n):
+        return jax.numpy.asarray(rng.normal(size=(64, n)) * 2.0 + 0.5, jax.numpy.float32)
+
+    data = ({k: draw(n) for k, n in sizes.items()} if isinstance(sizes, dict) else draw(sizes))
     normalizer = running_statistics.update(
         running_statistics.init_state(observation_spec(sizes)), data)
     params = ppo_losses.PPONetworkParams(
         policy=networks.policy_network.init(jax.random.PRNGKey(1)),
         value=networks.value_network.init(jax.random.PRNGKey(2)))
-    run = tmp_path / "priv"
     checkpoint.save(run, (params, normalizer), dict(config=cfg, iteration=1, env_steps=5120,
                                                     wall_s=1.0, device="cpu"))
     (run / "config.json").write_text(json.dumps(cfg))
+    return run, networks, normalizer, params
+
+
+def test_export_of_a_privileged_critic_run(tmp_path):
+    """A run whose critic reads the privileged observation (a dict normaliser, a wider value
+    network) exports a policy folder like any other: the actor acts on the 25 observations as
+    Brax's dict-observation networks act on their "state" entry."""
+
+    from kangaroo_mjx.envs.push_recovery import PRIVILEGED_NAMES
+
+    cfg = train.resolve_config("cpu", ["env.privileged_critic=true"])
+    sizes = {"state": len(OBS_NAMES),
+             "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
+    rng = np.random.default_rng(3)
+    run, networks, normalizer, params = _fake_run(tmp_path / "priv", cfg, sizes, rng)
     pol = P.Policy.load(export.export(run, tmp_path / "out"))
     obs = rng.normal(size=(4, len(OBS_NAMES))).astype(np.float32)
     infer = ppo_networks_inference(networks, normalizer, params.policy)
@@ -206,25 +218,13 @@ def test_export_of_a_rule_residual_run(tmp_path):
     exports a folder whose actor reads the 26 inputs (the rule's theta last), as Brax's own
     inference does, and whose header names them; a folder whose header disagrees with its
     configuration is refused."""
-    from brax.training.acme import running_statistics
 
     from kangaroo_mjx.envs.push_recovery import RULE_OBS_NAMES
-    from kangaroo_mjx.training.ppo import observation_spec
 
     cfg = train.resolve_config("cpu", ['env.action_mode="rule_residual"'])
     n = len(OBS_NAMES) + len(RULE_OBS_NAMES)
-    networks = P._networks(n, 3, cfg["ppo"])
     rng = np.random.default_rng(4)
-    data = jax.numpy.asarray(rng.normal(size=(64, n)) * 2.0 + 0.5, jax.numpy.float32)
-    normalizer = running_statistics.update(running_statistics.init_state(observation_spec(n)),
-                                           data)
-    params = ppo_losses.PPONetworkParams(
-        policy=networks.policy_network.init(jax.random.PRNGKey(1)),
-        value=networks.value_network.init(jax.random.PRNGKey(2)))
-    run = tmp_path / "res"
-    checkpoint.save(run, (params, normalizer), dict(config=cfg, iteration=1, env_steps=5120,
-                                                    wall_s=1.0, device="cpu"))
-    (run / "config.json").write_text(json.dumps(cfg))
+    run, networks, normalizer, params = _fake_run(tmp_path / "res", cfg, n, rng)
     folder = export.export(run, tmp_path / "out")
     pol = P.Policy.load(folder)
     assert pol.env_cfg.action_mode == "rule_residual"
