@@ -186,3 +186,16 @@ def test_headroom_table_cuts_grids_to_each_variant_and_reads_back(tmp_path, monk
         tmp_path / "out" / "table.md").read_text()
     with pytest.raises(SystemExit):
         T.main(argv[:-4] + ["--variant", "fast:planner.f_max_hz=-5"])
+
+
+def test_a_list_that_starts_with_a_minus_is_a_value():
+    """``--theta-deg -90,0,90`` (as the README writes it) parses as the list, not as an
+    unknown option; other arguments pass unchanged."""
+    argv = ["--trials", "t.csv", "--theta-deg", "-90,-45,0,45,90", "--f-hz", "1.6", "--json"]
+    fixed = H.attach_list_values(argv)
+    assert fixed == ["--trials", "t.csv", "--theta-deg=-90,-45,0,45,90", "--f-hz", "1.6",
+                     "--json"]
+    assert H.build_parser().parse_args(fixed).theta_deg == [-90.0, -45.0, 0.0, 45.0, 90.0]
+    assert H.attach_list_values(["--theta-deg", "30,60", "--quiet"]) == ["--theta-deg", "30,60",
+                                                                        "--quiet"]
+    assert H.attach_list_values(["--theta-deg", "--quiet"]) == ["--theta-deg", "--quiet"]

@@ -230,9 +230,30 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# options whose comma-separated lists may start with a negative number
+LIST_OPTIONS = ("--theta-deg",)
+
+
+def attach_list_values(argv: list[str]) -> list[str]:
+    """``argv`` with ``--theta-deg -90,0,90`` written ``--theta-deg=-90,0,90``: argparse reads
+    a value that starts with a minus and is not a single number as an option."""
+    def negative(v):
+        return len(v) > 1 and v[0] == "-" and (v[1].isdigit() or v[1] == ".")
+
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in LIST_OPTIONS and i + 1 < len(argv) and negative(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv=None) -> int:
     parser = build_parser()
-    a = parser.parse_args(argv)
+    a = parser.parse_args(attach_list_values(sys.argv[1:] if argv is None else list(argv)))
     if not 0.0 < a.hold_s <= 3.0:
         parser.error(f"--hold-s must be in (0, 3] s, got {a.hold_s:g}")
     if a.batch is not None and not 1 <= a.batch <= 65536:
