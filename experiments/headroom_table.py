@@ -108,7 +108,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=None)
     ap.add_argument("--engine", choices=("mjx", "mujoco"), default="mjx")
     ap.add_argument("--quiet", action="store_true")
-    a = ap.parse_args(argv)
+    a = ap.parse_args(H.attach_list_values(sys.argv[1:] if argv is None else list(argv)))
     if not 0.0 < a.hold_s <= 3.0:
         ap.error(f"--hold-s must be in (0, 3] s, got {a.hold_s:g}")
     if a.batch is not None and not 1 <= a.batch <= 65536:
