@@ -75,11 +75,11 @@ from experiments.common import choice_list, run_info, setup_logging
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.runners import ChunkRunner
+from kangaroo_mjx.evaluate import load_policy
 from kangaroo_mjx.evaluation import contours as C
 from kangaroo_mjx.evaluation.metrics import phase_quarter_onsets
 from kangaroo_mjx.evaluation.trials import run_trials
 from kangaroo_mjx.policy import DEFAULT_POLICY, Policy, PolicyDriver
-from kangaroo_mjx.region_rule import CaptureRegionRule
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 matplotlib.use("Agg")
@@ -518,7 +518,7 @@ def main(argv=None) -> int:
     rule = str(a.policy) == "rule"
     if "rl" in a.methods or a.policy is not None:
         try:
-            pol = (CaptureRegionRule(config_lib.resolve(a.setup or "default", a.set)) if rule
+            pol = (load_policy(a.policy, a.setup or "default", a.set) if rule
                    else Policy.load(a.policy or DEFAULT_POLICY))
         except (FileNotFoundError, ValueError) as e:
             ap.error(str(e))

@@ -73,11 +73,11 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from experiments.common import choice_list, float_list, run_info, setup_logging
-from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.cpu_batch import cpu_group_size, group_vmap
 from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv, actor_observation
 from kangaroo_mjx.envs.state_bank import StateBank, record_bank
-from kangaroo_mjx.policy import DEFAULT_POLICY, Policy
+from kangaroo_mjx.evaluate import load_policy
+from kangaroo_mjx.policy import DEFAULT_POLICY
 from kangaroo_mjx.region_rule import CaptureRegionRule
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.training.train import BankConfig
@@ -252,12 +252,10 @@ def load_method(policy: pathlib.Path, overrides=()):
     Raises:
       ValueError: for a bad override (naming it), or a folder that is not a policy.
     """
-    if str(policy) == "rule":
-        rule = CaptureRegionRule(config_lib.resolve("default", overrides))
-        rule.config["bank"] = dataclasses.asdict(BankConfig())
-        return rule
-    pol = Policy.load(policy)
-    return pol.with_setup(config_lib.apply_overrides(pol.setup, overrides)) if overrides else pol
+    method = load_policy(policy, "default", overrides)
+    if isinstance(method, CaptureRegionRule):
+        method.config["bank"] = dataclasses.asdict(BankConfig())
+    return method
 
 
 # header keys, and keys of its env section, that must agree for two runs to hold the same

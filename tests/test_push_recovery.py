@@ -440,6 +440,7 @@ def test_rule_residual_acts_around_the_rule(env, rollout, monkeypatch):
     import types
 
     from kangaroo_mjx import config as config_lib
+    from kangaroo_mjx.frames import rot2d
     from kangaroo_mjx.policy import PolicyCarry, PolicyDriver
     from kangaroo_mjx.region_rule import RegionRuleConfig, rule_theta
 
@@ -451,9 +452,7 @@ def test_rule_residual_acts_around_the_rule(env, rollout, monkeypatch):
     st = states[30]
     ps = st.pipeline_state
     toward_stance = -1.0 if bool(ps.sim.ctl.planner.swing_left) else 1.0
-    y = float(ps.sim.ctl.planner.yaw_rad)
-    R = np.array([[math.cos(y), -math.sin(y)], [math.sin(y), math.cos(y)]])
-    v_W = R @ np.array([0.2, 0.9 * toward_stance])
+    v_W = np.asarray(rot2d(ps.sim.ctl.planner.yaw_rad)) @ np.array([0.2, 0.9 * toward_stance])
     qvel = ps.sim.data.qvel.at[0].set(v_W[0]).at[1].set(v_W[1])
     ps = ps.replace(sim=ps.sim.replace(data=ps.sim.data.replace(qvel=qvel)))
     obs25, obs26 = env.observation(ps), res.observation(ps)
