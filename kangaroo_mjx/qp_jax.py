@@ -54,6 +54,25 @@ regularisation to the Newton matrix only; the residuals, and hence the fixed poi
 The centring target never drops below ``eps_abs / 100``, which keeps ``z / s`` bounded on
 degenerate problems.
 
+Polishing (``polish=P``, OSQP's polish made an active-set iteration): on a lane that the
+interior point leaves unsolved, P passes guess the active rows (``z > s`` of the returned
+iterate), solve the QP with those rows as equalities, and update the guess (drop an active row
+whose multiplier has the wrong sign, add a row the solution violates). Each pass factorises
+once, with the active rows' weight ``POLISH_WEIGHT`` as their regularisation (bounds: through
+the diagonal; general rows: as ``1 / weight`` in the Schur complement, their right-hand side
+entering it, so that no weighted residual of magnitude ``weight`` is formed), and takes
+``POLISH_SOLVES`` Newton steps of the exact active-set KKT system from the current point
+(iterative refinement: the residuals are the unregularised system's). A pass's point is
+scored by ``_active_set_merit`` (primal violation, the active rows' slack, equality and dual
+residuals, each over ``_convergence``'s tolerance); the lane takes the best pass only where
+that is <= 1, i.e. where the point solves the QP to the same tolerances, and then reports
+``SOLVED``; otherwise it keeps the interior point's iterate and status. A lane the interior
+point solved is never touched (bit for bit). Under ``vmap`` the passes run on every lane (a
+fixed cost of about P iterations per solve). On the pushed robot's unsolved WBC QPs of
+docs/results/wbc_replay/ four passes solve 18 of 19 in float32, where the interior point
+alone solves none; they cost about a quarter of the controlled step's throughput on the CPU
+(docs/benchmarks.md), so the WBC leaves them off by default.
+
 Structured Newton solve (``dense_head=k``): where H is block diagonal, a dense ``k x k`` block
 on the first k variables, which carry no finite bounds, and a diagonal on the rest (the
 whole-body controller: joint accelerations, then contact-force coefficients), the Newton matrix
@@ -145,6 +164,11 @@ STATUS_NAMES = {
     INVALID_STRUCTURE: "INVALID_STRUCTURE",
 }
 
+# polishing (``SolverOptions.polish``): the weight of an active row (its regularisation is
+# 1 / weight) in the Jacobi-scaled variables, the refinement solves per pass, the most passes
+POLISH_WEIGHT = 1e6
+POLISH_SOLVES = 3
+POLISH_MAX = 8
 _BIG = 1e20  # stand-in for masked (infinite) sides: never enters the arithmetic unmasked
 
 
@@ -206,6 +230,8 @@ class SolverOptions:
       start: ``"bounds"`` or ``"lsq"`` (the starting point, module docstring).
       refine: one step of iterative refinement after each Newton solve of an iteration.
       keep_best: return the best iterate of an unsolved lane instead of its last.
+      polish: active-set polishing passes on a lane the interior point leaves unsolved
+        (0: none; module docstring).
     """
 
     max_iter: int = 30
@@ -220,6 +246,7 @@ class SolverOptions:
     start: str = "bounds"
     refine: bool = True
     keep_best: bool = False
+    polish: int = 0
 
     def resolve(self, n: int, dtype) -> SolverOptions:
         """These options with the dtype defaults filled in, checked for ``n`` variables.
@@ -240,6 +267,10 @@ class SolverOptions:
         for name in ("refine", "keep_best", "chunk_cpu_lapack"):
             check_bool(name, getattr(self, name))
         check_matmul_precision("matmul_precision", self.matmul_precision)
+        if isinstance(self.polish, bool) or not isinstance(self.polish, int) \
+                or not 0 <= self.polish <= POLISH_MAX:
+            raise ValueError(f"polish must be a Python int in [0, {POLISH_MAX}], got "
+                             f"{self.polish!r}")
         if isinstance(self.unroll_max_n, bool) or not isinstance(self.unroll_max_n, int) \
                 or self.unroll_max_n < 0:
             raise ValueError(f"unroll_max_n must be an int >= 0, got {self.unroll_max_n!r}")
@@ -294,7 +325,9 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         docstring);
         ``refine``: True (default) or False, one step of iterative refinement after each
         Newton solve;
-        ``keep_best``: False (default) or True, an unsolved lane returns its best iterate.
+        ``keep_best``: False (default) or True, an unsolved lane returns its best iterate;
+        ``polish``: int in [0, ``POLISH_MAX``] (default 0), active-set polishing passes on a
+        lane the interior point leaves unsolved.
 
     Returns:
       QPResult.
@@ -512,8 +545,8 @@ def _lsq_starting_point(prob: QP, ineq: _Inequalities, valid, factory, opts: Sol
     finite takes ``_starting_point``'s iterate."""
     n, m = prob.g.shape[0], prob.A.shape[0]
     on, onf = ineq.on, ineq.onf
-    kkt, _ = factory(onf[:n] + onf[n:2 * n] + opts.reg, onf[2 * n:2 * n + m] + onf[2 * n + m:])
-    x, _, _ = kkt(-prob.g + ineq.CT_mul(ineq.d), prob.b_eq)
+    newton = factory(onf[:n] + onf[n:2 * n] + opts.reg, onf[2 * n:2 * n + m] + onf[2 * n + m:])
+    x, _, _ = newton.solve(-prob.g + ineq.CT_mul(ineq.d), prob.b_eq)
     ok = valid & jnp.all(jnp.isfinite(x))
     x = jnp.where(ok, x, 0.0)
     s = (ineq.d - ineq.C_mul(x)) * onf
@@ -587,7 +620,8 @@ def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
     r_d, r_p, r_e, mu, _ = res
     on, onf = ineq.on, ineq.onf
     w, w_vars, w_rows = ineq.weights(s, z, opts.reg)
-    kkt, kkt_residual = factory(w_vars, w_rows)
+    newton = factory(w_vars, w_rows)
+    kkt, kkt_residual = newton.solve, newton.residual
     s_inv = jnp.where(on, 1.0 / s, 0.0)
     n_on = jnp.maximum(jnp.sum(onf), 1.0)
 
@@ -621,6 +655,82 @@ def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
         s=jnp.where(on, jnp.maximum(s + alpha * jnp.where(step_ok, ds, 0.0), tiny), 1.0),
         z=jnp.where(on, jnp.maximum(z + alpha * jnp.where(step_ok, dz, 0.0), tiny), 0.0),
         y=y + alpha * jnp.where(step_ok, dy, 0.0))
+
+
+# ---------------------------------------------------------------------------- polishing
+def _active_set_merit(prob: QP, ineq: _Inequalities, it: _Iterate, act, slack,
+                      opts: SolverOptions):
+    """The largest residual of an active-set point over its tolerance (``_convergence``'s
+    tolerances): primal violation, the active rows' slack (their complementarity), the
+    equality and the dual residual (a multiplier of the wrong sign, clipped to 0, shows
+    there). <= 1: the point solves the QP."""
+    res = _residuals(prob, ineq, it)
+    scale_p = jnp.maximum(jnp.maximum(1.0, jnp.max(jnp.abs(ineq.d), initial=0.0)),
+                          jnp.max(jnp.abs(ineq.C_mul(it.x)), initial=0.0))
+    scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(prob.b_eq), initial=0.0))
+    scale_dual = jnp.maximum(
+        jnp.maximum(jnp.maximum(1.0, jnp.max(jnp.abs(prob.g), initial=0.0)),
+                    jnp.max(jnp.abs(prob.H) @ jnp.abs(it.x), initial=0.0)),
+        jnp.max(ineq.CT_abs(it.z), initial=0.0))
+    tol_p = opts.eps_abs + opts.eps_rel * scale_p
+    tol_b = opts.eps_abs + opts.eps_rel * scale_b
+    tol_d = opts.eps_abs + opts.eps_rel * scale_dual
+    prim = jnp.max(jnp.where(ineq.on & ~act, jnp.maximum(-slack, 0.0), 0.0), initial=0.0)
+    comp = jnp.max(jnp.where(act, jnp.abs(slack), 0.0), initial=0.0)
+    merit = jnp.max(jnp.stack([jnp.maximum(prim, comp) / tol_p,
+                               jnp.max(jnp.abs(res.r_e), initial=0.0) / tol_b,
+                               jnp.max(jnp.abs(res.r_d), initial=0.0) / tol_d]))
+    return jnp.where(jnp.isfinite(merit), merit, jnp.inf)
+
+
+def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOptions
+            ) -> tuple[_Iterate, jax.Array, jax.Array]:
+    """Active-set polishing of an iterate (module docstring), ``opts.polish`` passes.
+
+    Returns:
+      (the pass of the smallest merit as an iterate, whether it meets the tolerances, its
+      merit); the iterate ``it`` itself with an infinite merit if no pass is finite.
+    """
+    n, m = prob.g.shape[0], prob.A.shape[0]
+    on, dtype = ineq.on, prob.g.dtype
+    up, lo = slice(2 * n, 2 * n + m), slice(2 * n + m, None)
+
+    def one_pass(_, carry):
+        act, lam, x, y, best, best_ok, best_merit = carry
+        lam = jnp.where(act, lam, 0.0)  # a row just added starts at 0, a dropped one leaves
+        w = jnp.where(act, POLISH_WEIGHT, 0.0)
+        newton = factory(w[:n] + w[n:2 * n] + opts.reg, w[up] + w[lo])
+        for _ in range(POLISH_SOLVES):  # static: refinement with the same factors
+            # Newton step of the KKT system with the active rows as equalities: the bound rows
+            # eliminated through their weight, the general rows' multipliers kept (their
+            # right-hand side enters the Schur complement, not a weighted rhs)
+            r_x = -(prob.H @ x + prob.g + ineq.CT_mul(lam) + prob.A_eq.T @ y)
+            r_c = jnp.where(act, ineq.d - ineq.C_mul(x), 0.0)
+            wr_b = (w * r_c).at[2 * n:].set(0.0)
+            dx, dy, lam_A = newton.solve_rows(r_x + ineq.CT_mul(wr_b), prob.b_eq - prob.A_eq @ x,
+                                              r_c[up] - r_c[lo])
+            dlam_b = w[:2 * n] * (ineq.C_mul(dx)[:2 * n] - r_c[:2 * n])
+            dlam = jnp.concatenate([dlam_b, lam_A, -lam_A])
+            lam = lam + jnp.where(act, dlam, 0.0)
+            x, y = x + dx, y + dy
+        slack = (ineq.d - ineq.C_mul(x)) * ineq.onf
+        cand = _Iterate(x, jnp.where(on & ~act, jnp.maximum(slack, 0.0), jnp.where(on, 0.0, 1.0)),
+                        jnp.where(act, jnp.maximum(lam, 0.0), 0.0), y)
+        merit = _active_set_merit(prob, ineq, cand, act, slack, opts)
+        better = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & (merit < best_merit)
+        best = jax.tree.map(lambda a, b: jnp.where(better, a, b), cand, best)
+        # the next active set: the active rows whose multiplier has the right sign, and the
+        # rows the point violates
+        tol = opts.eps_abs + opts.eps_rel * jnp.abs(ineq.d)
+        act = on & ((act & (lam > 0.0)) | (~act & (slack < -tol)))
+        return (act, lam, x, y, best, jnp.where(better, merit <= 1.0, best_ok),
+                jnp.where(better, merit, best_merit))
+
+    act0 = on & (it.z > it.s)
+    init = (act0, jnp.where(act0, it.z, 0.0), it.x, it.y, it, jnp.zeros((), bool),
+            jnp.asarray(jnp.inf, dtype))
+    _, _, _, _, best, ok, merit = jax.lax.fori_loop(0, opts.polish, one_pass, init)
+    return best, ok, merit
 
 
 # ---------------------------------------------------------------------------- the solve
@@ -663,6 +773,12 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
         it, _, iters, _, best = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c), carry)
     if opts.keep_best:
         it = best[0]
+    if opts.polish:  # an unsolved lane takes the polished iterate where its merit is smaller
+        conv_ip, _, _, _, res_ip = _convergence(prob, ineq, it, dataclasses.replace(
+            opts, keep_best=True))
+        it_p, ok_p, merit_p = _polish(prob, ineq, it, factory, opts)
+        take = valid & ~conv_ip & ok_p
+        it = jax.tree.map(lambda a, b: jnp.where(take, a, b), it_p, it)
     conv, prim, dual, gap, _ = _convergence(prob, ineq, it, opts)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
     status = status.astype(jnp.int32)

@@ -1,9 +1,12 @@
 """The Newton (KKT) solves of ``qp_jax``'s interior point, one factory per Newton mode.
 
-Each factory takes the iteration's weights and returns ``(kkt, residual)``:
-``kkt(rx, ry) -> (dx, dy, A dx)`` solves ``[K E'; E -reg] [dx; dy] = [rx; ry]`` with
-``K = H + diag(w_vars) + A' diag(w_rows) A`` and the equality rows E, and
-``residual(rx, ry, dx, dy, Adx) -> (ex, ey)`` is its residual for iterative refinement.
+Each factory takes the iteration's weights and returns a ``Newton``: ``solve(rx, ry) -> (dx,
+dy, A dx)`` solves ``[K E'; E -reg] [dx; dy] = [rx; ry]`` with ``K = H + diag(w_vars) + A'
+diag(w_rows) A`` and the equality rows E; ``residual(rx, ry, dx, dy, Adx) -> (ex, ey)`` is its
+residual for iterative refinement; ``solve_rows(rx, ry, r_rows) -> (dx, dy, lam)`` solves the
+same system with the general rows' multipliers ``lam`` kept and a right-hand side of their
+own, ``[K0 A' E'; A -W^-1 0; E 0 -reg] [dx; lam; dy] = [rx; r_rows; ry]`` (``K0 = H +
+diag(w_vars)``; with ``r_rows = 0`` it is ``solve``), for the polishing of ``qp_jax``.
 ``_dense_kkt`` factorises K (n x n) and the equality rows' p x p Schur complement;
 ``_structured_kkt`` (``dense_head``) solves through H's dense head and one (m + p) x (m + p)
 Woodbury Schur complement (``qp_jax``'s module docstring has the algebra).
@@ -34,6 +37,14 @@ def _eq_schur(opts, A_eq, Y, tiny):
     return chol(opts, A_eq @ Y + opts.reg * jnp.eye(p, dtype=A_eq.dtype), tiny)[0]
 
 
+class Newton(NamedTuple):
+    """The Newton solves of one set of weights (module docstring)."""
+
+    solve: object
+    residual: object
+    solve_rows: object
+
+
 def _dense_kkt(prob: QP, opts: SolverOptions, tiny, w_vars, w_rows):
     """Dense Newton solve: the Cholesky factor of K, then the p x p equality Schur complement."""
     H, A, A_eq = prob.H, prob.A, prob.A_eq
@@ -54,7 +65,11 @@ def _dense_kkt(prob: QP, opts: SolverOptions, tiny, w_vars, w_rows):
 
     def residual(rx, ry, dx, dy, Adx):
         return (rx - (K @ dx + A_eq.T @ dy), ry - (A_eq @ dx - opts.reg * dy))
-    return kkt, residual
+
+    def solve_rows(rx, ry, r_rows):  # lam = W (A dx - r_rows) eliminated: K dx = rx + A'W r
+        dx, dy, Adx = kkt(rx + A.T @ (w_rows * r_rows), ry)
+        return dx, dy, w_rows * (Adx - r_rows)
+    return Newton(kkt, residual, solve_rows)
 
 
 class _Head(NamedTuple):
@@ -106,21 +121,25 @@ def _structured_kkt(prob: QP, opts: SolverOptions, tiny, head: _Head, w_vars, w_
     diag = jnp.concatenate([1.0 / w_safe, jnp.full((p,), opts.reg, dtype)])
     Lw, _ = chol(opts, head.P_head + (F_t / d_tail[None, :]) @ F_t.T + jnp.diag(diag), tiny)
 
-    def kkt(rx, ry):
+    def solve_rows(rx, ry, r_rows):
         br = _head_tail_inv(head, d_tail, rx)
-        nu = qp_linalg.inv_apply(Lw, F @ br - jnp.concatenate([jnp.zeros((m,), dtype), ry]))
-        return br - _head_tail_inv(head, d_tail, F.T @ nu), nu[m:], nu[:m] / w_safe
+        nu = qp_linalg.inv_apply(Lw, F @ br - jnp.concatenate([r_rows, ry]))
+        return br - _head_tail_inv(head, d_tail, F.T @ nu), nu[m:], nu[:m]
+
+    def kkt(rx, ry):
+        dx, dy, lam = solve_rows(rx, ry, jnp.zeros((m,), dtype))
+        return dx, dy, lam / w_safe
 
     def residual(rx, ry, dx, dy, Adx):
         # K dx = H dx + diag(w_vars) dx + A' W (A dx), with W (A dx) = lam from the solve
         Kdx = prob.H @ dx + w_vars * dx + prob.A.T @ (w_rows * Adx)
         return rx - (Kdx + prob.A_eq.T @ dy), ry - (prob.A_eq @ dx - opts.reg * dy)
 
-    return kkt, residual
+    return Newton(kkt, residual, solve_rows)
 
 
 def kkt_factory(prob: QP, opts: SolverOptions, tiny):
-    """``factory(w_vars, w_rows) -> (kkt, residual)`` for the configured Newton mode; the
+    """``factory(w_vars, w_rows) -> Newton`` for the configured Newton mode; the
     structured modes' per-solve work (the head's factor) is done here, once."""
     if opts.dense_head is None:
         return lambda w_vars, w_rows: _dense_kkt(prob, opts, tiny, w_vars, w_rows)

@@ -40,8 +40,9 @@ The controller takes a ``robot.DynamicsQuantities`` pytree, which ``robot.Dynami
 computes from MJX data or, through the same code, from plain MuJoCo data, so it runs unchanged
 on both engines. ``build_wbc_qp`` returns the QP (for cross-checks against PIQP);
 ``solve_wbc`` solves it with ``qp_jax.solve_qp`` (the options ``WBCConfig.solver``, with the
-structured Newton solve over the joint accelerations, ``dense_head = nv``) and returns torques
-and contact forces.
+structured Newton solve over the joint accelerations, ``dense_head = nv``; ``polish`` adds
+active-set polishing of a QP the interior point leaves unsolved) and returns torques and
+contact forces.
 """
 
 from __future__ import annotations
@@ -67,7 +68,9 @@ N_EDGES = 4
 # changed neither the iterations nor, by more than 0.003 Nm, the torques), and the best
 # iterate of an unsolved QP instead of its last (on the pushed robot's unsolved QPs of
 # docs/results/wbc_replay/ it took the torques' largest difference from PIQP's from 1 020 Nm
-# to 33 Nm, at no cost where the QP solves); docs/benchmarks.md has the measurements
+# to 33 Nm, at no cost where the QP solves); docs/benchmarks.md has the measurements. Polishing
+# (``wbc.solver.polish=4``) solves 18 of those 19 in float32 but costs about a quarter of the
+# controlled step's throughput on the CPU, so it is off by default
 WBC_SOLVER = qp_jax.SolverOptions(max_iter=40, start="lsq", refine=False, keep_best=True)
 MODEL_FIELDS = ("foot_half_length_m", "foot_half_width_m", "com_height_m", "gravity_mps2")
 

@@ -263,6 +263,9 @@ def test_static_argument_errors():
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), refine="twice")
     with pytest.raises(ValueError, match="start must be one of"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), start="warm")
+    for bad in (-1, 9, True, 2.0):
+        with pytest.raises(ValueError, match="polish must be a Python int in"):
+            qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), polish=bad)
     with pytest.raises(ValueError, match="keep_best must be a bool"):
         qp_jax.solve_box_qp(np.eye(2), np.zeros(2), -np.ones(2), np.ones(2), keep_best=1)
     with pytest.raises(TypeError):
@@ -317,6 +320,43 @@ def test_keep_best_changes_no_converged_solve():
         assert int(a.status) == int(b.status) == qp_jax.SOLVED
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.iterations, b.iterations)
+
+
+@pytest.mark.parametrize("dense_head,max_iter", [(None, 4), (K_HEAD, 8)])
+def test_polish_solves_what_the_interior_point_left_unsolved(dense_head, max_iter):
+    """Too few interior-point iterations leave every QP unsolved; the polishing passes then
+    reach PIQP's solution on most of them, and a lane they report SOLVED is PIQP's solution."""
+    rng = np.random.default_rng(5)
+    kw = dict(max_iter=max_iter, start="lsq", dense_head=dense_head)
+    plain = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], **kw))
+    polished = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], polish=4,
+                                                  **kw))
+    rescued = 0
+    for _ in range(8):
+        prob = (random_qp(rng, 17, 1e3, m=6, p=2) if dense_head is None
+                else random_structured_qp(rng, K_HEAD, 32, 1e3, m=12, p=6))
+        a, b = plain(*prob), polished(*prob)
+        x_ref = piqp_solve(*prob)
+        assert int(a.status) == qp_jax.MAX_ITER_REACHED and rel_err(a.x, x_ref) > 1e-6
+        if int(b.status) == qp_jax.SOLVED:
+            rescued += 1
+            assert rel_err(b.x, x_ref) <= 1e-6
+        else:  # not solved: the interior point's iterate, unchanged
+            np.testing.assert_array_equal(a.x, b.x)
+    assert rescued >= 6, rescued
+
+
+def test_polish_changes_no_converged_solve():
+    """A lane the interior point solves keeps its solution bit for bit."""
+    rng = np.random.default_rng(82)
+    plain = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8]))
+    polished = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], polish=3))
+    for _ in range(3):
+        prob = random_qp(rng, 17, 1e3, m=6, p=2)
+        a, b = plain(*prob), polished(*prob)
+        assert int(a.status) == int(b.status) == qp_jax.SOLVED
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z_rows, b.z_rows)
 
 
 def _dot_precisions(jaxpr):

@@ -1,36 +1,23 @@
 """The WBC QPs where the solve failed in a pushed robot (docs/results/wbc_replay/: 19 QPs of a
-300 N push, saved in float32), solved again: PIQP solves every one, and the WBC's solver in
-float64 applies torques within 0.05 Nm of PIQP's (its best iterate, ``WBC_SOLVER``)."""
-
-import pathlib
+300 N push, saved in float32), solved again: PIQP solves every one; the WBC's solver in
+float64 applies torques within 0.05 Nm of PIQP's (its best iterate, ``WBC_SOLVER``), and in
+float32 with polishing (``polish=4``) it solves 18 of them, each within 0.01 Nm of PIQP's
+torques."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from experiments import wbc_replay
 from kangaroo_mjx import qp_reference, wbc_jax
 from kangaroo_mjx.controller import default_wbc_config
 from kangaroo_mjx.robot import RobotInfo, load_model
 
-SAVED = pathlib.Path(__file__).parents[1] / "docs/results/wbc_replay/baseline_300N_0deg_qps.npz"
-N_ACT = 12  # the torque rows come first in A
-
 
 def saved_qps(dtype):
     """The saved QPs as one ``wbc_jax.WBCQP`` with a leading [19] axis."""
-    z = np.load(SAVED)
-    return wbc_jax.WBCQP(*(jnp.asarray(z[k], dtype) for k in (
-        "H", "g", "lb", "ub", "A", "l", "u", "A_eq", "b_eq", "G")))
-
-
-def applied_torques(qp, x):
-    """[12] the torques a solution ``x`` applies, from the QP alone: the torque rows are
-    ``A_a x`` with ``l = -tau_max - h_a``, ``u = tau_max - h_a``, so ``tau = A_a x + h_a``,
-    clipped to ``tau_max`` (as ``wbc_jax.joint_torques``)."""
-    A, l, u = (np.asarray(a, float)[:N_ACT] for a in (qp.A, qp.l, qp.u))
-    h_a, tau_max = -(l + u) / 2, (u - l) / 2
-    return np.clip(A @ np.asarray(x, float) + h_a, -tau_max, tau_max)
+    return wbc_replay.load_qps(wbc_replay.SAVED, dtype)
 
 
 def piqp_x(qp):
@@ -38,6 +25,11 @@ def piqp_x(qp):
     args = [np.asarray(a, float) for a in (qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u,
                                            qp.A_eq, qp.b_eq)]
     return qp_reference.piqp_solve(*args)
+
+
+def applied_torques(qp, x):
+    """[12] the torques a solution ``x`` applies (``experiments.wbc_replay.applied_torques``)."""
+    return wbc_replay.applied_torques({k: getattr(qp, k) for k in ("A", "l", "u")}, x)
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +47,9 @@ def test_the_saved_qps_are_solvable(qps64):
 
 
 def test_applied_torques_by_hand():
-    qp = wbc_jax.WBCQP(*(None,) * 4, A=np.eye(N_ACT, 3), l=np.full(N_ACT, -5.0),
-                       u=np.full(N_ACT, 3.0), A_eq=None, b_eq=None, G=None)
+    n = wbc_replay.N_ACT
+    qp = wbc_jax.WBCQP(*(None,) * 4, A=np.eye(n, 3), l=np.full(n, -5.0), u=np.full(n, 3.0),
+                       A_eq=None, b_eq=None, G=None)
     # h_a = 1, tau_max = 4: tau = x + 1, clipped to +-4
     np.testing.assert_allclose(applied_torques(qp, [1.0, 5.0, -9.0])[:3], [2.0, 4.0, -4.0])
 
@@ -72,3 +65,19 @@ def test_float64_wbc_solve_applies_piqps_torques(qps64):
         qp = jax.tree.map(lambda a, k=k: a[k], qps64)
         dtau.append(np.abs(applied_torques(qp, res.x[k]) - applied_torques(qp, piqp_x(qp))).max())
     assert max(dtau) <= 0.05, dtau
+
+
+def test_float32_polished_wbc_solve_applies_piqps_torques():
+    """float32, the WBC's solver settings with four polishing passes, through the benchmark
+    script: the interior point alone solves none of the 19 (its best iterates lie up to 33 Nm
+    from PIQP's torques); a QP the solve reports SOLVED applies PIQP's torques within
+    0.01 Nm, and at least 18 are."""
+    (row,) = wbc_replay.replay(wbc_replay.SAVED, [("p4", ["wbc.solver.polish=4"])], ["float32"])
+    assert row["n"] == 19 and row["solved"] >= 18, row
+    assert row["dtau_max_solved_Nm"] <= 0.01, row
+
+
+def test_replay_script_refuses_a_missing_file(tmp_path):
+    with pytest.raises(SystemExit) as e:
+        wbc_replay.main(["--qps", str(tmp_path / "none.npz"), "--out", str(tmp_path / "o.json")])
+    assert e.value.code == 2
