@@ -12,6 +12,7 @@ from brax.training.agents.ppo import losses as ppo_losses
 
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import policy as P
+from kangaroo_mjx.envs.observation_names import obs_names
 from kangaroo_mjx.envs.push_recovery import OBS_NAMES
 from kangaroo_mjx.training import checkpoint, export, train
 
@@ -25,9 +26,10 @@ def committed():
 
 
 def _reference_action(path, obs):
-    """tanh of the Gaussian mean of a 2 x 256 SiLU MLP on (obs - mean) / std, in numpy, read
-    straight from the file's leaves (the normaliser's leaves first, then the actor's kernels and
-    biases in layer order)."""
+    """tanh of the Gaussian mean of a 2 x 256 SiLU MLP on (obs - mean) / std (clipped to
+    +-``obs_clip_std`` where the folder's PPO settings give one), in numpy, read straight from
+    the file's leaves (the normaliser's leaves first, then the actor's kernels and biases in
+    layer order)."""
     blob = flax.serialization.msgpack_restore((path / P.POLICY_FILE).read_bytes())
     arrs = [np.asarray(blob["leaves"][k], np.float64) for k in sorted(blob["leaves"])]
     n_obs = len(json.loads(blob["header"])["obs_names"])  # 25, or 26 for a residual policy
@@ -36,6 +38,9 @@ def _reference_action(path, obs):
     mats = [a for a in arrs if a.ndim == 2]
     biases = [a for a in arrs if a.ndim == 1 and a.shape[0] in (256, 6)]
     x = (obs - mean) / std
+    clip = json.loads((path / "config.json").read_text())["ppo"].get("obs_clip_std", 0.0)
+    if clip:
+        x = np.clip(x, -clip, clip)
     for i, (W, b) in enumerate(zip(mats, biases, strict=True)):
         x = x @ W + b
         if i < len(mats) - 1:
@@ -57,7 +62,8 @@ def test_committed_policy_matches_a_numpy_forward_pass(folder):
     actor, and metrics that say how it was made (PPO policy steps, or an imitation's states)."""
     pol = P.Policy.load(folder)
     rng = np.random.default_rng(0)
-    obs = rng.normal(size=(16, len(OBS_NAMES))) * 0.3
+    n_obs = len(obs_names(pol.config.get("env", {}).get("action_mode", "direct")))
+    obs = rng.normal(size=(16, n_obs)) * 0.3
     obs[:, 0] = rng.choice([-1.0, 1.0], 16)
     got = np.asarray(pol.act(obs.astype(np.float32)))
     ref = _reference_action(pol.path, obs)
