@@ -31,6 +31,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from mujoco import mjx
 
 from experiments.common import (
+    checked_variants,
     cpu_batch_error,
     first_call,
     int_list,
@@ -123,12 +124,7 @@ def main(argv=None):
         ap.error("--ticks and --repeats must be >= 1")
     info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
-    variants = a.variant or [("default", [])]
-    try:
-        for _, over in variants:
-            config_lib.resolve("default", over)
-    except ValueError as e:
-        ap.error(str(e))
+    variants = checked_variants(ap, a.variant)
     rows = bench(sizes, a.ticks, a.repeats, variants)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.cpu_batch import lapack_inline_max
 from kangaroo_mjx.results_io import tree_commit
 
@@ -138,3 +139,15 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     if not name.strip():
         raise argparse.ArgumentTypeError(f"--variant needs a NAME before ':', got {text!r}")
     return name.strip(), [x.strip() for x in rest.split(",") if x.strip()]
+
+
+def checked_variants(ap: argparse.ArgumentParser, variants):
+    """``--variant`` values (default: one variant ``default`` with no overrides), each checked
+    against ``config.resolve``; a bad override is a usage error naming it."""
+    variants = variants or [("default", [])]
+    try:
+        for _, over in variants:
+            config_lib.resolve("default", over)
+    except ValueError as e:
+        ap.error(str(e))
+    return variants

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import choice_list, parse_variant, run_info
+from experiments.common import checked_variants, choice_list, parse_variant, run_info
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import qp_reference, wbc_jax
 from kangaroo_mjx.results_io import write_json_atomic
@@ -103,12 +103,7 @@ def main(argv=None) -> int:
         ap.error(f"--qps {a.qps}: no such file")
     if "float64" in a.dtype:
         jax.config.update("jax_enable_x64", True)
-    variants = a.variant or [("default", [])]
-    try:
-        for _, over in variants:
-            config_lib.resolve("default", over)
-    except ValueError as e:
-        ap.error(str(e))
+    variants = checked_variants(ap, a.variant)
     info = run_info()
     print(info, flush=True)
     rows = replay(a.qps, variants, a.dtype)
