@@ -684,12 +684,12 @@ def _active_set_merit(prob: QP, ineq: _Inequalities, it: _Iterate, act, slack,
 
 
 def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOptions
-            ) -> tuple[_Iterate, jax.Array, jax.Array]:
+            ) -> tuple[_Iterate, jax.Array]:
     """Active-set polishing of an iterate (module docstring), ``opts.polish`` passes.
 
     Returns:
-      (the pass of the smallest merit as an iterate, whether it meets the tolerances, its
-      merit); the iterate ``it`` itself with an infinite merit if no pass is finite.
+      (the pass of the smallest ``_active_set_merit`` as an iterate, or ``it`` itself if no
+      pass is finite; whether that pass meets the tolerances).
     """
     n, m = prob.g.shape[0], prob.A.shape[0]
     on, dtype = ineq.on, prob.g.dtype
@@ -729,8 +729,8 @@ def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOp
     act0 = on & (it.z > it.s)
     init = (act0, jnp.where(act0, it.z, 0.0), it.x, it.y, it, jnp.zeros((), bool),
             jnp.asarray(jnp.inf, dtype))
-    _, _, _, _, best, ok, merit = jax.lax.fori_loop(0, opts.polish, one_pass, init)
-    return best, ok, merit
+    _, _, _, _, best, ok, _ = jax.lax.fori_loop(0, opts.polish, one_pass, init)
+    return best, ok
 
 
 # ---------------------------------------------------------------------------- the solve
@@ -773,10 +773,9 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
         it, _, iters, _, best = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c), carry)
     if opts.keep_best:
         it = best[0]
-    if opts.polish:  # an unsolved lane takes the polished iterate where its merit is smaller
-        conv_ip, _, _, _, res_ip = _convergence(prob, ineq, it, dataclasses.replace(
-            opts, keep_best=True))
-        it_p, ok_p, merit_p = _polish(prob, ineq, it, factory, opts)
+    if opts.polish:  # an unsolved lane takes the polished point where that solves the QP
+        conv_ip = _convergence(prob, ineq, it, opts)[0]
+        it_p, ok_p = _polish(prob, ineq, it, factory, opts)
         take = valid & ~conv_ip & ok_p
         it = jax.tree.map(lambda a, b: jnp.where(take, a, b), it_p, it)
     conv, prim, dual, gap, _ = _convergence(prob, ineq, it, opts)
