@@ -42,6 +42,7 @@ from experiments.common import (
 )
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.walking_sim import SimConfig
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
 
@@ -122,6 +123,10 @@ def main(argv=None):
                  f"got {','.join(map(str, sizes))}")
     if a.ticks < 1 or a.repeats < 1:
         ap.error("--ticks and --repeats must be >= 1")
+    log_every = SimConfig().log_every  # the controlled rollout logs every log_every ticks
+    if a.ticks % log_every:
+        ap.error(f"--ticks must be a multiple of {log_every} (the rollout's log interval), "
+                 f"got {a.ticks}")
     info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
     variants = checked_variants(ap, a.variant)

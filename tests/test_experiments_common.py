@@ -1,7 +1,9 @@
 """experiments.common: the commit a result header names (START_COMMIT; ``results_io.tree_commit``
-itself in tests/test_results_io.py)."""
+itself in tests/test_results_io.py); the benchmark scripts' argument checks."""
 
-from experiments import common
+import pytest
+
+from experiments import bench_env, common
 
 
 def test_run_info_names_the_commit_read_at_start(monkeypatch):
@@ -14,3 +16,10 @@ def test_run_info_names_the_commit_read_at_start(monkeypatch):
     assert info["extra_key"] == 1
     for k in ("date", "device", "platform", "jax", "python", "host_cpu"):
         assert k in info
+
+
+def test_bench_env_refuses_ticks_off_the_log_interval(capsys):
+    with pytest.raises(SystemExit) as e:
+        bench_env.main(["--sizes", "1", "--ticks", "15", "--out", "/dev/null"])
+    assert e.value.code == 2
+    assert "--ticks must be a multiple of 10" in capsys.readouterr().err
