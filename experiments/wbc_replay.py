@@ -51,15 +51,16 @@ def applied_torques(qp: dict, x) -> np.ndarray:
     return np.clip(A @ np.asarray(x, float) + h_a, -tau_max, tau_max)
 
 
+def piqp_x(qp: dict) -> np.ndarray:
+    """PIQP's solution (float64) of one QP given as ``{field: array}`` (``FIELDS``)."""
+    return qp_reference.piqp_solve(*(np.asarray(qp[f], float) for f in FIELDS[:9]))
+
+
 def piqp_torques(path) -> list[np.ndarray]:
     """PIQP's applied torques for every saved QP (float64)."""
     z = np.load(path)
-    out = []
-    for k in range(z["H"].shape[0]):
-        qp = {f: np.asarray(z[f][k], float) for f in FIELDS}
-        x = qp_reference.piqp_solve(*(qp[f] for f in FIELDS[:9]))
-        out.append(applied_torques(qp, x))
-    return out
+    qps = [{f: z[f][k] for f in FIELDS} for k in range(z["H"].shape[0])]
+    return [applied_torques(qp, piqp_x(qp)) for qp in qps]
 
 
 def replay(path, variants, dtypes) -> list[dict]:

@@ -286,7 +286,8 @@ class PolicyDriver:
         """[3] the action applied for an observation [25 or 26]: the policy's output through
         ``PushRecoveryEnv.applied_action`` (with a residual policy, the rule's action plus the
         policy's; every closed loop, MJX or plain MuJoCo, acts through this)."""
-        return self.env.applied_action(self.act_on(obs), jnp.where(jnp.isfinite(obs), obs, 0.0))
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)  # as act_on reads it
+        return self.env.applied_action(self.act_on(obs), obs)
 
     def action(self, c: PolicyCarry):
         """[3] the action applied in carry ``c`` (``applied_action``; 0 before the first

@@ -581,28 +581,34 @@ def _residuals(prob: QP, ineq: _Inequalities, it: _Iterate) -> _Residuals:
     return _Residuals(r_d, r_p, r_e, jnp.sum(it.s * it.z * ineq.onf) / n_on)
 
 
-def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOptions):
-    """(converged, primal residual, dual residual, gap, the residuals), the residuals handed to
-    the next iteration so that it does not recompute them."""
-    res = _residuals(prob, ineq, it)
+def _tolerances(prob: QP, ineq: _Inequalities, it: _Iterate, Cx, opts: SolverOptions):
+    """(primal, equality, dual) tolerances of an iterate: ``eps_abs + eps_rel`` times the
+    magnitudes of the summed terms of each residual, so that the tests sit above their
+    rounding error; ``Cx`` is ``ineq.C_mul(it.x)``."""
     scale_g = jnp.maximum(1.0, jnp.max(jnp.abs(prob.g), initial=0.0))
     scale_d = jnp.maximum(1.0, jnp.max(jnp.abs(ineq.d), initial=0.0))
     scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(prob.b_eq), initial=0.0))
-    Cx = ineq.C_mul(it.x)
-    viol = jnp.max(jnp.maximum(Cx - ineq.d, 0.0) * ineq.onf, initial=0.0)
-    prim = jnp.maximum(jnp.max(jnp.abs(res.r_p), initial=0.0), viol)
-    eq = jnp.max(jnp.abs(res.r_e), initial=0.0)
-    dual = jnp.max(jnp.abs(res.r_d), initial=0.0)
-    # magnitudes of the summed terms, so that the test sits above their rounding error
     scale_dual = jnp.maximum(
         jnp.maximum(scale_g, jnp.max(jnp.abs(prob.H) @ jnp.abs(it.x), initial=0.0)),
         jnp.max(ineq.CT_abs(it.z), initial=0.0))
     scale_p = jnp.maximum(scale_d, jnp.maximum(jnp.max(jnp.abs(Cx), initial=0.0),
                                                jnp.max(jnp.abs(it.s) * ineq.onf, initial=0.0)))
     eps_abs, eps_rel = opts.eps_abs, opts.eps_rel
-    tol_gap = eps_abs
-    tol_p, tol_b = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_b
-    tol_d = eps_abs + eps_rel * scale_dual
+    return (eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_b,
+            eps_abs + eps_rel * scale_dual)
+
+
+def _convergence(prob: QP, ineq: _Inequalities, it: _Iterate, opts: SolverOptions):
+    """(converged, primal residual, dual residual, gap, the residuals), the residuals handed to
+    the next iteration so that it does not recompute them."""
+    res = _residuals(prob, ineq, it)
+    Cx = ineq.C_mul(it.x)
+    viol = jnp.max(jnp.maximum(Cx - ineq.d, 0.0) * ineq.onf, initial=0.0)
+    prim = jnp.maximum(jnp.max(jnp.abs(res.r_p), initial=0.0), viol)
+    eq = jnp.max(jnp.abs(res.r_e), initial=0.0)
+    dual = jnp.max(jnp.abs(res.r_d), initial=0.0)
+    tol_p, tol_b, tol_d = _tolerances(prob, ineq, it, Cx, opts)
+    tol_gap = opts.eps_abs
     ok = (prim <= tol_p) & (eq <= tol_b) & (dual <= tol_d) & (res.mu <= tol_gap)
     if opts.keep_best:  # the largest residual over its tolerance (0 once converged)
         merit = jnp.max(jnp.stack([prim / tol_p, eq / tol_b, dual / tol_d, res.mu / tol_gap]))
@@ -660,21 +666,12 @@ def _mehrotra_step(prob: QP, ineq: _Inequalities, it: _Iterate, res: _Residuals,
 # ---------------------------------------------------------------------------- polishing
 def _active_set_merit(prob: QP, ineq: _Inequalities, it: _Iterate, act, slack,
                       opts: SolverOptions):
-    """The largest residual of an active-set point over its tolerance (``_convergence``'s
-    tolerances): primal violation, the active rows' slack (their complementarity), the
+    """The largest residual of an active-set point over its tolerance (``_tolerances``, as in
+    ``_convergence``): primal violation, the active rows' slack (their complementarity), the
     equality and the dual residual (a multiplier of the wrong sign, clipped to 0, shows
     there). <= 1: the point solves the QP."""
     res = _residuals(prob, ineq, it)
-    scale_p = jnp.maximum(jnp.maximum(1.0, jnp.max(jnp.abs(ineq.d), initial=0.0)),
-                          jnp.max(jnp.abs(ineq.C_mul(it.x)), initial=0.0))
-    scale_b = jnp.maximum(1.0, jnp.max(jnp.abs(prob.b_eq), initial=0.0))
-    scale_dual = jnp.maximum(
-        jnp.maximum(jnp.maximum(1.0, jnp.max(jnp.abs(prob.g), initial=0.0)),
-                    jnp.max(jnp.abs(prob.H) @ jnp.abs(it.x), initial=0.0)),
-        jnp.max(ineq.CT_abs(it.z), initial=0.0))
-    tol_p = opts.eps_abs + opts.eps_rel * scale_p
-    tol_b = opts.eps_abs + opts.eps_rel * scale_b
-    tol_d = opts.eps_abs + opts.eps_rel * scale_dual
+    tol_p, tol_b, tol_d = _tolerances(prob, ineq, it, ineq.C_mul(it.x), opts)
     prim = jnp.max(jnp.where(ineq.on & ~act, jnp.maximum(-slack, 0.0), 0.0), initial=0.0)
     comp = jnp.max(jnp.where(act, jnp.abs(slack), 0.0), initial=0.0)
     merit = jnp.max(jnp.stack([jnp.maximum(prim, comp) / tol_p,

@@ -308,17 +308,21 @@ def test_multipliers_match_piqp_on_badly_scaled_rows(dense_head):
         np.testing.assert_allclose(res.y_eq, y_ref, atol=tol)
 
 
-def test_keep_best_changes_no_converged_solve():
-    """keep_best returns the converged iterate itself, bit for bit, in as many iterations
-    (what it does on unsolved QPs is checked against PIQP in tests/test_wbc_replay.py)."""
+@pytest.mark.parametrize("option", [dict(keep_best=True), dict(polish=3)],
+                         ids=("keep_best", "polish"))
+def test_unsolved_lane_options_change_no_converged_solve(option):
+    """keep_best and polish act on unsolved lanes only: a converged solve returns its iterate
+    itself, bit for bit, in as many iterations (what they do on unsolved QPs is checked
+    against PIQP below and in tests/test_wbc_replay.py)."""
     rng = np.random.default_rng(81)
     plain = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8]))
-    best = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], keep_best=True))
+    other = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], **option))
     for _ in range(4):
         prob = random_qp(rng, 17, 1e3, m=6, p=2)
-        a, b = plain(*prob), best(*prob)
+        a, b = plain(*prob), other(*prob)
         assert int(a.status) == int(b.status) == qp_jax.SOLVED
         np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z_rows, b.z_rows)
         np.testing.assert_array_equal(a.iterations, b.iterations)
 
 
@@ -344,19 +348,6 @@ def test_polish_solves_what_the_interior_point_left_unsolved(dense_head, max_ite
         else:  # not solved: the interior point's iterate, unchanged
             np.testing.assert_array_equal(a.x, b.x)
     assert rescued >= 6, rescued
-
-
-def test_polish_changes_no_converged_solve():
-    """A lane the interior point solves keeps its solution bit for bit."""
-    rng = np.random.default_rng(82)
-    plain = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8]))
-    polished = jax.jit(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8], polish=3))
-    for _ in range(3):
-        prob = random_qp(rng, 17, 1e3, m=6, p=2)
-        a, b = plain(*prob), polished(*prob)
-        assert int(a.status) == int(b.status) == qp_jax.SOLVED
-        np.testing.assert_array_equal(a.x, b.x)
-        np.testing.assert_array_equal(a.z_rows, b.z_rows)
 
 
 def _dot_precisions(jaxpr):

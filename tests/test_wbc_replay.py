@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from experiments import wbc_replay
-from kangaroo_mjx import qp_reference, wbc_jax
+from kangaroo_mjx import wbc_jax
 from kangaroo_mjx.controller import default_wbc_config
 from kangaroo_mjx.robot import RobotInfo, load_model
 
@@ -21,10 +21,8 @@ def saved_qps(dtype):
 
 
 def piqp_x(qp):
-    """PIQP's solution of one saved QP (float64)."""
-    args = [np.asarray(a, float) for a in (qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u,
-                                           qp.A_eq, qp.b_eq)]
-    return qp_reference.piqp_solve(*args)
+    """PIQP's solution of one saved QP (float64; ``experiments.wbc_replay.piqp_x``)."""
+    return wbc_replay.piqp_x({f: getattr(qp, f) for f in wbc_replay.FIELDS})
 
 
 def applied_torques(qp, x):
