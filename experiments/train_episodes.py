@@ -2,7 +2,8 @@
 
 Usage::
 
-    python -m experiments.train_episodes [--policy DIR | rule] [--set SECTION.KEY=VALUE ...]
+    python -m experiments.train_episodes [--policy DIR | rule [--setup PRESET]]
+        [--set SECTION.KEY=VALUE ...]
         [--episodes 64] [--seconds 20] [--seed 0]
         [--bank-robots 8 | --bank RUN_DIR/bank.npz] [--methods baseline,rl]
         [--push-force MIN_N,MAX_N] [--end-at {done,fall}] [--no-compact]
@@ -53,7 +54,8 @@ set; any part holds the same starts and pushes.
 with the paired comparison.
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
-folder, on the code's default setup and the cpu preset's bank settings. ``--set
+folder, on the controller of ``--setup PRESET`` (default: the code's defaults) and the cpu
+preset's bank settings. ``--set
 SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of the method's setup (the
 rule's ``rule`` section, or the controller a policy acts through), for both methods.
 """
@@ -73,6 +75,7 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from experiments.common import choice_list, float_list, run_info, setup_logging
+from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.cpu_batch import cpu_group_size, group_vmap
 from kangaroo_mjx.envs.push_recovery import PushRecoveryEnv, actor_observation
 from kangaroo_mjx.envs.state_bank import StateBank, record_bank
@@ -245,14 +248,16 @@ def paired(end_base_s, end_rl_s, *, tie_s: float = 0.01, n_boot: int = 10000,
                 ci95_s=[float(lo), float(hi)], wilcoxon_p=p)
 
 
-def load_method(policy: pathlib.Path, overrides=()):
+def load_method(policy: pathlib.Path, overrides=(), setup: str = "default"):
     """The "rl" method: a policy folder, or (``policy`` = ``rule``) the capture-region rule on
-    the code's default setup; ``overrides`` (``SECTION.KEY=VALUE``) change its setup.
+    the controller of the preset ``setup``; ``overrides`` (``SECTION.KEY=VALUE``) change its
+    setup.
 
     Raises:
-      ValueError: for a bad override (naming it), or a folder that is not a policy.
+      ValueError: for a bad override (naming it), an unknown preset, or a folder that is not a
+        policy.
     """
-    method = load_policy(policy, "default", overrides)
+    method = load_policy(policy, setup, overrides)
     if isinstance(method, CaptureRegionRule):
         method.config["bank"] = dataclasses.asdict(BankConfig())
     return method
@@ -442,6 +447,9 @@ def main(argv=None) -> int:
                          "self-collision), or a fall alone")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override one setting of the method's setup (repeatable)")
+    ap.add_argument("--setup", choices=tuple(config_lib.PRESETS), default="default",
+                    help="with --policy rule: the preset the rule acts through (a policy "
+                         "folder brings its own)")
     ap.add_argument("--no-compact", action="store_true",
                     help="keep ended episodes in the batch on the CPU too (run_episodes' "
                          "compact off)")
@@ -481,9 +489,12 @@ def main(argv=None) -> int:
         ap.error(f"--episode-range {start}:{stop} runs past the --episodes set (0:{a.episodes})")
     if not 1 <= a.bank_robots <= 4096:
         ap.error(f"--bank-robots must be in [1, 4096], got {a.bank_robots}")
+    if a.setup != "default" and str(a.policy) != "rule":
+        ap.error("--setup applies to --policy rule; a policy folder brings its own controller "
+                 "(change one setting with --set)")
     setup_logging(a.quiet)
     try:
-        pol = load_method(a.policy, a.set)
+        pol = load_method(a.policy, a.set, a.setup)
     except (FileNotFoundError, ValueError) as e:
         ap.error(str(e))
     cfg = pol.env_cfg

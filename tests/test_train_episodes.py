@@ -39,6 +39,7 @@ def test_summary_counts_by_hand():
     (["--episode-range", "4:4"], "--episode-range needs 0 <= START < STOP"),
     (["--episodes", "8", "--episode-range", "4:9"], "runs past the --episodes set (0:8)"),
     (["--join", "a.json", "--merge", "b.json", "c.json"], "two separate commands"),
+    (["--setup", "learn"], "--setup applies to --policy rule"),
 ])
 def test_usage_errors(argv, needle, capsys):
     with pytest.raises(SystemExit) as e:
@@ -59,6 +60,11 @@ def test_the_rule_as_the_rl_method():
     assert r.setup.planner == config.resolve().planner
     assert r.config["env"]["controller_mode"] == "parametrised_qp"
     assert r.config["bank"] == resolve_config("cpu", [])["bank"]
+    # --setup: the rule on another preset's controller, the overrides on top
+    learn = train_episodes.load_method(pathlib.Path("rule"), ["env.push_curriculum=false"],
+                                       "learn")
+    assert learn.setup.planner == config.resolve("learn").planner
+    assert learn.setup.env.dcm_error == "residual" and not learn.setup.env.push_curriculum
 
 
 def test_paired_comparison_against_scipy_and_by_hand():
