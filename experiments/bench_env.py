@@ -5,9 +5,18 @@ For each batch size B, in the same process on the same device:
   - **controlled**: ``jit(vmap(WalkingSim.rollout))`` of the baseline controller: contact
     flags, planner tick, DCM tracking, swing trajectory, WBC QP, push force and ``mjx.step``.
 Both run ``--ticks`` 1 ms ticks per call from B copies of the stance keyframe (the controlled
-robots walk at 0.3 m/s, unpushed). The controlled step is timed once per ``--variant
-NAME:SECTION.KEY=VALUE,...`` (the code's defaults with those overrides, ``config``'s syntax;
-default: one variant ``default`` with none), e.g. ``--variant "fixed:wbc.solver.loop=fixed"``.
+robots walk at 0.3 m/s, unpushed). ``--start pushed`` times the controlled step where training
+spends it instead: each variant's B robots first walk ``PUSH_WALK_S`` (2 s) from the keyframe,
+then each gets one push of U(200, 400) N (the paper's training range) for 0.1 s in a uniformly
+random direction (``--seed``), 20 ms later, and the calls are timed from the state
+``PUSH_AFTER_S`` (0.2 s) after that onset: robots stepping to recover or falling, whose WBC QPs
+take the interior point's full ``max_iter`` on some lanes (under ``vmap`` its while loop runs as
+long as the slowest lane), where an unpushed walk takes about 10 iterations. The untimed
+walk-up runs the timed function itself (no second compile).
+
+The controlled step is timed once per ``--variant NAME:SECTION.KEY=VALUE,...`` (the code's
+defaults with those overrides, ``config``'s syntax; default: one variant ``default`` with
+none), e.g. ``--variant "fixed:wbc.solver.loop=fixed"``.
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 two warm-ups), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput.
 
@@ -58,7 +67,36 @@ def shard_robots(tree, devices):
     return jax.device_put(tree, lanes)
 
 
-def bench(sizes, ticks, repeats, variants):
+PUSH_WALK_S = 2.0  # --start pushed: the walk before the pushes [s]
+PUSH_AFTER_S = 0.2  # --start pushed: the timed calls start this long after the onsets [s]
+PUSH_RANGE_N = (200.0, 400.0)
+
+
+def pushed_start(ctl, s0, v, B: int, ticks: int, dt_s: float, seed: int, devices):
+    """(state, pushes) of ``--start pushed`` (module docstring): ``ctl(s, v, pushes)`` run
+    from ``s0`` unpushed for ``PUSH_WALK_S``, then with the pushes until ``PUSH_AFTER_S``
+    after their onset."""
+    calls_walk = int(round(PUSH_WALK_S / (ticks * dt_s)))
+    calls_after = max(1, int(round(PUSH_AFTER_S / (ticks * dt_s))))
+    none = shard_robots(tile(Pushes.make([]), B), devices)
+    s = s0
+    for _ in range(calls_walk):
+        s = ctl(s, v, none)
+    t_on = float(np.asarray(s.data.time).ravel()[0]) + 0.02
+    rng = np.random.default_rng(seed)
+    f = rng.uniform(*PUSH_RANGE_N, B)
+    d = rng.uniform(0.0, 360.0, B)
+    one = Pushes.make([(0.0, 0.0, 0.0)])
+    pushes = Pushes(force_N=jnp.asarray(f[:, None], one.force_N.dtype),
+                    dir_deg=jnp.asarray(d[:, None], one.dir_deg.dtype),
+                    t_onset_s=jnp.full((B, 1), t_on, one.t_onset_s.dtype))
+    pushes = shard_robots(pushes, devices)
+    for _ in range(calls_after):
+        s = ctl(s, v, pushes)
+    return jax.block_until_ready(s), pushes
+
+
+def bench(sizes, ticks, repeats, variants, start: str = "keyframe", seed: int = 0):
     """The rows of the benchmark (module docstring); ``variants`` [(name, overrides)]."""
     m = load_model()
     sims = {name: config_lib.resolve("default", over).sim(mode="baseline", m=m)
@@ -85,10 +123,17 @@ def bench(sizes, ticks, repeats, variants):
                 c_bare, t_bare = _time_calls(jax.jit(jax.vmap(bare)), (d0,), repeats)
 
             def ctl(s, v, p, sim=sim):
-                return sim.rollout(s, ticks, v, p)[0].data.qpos
+                return sim.rollout(s, ticks, v, p)[0]
 
-            c_ctl, t_ctl = _time_calls(jax.jit(jax.vmap(ctl)), (s0, v, pushes), repeats)
-            row = dict(B=B, devices=len(devices), ticks=ticks, variant=name, overrides=over,
+            ctl = jax.jit(jax.vmap(ctl))
+            c_ctl, _ = first_call(ctl, s0, v, pushes)
+            extra = {}
+            if start == "pushed":
+                s0, pushes = pushed_start(ctl, s0, v, B, ticks, sim.dt_s, seed, devices)
+                extra = dict(fallen_at_start=int(np.sum(np.asarray(s0.fell))))
+            t_ctl = timeit(ctl, s0, v, pushes, repeats=repeats)
+            row = dict(B=B, devices=len(devices), ticks=ticks, start=start, **extra,
+                       variant=name, overrides=over,
                        bare_compile_s=c_bare, bare_call_s=t_bare,
                        bare_steps_per_s=B * ticks / t_bare, ctl_compile_s=c_ctl,
                        ctl_call_s=t_ctl, ctl_steps_per_s=B * ticks / t_ctl,
@@ -110,6 +155,10 @@ def main(argv=None):
     ap.add_argument("--variant", type=parse_variant, action="append", default=None,
                     metavar="NAME:SECTION.KEY=VALUE,...",
                     help="a controller variant to time (repeatable; default: the defaults)")
+    ap.add_argument("--start", choices=("keyframe", "pushed"), default="keyframe",
+                    help="time the controlled calls from the unpushed walk's start, or from "
+                         "pushed robots (module docstring)")
+    ap.add_argument("--seed", type=int, default=0, help="the pushes of --start pushed")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_env.json"))
     a = ap.parse_args(argv)
     dev = jax.devices()[0]
@@ -130,7 +179,7 @@ def main(argv=None):
     info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
     variants = checked_variants(ap, a.variant)
-    rows = bench(sizes, a.ticks, a.repeats, variants)
+    rows = bench(sizes, a.ticks, a.repeats, variants, a.start, a.seed)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")
     return 0

@@ -48,7 +48,9 @@ This is Playground's ``update_from_flattened_dict``, for frozen configs.
 
 ``Setup.to_dict`` gives every field's value (JSON-able), so a policy folder or a run folder
 records the full settings it was made with, and ``Setup.from_dict`` rebuilds them (a field
-missing from the dict, e.g. one added to the code since, takes its current default).
+missing from the dict, e.g. one added to the code since, takes its current default, except
+where ``RECORDED_BEFORE`` gives the value that runs the recording as it was made: solver
+polishing off).
 """
 
 from __future__ import annotations
@@ -109,6 +111,11 @@ PRESETS: dict[str, Any] = {
 }
 # nested config classes, by (section, field)
 _NESTED = {("wbc", "solver"): qp_jax.SolverOptions, ("planner", "solver"): qp_jax.SolverOptions}
+# fields added to a config after settings were first recorded, with the value that makes a
+# recording that lacks them run as it was made (``Setup.from_dict``), where that is not the
+# current default: solver polishing (``qp_jax.SolverOptions.polish``) came after the first
+# policies and runs and is on in the WBC's solver now
+RECORDED_BEFORE = {("wbc", "solver", "polish"): 0, ("planner", "solver", "polish"): 0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,6 +143,10 @@ class Setup:
         if unknown:
             raise ValueError(f"unknown config sections {sorted(unknown)}; known: {SECTIONS}")
         base = defaults(info)
+        d = {sec: dict(v) for sec, v in d.items()}
+        for (sec, field, sub), value in RECORDED_BEFORE.items():
+            if isinstance(d.get(sec, {}).get(field), dict) and sub not in d[sec][field]:
+                d[sec][field] = dict(d[sec][field], **{sub: value})
         return dataclasses.replace(base, **{
             sec: _with_fields(sec, getattr(base, sec), d[sec]) for sec in d})
 

@@ -67,11 +67,13 @@ scored by ``_active_set_merit`` (primal violation, the active rows' slack, equal
 residuals, each over ``_convergence``'s tolerance); the lane takes the best pass only where
 that is <= 1, i.e. where the point solves the QP to the same tolerances, and then reports
 ``SOLVED``; otherwise it keeps the interior point's iterate and status. A lane the interior
-point solved is never touched (bit for bit). Under ``vmap`` the passes run on every lane (a
-fixed cost of about P iterations per solve). On the pushed robot's unsolved WBC QPs of
-docs/results/wbc_replay/ four passes solve 18 of 19 in float32, where the interior point
-alone solves none; they cost about a quarter of the controlled step's throughput on the CPU
-(docs/benchmarks.md), so the WBC leaves them off by default.
+point solved is never touched (bit for bit) and takes no pass, and a lane stops at its first
+pass that solves the QP; with ``loop="while"`` the passes end once every lane has stopped
+(under ``vmap``, a batch whose QPs all converge pays one test, one with an unsolved lane as
+many passes as that lane takes, each about one iteration's cost). On the pushed robot's
+unsolved WBC QPs of docs/results/wbc_replay/, 15 iterations and up to 8 passes solve 19 of 19
+in float32, where the interior point alone (40 iterations) solves none; the WBC's solver
+(``wbc_jax.WBC_SOLVER``) uses them.
 
 Structured Newton solve (``dense_head=k``): where H is block diagonal, a dense ``k x k`` block
 on the first k variables, which carry no finite bounds, and a diagonal on the rest (the
@@ -680,20 +682,26 @@ def _active_set_merit(prob: QP, ineq: _Inequalities, it: _Iterate, act, slack,
     return jnp.where(jnp.isfinite(merit), merit, jnp.inf)
 
 
-def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOptions
-            ) -> tuple[_Iterate, jax.Array]:
-    """Active-set polishing of an iterate (module docstring), ``opts.polish`` passes.
+def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOptions,
+            skip) -> tuple[_Iterate, jax.Array]:
+    """Active-set polishing of an iterate (module docstring), at most ``opts.polish`` passes.
+
+    A lane stops after its first pass that meets the tolerances, and a lane with ``skip`` ([]
+    bool: the interior point solved it, or its data are invalid) takes none; a stopped lane's
+    carry is kept as it is, so ``loop="while"`` (which ends once every lane has stopped) and
+    ``"fixed"`` give the same result.
 
     Returns:
-      (the pass of the smallest ``_active_set_merit`` as an iterate, or ``it`` itself if no
-      pass is finite; whether that pass meets the tolerances).
+      (the pass of the smallest ``_active_set_merit`` so far as an iterate, or ``it`` itself
+      if no pass is finite; whether that pass meets the tolerances).
     """
     n, m = prob.g.shape[0], prob.A.shape[0]
     on, dtype = ineq.on, prob.g.dtype
     up, lo = slice(2 * n, 2 * n + m), slice(2 * n + m, None)
 
-    def one_pass(_, carry):
-        act, lam, x, y, best, best_ok, best_merit = carry
+    def one_pass(carry):
+        k, stop, state = carry
+        act, lam, x, y, best, best_ok, best_merit = state
         lam = jnp.where(act, lam, 0.0)  # a row just added starts at 0, a dropped one leaves
         w = jnp.where(act, POLISH_WEIGHT, 0.0)
         newton = factory(w[:n] + w[n:2 * n] + opts.reg, w[up] + w[lo])
@@ -720,14 +728,20 @@ def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOp
         # rows the point violates
         tol = opts.eps_abs + opts.eps_rel * jnp.abs(ineq.d)
         act = on & ((act & (lam > 0.0)) | (~act & (slack < -tol)))
-        return (act, lam, x, y, best, jnp.where(better, merit <= 1.0, best_ok),
-                jnp.where(better, merit, best_merit))
+        new = (act, lam, x, y, best, jnp.where(better, merit <= 1.0, best_ok),
+               jnp.where(better, merit, best_merit))
+        state = jax.tree.map(lambda a, b: jnp.where(stop, b, a), new, state)
+        return k + 1, stop | state[5], state
 
     act0 = on & (it.z > it.s)
-    init = (act0, jnp.where(act0, it.z, 0.0), it.x, it.y, it, jnp.zeros((), bool),
-            jnp.asarray(jnp.inf, dtype))
-    _, _, _, _, best, ok, _ = jax.lax.fori_loop(0, opts.polish, one_pass, init)
-    return best, ok
+    init = (jnp.zeros((), jnp.int32), jnp.asarray(skip, bool),
+            (act0, jnp.where(act0, it.z, 0.0), it.x, it.y, it, jnp.zeros((), bool),
+             jnp.asarray(jnp.inf, dtype)))
+    if opts.loop == "while":
+        _, _, state = jax.lax.while_loop(lambda c: ~c[1] & (c[0] < opts.polish), one_pass, init)
+    else:
+        _, _, state = jax.lax.fori_loop(0, opts.polish, lambda _, c: one_pass(c), init)
+    return state[4], state[5]
 
 
 # ---------------------------------------------------------------------------- the solve
@@ -772,7 +786,7 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
         it = best[0]
     if opts.polish:  # an unsolved lane takes the polished point where that solves the QP
         conv_ip = _convergence(prob, ineq, it, opts)[0]
-        it_p, ok_p = _polish(prob, ineq, it, factory, opts)
+        it_p, ok_p = _polish(prob, ineq, it, factory, opts, conv_ip | ~valid)
         take = valid & ~conv_ip & ok_p
         it = jax.tree.map(lambda a, b: jnp.where(take, a, b), it_p, it)
     conv, prim, dual, gap, _ = _convergence(prob, ineq, it, opts)

@@ -65,13 +65,17 @@ N_CORNERS = 4
 N_EDGES = 4
 # the WBC QP's solver settings (``WBCConfig.solver``): the least-squares start (about a third
 # fewer iterations on this QP than the middle of the bounds), no iterative refinement (it
-# changed neither the iterations nor, by more than 0.003 Nm, the torques), and the best
-# iterate of an unsolved QP instead of its last (on the pushed robot's unsolved QPs of
-# docs/results/wbc_replay/ it took the torques' largest difference from PIQP's from 1 020 Nm
-# to 33 Nm, at no cost where the QP solves); docs/benchmarks.md has the measurements. Polishing
-# (``wbc.solver.polish=4``) solves 18 of those 19 in float32 but costs about a quarter of the
-# controlled step's throughput on the CPU, so it is off by default
-WBC_SOLVER = qp_jax.SolverOptions(max_iter=40, start="lsq", refine=False, keep_best=True)
+# changed neither the iterations nor, by more than 0.003 Nm, the torques), the best iterate of
+# an unsolved QP instead of its last, and on a QP that 15 interior-point iterations leave
+# unsolved up to 8 active-set polishing passes (``qp_jax``). An unpushed walk converges in
+# about 10 iterations (13 at most over 6 s); a pushed robot's QPs may not converge at all, and
+# under ``vmap`` the while loop runs as long as the slowest lane, so 40 iterations made every
+# batch with one pushed robot pay 40. On the pushed robot's unsolved QPs of
+# docs/results/wbc_replay/ these settings solve 19 of 19 in float32 within 0.013 Nm of PIQP's
+# torques (40 iterations alone: none, 33 Nm off), and the controlled step of pushed robots
+# runs 1.6 times as fast on the CPU (docs/benchmarks.md)
+WBC_SOLVER = qp_jax.SolverOptions(max_iter=15, start="lsq", refine=False, keep_best=True,
+                                  polish=8)
 MODEL_FIELDS = ("foot_half_length_m", "foot_half_width_m", "com_height_m", "gravity_mps2")
 
 

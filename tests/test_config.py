@@ -70,6 +70,13 @@ def test_to_dict_round_trip_and_missing_fields_take_defaults():
     back = C.Setup.from_dict(d)
     assert back.planner.T_ss_max_s == C.resolve().planner.T_ss_max_s
     assert back.planner.T_ss_min_s == 0.2 and back.rule == su.rule
+    # a recording made before solver polishing existed runs without it, as it was made; one
+    # that records it keeps its value
+    assert su.wbc.solver.polish == C.resolve().wbc.solver.polish > 0
+    del d["wbc"]["solver"]["polish"]
+    assert C.Setup.from_dict(d).wbc.solver.polish == 0
+    assert C.Setup.from_dict(d).wbc.solver.max_iter == 60
+    assert C.Setup.from_dict(su.to_dict()).wbc.solver.polish == su.wbc.solver.polish
     with pytest.raises(ValueError, match="unknown config sections"):
         C.Setup.from_dict({"optimizer": {}})
     with pytest.raises(ValueError, match="unknown fields"):

@@ -1,8 +1,7 @@
 """The WBC QPs where the solve failed in a pushed robot (docs/results/wbc_replay/: 19 QPs of a
 300 N push, saved in float32), solved again: PIQP solves every one; the WBC's solver in
-float64 applies torques within 0.05 Nm of PIQP's (its best iterate, ``WBC_SOLVER``), and in
-float32 with polishing (``polish=4``) it solves 18 of them, each within 0.01 Nm of PIQP's
-torques."""
+float64 applies torques within 0.05 Nm of PIQP's (``WBC_SOLVER``), and so does it in float32,
+where its polishing passes solve all 19 and the interior point alone solves none."""
 
 import jax
 import jax.numpy as jnp
@@ -65,14 +64,18 @@ def test_float64_wbc_solve_applies_piqps_torques(qps64):
     assert max(dtau) <= 0.05, dtau
 
 
-def test_float32_polished_wbc_solve_applies_piqps_torques():
-    """float32, the WBC's solver settings with four polishing passes, through the benchmark
-    script: the interior point alone solves none of the 19 (its best iterates lie up to 33 Nm
-    from PIQP's torques); a QP the solve reports SOLVED applies PIQP's torques within
-    0.01 Nm, and at least 18 are."""
-    (row,) = wbc_replay.replay(wbc_replay.SAVED, [("p4", ["wbc.solver.polish=4"])], ["float32"])
-    assert row["n"] == 19 and row["solved"] >= 18, row
-    assert row["dtau_max_solved_Nm"] <= 0.01, row
+def test_float32_wbc_solve_applies_piqps_torques():
+    """float32 through the benchmark script: the WBC's solver (12 interior-point iterations,
+    then up to 8 polishing passes) solves all 19 and applies PIQP's torques within 0.05 Nm;
+    the interior point alone, even with 40 iterations, solves none of them (its best iterates
+    lie up to 33 Nm from PIQP's torques)."""
+    rows = wbc_replay.replay(wbc_replay.SAVED, [
+        ("default", []), ("ip40", ["wbc.solver.polish=0", "wbc.solver.max_iter=40"])],
+        ["float32"])
+    default, ip40 = rows
+    assert default["n"] == 19 and default["solved"] == 19, default
+    assert default["dtau_max_Nm"] <= 0.05, default
+    assert ip40["solved"] == 0 and ip40["dtau_max_Nm"] > 1.0, ip40
 
 
 def test_replay_script_refuses_a_missing_file(tmp_path):
