@@ -350,6 +350,32 @@ def test_polish_solves_what_the_interior_point_left_unsolved(dense_head, max_ite
     assert rescued >= 6, rescued
 
 
+def test_polish_stops_per_lane_and_the_two_loops_agree():
+    """Under vmap, a batch of QPs of which the interior point solves some: the polishing's
+    while loop (which ends once every lane has stopped) and its fixed loop give the same
+    solutions bit for bit, and the solved lanes are those of the solve without polishing."""
+    rng = np.random.default_rng(7)
+    probs = [random_qp(rng, 17, c, m=6, p=2) for c in (1e1, 1e2, 1e3, 1e4) * 2]
+    batch = [np.stack(a) for a in zip(*probs, strict=True)]
+
+    def run(**opt):
+        return jax.jit(jax.vmap(lambda *a: qp_jax.solve_qp(*a[:7], A_eq=a[7], b_eq=a[8],
+                                                           start="lsq", **opt)))(*batch)
+
+    # an iteration cap that some of the QPs need more than: the median of their counts
+    iters = np.sort(np.asarray(run(max_iter=40).iterations))
+    assert iters[0] < iters[-1] <= 40, iters
+    cap = int(iters[len(iters) // 2])
+    plain = run(max_iter=cap)
+    loop_w, loop_f = run(max_iter=cap, polish=4), run(max_iter=cap, polish=4, loop="fixed")
+    ok = np.asarray(plain.status) == qp_jax.SOLVED
+    assert 0 < ok.sum() < len(probs), plain.status  # a mixed batch
+    np.testing.assert_array_equal(loop_w.x, loop_f.x)
+    np.testing.assert_array_equal(loop_w.status, loop_f.status)
+    np.testing.assert_array_equal(np.asarray(loop_w.x)[ok], np.asarray(plain.x)[ok])
+    assert (np.asarray(loop_w.status) == qp_jax.SOLVED).sum() > ok.sum()
+
+
 def _dot_precisions(jaxpr):
     """The precision parameter of every dot_general in a jaxpr, nested jaxprs included."""
     out = []
