@@ -48,6 +48,8 @@ demo: $(STAMP)
 bench: $(STAMP)
 	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench --out results/bench.json
 	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench_env --out results/bench_env.json
+	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench_env --start pushed \
+	  --out results/bench_env_pushed.json
 
 train: $(STAMP)
 	$(CACHED) $(PY) -m kangaroo_mjx.training.train \
