@@ -26,15 +26,9 @@ import json
 import pathlib
 import sys
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from experiments.common import run_info  # noqa: E402
-from experiments.eval_contours import QUARTERS, _ranges, analyse  # noqa: E402
-from kangaroo_mjx.results_io import write_json_atomic  # noqa: E402
+from experiments.common import run_info
+from experiments.eval_contours import QUARTERS, _ranges, analyse, polar_figure
+from kangaroo_mjx.results_io import write_json_atomic
 
 
 def load_records(folder: pathlib.Path, method: str) -> tuple[dict, list]:
@@ -106,34 +100,6 @@ def compare(rec_a: list, rec_b: list, *, n_boot: int, seed: int) -> dict:
     return out
 
 
-def figure(res: dict, names: tuple[str, str], path: pathlib.Path) -> None:
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4.6), subplot_kw=dict(projection="polar"))
-    top = max(float(np.max(res[q][k]["band_hi_N"])) for q in QUARTERS for k in "AB")
-    r_max = float(np.clip(np.ceil(1.1 * top / 100.0) * 100.0, 300.0, 800.0))
-    for ax, q in zip(axes, QUARTERS, strict=True):
-        for k, c, name in (("A", "C0", names[0]), ("B", "C3", names[1])):
-            r = res[q][k]
-            th = np.deg2rad(np.r_[r["directions_deg"], r["directions_deg"][:1]])
-            close = lambda v: np.r_[v, v[:1]]  # noqa: E731
-            ax.fill_between(th, close(r["band_lo_N"]), close(r["band_hi_N"]), color=c,
-                            alpha=0.2)
-            ax.plot(th, close(r["max_force_N"]), color=c, label=name)
-        ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, 200.0), "k:", lw=0.8,
-                label="200 N")
-        ax.set_title(q)
-        ax.set_rmax(r_max)
-        ax.set_rticks(np.arange(100.0, r_max + 1.0, 100.0))
-        ax.set_rlabel_position(112.5)
-        ax.tick_params(axis="y", labelsize=7)
-        ax.set_theta_zero_location("N")
-    axes[0].legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.25, -0.2))
-    fig.suptitle("largest recovered push per direction [N] (0 deg forward, 90 deg left), "
-                 "95 % bootstrap bands")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def report(res: dict, meta: dict) -> str:
     a, b = meta["names"]
     lines = [f"# {b} against {a} on the same pushes", "",
@@ -196,7 +162,8 @@ def main(argv=None) -> int:
         methods=methods, names=list(names), n_boot=a.n_boot, seed=a.seed,
         baseline_agreement=agree)
     write_json_atomic(a.out / "comparison.json", dict(meta=meta, quarters=res))
-    figure(res, names, a.out / "comparison_polar.png")
+    polar_figure(res, [("A", "C0", names[0]), ("B", "C3", names[1])],
+                 a.out / "comparison_polar.png")
     text = report(res, meta)
     (a.out / "comparison.md").write_text(text)
     print(text)

@@ -229,23 +229,31 @@ def _ranges(deg: list, step: float = 5.0) -> str:
     return ", ".join(f"{a:.0f}" if a == b else f"{a:.0f} to {b:.0f}" for a, b in runs)
 
 
-def figures(res: dict, records: dict, out_dir: pathlib.Path):
-    colors = dict(baseline="C0", rl="C3")
+def polar_figure(res: dict, series, path: pathlib.Path) -> None:
+    """The four-panel polar figure of the contours with their bootstrap bands.
+
+    Args:
+      res: {quarter: {key: contour}}, each contour with ``directions_deg``, ``max_force_N``,
+        ``band_lo_N`` and ``band_hi_N`` (``analyse``'s per-method fields).
+      series: [(key, matplotlib colour, legend label)], the contours to draw (a key missing in
+        a quarter is left out there).
+      path: the PNG to write.
+    """
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.6), subplot_kw=dict(projection="polar"))
     # one radial scale for the four panels: the largest upper band edge, rounded up to 100 N
     # (at least 300 N, at most the protocol's 800 N), so that the contours fill the panels
-    top = max((float(np.max(res[q][m]["band_hi_N"])) for q in QUARTERS for m in colors
-               if m in res[q]), default=800.0)
+    top = max((float(np.max(res[q][k]["band_hi_N"])) for q in QUARTERS for k, _, _ in series
+               if k in res[q]), default=800.0)
     r_max = float(np.clip(np.ceil(1.1 * top / 100.0) * 100.0, 300.0, 800.0))
     for ax, q in zip(axes, QUARTERS, strict=True):
-        for m, c in colors.items():
-            if m not in res[q]:
+        for k, c, label in series:
+            if k not in res[q]:
                 continue
-            r = res[q][m]
+            r = res[q][k]
             th = np.deg2rad(np.r_[r["directions_deg"], r["directions_deg"][:1]])
             close = lambda v: np.r_[v, v[:1]]  # noqa: E731
             ax.fill_between(th, close(r["band_lo_N"]), close(r["band_hi_N"]), color=c, alpha=0.2)
-            ax.plot(th, close(r["max_force_N"]), color=c, label=m)
+            ax.plot(th, close(r["max_force_N"]), color=c, label=label)
         ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, 200.0), "k:", lw=0.8,
                 label="200 N")
         ax.set_title(q)
@@ -260,8 +268,13 @@ def figures(res: dict, records: dict, out_dir: pathlib.Path):
     fig.suptitle("largest recovered push per direction (0 deg forward, 90 deg left), "
                  "with 95 % bootstrap bands")
     fig.tight_layout()
-    fig.savefig(out_dir / "contours_polar.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def figures(res: dict, records: dict, out_dir: pathlib.Path):
+    colors = dict(baseline="C0", rl="C3")
+    polar_figure(res, [(m, c, m) for m, c in colors.items()], out_dir / "contours_polar.png")
     methods = [m for m in colors if m in records]
     fig, axes = plt.subplots(len(methods), 4, figsize=(16, 4 * len(methods)), squeeze=False)
     for i, m in enumerate(methods):
