@@ -55,9 +55,9 @@ with the paired comparison.
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
 folder, on the controller of ``--setup PRESET`` (default: the code's defaults) and the cpu
-preset's bank settings. ``--set
-SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of the method's setup (the
-rule's ``rule`` section, or the controller a policy acts through), for both methods.
+preset's bank settings. ``--set SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a
+setting of the method's setup (the rule's ``rule`` section, or the controller a policy acts
+through), for both methods.
 """
 
 from __future__ import annotations
