@@ -778,16 +778,17 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     best0 = (it0, res0.merit) if opts.keep_best else None
     carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0, best0)
     if opts.loop == "while":
-        it, _, iters, _, best = jax.lax.while_loop(
+        it, done, iters, _, best = jax.lax.while_loop(
             lambda c: ~c[1] & (c[2] < opts.max_iter), body, carry)
     else:
-        it, _, iters, _, best = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c), carry)
-    if opts.keep_best:
+        it, done, iters, _, best = jax.lax.fori_loop(0, opts.max_iter, lambda _, c: body(c),
+                                                     carry)
+    if opts.keep_best:  # a converged lane's best iterate is its converged one
         it = best[0]
     if opts.polish:  # an unsolved lane takes the polished point where that solves the QP
-        conv_ip = _convergence(prob, ineq, it, opts)[0]
-        it_p, ok_p = _polish(prob, ineq, it, factory, opts, conv_ip | ~valid)
-        take = valid & ~conv_ip & ok_p
+        # done: converged, or invalid data (a frozen lane's iterate stays the converged one)
+        it_p, ok_p = _polish(prob, ineq, it, factory, opts, done)
+        take = ~done & ok_p
         it = jax.tree.map(lambda a, b: jnp.where(take, a, b), it_p, it)
     conv, prim, dual, gap, _ = _convergence(prob, ineq, it, opts)
     status = jnp.where(valid, jnp.where(conv, SOLVED, MAX_ITER_REACHED), pre_status)
