@@ -27,7 +27,13 @@ import pathlib
 import sys
 
 from experiments.common import run_info
-from experiments.eval_contours import QUARTERS, _ranges, analyse, polar_figure
+from experiments.eval_contours import (
+    QUARTERS,
+    _ranges,
+    analyse,
+    first_other_push,
+    polar_figure,
+)
 from kangaroo_mjx.results_io import write_json_atomic
 
 
@@ -54,14 +60,13 @@ def check_same_pushes(a: list, b: list, names=("A", "B")) -> None:
     if len(a) != len(b):
         raise ValueError(f"{names[0]} holds {len(a)} trials and {names[1]} {len(b)}: not the "
                          f"same pushes (run both with the same --seed and --trials-per-quarter)")
-    for i, (x, y) in enumerate(zip(a, b, strict=True)):
-        if (abs(x["force_N"] - y["force_N"]) > 1e-6
-                or abs(x["direction_deg"] - y["direction_deg"]) > 1e-6
-                or x["planned_quarter"] != y["planned_quarter"]):
-            raise ValueError(f"trial {i} differs: {names[0]} {x['force_N']:.1f} N at "
-                             f"{x['direction_deg']:.1f} deg in {x['planned_quarter']}, "
-                             f"{names[1]} {y['force_N']:.1f} N at {y['direction_deg']:.1f} "
-                             f"deg in {y['planned_quarter']}")
+    i = first_other_push(a, b)
+    if i is not None:
+        x, y = a[i], b[i]
+        raise ValueError(f"trial {i} differs: {names[0]} {x['force_N']:.1f} N at "
+                         f"{x['direction_deg']:.1f} deg in {x['planned_quarter']}, "
+                         f"{names[1]} {y['force_N']:.1f} N at {y['direction_deg']:.1f} "
+                         f"deg in {y['planned_quarter']}")
 
 
 def baseline_agreement(dir_a: pathlib.Path, dir_b: pathlib.Path) -> dict | None:

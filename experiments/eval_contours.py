@@ -169,6 +169,17 @@ def analyse(records: dict, *, n_boot: int, seed: int) -> dict:
     return out
 
 
+def first_other_push(a: list, b: list) -> int | None:
+    """The index of the first of two equally long record lists' trials whose push (force,
+    direction, planned quarter) differs, or None where they are the same pushes in order."""
+    for i, (x, y) in enumerate(zip(a, b, strict=True)):
+        if (abs(x["force_N"] - y["force_N"]) > 1e-6
+                or abs(x["direction_deg"] - y["direction_deg"]) > 1e-6
+                or x.get("planned_quarter") != y.get("planned_quarter")):
+            return i
+    return None
+
+
 def paired_outcomes(base: list, rl: list) -> dict:
     """The two methods' outcomes (no fall within 3 s) trial by trial, on the same pushes.
 
@@ -181,10 +192,7 @@ def paired_outcomes(base: list, rl: list) -> dict:
       ValueError: if the records are not the same pushes (force, direction) in the same order.
     """
 
-    if len(base) != len(rl) or any(
-            abs(a["force_N"] - b["force_N"]) > 1e-6 or
-            abs(a["direction_deg"] - b["direction_deg"]) > 1e-6
-            for a, b in zip(base, rl, strict=True)):
+    if len(base) != len(rl) or first_other_push(base, rl) is not None:
         raise ValueError("paired_outcomes: the baseline and rl records are not the same pushes "
                          "in the same order")
     ok_b = np.array([not r["fell"] for r in base])
