@@ -6,8 +6,11 @@ object's jitted functions are traced and compiled anew (about 50 s for a control
 on 2 CPU cores). With ``JAX_COMPILATION_CACHE_DIR`` set, the compiled code of an identical
 program is read back from disk instead (about 13 s, the tracing and lowering left). The folder
 is a fresh temporary one per run (``KANGAROO_TEST_JAX_CACHE=DIR`` names one to keep), so a run
-never reads code compiled by an earlier one; the environment variable also reaches the tests'
-subprocesses.
+never reads code compiled by an earlier one. The environment variables reach the tests'
+subprocesses and pytest-xdist's workers: the controlling process loads this file before it
+starts them, so ``make test``'s two workers share one folder, and a program that both compile
+is compiled once (an entry read while the other worker still writes it fails to load, with a
+warning, and is compiled again).
 """
 
 import atexit
@@ -21,6 +24,7 @@ else:
     _cache = tempfile.mkdtemp(prefix="kangaroo-test-jax-cache-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    os.environ["KANGAROO_TEST_JAX_CACHE"] = _cache  # for the xdist workers started after this
 
 import jax  # noqa: E402
 
