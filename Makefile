@@ -5,7 +5,8 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-# make train [PRESET=auto|cpu|gpu] [SETUP=default|paper|capacity|learn] [RUN=DIR] [ITERATIONS=N]
+# make train [PRESET=auto|cpu|gpu] [SETUP=default|paper|capacity|learn|learn_residual] [RUN=DIR]
+#   [ITERATIONS=N]
 #   [SET="SECTION.KEY=VALUE ..."] | make train RESUME=DIR [ITERATIONS=N]
 PRESET     ?= auto
 SETUP      ?= default
@@ -50,6 +51,7 @@ bench: $(STAMP)
 	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench_env --out results/bench_env.json
 	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench_env --start pushed \
 	  --out results/bench_env_pushed.json
+	env -u JAX_COMPILATION_CACHE_DIR $(PY) -m experiments.bench_compile --out results/bench_compile.json
 
 train: $(STAMP)
 	$(CACHED) $(PY) -m kangaroo_mjx.training.train \
