@@ -10,6 +10,7 @@ Usage::
         [--episode-range START:STOP] [--out results/train_episodes.json]
     python -m experiments.train_episodes --join PART.json [PART.json ...] --out FILE.json
     python -m experiments.train_episodes --merge BASELINE.json RL.json --out FILE.json
+    python -m experiments.train_episodes --compare A.json B.json [--names A,B] --out FILE.json
 
 Both methods run ``PushRecoveryEnv`` episodes with the policy's environment settings (pushes of
 200-400 N for 0.1 s every 1.5 s in random directions, the first at a random time): the RL
@@ -52,6 +53,11 @@ set; any part holds the same starts and pushes.
 ``--merge`` makes one result of two runs of one method each (``--methods baseline`` and
 ``--methods rl`` of the same episodes, e.g. on a machine that allows one method per command),
 with the paired comparison.
+
+``--compare A.json B.json`` pairs the "rl" methods of two runs of the same episodes (e.g. the
+capture-region rule, ``--policy rule --setup learn``, and a policy trained around it on that
+controller): both summaries and the episode-by-episode comparison of B against A
+(``paired``, B in the place of RL), named by ``--names``.
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
 folder, on the controller of ``--setup PRESET`` (default: the code's defaults) and the cpu
@@ -393,6 +399,35 @@ def merge(baseline: dict, rl: dict) -> dict:
     return out
 
 
+def compare(a: dict, b: dict, names=("A", "B")) -> dict:
+    """One result of two runs' "rl" methods on the same episodes (``--compare``): each run's
+    policy, setup, commit and "rl" results under its name, and ``paired``, B's end times
+    against A's (``paired``'s ``rl_longer`` counts the episodes B lasts longer).
+
+    Raises:
+      ValueError: naming the run that lacks an "rl" method, or the header key in which the two
+        runs' episodes differ (``SAME_EPISODES``, ``SAME_EPISODES_ENV``, the episode range).
+    """
+    if len(names) != 2 or names[0] == names[1]:
+        raise ValueError(f"names must be two different names, got {list(names)}")
+    for name, r in zip(names, (a, b), strict=True):
+        if "rl" not in r:
+            raise ValueError(f"the run {name} holds no rl method (methods: "
+                             f"{[k for k in ('baseline', 'rl') if k in r]})")
+    _check_same_episodes(a, b, "two runs")
+    if episode_range(a) != episode_range(b):
+        raise ValueError(f"the two runs hold episodes {episode_range(a)} and "
+                         f"{episode_range(b)} ([start, stop)), not the same ones")
+    out = {k: a[k] for k in ("episodes", "seconds", "seed", "end_at", "bank", "bank_entries",
+                             "dt_step_s") if k in a}
+    out.update(episode_range=episode_range(a), names=list(names), env=a.get("env"))
+    for name, r in zip(names, (a, b), strict=True):
+        out[name] = dict({k: r.get(k) for k in ("policy", "commit", "date", "device",
+                                                "overrides", "setup")}, **r["rl"])
+    out["paired"] = paired(a["rl"]["end_time_s"], b["rl"]["end_time_s"])
+    return out
+
+
 def add_episode_args(ap, *, episodes: int, seconds: float) -> None:
     """The episode arguments: --episodes, --seconds, --seed, --bank."""
     ap.add_argument("--episodes", type=int, default=episodes)
@@ -462,13 +497,19 @@ def main(argv=None) -> int:
     ap.add_argument("--merge", nargs=2, type=pathlib.Path, metavar=("BASELINE", "RL"),
                     help="write one result (--out) of a baseline run and an rl run of the "
                          "same episodes, with the paired comparison, and run nothing")
+    ap.add_argument("--compare", nargs=2, type=pathlib.Path, metavar=("A", "B"),
+                    help="write one result (--out) of two runs' rl methods on the same "
+                         "episodes, with B paired against A, and run nothing")
+    ap.add_argument("--names", default="A,B", help="with --compare: A's and B's names")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    if a.merge and a.join:
-        ap.error("--merge and --join are two separate commands: join the parts of each "
-                 "method first, then merge the two results")
+    if sum(bool(x) for x in (a.merge, a.join, a.compare)) > 1:
+        ap.error("--merge, --join and --compare are separate commands: join the parts of each "
+                 "method first, then merge or compare the results")
+    names = a.names.split(",")
     for opt, files, fn in (("--merge", a.merge, lambda runs: merge(*runs)),
-                           ("--join", a.join, join)):
+                           ("--join", a.join, join),
+                           ("--compare", a.compare, lambda runs: compare(*runs, names))):
         if not files:
             continue
         try:

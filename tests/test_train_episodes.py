@@ -38,7 +38,8 @@ def test_summary_counts_by_hand():
     (["--episode-range", "5"], "--episode-range must be START:STOP"),
     (["--episode-range", "4:4"], "--episode-range needs 0 <= START < STOP"),
     (["--episodes", "8", "--episode-range", "4:9"], "runs past the --episodes set (0:8)"),
-    (["--join", "a.json", "--merge", "b.json", "c.json"], "two separate commands"),
+    (["--join", "a.json", "--merge", "b.json", "c.json"], "are separate commands"),
+    (["--compare", "a.json", "b.json", "--merge", "b.json", "c.json"], "are separate commands"),
     (["--setup", "learn"], "--setup applies to --policy rule"),
 ])
 def test_usage_errors(argv, needle, capsys):
@@ -216,6 +217,33 @@ def test_merge_pairs_two_single_method_runs(tmp_path):
     fb.write_text(json.dumps(_run("baseline", base)))
     fr.write_text(json.dumps(_run("rl", rl)))
     assert train_episodes.main(["--merge", str(fb), str(fr), "--out", str(fo)]) == 0
+    assert json.loads(fo.read_text())["paired"]["rl_longer"] == 2
+
+
+def test_compare_pairs_two_runs_rl_methods(tmp_path):
+    """--compare: two runs' rl methods under their names, B paired against A (as paired()
+    gives it); runs of other episodes, or without an rl method, are refused."""
+    import json
+
+    a_ends, b_ends = [1.0, 2.0, 3.0, 4.0], [1.5, 2.0, 2.0, 6.0]
+    a = _run("rl", a_ends, commit="c1", policy="rule")
+    b = _run("rl", b_ends, commit="c2", policy="assets/policies/p")
+    out = train_episodes.compare(a, b, ("rule", "p"))
+    assert out["paired"] == train_episodes.paired(a_ends, b_ends)
+    assert out["paired"]["rl_longer"] == 2 and out["paired"]["rl_shorter"] == 1
+    assert out["rule"]["end_time_s"] == a_ends and out["rule"]["commit"] == "c1"
+    assert out["p"]["policy"] == "assets/policies/p" and out["names"] == ["rule", "p"]
+    with pytest.raises(ValueError, match="differ in seed"):
+        train_episodes.compare(a, _run("rl", b_ends, seed=3))
+    with pytest.raises(ValueError, match="the run B holds no rl method"):
+        train_episodes.compare(a, _run("baseline", b_ends))
+    with pytest.raises(ValueError, match="two different names"):
+        train_episodes.compare(a, b, ("x", "x"))
+    fa, fb, fo = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "o.json"
+    fa.write_text(json.dumps(a))
+    fb.write_text(json.dumps(b))
+    assert train_episodes.main(["--compare", str(fa), str(fb), "--names", "rule,p",
+                                "--out", str(fo)]) == 0
     assert json.loads(fo.read_text())["paired"]["rl_longer"] == 2
 
 
