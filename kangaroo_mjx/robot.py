@@ -12,8 +12,12 @@ them).
 Jacobians and their Jdot qd; on request the end points of the leg-vs-leg collision capsules
 with their point Jacobians, for the WBC's leg-clearance rows) with MJX from (qpos, qvel); plain
 MuJoCo data goes through the same code, so the whole-body controller sees the same quantities
-on both engines. Jdot qd is the exact directional derivative of ``J(q) qd`` along the motion
-(``jax.jvp``), checked against finite differences in tests/test_robot.py.
+on both engines. Jdot qd is each point's (or body's) acceleration at zero joint
+acceleration, from the bodies' bias accelerations (MuJoCo's ``cdof_dot`` summed over each
+body's dofs, the recursion of its ``rne`` without gravity): for a point p on body b, ``a_b +
+alpha_b x (p - c) + omega_b x v_p`` (``mj_objectAcceleration``'s transform, c the tree's
+centre of mass the spatial quantities refer to), checked against finite differences of the
+Jacobians in tests/test_robot.py and tests/test_leg_clearance.py.
 """
 
 from __future__ import annotations
@@ -32,10 +36,9 @@ from flax import struct
 
 # mujoco-mjx 3.17 prints "Failed to import warp ..." to stdout when its optional Warp backend is
 # missing; that would corrupt machine-read stdout (the simulate CLI's --json), so it goes to
-# stderr. Imported here first: every package module that uses MJX imports this one.
-# (brax imports MJX too, so it comes inside the redirect.)
+# stderr. Imported here first: every package module that uses MJX (or brax, which imports it)
+# imports this one.
 with contextlib.redirect_stdout(sys.stderr):
-    from brax.math import quat_mul
     from mujoco import mjx
 
 ASSET_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "kangaroo"
@@ -319,20 +322,6 @@ class DynamicsQuantities:
     r_leg_m: jax.Array | None = None
 
 
-def _integrate_first_order(qpos, qvel, t):
-    """q(t) with the right first derivative at t = 0 (free joint first, then scalar joints).
-
-    Free joint: position + t v_W; quaternion normalise(q + t/2 q (x) [0, w_body]) (MuJoCo's free
-    joint angular velocity is in the body frame). Scalar joints: q + t qd.
-    """
-    pos = qpos[:3] + t * qvel[:3]
-    quat = qpos[3:7]
-    dq = 0.5 * quat_mul(quat, jnp.concatenate([jnp.zeros(1, qvel.dtype), qvel[3:6]]))
-    quat = quat + t * dq
-    quat = quat / jnp.linalg.norm(quat)
-    return jnp.concatenate([pos, quat, qpos[7:] + t * qvel[6:]])
-
-
 class DynamicsModel:
     """Computes ``DynamicsQuantities`` from (qpos, qvel) with MJX.
 
@@ -393,24 +382,37 @@ class DynamicsModel:
         jr = jnp.broadcast_to(rot[None], jp.shape) * mask
         return jp.swapaxes(1, 2), jr.swapaxes(1, 2)
 
-    def _jacs(self, d):
-        """(J_sole [2, 6, nv], J_com [3, nv], J_base_ang [3, nv]) at kinematics data d; with
-        ``leg_capsules`` also J_leg [2, 3, 2, 3, nv] and the end points p_leg [2, 3, 2, 3]."""
+    def _point_bias_acc(self, d, qvel, points, bodies):
+        """(linear [P, 3], angular [P, 3]) acceleration of ``points`` [P, 3] fixed on
+        ``bodies`` [P] at zero joint acceleration (Jdot qd), world frame, at data ``d`` with
+        ``cvel`` and ``cdof_dot`` computed (``mjx.com_vel``)."""
+        mask = jnp.asarray(self._dof_mask, qvel.dtype)  # [nbody, nv]
+        acc = mask @ (d.cdof_dot * qvel[:, None])  # [nbody, 6]: each body's bias acceleration
+        acc, vel = acc[bodies], d.cvel[bodies]  # [P, 6] (angular, linear), about c
+        off = points - d.subtree_com[self._root[bodies]]
+        v_p = vel[:, 3:] + jnp.cross(vel[:, :3], off)
+        a_p = acc[:, 3:] + jnp.cross(acc[:, :3], off) + jnp.cross(vel[:, :3], v_p)
+        return a_p, acc[:, :3]
+
+    def _points(self, d):
+        """(points [P, 3], their bodies [P] (static)): the soles, the bodies' CoMs, the base
+        origin and, with ``leg_capsules``, the leg capsules' axis end points."""
         base = self.info.base_body_id
-        nb = self._bodies.size
         pts = [d.site_xpos[self._sole_sites], d.xipos[self._bodies], d.xpos[base][None]]
         ids = [self._sole_bodies, self._bodies, np.array([base])]
         if self.leg_capsules:
-            p_leg = self._leg_ends(d)
-            pts.append(p_leg.reshape(-1, 3))
+            pts.append(self._leg_ends(d).reshape(-1, 3))
             ids.append(np.repeat(self._leg_bodies.reshape(-1), 2))  # two ends per capsule
-        jp, jr = self._point_jacs(d, jnp.concatenate(pts, 0), np.concatenate(ids))
-        J_sole = jnp.concatenate([jp[:2], jr[:2]], 1)
-        J_com = jnp.einsum("b,bij->ij", self._masses, jp[2:2 + nb]) / self._total_mass
-        J_base_ang = jr[2 + nb]
-        if not self.leg_capsules:
-            return J_sole, J_com, J_base_ang
-        return J_sole, J_com, J_base_ang, jp[3 + nb:].reshape(2, 3, 2, 3, -1), p_leg
+        return jnp.concatenate(pts, 0), np.concatenate(ids)
+
+    def _split(self, lin, ang):
+        """Per-point rows [P, 3, ...] of ``_points`` -> (sole [2, 6, ...], CoM [3, ...], base
+        angular [3, ...], leg ends [2, 3, 2, 3, ...] or None)."""
+        nb = self._bodies.size
+        sole = jnp.concatenate([lin[:2], ang[:2]], 1)
+        com = jnp.einsum("b,b...->...", self._masses, lin[2:2 + nb]) / self._total_mass
+        leg = lin[3 + nb:].reshape((2, 3, 2, 3) + lin.shape[2:]) if self.leg_capsules else None
+        return sole, com, ang[2 + nb], leg
 
     def _leg_ends(self, d):
         """[2, 3, 2, 3] end points of the leg capsules' axes at kinematics data d [m]."""
@@ -421,24 +423,18 @@ class DynamicsModel:
 
     def __call__(self, qpos, qvel) -> DynamicsQuantities:
         """Dynamics quantities at (qpos [nq], qvel [nv])."""
-        def kin_jacs(t):
-            d_t = self._kin(_integrate_first_order(qpos, qvel, t))
-            return d_t, self._jacs(d_t)
-
-        # one forward-mode pass gives the kinematics and Jacobians (primal) and the Jacobians'
-        # time derivatives along the motion (tangent): Jdot qd = (dJ/dt) qd, and the
-        # kinematics are computed once
-        (d, jacs), (_, djacs) = jax.jvp(kin_jacs, (jnp.zeros((), qvel.dtype),),
-                                        (jnp.ones((), qvel.dtype),))
-        J_sole, J_com, J_ba = jacs[:3]
-        dJs, dJc, dJb = (dj @ qvel for dj in djacs[:3])
+        d = self._kin(qpos)
+        pts, ids = self._points(d)
+        jp, jr = self._point_jacs(d, pts, ids)
+        J_sole, J_com, J_ba, J_leg = self._split(jp, jr)
+        d = d.replace(qvel=qvel)
+        d = mjx.com_vel(self.mx, d)
+        dJs, dJc, dJb, dJl = self._split(*self._point_bias_acc(d, qvel, pts, ids))
         leg = {}
         if self.leg_capsules:
-            leg = dict(p_leg_W=jacs[4], J_leg=jacs[3], dJqd_leg=djacs[3] @ qvel,
+            leg = dict(p_leg_W=pts[-12:].reshape(2, 3, 2, 3), J_leg=J_leg, dJqd_leg=dJl,
                        r_leg_m=jnp.asarray(self.leg_radius_m, qvel.dtype))
-        d = d.replace(qvel=qvel)
         d = mjx.crb(self.mx, d)
-        d = mjx.com_vel(self.mx, d)
         d = mjx.rne(self.mx, d)
         M = mjx.full_m(self.mx, d)
         R_sole = d.site_xmat[self._sole_sites].reshape(2, 3, 3)

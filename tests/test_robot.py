@@ -67,3 +67,22 @@ def test_quantities_match_mujoco(setup, seed):
         mujoco.mj_integratePos(m, qm, d.qvel, -eps)
         fd = (J_at(qp) - J_at(qm)) / (2 * eps) @ d.qvel
         np.testing.assert_allclose(q.dJqd_sole[i], fd, atol=1e-7)
+
+    # the CoM's and the base's Jdot qd the same way
+    def com_base_jacs(qpos):
+        dd = mujoco.MjData(m)
+        dd.qpos[:] = qpos
+        mujoco.mj_kinematics(m, dd)
+        mujoco.mj_comPos(m, dd)
+        a, b = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSubtreeCom(m, dd, a, dm.info.base_body_id)
+        mujoco.mj_jacBody(m, dd, None, b, dm.info.base_body_id)
+        return a, b
+
+    eps = 1e-6
+    qp, qm = d.qpos.copy(), d.qpos.copy()
+    mujoco.mj_integratePos(m, qp, d.qvel, eps)
+    mujoco.mj_integratePos(m, qm, d.qvel, -eps)
+    (cp, bp), (cm, bm) = com_base_jacs(qp), com_base_jacs(qm)
+    np.testing.assert_allclose(q.dJqd_com, (cp - cm) / (2 * eps) @ d.qvel, atol=1e-7)
+    np.testing.assert_allclose(q.dJqd_base_ang, (bp - bm) / (2 * eps) @ d.qvel, atol=1e-7)
