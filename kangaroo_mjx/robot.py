@@ -36,8 +36,8 @@ from flax import struct
 
 # mujoco-mjx 3.17 prints "Failed to import warp ..." to stdout when its optional Warp backend is
 # missing; that would corrupt machine-read stdout (the simulate CLI's --json), so it goes to
-# stderr. Imported here first: every package module that uses MJX (or brax, which imports it)
-# imports this one.
+# stderr. Imported here first: every package module that uses MJX imports this one (brax
+# imports MJX too: a module that imports brax before this one lets the message reach stdout).
 with contextlib.redirect_stdout(sys.stderr):
     from mujoco import mjx
 
