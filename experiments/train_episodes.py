@@ -306,6 +306,14 @@ def _check_same_episodes(a: dict, b: dict, what: str) -> None:
             raise ValueError(f"the {what} differ in env.{k}: {x!r} against {y!r}")
 
 
+def _check_same_runs(a: dict, b: dict) -> None:
+    """Two whole runs (or parts) of the same episodes: their settings and their range."""
+    _check_same_episodes(a, b, "two runs")
+    if episode_range(a) != episode_range(b):
+        raise ValueError(f"the two runs hold episodes {episode_range(a)} and "
+                         f"{episode_range(b)} ([start, stop)), not the same ones")
+
+
 # per-episode lists of a method's result, in episode order
 EPISODE_LISTS = ("end_time_s", "contact_time_s", "fell", "self_collision", "episode_pushes")
 
@@ -386,10 +394,7 @@ def merge(baseline: dict, rl: dict) -> dict:
         if name not in r:
             raise ValueError(f"the {name} file holds no {name} run (methods: "
                              f"{[k for k in ('baseline', 'rl') if k in r]})")
-    _check_same_episodes(baseline, rl, "two runs")
-    if episode_range(baseline) != episode_range(rl):
-        raise ValueError(f"the two runs hold episodes {episode_range(baseline)} and "
-                         f"{episode_range(rl)} ([start, stop)), not the same ones")
+    _check_same_runs(baseline, rl)
     out = {k: v for k, v in rl.items() if k not in ("baseline", "paired")}
     # a baseline taken from a merged file keeps the commit its baseline was run at
     out["baseline_commit"] = baseline.get("baseline_commit", baseline.get("commit"))
@@ -414,10 +419,7 @@ def compare(a: dict, b: dict, names=("A", "B")) -> dict:
         if "rl" not in r:
             raise ValueError(f"the run {name} holds no rl method (methods: "
                              f"{[k for k in ('baseline', 'rl') if k in r]})")
-    _check_same_episodes(a, b, "two runs")
-    if episode_range(a) != episode_range(b):
-        raise ValueError(f"the two runs hold episodes {episode_range(a)} and "
-                         f"{episode_range(b)} ([start, stop)), not the same ones")
+    _check_same_runs(a, b)
     out = {k: a[k] for k in ("episodes", "seconds", "seed", "end_at", "bank", "bank_entries",
                              "dt_step_s") if k in a}
     out.update(episode_range=episode_range(a), names=list(names), env=a.get("env"))
