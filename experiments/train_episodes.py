@@ -508,6 +508,8 @@ def main(argv=None) -> int:
     if sum(bool(x) for x in (a.merge, a.join, a.compare)) > 1:
         ap.error("--merge, --join and --compare are separate commands: join the parts of each "
                  "method first, then merge or compare the results")
+    if a.names != "A,B" and not a.compare:
+        ap.error("--names names the two runs of --compare; it does nothing without it")
     names = a.names.split(",")
     for opt, files, fn in (("--merge", a.merge, lambda runs: merge(*runs)),
                            ("--join", a.join, join),

@@ -41,6 +41,7 @@ def test_summary_counts_by_hand():
     (["--join", "a.json", "--merge", "b.json", "c.json"], "are separate commands"),
     (["--compare", "a.json", "b.json", "--merge", "b.json", "c.json"], "are separate commands"),
     (["--setup", "learn"], "--setup applies to --policy rule"),
+    (["--names", "rule,p"], "--names names the two runs of --compare"),
 ])
 def test_usage_errors(argv, needle, capsys):
     with pytest.raises(SystemExit) as e:
