@@ -16,7 +16,9 @@ walk-up runs the timed function itself (no second compile).
 
 The controlled step is timed once per ``--variant NAME:SECTION.KEY=VALUE,...`` (the code's
 defaults with those overrides, ``config``'s syntax; default: one variant ``default`` with
-none), e.g. ``--variant "fixed:wbc.solver.loop=fixed"``.
+none), e.g. ``--variant "fixed:wbc.solver.loop=fixed"``; ``sim.KEY=VALUE`` sets a field of
+``SimConfig`` instead (``--variant "unshared:sim.shared_forward=false"``: the controller
+computes its own dynamics before ``mjx.step``).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 two warm-ups), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput.
 
@@ -46,6 +48,7 @@ from experiments.common import (
     int_list,
     parse_variant,
     run_info,
+    split_sim_overrides,
     tile,
     timeit,
 )
@@ -99,8 +102,10 @@ def pushed_start(ctl, s0, v, B: int, ticks: int, dt_s: float, seed: int, devices
 def bench(sizes, ticks, repeats, variants, start: str = "keyframe", seed: int = 0):
     """The rows of the benchmark (module docstring); ``variants`` [(name, overrides)]."""
     m = load_model()
-    sims = {name: config_lib.resolve("default", over).sim(mode="baseline", m=m)
-            for name, over in variants}
+    sims = {}
+    for name, over in variants:
+        over, sim_kw = split_sim_overrides(over)
+        sims[name] = config_lib.resolve("default", over).sim(mode="baseline", m=m, **sim_kw)
     base = next(iter(sims.values()))
     mx = base.mx
     devices = jax.devices()
@@ -178,7 +183,7 @@ def main(argv=None):
                  f"got {a.ticks}")
     info = run_info(cpu_count=os.cpu_count(), devices=n_dev)
     print(info, flush=True)
-    variants = checked_variants(ap, a.variant)
+    variants = checked_variants(ap, a.variant, sim_ok=True)
     rows = bench(sizes, a.ticks, a.repeats, variants, a.start, a.seed)
     write_json_atomic(a.out, dict(info=info, rows=rows))
     print(f"wrote {a.out}")

@@ -7,6 +7,7 @@ Scripts are run from the repository root as ``python -m experiments.NAME`` (``ma
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import logging
 import platform
@@ -141,13 +142,43 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     return name.strip(), [x.strip() for x in rest.split(",") if x.strip()]
 
 
-def checked_variants(ap: argparse.ArgumentParser, variants):
+def split_sim_overrides(overrides) -> tuple[list[str], dict]:
+    """(the setup's overrides, ``SimConfig`` keywords) of a variant's overrides, where
+    ``sim.KEY=VALUE`` sets a field of ``envs.walking_sim.SimConfig`` (``config``'s value
+    syntax, e.g. ``sim.shared_forward=false``).
+
+    Raises:
+      ValueError: naming an override ``sim.KEY`` whose KEY is not a SimConfig field, or
+        whose value the config refuses.
+    """
+    from kangaroo_mjx.envs.walking_sim import SimConfig
+
+    setup, sim = [], {}
+    for text in overrides:
+        if not text.startswith("sim."):
+            setup.append(text)
+            continue
+        _, path, value = config_lib.parse_override(text, ("sim",))
+        names = [f.name for f in dataclasses.fields(SimConfig)]
+        if len(path) != 1 or path[0] not in names:
+            raise ValueError(f"--set {text!r}: SimConfig has no field {'.'.join(path)!r}; "
+                             f"fields: {names}")
+        sim[path[0]] = value
+    try:
+        SimConfig(**sim)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"sim overrides {sim}: {e}") from None
+    return setup, sim
+
+
+def checked_variants(ap: argparse.ArgumentParser, variants, sim_ok: bool = False):
     """``--variant`` values (default: one variant ``default`` with no overrides), each checked
-    against ``config.resolve``; a bad override is a usage error naming it."""
+    against ``config.resolve`` (with ``sim_ok``, ``sim.KEY=VALUE`` against ``SimConfig``:
+    ``split_sim_overrides``); a bad override is a usage error naming it."""
     variants = variants or [("default", [])]
     try:
         for _, over in variants:
-            config_lib.resolve("default", over)
+            config_lib.resolve("default", split_sim_overrides(over)[0] if sim_ok else over)
     except ValueError as e:
         ap.error(str(e))
     return variants

@@ -290,12 +290,14 @@ class WalkingController:
                                   state.xi_step_W)
         return f, r, jnp.asarray(params.theta_rad, dtype), eta
 
-    def _tick_targets(self, state, qpos, qvel, v_ref_W, mode, params) -> TickTargets:
-        """Dynamics, step parameters, planner tick and WBC targets of one tick."""
+    def _tick_targets(self, state, qpos, qvel, v_ref_W, mode, params, dyn=None
+                      ) -> TickTargets:
+        """Dynamics (``dyn``, or computed from qpos and qvel), step parameters, planner tick
+        and WBC targets of one tick."""
         pcfg = self.planner_cfg
         dtype = qvel.dtype
         f, r, theta, eta = self._step_parameters(state, mode, params, dtype)
-        dyn = self.dyn_model(qpos, qvel)
+        dyn = self.dyn_model(qpos, qvel) if dyn is None else dyn
         b = pcfg.b_s
         xi = dyn.com_W + b * dyn.com_vel_W
         ps = state.planner
@@ -322,7 +324,8 @@ class WalkingController:
                            r_ss=r, theta_rad=theta, eta=eta)
 
     def step(self, state: ControllerState, qpos, qvel, v_ref_W, foot_contact=None, *,
-             mode: str = "baseline", params: StepParams | None = None):
+             mode: str = "baseline", params: StepParams | None = None,
+             dyn: DynamicsQuantities | None = None):
         """One 1 kHz tick.
 
         Phase machine: the planner's own (``plan_tick`` with ``advance=False``), with these
@@ -344,6 +347,9 @@ class WalkingController:
             adaptation kept on, around the eta-gated f and r).
           params: StepParams, or a StepSchedule (parameters held over a time window),
             required in the parametrised modes.
+          dyn: the dynamics quantities at (qpos, qvel), where the caller has them already
+            (``robot.DynamicsModel.from_forward_data`` of the physics step's own forward
+            stages); None = computed here by ``self.dyn_model``.
 
         Returns:
           (new ControllerState, tau [12] (actuator order of ``robot.RobotInfo``), StepInfo).
@@ -352,11 +358,11 @@ class WalkingController:
           ValueError: for an unknown mode, or parametrised mode without params.
         """
         with jax.default_matmul_precision("highest"):
-            return self._step(state, qpos, qvel, v_ref_W, foot_contact, mode, params)
+            return self._step(state, qpos, qvel, v_ref_W, foot_contact, mode, params, dyn)
 
-    def _step(self, state, qpos, qvel, v_ref_W, foot_contact, mode, params):
+    def _step(self, state, qpos, qvel, v_ref_W, foot_contact, mode, params, dyn):
         pcfg = self.planner_cfg
-        tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params)
+        tk = self._tick_targets(state, qpos, qvel, v_ref_W, mode, params, dyn)
         ps, refs = state.planner, tk.refs
         out = wbc_jax.solve_wbc(self.wbc_cfg, tk.dyn, tk.tgt, self.tau_max)
 

@@ -423,19 +423,27 @@ class DynamicsModel:
 
     def __call__(self, qpos, qvel) -> DynamicsQuantities:
         """Dynamics quantities at (qpos [nq], qvel [nv])."""
-        d = self._kin(qpos)
+        d = self._kin(qpos).replace(qvel=qvel)
+        d = mjx.com_vel(self.mx, d)
+        d = mjx.crb(self.mx, d)
+        d = mjx.rne(self.mx, d)
+        return self.from_forward_data(d)
+
+    def from_forward_data(self, d: mjx.Data) -> DynamicsQuantities:
+        """The quantities at MJX data whose position and velocity stages are computed
+        (``mjx.fwd_position`` and ``mjx.fwd_velocity``, as ``mjx.step`` does before it
+        applies the controls): kinematics, ``cdof``, ``subtree_com``, ``cvel``, ``cdof_dot``,
+        ``qM`` and ``qfrc_bias`` are read, nothing is computed again. Same values as
+        ``self(d.qpos, d.qvel)`` for data of this model."""
+        qpos, qvel = d.qpos, d.qvel
         pts, ids = self._points(d)
         jp, jr = self._point_jacs(d, pts, ids)
         J_sole, J_com, J_ba, J_leg = self._split(jp, jr)
-        d = d.replace(qvel=qvel)
-        d = mjx.com_vel(self.mx, d)
         dJs, dJc, dJb, dJl = self._split(*self._point_bias_acc(d, qvel, pts, ids))
         leg = {}
         if self.leg_capsules:
             leg = dict(p_leg_W=pts[-12:].reshape(2, 3, 2, 3), J_leg=J_leg, dJqd_leg=dJl,
                        r_leg_m=jnp.asarray(self.leg_radius_m, qvel.dtype))
-        d = mjx.crb(self.mx, d)
-        d = mjx.rne(self.mx, d)
         M = mjx.full_m(self.mx, d)
         R_sole = d.site_xmat[self._sole_sites].reshape(2, 3, 3)
         return DynamicsQuantities(

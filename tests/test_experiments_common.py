@@ -23,3 +23,18 @@ def test_bench_env_refuses_ticks_off_the_log_interval(capsys):
         bench_env.main(["--sizes", "1", "--ticks", "15", "--out", "/dev/null"])
     assert e.value.code == 2
     assert "--ticks must be a multiple of 10" in capsys.readouterr().err
+
+
+def test_split_sim_overrides_routes_sim_keys_to_simconfig():
+    """``sim.KEY=VALUE`` goes to SimConfig's keywords, the rest stays a setup override; an
+    unknown SimConfig field or a value SimConfig refuses is an error naming it."""
+    from experiments.common import split_sim_overrides
+
+    setup, sim = split_sim_overrides(["wbc.solver.max_iter=40", "sim.shared_forward=true",
+                                      "sim.log_every=5"])
+    assert setup == ["wbc.solver.max_iter=40"]
+    assert sim == {"shared_forward": True, "log_every": 5}
+    with pytest.raises(ValueError, match="no field 'nope'"):
+        split_sim_overrides(["sim.nope=1"])
+    with pytest.raises(ValueError, match="shared_forward must be a bool"):
+        split_sim_overrides(["sim.shared_forward=3"])

@@ -1,19 +1,32 @@
-"""robot.DynamicsModel (MJX code path) against plain MuJoCo's own functions."""
+"""robot.DynamicsModel (MJX code path, its own forward computations and those read from MJX's
+forward stages) against plain MuJoCo's own functions."""
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from kangaroo_mjx.robot import SIDES, DynamicsModel, load_model
 
 
-@pytest.fixture(scope="module")
-def setup():
+@pytest.fixture(scope="module", params=["own", "forward_data"])
+def setup(request):
+    """(model, DynamicsModel, jitted (qpos, qvel) -> quantities): the model's own forward
+    computations (``__call__``), or read from MJX's ``fwd_position`` and ``fwd_velocity`` as
+    the simulator's shared step does (``from_forward_data``)."""
     m = load_model()
     dm = DynamicsModel(m)
-    return m, dm, jax.jit(dm.__call__)
+    if request.param == "own":
+        return m, dm, jax.jit(dm.__call__)
+    mx = mjx.put_model(m)
+
+    def from_forward(qpos, qvel):
+        d = mjx.make_data(mx).replace(qpos=qpos, qvel=qvel)
+        return dm.from_forward_data(mjx.fwd_velocity(mx, mjx.fwd_position(mx, d)))
+
+    return m, dm, jax.jit(from_forward)
 
 
 def perturbed_data(m, seed):

@@ -18,6 +18,7 @@ from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.runners import ChunkRunner, run_mujoco
 from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim
 from kangaroo_mjx.evaluation.metrics import summarize
+from kangaroo_mjx.robot import load_model
 
 V_REF = (0.3, 0.0)
 
@@ -189,3 +190,28 @@ def test_mjx_matches_mujoco_for_1s(sim, walk_2s):
     same_phase = np.mean(np.asarray(log.in_ss)[:n] == ref.in_ss)
     assert same_phase >= 0.97, same_phase
     assert not ref.fell[-1]
+
+
+def test_shared_forward_refuses_a_model_it_cannot_share():
+    """The shared step (``SimConfig.shared_forward``) is mjx.step's Euler path without
+    sensors; another integrator is refused, naming the setting, and runs unshared."""
+    m = load_model()
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    with pytest.raises(ValueError, match="shared_forward"):
+        WalkingSim(m, cfg=SimConfig(shared_forward=True))
+    assert not WalkingSim(m).cfg.shared_forward
+
+
+def test_shared_forward_walks_as_the_unshared_step(sim, walk_2s):
+    """``SimConfig.shared_forward`` (the controller reading MJX's own forward stages) against
+    the default step (the controller's own dynamics, then ``mjx.step``; checked against plain
+    MuJoCo above): the same 0.5 s of walking, within float64 rounding."""
+    shared = WalkingSim(sim.m, sim.ctl, SimConfig(log_every=10, shared_forward=True))
+    n = 500
+    _, log = jax.jit(lambda s: shared.rollout(s, n, jnp.asarray(V_REF), Pushes.make([])))(
+        shared.reset())
+    ref = walk_2s[1]
+    k = n // 10
+    np.testing.assert_allclose(np.asarray(log.t_s), np.asarray(ref.t_s)[:k], atol=1e-9)
+    np.testing.assert_allclose(np.asarray(log.qpos), np.asarray(ref.qpos)[:k], atol=1e-8)
+    np.testing.assert_array_equal(np.asarray(log.in_ss), np.asarray(ref.in_ss)[:k])

@@ -4,7 +4,11 @@
 (contact flags from the last physics step) -> controller tick -> torques and the push force on
 the base body (``xfrc_applied``, its line of action through ``SimConfig.push_point``) ->
 ``mjx.step`` -> events -> a log
-sample. ``WalkingSim.step`` is those stages, each a small method. Everything is a pure
+sample. The controller and ``mjx.step`` compute the same kinematics, mass matrix and bias
+forces of the same state; with ``SimConfig.shared_forward`` MJX's position and velocity stages
+run once and the controller reads its quantities from them before the rest of the step
+(``WalkingSim._shared_forward_tick``; off by default: on the 2-core CPU it was no faster,
+docs/benchmarks.md). ``WalkingSim.step`` is those stages, each a small method. Everything is a pure
 function of a small ``SimState`` pytree, so ``jax.vmap`` runs thousands of robots at once and
 ``rollout`` scans a chunk of ticks in one compiled call (``runners.ChunkRunner`` runs long
 simulations chunk by chunk).
@@ -64,6 +68,11 @@ class SimConfig:
       settle_time_s: see above [s].
       recovery_window_s: a push is recovered if the robot has not fallen and has settled
         within this time after its onset [s] (the paper's evaluation: 3 s).
+      shared_forward: the controller reads its dynamics quantities (kinematics, Jacobians,
+        mass matrix, bias forces) from the physics step's own position and velocity stages
+        instead of computing them again (``WalkingSim._shared_forward_tick``; a fallen robot's
+        contact flags then stay those of its fall); False = ``mjx.step`` after a controller
+        that computes its own (the same values, computed twice).
     """
 
     mode: str = struct.field(pytree_node=False, default="baseline")
@@ -75,6 +84,7 @@ class SimConfig:
     settle_xi_step_m: float = struct.field(pytree_node=False, default=0.005)
     settle_time_s: float = struct.field(pytree_node=False, default=0.5)
     recovery_window_s: float = struct.field(pytree_node=False, default=3.0)
+    shared_forward: bool = struct.field(pytree_node=False, default=False)
 
     def __post_init__(self):
         check_choice("mode", self.mode, MODES)
@@ -88,6 +98,8 @@ class SimConfig:
         check_range("settle_time_s", self.settle_time_s, 0.0, 10.0, unit="s")
         check_range("recovery_window_s", self.recovery_window_s, 0.0, 60.0, lo_open=True,
                     unit="s")
+        if not isinstance(self.shared_forward, bool):
+            raise ValueError(f"shared_forward must be a bool, got {self.shared_forward!r}")
 
 
 @struct.dataclass
@@ -198,6 +210,13 @@ class WalkingSim:
         self.ctl = controller or WalkingController(self.m)
         self.cfg = cfg or SimConfig()
         self.info = self.ctl.info
+        if self.cfg.shared_forward:
+            cm = self.ctl.dyn_model.mx
+            if (self.m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER or self.m.nsensor
+                    or (cm.nq, cm.nv, cm.nbody) != (self.m.nq, self.m.nv, self.m.nbody)):
+                raise ValueError("SimConfig.shared_forward needs the Euler integrator, no "
+                                 "sensors and the controller built on the simulated model; "
+                                 "set shared_forward=False for this model")
         self.mx = mjx.put_model(self.m)
         self.sensor = ContactSensor(self.mx, self.info)
         self.base_body = self.info.base_body_id
@@ -322,16 +341,55 @@ class WalkingSim:
         return tick_log(t_new, d.qpos, d.subtree_com[self.base_body], info, s.ctl.planner,
                         new.flags.foot, new.fell, new.self_collision, f_push)
 
+    def _shared_forward_tick(self, s: SimState, v_ref_W, pushes: Pushes, params):
+        """Controller and physics of one tick on one forward pass (``SimConfig.shared_forward``).
+
+        ``mjx.step`` is ``fwd_position``, ``fwd_velocity`` (neither reads the controls or the
+        applied forces), ``fwd_actuation``, ``fwd_acceleration``, the constraint solve and the
+        integrator. Here the first two run once, the controller reads its quantities from
+        them (``DynamicsModel.from_forward_data``), and the rest run with its torques: the
+        same arithmetic as the controller's own dynamics followed by ``mjx.step``. A fallen
+        robot's lane runs on the resting keyframe, as its controller does
+        (``_controller_inputs``); its physics result is dropped (``_events``), so the lane
+        costs what a standing robot costs.
+
+        Returns:
+          (new controller state, StepInfo, data after the step, push force [3] [N]).
+        """
+        ctl_in, q_in, v_in = self._controller_inputs(s)
+        # the push's line of action from the kinematics the unshared step uses (s.data's)
+        t = s.ctl.t_s
+        d_push, f_push = self.apply_push(s.data, pushes, t, s.ctl.planner.yaw_rad)
+        with jax.default_matmul_precision("highest"):  # the controller's own precision
+            d = mjx.fwd_velocity(self.mx, mjx.fwd_position(
+                self.mx, s.data.replace(qpos=q_in, qvel=v_in)))
+        dyn = self.ctl.dyn_model.from_forward_data(d)
+        ctl_new, tau, info = self.ctl.step(ctl_in, q_in, v_in, v_ref_W, s.flags.foot,
+                                           mode=self.cfg.mode, params=params, dyn=dyn)
+        ctrl = jnp.zeros_like(d.ctrl).at[self.act_ids].set(tau.astype(d.ctrl.dtype))
+        d = d.replace(ctrl=ctrl, xfrc_applied=d_push.xfrc_applied)
+        d = mjx.fwd_acceleration(self.mx, mjx.fwd_actuation(self.mx, d))
+        efc_J = getattr(getattr(d, "_impl", d), "efc_J", None)  # as mjx.forward tests it
+        no_rows = efc_J is not None and efc_J.size == 0
+        d = d.replace(qacc=d.qacc_smooth) if no_rows else mjx.solve(self.mx, d)
+        return ctl_new, info, mjx.euler(self.mx, d), f_push
+
     def step(self, s: SimState, v_ref_W, pushes: Pushes, params: StepParams | None = None
              ) -> tuple[SimState, TickLog]:
         """One 1 kHz tick: controller, push, ``mjx.step``, event detection, log sample."""
-        ctl_in, q_in, v_in = self._controller_inputs(s)
-        ctl_new, tau, info = self.ctl.step(ctl_in, q_in, v_in, v_ref_W, s.flags.foot,
-                                           mode=self.cfg.mode, params=params)
         t = s.ctl.t_s
-        d_new, f_push = self._physics(s.data, tau, pushes, t, s.ctl.planner.yaw_rad)
+        if self.cfg.shared_forward:  # static
+            ctl_new, info, d_new, f_push = self._shared_forward_tick(s, v_ref_W, pushes, params)
+            # a fallen lane stepped the keyframe: its contact flags stay those of its fall
+            flags = _where(s.fell, s.flags, self.sensor(d_new))
+        else:
+            ctl_in, q_in, v_in = self._controller_inputs(s)
+            ctl_new, tau, info = self.ctl.step(ctl_in, q_in, v_in, v_ref_W, s.flags.foot,
+                                               mode=self.cfg.mode, params=params)
+            d_new, f_push = self._physics(s.data, tau, pushes, t, s.ctl.planner.yaw_rad)
+            flags = self.sensor(d_new)
         t_new = t + self.dt_s
-        new = self._events(s, d_new, self.sensor(d_new), ctl_new, t_new)
+        new = self._events(s, d_new, flags, ctl_new, t_new)
         return new, self._log(s, new, info, f_push, t_new)
 
     def advance(self, s: SimState, n_ticks: int, v_ref_W, pushes: Pushes,
