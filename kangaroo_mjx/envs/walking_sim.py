@@ -350,8 +350,8 @@ class WalkingSim:
         them (``DynamicsModel.from_forward_data``), and the rest run with its torques: the
         same arithmetic as the controller's own dynamics followed by ``mjx.step``. A fallen
         robot's lane runs on the resting keyframe, as its controller does
-        (``_controller_inputs``); its physics result is dropped (``_events``), so the lane
-        costs what a standing robot costs.
+        (``_controller_inputs``); its physics result is dropped (``_events``), and its contact
+        flags are kept from its fall.
 
         Returns:
           (new controller state, StepInfo, data after the step, push force [3] [N]).
