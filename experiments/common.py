@@ -7,7 +7,6 @@ Scripts are run from the repository root as ``python -m experiments.NAME`` (``ma
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import logging
 import platform
@@ -153,22 +152,18 @@ def split_sim_overrides(overrides) -> tuple[list[str], dict]:
     """
     from kangaroo_mjx.envs.walking_sim import SimConfig
 
-    setup, sim = [], {}
+    setup, cfg, named = [], SimConfig(), []
     for text in overrides:
         if not text.startswith("sim."):
             setup.append(text)
             continue
         _, path, value = config_lib.parse_override(text, ("sim",))
-        names = [f.name for f in dataclasses.fields(SimConfig)]
-        if len(path) != 1 or path[0] not in names:
-            raise ValueError(f"--set {text!r}: SimConfig has no field {'.'.join(path)!r}; "
-                             f"fields: {names}")
-        sim[path[0]] = value
-    try:
-        SimConfig(**sim)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"sim overrides {sim}: {e}") from None
-    return setup, sim
+        try:  # config's own field lookup, kind check and validation
+            cfg = config_lib.set_field("sim", cfg, path, value)
+            named.append(path[0])
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"--set {text!r}: {e}") from None
+    return setup, {name: getattr(cfg, name) for name in named}
 
 
 def checked_variants(ap: argparse.ArgumentParser, variants, sim_ok: bool = False):

@@ -36,5 +36,7 @@ def test_split_sim_overrides_routes_sim_keys_to_simconfig():
     assert sim == {"shared_forward": True, "log_every": 5}
     with pytest.raises(ValueError, match="no field 'nope'"):
         split_sim_overrides(["sim.nope=1"])
-    with pytest.raises(ValueError, match="shared_forward must be a bool"):
+    with pytest.raises(ValueError, match="sim.shared_forward takes a value like False"):
         split_sim_overrides(["sim.shared_forward=3"])
+    with pytest.raises(ValueError, match="log_every"):
+        split_sim_overrides(["sim.log_every=0"])
