@@ -1,6 +1,6 @@
 """Walking demo (``make demo``): the Kangaroo walks at 0.3 m/s in MJX, takes a lateral push on
-the torso, and recovers under the paper's baseline controller (model-based step and timing
-adaptation, theta = 0).
+the torso, and recovers under the paper's baseline (model-based step and timing adaptation,
+theta = 0) on the default controller (``config.defaults``).
 
 Writes to ``--out`` (default ``results/``):
   - ``demo_walk.png``: top view of the footsteps (landed, planned, nominal) with the CoM and
@@ -28,9 +28,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiments.common import setup_logging  # noqa: E402
+from kangaroo_mjx import config as config_lib  # noqa: E402
 from kangaroo_mjx.envs.pushes import Pushes  # noqa: E402
 from kangaroo_mjx.envs.runners import ChunkRunner  # noqa: E402
-from kangaroo_mjx.envs.walking_sim import SimConfig, WalkingSim  # noqa: E402
 from kangaroo_mjx.evaluation.metrics import summarize  # noqa: E402
 from kangaroo_mjx.results_io import write_json_atomic  # noqa: E402
 from kangaroo_mjx.viz.video import render_gif  # noqa: E402
@@ -70,8 +70,9 @@ def main(argv=None):
     setup_logging()
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    cfg = SimConfig(log_every=10)
-    sim = WalkingSim(cfg=cfg)
+    # the baseline on the default controller (config.defaults: the default policy's)
+    sim = config_lib.resolve().sim(mode="baseline", log_every=10)
+    cfg = sim.cfg
     runner = ChunkRunner(sim, chunk_s=1.0)
     print(f"demo: walk at {a.vref:g} m/s for {a.seconds:g} s, push {a.push_tuple[0]:g} N "
           f"toward {a.push_tuple[1]:g} deg at {a.push_tuple[2]:g} s (MJX on "

@@ -16,26 +16,34 @@ rule          ``region_rule.RegionRuleConfig``            the class's
 
 Training adds its own sections (``ppo``, ``bank``, ``run``: ``training.train``).
 
-**Presets.** ``default``: the code's defaults, which are the controller of the default policy
-(``policy.DEFAULT_POLICY``) and the one ``make train`` trains. ``paper``: the paper's RL mode
-(``env.controller_mode = "parametrised"``: the policy alone sets the timing, the QP's timing
-term off, eta gating) on the paper's whole-body controller (no leg-clearance rows,
-``wbc.leg_clear_m = None``; the paper penalises self-collision instead). ``capacity``: the
-default controller with the steps a policy may ask for widened to what the leg can do
-(docs/design.md, "Recovery capacity"): phases down to 0.15 s (single) and 0.02 s (double
-support) and f up to 5 Hz for a policy's faster cycle (``planner.T_ss_floor_s``,
-``T_ds_floor_s``, ``f_max_hz``; the baseline's nominal cycle keeps the paper's minima), the
-footstep and cross-over region derived from the leg (``robot.step_region``), and a swing
-re-planned from the measured swing foot (``controller.swing_replan``). Its headroom is in
-docs/benchmarks.md; it becomes the default once a policy trained on it beats the default
-policy. ``learn``: ``capacity`` with the task that PPO is to learn from
-(``envs.push_recovery``): the terminal DCM error observed and rewarded as its residual at the
-preview's start (``env.dcm_error = "residual"``, clipped at 0.5 m, ``lam_dcm`` 10 per metre
-for centimetres), a leg contact that costs the penalty once per touch and does not end the
-episode, the first push within one gait cycle (0.1-0.725 s) of the reset, and a push
-curriculum per phase quarter and direction that holds each cell's survival near 50 %, a fifth
-of the pushes kept in the paper's 200-400 N (``env.push_curriculum``), and a critic that
-also sees the push, the timing and the base's tilt (``env.privileged_critic``).
+**The default setup** (``defaults``, the preset ``default``) is the controller and task of the
+default policy (``policy.DEFAULT_POLICY``, ``ppo-residual-res0``), the one ``make train``
+trains and every command line runs unless told otherwise: the ``capacity`` controller, the
+``learn`` task and the action ``learn_residual`` names (below). The config classes' own
+defaults (``planner_jax.PlannerConfig()``, ``controller.ControllerConfig()``,
+``envs.push_recovery.PushRecoveryConfig()``, with the model's figures: ``paper_base``) are the
+paper's controller and task as the paper gives them; every preset is a list of overrides of
+that base, so a preset names the same setup it named before the default moved.
+
+**Presets.** ``default``: the default setup (above), which is ``learn_residual``. ``paper``:
+the paper's RL mode (``env.controller_mode = "parametrised"``: the policy alone sets the
+timing, the QP's timing term off, eta gating) on the paper's whole-body controller (no
+leg-clearance rows, ``wbc.leg_clear_m = None``; the paper penalises self-collision instead),
+with the paper's timing minima, region and task. ``capacity``: the paper's base with the
+steps a policy may ask for widened to what the leg can do (docs/design.md, "Recovery
+capacity"): phases down to 0.15 s (single) and 0.02 s (double support) and f up to 5 Hz for a
+policy's faster cycle (``planner.T_ss_floor_s``, ``T_ds_floor_s``, ``f_max_hz``; the
+baseline's nominal cycle keeps the paper's minima), the footstep and cross-over region
+derived from the leg (``robot.step_region``), and a swing re-planned from the measured swing
+foot (``controller.swing_replan``); the task is the paper's. ``learn``: ``capacity`` with the
+task that PPO is to learn from (``envs.push_recovery``): the terminal DCM error observed and
+rewarded as its residual at the preview's start (``env.dcm_error = "residual"``, clipped at
+0.5 m, ``lam_dcm`` 10 per metre for centimetres), a leg contact that costs the penalty once
+per touch and does not end the episode, the first push within one gait cycle (0.1-0.725 s) of
+the reset, and a push curriculum per phase quarter and direction that holds each cell's
+survival near 50 %, a fifth of the pushes kept in the paper's 200-400 N
+(``env.push_curriculum``), and a critic that also sees the push, the timing and the base's
+tilt (``env.privileged_critic``); the action is the paper's direct (f, r, theta).
 ``learn_residual``: ``learn`` with the action a correction added to the capture-region
 rule's (``env.action_mode = "rule_residual"``; the rule's settings are the ``rule``
 section), so that PPO starts from the rule on the same controller.
@@ -48,9 +56,9 @@ This is Playground's ``update_from_flattened_dict``, for frozen configs.
 
 ``Setup.to_dict`` gives every field's value (JSON-able), so a policy folder or a run folder
 records the full settings it was made with, and ``Setup.from_dict`` rebuilds them (a field
-missing from the dict, e.g. one added to the code since, takes its current default, except
-where ``RECORDED_BEFORE`` gives the value that runs the recording as it was made: solver
-polishing off).
+missing from the dict, e.g. one added to the code since, takes the class's default, which is
+the behaviour from before the field existed, except where ``RECORDED_BEFORE`` gives the value
+that runs the recording as it was made: solver polishing off).
 """
 
 from __future__ import annotations
@@ -103,7 +111,7 @@ def learn_residual_overrides(info: RobotInfo) -> tuple[str, ...]:
 
 # a preset's overrides, or a function of the robot's figures that gives them
 PRESETS: dict[str, Any] = {
-    "default": (),
+    "default": learn_residual_overrides,
     "paper": ("env.controller_mode=\"parametrised\"", "wbc.leg_clear_m=null"),
     "capacity": capacity_overrides,
     "learn": learn_overrides,
@@ -142,7 +150,7 @@ class Setup:
         unknown = set(d) - set(SECTIONS)
         if unknown:
             raise ValueError(f"unknown config sections {sorted(unknown)}; known: {SECTIONS}")
-        base = defaults(info)
+        base = paper_base(info)
         d = {sec: dict(v) for sec, v in d.items()}
         for (sec, field, sub), value in RECORDED_BEFORE.items():
             if isinstance(d.get(sec, {}).get(field), dict) and sub not in d[sec][field]:
@@ -170,8 +178,10 @@ class Setup:
                           SimConfig(mode=mode or self.env.controller_mode, **sim_kw))
 
 
-def defaults(info: RobotInfo | None = None) -> Setup:
-    """The code's default setup for the robot ``info`` (default: the Kangaroo model)."""
+def paper_base(info: RobotInfo | None = None) -> Setup:
+    """The config classes' own defaults with the figures of the robot ``info`` (default: the
+    Kangaroo model): the paper's controller and task, which every preset overrides (module
+    docstring)."""
     info = info if info is not None else RobotInfo.from_model(load_model())
     planner = default_planner_config(info)
     return Setup(planner=planner,
@@ -181,7 +191,8 @@ def defaults(info: RobotInfo | None = None) -> Setup:
 
 
 def resolve(preset: str = "default", overrides=(), info: RobotInfo | None = None) -> Setup:
-    """The defaults, then the preset's overrides, then ``overrides`` (``SECTION.KEY=VALUE``).
+    """The paper's base (``paper_base``), then the preset's overrides, then ``overrides``
+    (``SECTION.KEY=VALUE``).
 
     Raises:
       ValueError: for an unknown preset, or a bad override (naming it).
@@ -190,7 +201,13 @@ def resolve(preset: str = "default", overrides=(), info: RobotInfo | None = None
         raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {preset!r}")
     info = info if info is not None else RobotInfo.from_model(load_model())
     own = PRESETS[preset](info) if callable(PRESETS[preset]) else PRESETS[preset]
-    return apply_overrides(defaults(info), list(own) + list(overrides))
+    return apply_overrides(paper_base(info), list(own) + list(overrides))
+
+
+def defaults(info: RobotInfo | None = None) -> Setup:
+    """The code's default setup for the robot ``info`` (default: the Kangaroo model): the
+    preset ``default``, the default policy's controller and task (module docstring)."""
+    return resolve("default", info=info)
 
 
 def parse_override(text: str, sections) -> tuple[str, tuple[str, ...], Any]:

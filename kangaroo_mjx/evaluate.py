@@ -24,7 +24,7 @@ runs the rows with plain MuJoCo (the C engine), the same controller and policy, 
 robots in lock step with the controller batched (``runners.run_mujoco_batch``).
 
 ``--mode rl`` runs the policy (``--policy DIR``, default ``policy.DEFAULT_POLICY``,
-``assets/policies/capture-region-bc-path``) through ``policy.PolicyDriver`` and its own
+``assets/policies/ppo-residual-res0``) through ``policy.PolicyDriver`` and its own
 controller settings (``Policy.setup``); ``--mode baseline`` the model-based step timing with
 theta = 0 on the controller of ``--setup`` (``config.PRESETS``, default ``default``). ``--set
 SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of that controller, or of the
@@ -49,6 +49,7 @@ A bad file is a usage error that names the row and the column.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import pathlib
@@ -85,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", type=pathlib.Path, default=None,
                    help="policy folder, or 'rule' for the capture-region rule on --setup's "
                         "controller (--mode rl; default: "
-                        "assets/policies/capture-region-bc-path)")
+                        "assets/policies/ppo-residual-res0)")
     p.add_argument("--engine", choices=("mjx", "mujoco"), default="mjx")
     p.add_argument("--trials", type=pathlib.Path, required=True,
                    help="CSV with the header force_N,direction_deg,onset_s")
@@ -109,14 +110,19 @@ def build_parser() -> argparse.ArgumentParser:
 def load_policy(policy: pathlib.Path | None, setup: str = "default", overrides=()):
     """What ``--mode rl`` runs: the policy folder ``policy`` (None: ``DEFAULT_POLICY``) on its
     own controller with ``overrides`` applied, or (``policy`` = ``rule``) the capture-region
-    rule on the controller of the preset ``setup`` and ``overrides``.
+    rule on the controller of the preset ``setup`` and ``overrides``. The rule sets theta
+    itself (``env.action_mode = "direct"``); on a setup whose action is a correction of the
+    rule's (``rule_residual``, the default), it acts as that setup with no correction.
 
     Raises:
       FileNotFoundError, ValueError: for a folder that is not a policy, an unknown preset or
         a bad override (naming it).
     """
     if str(policy) == "rule":
-        return CaptureRegionRule(config_lib.resolve(setup, overrides))
+        su = config_lib.resolve(setup, overrides)
+        if su.env.action_mode == "rule_residual":
+            su = dataclasses.replace(su, env=su.env.replace(action_mode="direct"))
+        return CaptureRegionRule(su)
     pol = Policy.load(policy or DEFAULT_POLICY)
     return pol.with_setup(config_lib.apply_overrides(pol.setup, overrides)) if overrides else pol
 

@@ -50,10 +50,10 @@ from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 POLICY_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
-# the policy that tools load when none is named: the clone of the capture-region rule with
-# the path keep-out, which beats the baseline on the training distribution and the paper's
-# protocol (its README)
-DEFAULT_POLICY = POLICY_DIR / "capture-region-bc-path"
+# the policy that tools load when none is named: PPO's correction of the capture-region rule,
+# which beats the rule, the rule's clone and the baseline on the paper's protocol and the
+# rule on the training distribution (its README)
+DEFAULT_POLICY = POLICY_DIR / "ppo-residual-res0"
 POLICY_FILE = "policy.msgpack"
 FORMAT = "kangaroo_mjx-policy-1"
 

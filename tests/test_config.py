@@ -1,6 +1,7 @@
 """config: the setup's sections, the presets, one override syntax for every command line, and
 the round trip a policy folder relies on; validation's checks name the argument."""
 
+import dataclasses
 import json
 
 import pytest
@@ -13,23 +14,34 @@ from kangaroo_mjx.validation import check_bool, check_choice, check_int, check_r
 INFO = RobotInfo.from_model(load_model())
 
 
-def test_defaults_are_the_models_configs_and_presets_differ_where_named():
-    su = C.resolve()
-    assert su.planner == default_planner_config(INFO)
-    assert su.wbc == default_wbc_config(INFO, com_height_m=su.planner.com_height_m)
-    assert su.wbc.leg_clear_m == 0.02 and su.env.controller_mode == "parametrised_qp"
+def test_base_is_the_models_configs_and_presets_differ_where_named():
+    base = C.paper_base(INFO)
+    assert base.planner == default_planner_config(INFO)
+    assert base.wbc == default_wbc_config(INFO, com_height_m=base.planner.com_height_m)
+    assert base.wbc.leg_clear_m == 0.02 and base.env.controller_mode == "parametrised_qp"
     paper = C.resolve("paper")
     assert paper.env.controller_mode == "parametrised" and paper.wbc.leg_clear_m is None
-    assert (paper.planner, paper.controller, paper.rule) == (su.planner, su.controller, su.rule)
+    assert (paper.planner, paper.controller, paper.rule) == (base.planner, base.controller,
+                                                             base.rule)
     # capacity: the region of robot.step_region, the floors and f range, the re-planned swing
     cap = C.resolve("capacity")
     region = step_region(INFO)
     assert {k: getattr(cap.planner, k) for k in region} == region
     assert (cap.planner.T_ss_floor_s, cap.planner.T_ds_floor_s, cap.planner.f_max_hz) == (
         0.15, 0.02, 5.0)
-    assert cap.controller.swing_replan and not su.controller.swing_replan
-    assert (cap.wbc, cap.env, cap.rule) == (su.wbc, su.env, su.rule)
-    assert cap.planner.T_ss_min_s == su.planner.T_ss_min_s  # the baseline's cycle: the paper's
+    assert cap.controller.swing_replan and not base.controller.swing_replan
+    assert (cap.wbc, cap.env, cap.rule) == (base.wbc, base.env, base.rule)
+    assert cap.planner.T_ss_min_s == base.planner.T_ss_min_s  # the baseline's cycle: the paper's
+    # learn: capacity's controller, the training task; learn_residual: acting around the rule
+    learn, res = C.resolve("learn"), C.resolve("learn_residual")
+    assert (learn.planner, learn.wbc, learn.controller) == (cap.planner, cap.wbc, cap.controller)
+    assert (learn.env.dcm_error, learn.env.colli_ends_episode, learn.env.push_curriculum,
+            learn.env.privileged_critic, learn.env.action_mode) == (
+        "residual", False, True, True, "direct")
+    assert res == dataclasses.replace(
+        learn, env=dataclasses.replace(learn.env, action_mode="rule_residual"))
+    # the default: learn_residual (the default policy's setup)
+    assert C.resolve() == C.defaults(INFO) == res
     with pytest.raises(ValueError, match="preset must be one of"):
         C.resolve("fast")
 

@@ -165,24 +165,24 @@ def test_headroom_table_cuts_grids_to_each_variant_and_reads_back(tmp_path, monk
     csv2.write_text("force_N,direction_deg,onset_s\n450,90,3.3\n")
     argv = ["--trials", str(csv), "--trials", str(csv2), "--out", str(tmp_path / "out"),
             "--theta-deg", "0,30", "--f-hz", "2.5,4", "--quiet", "--variant", "default",
-            "--variant", "fast:planner.f_max_hz=5", "--variant", "cap@capacity"]
+            "--variant", "slow:planner.f_max_hz=3", "--variant", "cap@capacity"]
     assert T.main(argv) == 0
     f_nom = config_lib.resolve().planner.f_nom_hz
-    assert calls == [(3.0, [f_nom, 2.5]), (5.0, [f_nom, 2.5, 4.0]), (5.0, [f_nom, 2.5, 4.0])]
+    assert calls == [(5.0, [f_nom, 2.5, 4.0]), (3.0, [f_nom, 2.5]), (5.0, [f_nom, 2.5, 4.0])]
     table = (tmp_path / "out" / "table.md").read_text()
     t_part, u_part = table.split("### u.csv")
-    assert "| default | 4 | 2 | 1 (50 %) | 2 (100 %) | 0 | - / - | - / - | 200 / 300 |" in t_part
-    assert "| fast | 6 | 2 |" in t_part
-    assert "| default | 4 | 1 | 0 (0 %) | 1 (100 %) | 0 | - / - | - / - | - / 450 |" in u_part
+    assert "| slow | 4 | 2 | 1 (50 %) | 2 (100 %) | 0 | - / - | - / - | 200 / 300 |" in t_part
+    assert "| default | 6 | 2 |" in t_part
+    assert "| slow | 4 | 1 | 0 (0 %) | 1 (100 %) | 0 | - / - | - / - | - / 450 |" in u_part
     assert T.main(argv) == 0 and len(calls) == 3  # read back
     # a file whose summaries were written under another rule (altered here to say 2 best
     # schedules touched) is scored again from its records: the table says 0
-    path = tmp_path / "out" / "default.json"
+    path = tmp_path / "out" / "slow.json"
     res = json.loads(path.read_text())
     res["per_file"]["t.csv"]["all"]["best_self_collision"] = 2
     path.write_text(json.dumps(res))
     assert T.main(argv) == 0 and len(calls) == 3
-    assert "| default | 4 | 2 | 1 (50 %) | 2 (100 %) | 0 |" in (
+    assert "| slow | 4 | 2 | 1 (50 %) | 2 (100 %) | 0 |" in (
         tmp_path / "out" / "table.md").read_text()
     with pytest.raises(SystemExit):
         T.main(argv[:-4] + ["--variant", "fast:planner.f_max_hz=-5"])

@@ -58,7 +58,7 @@ def _trainer(cfg):
 
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
-    cfg = train.resolve_config("cpu", SMALL)
+    cfg = train.resolve_config("cpu", SMALL, setup="capacity")
     tr = _trainer(cfg)
     p0 = initial_policy_params(tr.networks.policy_network.init(jax.random.PRNGKey(1)), 0.15, 0.01)
     obs = _data(4096, 0)
@@ -82,7 +82,7 @@ def test_fitted_actor_reproduces_the_teacher_on_new_states(fitted):
 
 def test_ppo_started_from_the_folder_acts_as_the_folder_policy(fitted):
     cfg, path, _ = fitted
-    cfg2 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={path}"])
+    cfg2 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={path}"], setup="capacity")
     tr = _trainer(cfg2)
     ts = train.start_from_policy(tr, tr.init(), cfg2)
     obs = jnp.asarray(_data(64, 3))
@@ -97,11 +97,13 @@ def test_ppo_started_from_the_folder_acts_as_the_folder_policy(fitted):
 def test_a_folder_of_another_controller_mode_is_refused(fitted):
     _, path, _ = fitted
     cfg3 = train.resolve_config("cpu", SMALL[:-1] + ["env.controller_mode=parametrised",
-                                                     f"ppo.init_policy={path}"])
+                                                     f"ppo.init_policy={path}"],
+                                setup="capacity")
     tr = _trainer(cfg3)
     with pytest.raises(ValueError, match="controller_mode"):
         train.start_from_policy(tr, tr.init(), cfg3)
-    cfg4 = train.resolve_config("cpu", SMALL + ["ppo.init_policy=/no/such/policy"])
+    cfg4 = train.resolve_config("cpu", SMALL + ["ppo.init_policy=/no/such/policy"],
+                                setup="capacity")
     with pytest.raises(ValueError, match="init_policy"):
         train.start_from_policy(tr, tr.init(), cfg4)
 
@@ -114,7 +116,7 @@ def test_controller_settings_are_compared_as_settings(fitted, tmp_path):
 
     _, path, _ = fitted
     cfg5 = train.resolve_config("cpu", SMALL + ["controller.swing_apex_m=0.08",
-                                                f"ppo.init_policy={path}"])
+                                                f"ppo.init_policy={path}"], setup="capacity")
     tr = _trainer(cfg5)
     with pytest.raises(ValueError, match="other controller settings"):
         train.start_from_policy(tr, tr.init(), cfg5)
@@ -123,7 +125,8 @@ def test_controller_settings_are_compared_as_settings(fitted, tmp_path):
     conf = json.loads((old / "config.json").read_text())
     assert conf["controller"].pop("touchdown_min_frac") == 0.5
     (old / "config.json").write_text(json.dumps(conf))
-    cfg6 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={old}"])
+    cfg6 = train.resolve_config("cpu", SMALL + [f"ppo.init_policy={old}"],
+                                setup="capacity")
     train.start_from_policy(tr, tr.init(), cfg6)  # no error
 
 

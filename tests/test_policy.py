@@ -81,7 +81,8 @@ def test_save_load_round_trip(committed, tmp_path):
     P.save_policy(tmp_path / "p", committed._normalizer, committed._params, committed.config,
                   dict(committed.metrics, note="copy"))
     again = P.Policy.load(tmp_path / "p")
-    obs = np.linspace(-1, 1, 3 * len(OBS_NAMES)).reshape(3, -1).astype(np.float32)
+    n_obs = len(obs_names(committed.config["env"]["action_mode"]))
+    obs = np.linspace(-1, 1, 3 * n_obs).reshape(3, -1).astype(np.float32)
     np.testing.assert_array_equal(np.asarray(again.act(obs)), np.asarray(committed.act(obs)))
     assert json.loads((tmp_path / "p" / "metrics.json").read_text())["note"] == "copy"
     assert not list((tmp_path / "p").glob("*.tmp"))
@@ -90,9 +91,10 @@ def test_save_load_round_trip(committed, tmp_path):
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory):
     """A run folder as training leaves it: config.json and a checkpoint whose first leaves are
-    the networks' parameters and the normaliser (random, from the paper's 2 x 256 networks)."""
+    the networks' parameters and the normaliser (random, from the paper's 2 x 256 networks),
+    for the paper's direct action and a critic of the actor's inputs (the setup ``capacity``)."""
     run = tmp_path_factory.mktemp("runs") / "ppo-test"
-    cfg = train.resolve_config("cpu", [])
+    cfg = train.resolve_config("cpu", [], setup="capacity")
     networks = P._networks(len(OBS_NAMES), 3, cfg["ppo"])
     normalizer, policy_params = P._template(networks, len(OBS_NAMES))
     normalizer = normalizer.replace(mean=normalizer.mean + 0.1, std=normalizer.std * 2.0)
@@ -115,7 +117,7 @@ def test_export_of_a_run_checkpoint(run_folder, tmp_path):
     obs = np.random.default_rng(2).normal(size=(4, len(OBS_NAMES))).astype(np.float32)
     infer = ppo_networks_inference(networks, normalizer, policy_params)
     np.testing.assert_allclose(np.asarray(pol.act(obs)), np.asarray(infer(obs)), atol=1e-6)
-    assert pol.setup == config_lib.resolve("default")
+    assert pol.setup == config_lib.resolve("capacity")
 
 
 def ppo_networks_inference(networks, normalizer, policy_params):
@@ -206,7 +208,7 @@ def test_export_of_a_privileged_critic_run(tmp_path):
 
     from kangaroo_mjx.envs.push_recovery import PRIVILEGED_NAMES
 
-    cfg = train.resolve_config("cpu", ["env.privileged_critic=true"])
+    cfg = train.resolve_config("cpu", ["env.privileged_critic=true"], setup="capacity")
     sizes = {"state": len(OBS_NAMES),
              "privileged_state": len(OBS_NAMES) + len(PRIVILEGED_NAMES)}
     rng = np.random.default_rng(3)
@@ -227,7 +229,7 @@ def test_export_of_a_rule_residual_run(tmp_path):
 
     from kangaroo_mjx.envs.push_recovery import RULE_OBS_NAMES
 
-    cfg = train.resolve_config("cpu", ['env.action_mode="rule_residual"'])
+    cfg = train.resolve_config("cpu", ['env.action_mode="rule_residual"'], setup="capacity")
     n = len(OBS_NAMES) + len(RULE_OBS_NAMES)
     rng = np.random.default_rng(4)
     run, networks, normalizer, params = _fake_run(tmp_path / "res", cfg, n, rng)

@@ -484,8 +484,9 @@ def test_rule_residual_acts_around_the_rule(env, rollout, monkeypatch):
                                [0.1, -0.2, np.clip(th / CFG.theta_max_rad - 0.3, -1, 1)],
                                atol=1e-6)
     # the closed loop of a policy trained so: its zero output applies the rule's action
-    setup = config_lib.resolve("default", ['env.action_mode="rule_residual"',
-                                           "rule.w_theta_m_per_rad=0.05"])
+    # (on the paper's base: the controller of this module's simulation)
+    setup = config_lib.apply_overrides(config_lib.paper_base(), [
+        'env.action_mode="rule_residual"', "rule.w_theta_m_per_rad=0.05"])
     stub = types.SimpleNamespace(setup=setup, env_cfg=setup.env, path="stub",
                                  sim_mode=env.sim.cfg.mode, act=lambda o: jnp.zeros(3, o.dtype))
     drv = PolicyDriver(env.sim, stub)

@@ -129,9 +129,9 @@ def test_a_push_toward_the_stance_side_turns_the_region_across():
 
 
 def test_act_keeps_f_and_r_nominal_and_scales_theta():
-    assert CaptureRegionRule(config.resolve()).cfg == RegionRuleConfig()
+    assert CaptureRegionRule(config.resolve("learn")).cfg == RegionRuleConfig()
     # the plain rule (its default path keep-out would leave out a swing from the stance foot)
-    rule = CaptureRegionRule(config.resolve(overrides=["rule.path_clear_x_m=0"]))
+    rule = CaptureRegionRule(config.resolve("learn", overrides=["rule.path_clear_x_m=0"]))
     assert rule.cfg == FREE
     o = np.stack([_obs(True, True, 0.2, (0.05, -0.05), (0.3, -0.6)),
                   _obs(True, True, 0.1, (0.05, 0.12), (0.3, 0.1))])

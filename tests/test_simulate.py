@@ -26,7 +26,7 @@ from kangaroo_mjx import simulate
     (["--mode", "parametrised_qp", "--window", "2"], "--window expects T0,T1"),
     (["--set", "planner.T_ss_min_s=-1"], "T_ss_min_s must lie in"),
     (["--set", "nope.x=1"], "SECTION one of"),
-    (["--mode", "parametrised_qp", "--f", "4"], "planner.f_max_hz"),  # the setup's range
+    (["--mode", "parametrised_qp", "--f", "6"], "planner.f_max_hz"),  # the setup's range
 ])
 def test_bad_arguments_give_usage_error(bad, needle, capsys):
     with pytest.raises(SystemExit) as e:

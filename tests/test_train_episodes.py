@@ -51,8 +51,9 @@ def test_usage_errors(argv, needle, capsys):
 
 
 def test_the_rule_as_the_rl_method():
-    """--policy rule: the capture-region rule on the code's default setup with the overrides,
-    and the bank section main reads (the cpu preset's)."""
+    """--policy rule: the capture-region rule on the code's default setup with the overrides
+    (the rule's own action: the default's residual action with no correction), and the bank
+    section main reads (the cpu preset's)."""
     from kangaroo_mjx import config
     from kangaroo_mjx.training.train import resolve_config
 
@@ -61,6 +62,9 @@ def test_the_rule_as_the_rl_method():
     assert r.cfg.keep_out_x_m == 0.3 and r.setup.controller.swing_apex_m == 0.08
     assert r.setup.planner == config.resolve().planner
     assert r.config["env"]["controller_mode"] == "parametrised_qp"
+    assert r.setup.env.action_mode == "direct" and config.resolve().env.action_mode != "direct"
+    assert r.setup == config.resolve("learn", ["rule.keep_out_x_m=0.3",
+                                               "controller.swing_apex_m=0.08"])
     assert r.config["bank"] == resolve_config("cpu", [])["bank"]
     # --setup: the rule on another preset's controller, the overrides on top
     learn = train_episodes.load_method(pathlib.Path("rule"), ["env.push_curriculum=false"],

@@ -3,7 +3,7 @@
 Usage::
 
     python -m kangaroo_mjx.training.imitation --out DIR [--envs 64] [--steps 400]
-        [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--preset cpu] [--setup default]
+        [--rounds 2] [--noise 0.3] [--epochs 60] [--seed 0] [--preset cpu] [--setup learn]
         [--set SECTION.KEY=VALUE ...]
 
 PPO from a near-nominal actor (``ppo.initial_policy_params``) learns little in the policy
@@ -17,6 +17,9 @@ networks (Brax's ``make_ppo_networks``, 2 x 256), and the result is a policy fol
 The teacher's settings are the ``rule`` section of the configuration (``--set
 rule.path_clear_x_m=0.25``), the environment and controller those of the training run
 (``train.resolve_config``: ``--preset``, ``--setup`` and the other sections of ``--set``).
+The default ``--setup`` is ``learn``: the default setup's controller and task with the
+paper's direct action (a clone needs an action of its own; the default setup's action is a
+correction of the rule's).
 
 The states come from the training environment (``envs.push_recovery.PushRecoveryEnv``, the
 training pushes, episodes restarted where they end), in ``rounds`` rounds of DAgger (Ross et
@@ -242,7 +245,9 @@ def main(argv=None) -> int:
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=pathlib.Path, required=True, help="the policy folder")
     ap.add_argument("--preset", default="cpu", choices=("cpu", "gpu"))
-    ap.add_argument("--setup", default="default", help="default or paper (config.PRESETS)")
+    ap.add_argument("--setup", default="learn",
+                    help="a preset of config.PRESETS whose action is the direct (f, r, theta): "
+                         "learn (default), capacity or paper")
     ap.add_argument("--envs", type=int, default=64)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=2)
