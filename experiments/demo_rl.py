@@ -1,7 +1,9 @@
 """Baseline against the RL policy on the same strong push (part of ``make demo``).
 
 Both robots walk from rest at 0.3 m/s and take the same push on the torso (``--push``, by
-default 380 N backward, 180 deg in the heading frame, at 3.05 s, early in a single support):
+default 350 N to the left, 90 deg in the heading frame, at 3.05 s: early in a single support
+of the baseline's walk, late in a double support of the default policy's, whose timing
+differs; the policy recovers from it and the baseline falls):
 the baseline (model-based step timing, theta = 0, on the policy's controller settings) and a
 policy (``--policy``, by default ``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms
 (``policy.PolicyDriver``).
@@ -39,7 +41,7 @@ from kangaroo_mjx.viz.walk_figure import walk_figure  # noqa: E402
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=pathlib.Path, default=DEFAULT_POLICY)
-    return push_demo_args(ap, argv, "380,180,3.05")
+    return push_demo_args(ap, argv, "350,90,3.05")
 
 
 def _title(name, push, s):
