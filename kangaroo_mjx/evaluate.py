@@ -49,7 +49,6 @@ A bad file is a usage error that names the row and the column.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import math
 import pathlib
@@ -121,7 +120,7 @@ def load_policy(policy: pathlib.Path | None, setup: str = "default", overrides=(
     if str(policy) == "rule":
         su = config_lib.resolve(setup, overrides)
         if su.env.action_mode == "rule_residual":
-            su = dataclasses.replace(su, env=su.env.replace(action_mode="direct"))
+            su = config_lib.apply_overrides(su, ['env.action_mode="direct"'])
         return CaptureRegionRule(su)
     pol = Policy.load(policy or DEFAULT_POLICY)
     return pol.with_setup(config_lib.apply_overrides(pol.setup, overrides)) if overrides else pol
