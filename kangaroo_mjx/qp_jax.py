@@ -89,8 +89,11 @@ B^-1 [A; E]' + blockdiag(W^-1, reg I)``, so an iteration factorises one ``(m + p
 matrix instead of ``n x n`` (the WBC: 18 x 18 against 50 x 50). The row products ``A dx`` that
 the multiplier steps need are taken as ``W^-1 lam``: formed as ``A dx`` they would carry a
 cancellation error that a large w (an active row) amplifies. In float64 the iterates are those
-of the dense path. The structure is checked at run time (exact zeros of H off the head and off
-the diagonal, infinite head bounds) and a mismatch is reported as ``INVALID_STRUCTURE``, never
+of the dense path until the weights span about 30 orders of magnitude near convergence; past
+that the structured step loses accuracy, and a solve that has not met its tolerances by then
+can leave the solution (lab/README.md, "The structured Newton solve near convergence"). The
+structure is checked at run time (exact zeros of H off the head and off the diagonal, infinite
+head bounds) and a mismatch is reported as ``INVALID_STRUCTURE``, never
 solved wrongly. On random problems with strongly active two-sided general rows the structured
 path is less accurate than the dense one in float32 (tests/test_qp_jax.py checks it in float64;
 the WBC's own float32 accuracy is checked in tests/test_wbc_jax.py).
