@@ -182,6 +182,19 @@ def test_configuration_sections_resolve_and_validate():
         train.resolve_config("cpu", ["optimizer.lr=1"])
 
 
+def test_state_bank_cache_key_names_the_controller():
+    """A cached state bank is taken up only by a run of the same controller, bank settings and
+    speed: a controller, WBC or planner setting changes the key, a PPO or run setting does
+    not."""
+    key = train.bank_key(train.resolve_config("cpu", []))
+    assert key == train.bank_key(train.resolve_config("cpu", ["ppo.learning_rate=1e-4",
+                                                              "run.iterations=3"]))
+    for change in ("wbc.w_swing=31.0", "planner.T_ss_min_s=0.2", "bank.n_robots=2",
+                   "env.v_ref_mps=0.2"):
+        assert train.bank_key(train.resolve_config("cpu", [change])) != key, change
+    assert train.bank_key(train.resolve_config("cpu", [], setup="paper")) != key
+
+
 @pytest.mark.slow
 def test_command_line_trains_the_push_recovery_env(tmp_path):
     """``make train``'s command on the push-recovery environment, made small: one iteration,

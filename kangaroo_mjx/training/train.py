@@ -154,23 +154,32 @@ def setup_of(cfg: dict) -> config_lib.Setup:
 BANK_FILE = "bank.npz"
 
 
+def bank_key(cfg: dict) -> dict:
+    """What a cached state bank must have been recorded with to be reused: the ``bank``
+    settings, the walking speed and the fingerprint of the setup's sections (the controller
+    that walked the robots), so that a bank is never taken up by another controller."""
+    setup = {k: cfg[k] for k in config_lib.SECTIONS if k in cfg}
+    return dict(cfg["bank"], v_ref_mps=setup_of(cfg).env.v_ref_mps,
+                setup=checkpoint.config_fingerprint(setup))
+
+
 def build(cfg: dict, run_dir=None):
     """(env, trainer) of a resolved configuration.
 
     The state bank is recorded (deterministic: seeded), or loaded from ``run_dir/bank.npz``
-    where an earlier start of the same run left it (a resume on the same machine skips the
-    recording); a newly recorded bank is saved there.
+    where an earlier start of the same run left it with the same ``bank_key`` (a resume on the
+    same machine skips the recording); a newly recorded bank is saved there.
     """
     su = setup_of(cfg)
     env_cfg = su.env
     base = su.sim(mode="baseline")
     t0 = time.perf_counter()
     cached = pathlib.Path(run_dir) / BANK_FILE if run_dir is not None else None
-    bank_key = dict(cfg["bank"], v_ref_mps=env_cfg.v_ref_mps)
+    key = bank_key(cfg)
     bank = None
     if cached is not None and cached.is_file():
         try:
-            if json.loads(cached.with_suffix(".json").read_text()) != bank_key:
+            if json.loads(cached.with_suffix(".json").read_text()) != key:
                 raise ValueError("recorded with other settings")
             bank = StateBank.load_for(cached, base)
             log.info("state bank: %d walking states loaded from %s", bank.size, cached)
@@ -183,7 +192,7 @@ def build(cfg: dict, run_dir=None):
                  time.perf_counter() - t0)
         if cached is not None and is_primary():
             bank.save(cached)
-            write_json_atomic(cached.with_suffix(".json"), bank_key)
+            write_json_atomic(cached.with_suffix(".json"), key)
     sim = WalkingSim(base.m, base.ctl, base.cfg.replace(mode=env_cfg.controller_mode))
     env = PushRecoveryEnv(sim, bank, env_cfg, su.rule)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
