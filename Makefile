@@ -32,7 +32,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # the suite without the long integration tests (marked slow), in two worker processes (a
-# test file each: its compiled fixtures stay shared), 18 minutes on 2 cores; test-all
+# test file each: its compiled fixtures stay shared), 14-18 minutes on 2 cores; test-all
 # runs the slow ones too
 TEST_WORKERS ?= 2
 test: $(STAMP)
