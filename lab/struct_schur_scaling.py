@@ -43,8 +43,7 @@ def batch(rng, n, cond):
 def solver(opts):
     def one(H, g, lb, ub, A, l, u, Ae, be):
         return qp_jax.solve_qp(H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be,
-                               **{f.name: getattr(opts, f.name)
-                                  for f in dataclasses.fields(opts)})
+                               **dataclasses.asdict(opts))
     return jax.jit(jax.vmap(one))
 
 

@@ -156,11 +156,11 @@ BANK_FILE = "bank.npz"
 
 def bank_key(cfg: dict) -> dict:
     """What a cached state bank must have been recorded with to be reused: the ``bank``
-    settings, the walking speed and the fingerprint of the setup's sections (the controller
-    that walked the robots), so that a bank is never taken up by another controller."""
+    settings and the fingerprint of the setup's sections (the controller that walked the
+    robots and, in ``env``, their speed), so that a bank is never taken up by another
+    controller."""
     setup = {k: cfg[k] for k in config_lib.SECTIONS if k in cfg}
-    return dict(cfg["bank"], v_ref_mps=setup_of(cfg).env.v_ref_mps,
-                setup=checkpoint.config_fingerprint(setup))
+    return dict(cfg["bank"], setup=checkpoint.config_fingerprint(setup))
 
 
 def build(cfg: dict, run_dir=None):
