@@ -132,6 +132,7 @@ def test_push_curriculum_moves_each_cell_to_its_capacity(tmp_path):
     with (run / "curriculum.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 16
+    assert (run / "curriculum_cells.png").is_file()  # drawn at the checkpoints
     last = np.mean([levels(r) for r in rows[-5:]], axis=0)
     assert np.all(np.abs(last - cap) < 40.0), np.round(last - cap)
     with (run / "progress.csv").open() as f:

@@ -5,11 +5,12 @@ Usage::
     python -m kangaroo_mjx.training.export RUN_DIR [--out DIR]
 
 Reads ``RUN_DIR/checkpoint.msgpack`` (only its parameters and normaliser: no environment is
-built), ``config.json``, ``progress.csv`` and ``training_curve.png``, and writes ``DIR``
-(default ``assets/policies/<RUN_DIR's name>``; in an existing folder these files are
-written over, others such as a README kept): ``policy.msgpack``, ``config.json``,
+built), ``config.json``, ``progress.csv``, ``training_curve.png`` and
+``curriculum_cells.png`` (where the run has them), and writes ``DIR`` (default
+``assets/policies/<RUN_DIR's name>``; in an existing folder these files are written over,
+others such as a README kept): ``policy.msgpack``, ``config.json``,
 ``metrics.json`` (iteration, policy steps, training wall time, device, commit and date of the
-checkpoint, and the last iteration's training statistics) and the training curve. The
+checkpoint, and the last iteration's training statistics) and the figures. The
 checkpoint's layout is ``TrainState``'s: its first leaves are the parameters (policy, value)
 and the normaliser. A run with a privileged critic (``env.privileged_critic``) exports the
 actor with the ``"state"`` part of its normaliser: the policy folder is the same as any other.
@@ -79,9 +80,9 @@ def export(run_dir, out_dir) -> pathlib.Path:
         metrics["last_iteration"] = {k: float(last[k]) for k in LAST_ROW_KEYS
                                      if last.get(k) not in (None, "")}
     P.save_policy(out_dir, normalizer, params.policy, cfg, metrics)
-    curve = run_dir / "training_curve.png"
-    if curve.is_file():
-        shutil.copyfile(curve, out_dir / "training_curve.png")
+    for name in ("training_curve.png", "curriculum_cells.png"):
+        if (run_dir / name).is_file():
+            shutil.copyfile(run_dir / name, out_dir / name)
     return out_dir
 
 

@@ -33,7 +33,8 @@ Progress: one line per iteration (stderr), a CSV (``DIR/progress.csv``), TensorB
 (``DIR/tb``) and the training curve (``DIR/training_curve.png``). With the push curriculum
 (``env.push_curriculum``, the ``learn`` setup) the line adds the survival of the pushes from
 the paper's range and of the curriculum's, and ``DIR/curriculum.csv`` holds each cell's level,
-pushes and survival per iteration (``CELL_KEYS``).
+pushes and survival per iteration (``CELL_KEYS``), drawn in ``DIR/curriculum_cells.png``
+(``viz.training_curve.curriculum_cells``).
 
 Devices: the environments are sharded over every device JAX sees (``ppo.PPOTrainer``). Several
 processes (hosts) train one run when each is started with ``--coordinator HOST:PORT
@@ -67,7 +68,7 @@ from kangaroo_mjx.results_io import tree_commit, write_json_atomic
 from kangaroo_mjx.training import checkpoint, distributed
 from kangaroo_mjx.training.distributed import is_primary
 from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
-from kangaroo_mjx.viz.training_curve import training_curve
+from kangaroo_mjx.viz.training_curve import curriculum_cells, training_curve
 
 log = logging.getLogger("kangaroo_mjx.training")
 
@@ -324,7 +325,7 @@ def train(cfg: dict, run_dir, *, resume: bool = False, commit: str | None = None
                 checkpoint.save(run_dir, ts if keep_env else ts.replace(env_state=None),
                                 meta())  # (a collective: every process gathers, 0 writes)
                 if primary:
-                    _curve(run_dir / "training_curve.png", rows)
+                    _curve(run_dir, rows, cell_rows)
             if stop.signal is not None:
                 log.warning("stopped at iteration %d; continue with --resume %s", it, run_dir)
                 break
@@ -416,9 +417,12 @@ def _tensorboard(run_dir):
     return SummaryWriter(str(run_dir / "tb"))
 
 
-def _curve(path, rows):
-    """Training curve: episode return, fall / collision rates and reward terms over steps."""
-    training_curve(path, rows)
+def _curve(run_dir, rows, cell_rows):
+    """The run's figures: the training curve (episode return, fall / collision rates, reward
+    terms over steps) and, with a push curriculum, its cells' levels and survival."""
+    training_curve(run_dir / "training_curve.png", rows)
+    if cell_rows:
+        curriculum_cells(run_dir / "curriculum_cells.png", cell_rows)
 
 
 def main(argv=None) -> int:
