@@ -11,7 +11,8 @@ A policy folder (``assets/policies/<name>/``, written by ``training.export``) ho
     training's (ppo, bank, run);
   - ``metrics.json``: what the run reached (policy steps, wall time, device, commit, date;
     a clone made by ``training.imitation`` has ``kind`` = ``imitation`` and 0 policy steps);
-  - ``training_curve.png`` and a ``README.md``.
+  - ``training_curve.png``, ``curriculum_cells.png`` (a run with a push curriculum) and a
+    ``README.md``.
 
 ``Policy.load(dir)`` rebuilds Brax's PPO networks from the configuration (actor MLP, 2 x 256
 in the paper's setting) and restores the parameters into them; ``Policy.act(obs)`` is the
