@@ -24,6 +24,24 @@ from kangaroo_mjx.envs.push_recovery import DIRECTIONS, QUARTERS
 TERMS = ("reward/freq", "reward/ss", "reward/reg", "reward/dcm", "reward/fall", "reward/colli")
 
 
+def _pyplot():
+    """matplotlib's pyplot on the file-only backend."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _columns(rows):
+    """(env steps [n], a function from a key to its column [n], NaN where a row lacks it)."""
+    x = np.array([r["env_steps"] for r in rows], float)
+
+    def col(k):
+        return np.array([r.get(k, np.nan) for r in rows], float)
+
+    return x, col
+
+
 def training_curve(path, rows) -> None:
     """Write a PNG of the run's progress rows (``training.train.CSV_KEYS``) against env steps.
 
@@ -32,16 +50,10 @@ def training_curve(path, rows) -> None:
     reward term, and, with a push curriculum, the survival of the pushes from the paper's
     range and of the curriculum's, with the curriculum's mean force level.
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     if not rows:
         return
-    x = np.array([r["env_steps"] for r in rows], float)
-
-    def col(k):
-        return np.array([r.get(k, np.nan) for r in rows], float)
+    plt = _pyplot()
+    x, col = _columns(rows)
 
     curriculum = np.isfinite(col("push_level_mean_N")).any()
     n = 4 if curriculum else 3
@@ -108,16 +120,10 @@ def curriculum_cells(path, rows, window: int = 5) -> None:
     direction sector's force level [N] (left) and its survival pooled over ``window``
     iterations (right; the curriculum holds it near the dashed 0.5).
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     if not rows:
         return
-    x = np.array([r["env_steps"] for r in rows], float)
-
-    def col(k):
-        return np.array([r.get(k, np.nan) for r in rows], float)
+    plt = _pyplot()
+    x, col = _columns(rows)
 
     colors = plt.get_cmap("tab10")(np.arange(len(DIRECTIONS)))
     fig, axs = plt.subplots(len(QUARTERS), 2, figsize=(11, 2.4 * len(QUARTERS)), sharex=True)
