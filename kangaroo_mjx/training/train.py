@@ -68,7 +68,7 @@ from kangaroo_mjx.results_io import tree_commit, write_json_atomic
 from kangaroo_mjx.training import checkpoint, distributed
 from kangaroo_mjx.training.distributed import is_primary
 from kangaroo_mjx.training.ppo import PPOConfig, PPOTrainer
-from kangaroo_mjx.viz.training_curve import curriculum_cells, training_curve
+from kangaroo_mjx.viz.training_curve import curriculum_cells, read_rows, training_curve
 
 log = logging.getLogger("kangaroo_mjx.training")
 
@@ -391,11 +391,8 @@ def _hms(s):
 
 
 def _read_rows(path):
-    if not path.is_file():
-        return []
-    with path.open() as f:
-        return [{k: float(v) for k, v in r.items() if v not in ("", None)}
-                for r in csv.DictReader(f)]
+    """A run's CSV log as ``viz.training_curve.read_rows`` gives it; none if not written yet."""
+    return read_rows(path) if path.is_file() else []
 
 
 def _write_rows(path, rows, keys=CSV_KEYS):

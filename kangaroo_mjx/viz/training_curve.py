@@ -178,8 +178,9 @@ def main(argv=None) -> int:
     training_curve(out / "training_curve.png", read_rows(progress))
     print(f"wrote {out / 'training_curve.png'}")
     cells = a.run_dir / "curriculum.csv"
-    if cells.is_file() and read_rows(cells):
-        curriculum_cells(out / "curriculum_cells.png", read_rows(cells), a.window)
+    cell_rows = read_rows(cells) if cells.is_file() else []
+    if cell_rows:
+        curriculum_cells(out / "curriculum_cells.png", cell_rows, a.window)
         print(f"wrote {out / 'curriculum_cells.png'}")
     return 0
 
