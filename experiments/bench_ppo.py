@@ -30,26 +30,36 @@ same steps over the environment-only time, and ``ratio`` their quotient (goal: >
 from __future__ import annotations
 
 import argparse
-import functools
+import logging
 import pathlib
 import sys
 import time
 
 import jax
 import jax.numpy as jnp
-from brax.training import acting
-from brax.training.acme import running_statistics
 
 from experiments.common import first_call, int_list, run_info, setup_logging, timeit
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.training import train as train_cli
 
+# under the package's logger name, so that setup_logging shows the progress lines
+log = logging.getLogger("kangaroo_mjx.bench_ppo")
 
-def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 3) -> dict:
+
+def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 3,
+            build_fn=train_cli.build, on_part=None) -> dict:
     """The timings of one configuration (module docstring); the state bank is cached in
-    ``bank_dir`` (``train.build``), so several sizes record it once."""
+    ``bank_dir`` (``train.build``), so several sizes record it once. ``build_fn(cfg,
+    bank_dir) -> (env, trainer)`` builds the trainer (``train.build``; tests pass a toy's);
+    ``on_part(out)`` is called with the timings so far after each part (progress, partial
+    results). The unroll and the update are the trainer's own (``PPOTrainer._collect`` and
+    ``_update``, which its iteration composes)."""
+    if settle < 1:
+        raise ValueError(f"settle must be >= 1 (the first iteration compiles), got {settle}")
+    if repeats < 1 or warmups < 0:
+        raise ValueError(f"repeats must be >= 1 and warmups >= 0, got {repeats}, {warmups}")
     t0 = time.perf_counter()
-    env, trainer = train_cli.build(cfg, bank_dir)
+    env, trainer = build_fn(cfg, bank_dir)
     t_build = time.perf_counter() - t0
     c = trainer.cfg
     t0 = time.perf_counter()
@@ -70,46 +80,40 @@ def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 
 
     @jax.jit
     def unroll(ts):
-        policy = trainer.make_policy((ts.normalizer, ts.params.policy))
-
-        def one(carry, _):
-            state, key = carry
-            key, k = jax.random.split(key)
-            state, data = acting.generate_unroll(
-                tenv, state, policy, k, c.unroll_length,
-                extra_fields=("truncation", "episode_metrics", "episode_done"))
-            return (state, key), data
-
-        (state, _), data = jax.lax.scan(one, (ts.env_state, ts.key), None, length=n_unrolls)
-        data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
-        return state, jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), data)
+        return trainer._collect(ts, ts.key)
 
     @jax.jit
     def update(ts, data):
-        normalizer = running_statistics.update(ts.normalizer, data.observation)
-        return jax.lax.scan(
-            functools.partial(trainer._sgd_pass, data=data, normalizer=normalizer),
-            (ts.opt_state, ts.params, ts.key), None, length=c.num_updates_per_batch)[0]
+        return trainer._update(ts, data, ts.key)[:3]
 
     def iteration(ts):
         ts2, m = trainer.iteration(ts)
         return ts2, jax.device_get(m)
 
-    if settle < 1:
-        raise ValueError(f"settle must be >= 1 (the first iteration compiles), got {settle}")
     out = dict(num_envs=c.num_envs, steps_per_iteration=c.steps_per_iteration,
                build_s=t_build, init_s=t_init, settle_iterations=settle)
+
+    def done(part):
+        log.info("B=%d: %s done (%s)", c.num_envs, part, ", ".join(
+            f"{k} {v:.3g}" for k, v in out.items() if k.startswith(part)))
+        if on_part is not None:
+            on_part(out)
+
     out["iteration_compile_s"], (ts, _) = first_call(iteration, ts)
     t0 = time.perf_counter()
     for _ in range(settle - 1):
         ts, _ = iteration(ts)
     out["settle_s"] = time.perf_counter() - t0
+    done("settle")
     out["env_only_compile_s"], _ = first_call(env_only, ts.env_state)
     out["env_only_s"] = timeit(env_only, ts.env_state, repeats=repeats, warmups=warmups)
+    done("env_only")
     out["unroll_compile_s"], (_, data) = first_call(unroll, ts)
     out["unroll_s"] = timeit(unroll, ts, repeats=repeats, warmups=warmups)
+    done("unroll")
     out["update_compile_s"], _ = first_call(update, ts, data)
     out["update_s"] = timeit(update, ts, data, repeats=repeats, warmups=warmups)
+    done("update")
     out["iteration_s"] = timeit(iteration, ts, repeats=repeats, warmups=warmups)
     n = c.steps_per_iteration
     out["policy_steps_per_s"] = n / out["iteration_s"]
@@ -117,6 +121,7 @@ def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 
     out["ratio"] = out["env_only_s"] / out["iteration_s"]
     out["rest_of_unroll_s"] = out["unroll_s"] - out["env_only_s"]
     out["rest_of_iteration_s"] = out["iteration_s"] - out["unroll_s"] - out["update_s"]
+    done("iteration")
     return out
 
 
@@ -137,6 +142,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if not 1 <= a.repeats <= 100:
         ap.error(f"--repeats must be in [1, 100], got {a.repeats}")
+    if a.warmups < 0 or a.settle < 1:
+        ap.error(f"--warmups must be >= 0 and --settle >= 1, got {a.warmups}, {a.settle}")
     setup_logging()
     res = run_info(preset=a.preset, overrides=a.set, sizes={})
     for B in a.sizes:
@@ -146,7 +153,12 @@ def main(argv=None) -> int:
                 f"ppo.num_minibatches={8 if B >= 8 else 1}"])
         except ValueError as e:
             ap.error(str(e))
-        r = profile(cfg, a.repeats, a.warmups, a.bank_dir, a.settle)
+
+        def partial(out, B=B):
+            res["sizes"][str(B)] = dict(out, partial=True)
+            write_json_atomic(a.out, res)
+
+        r = profile(cfg, a.repeats, a.warmups, a.bank_dir, a.settle, on_part=partial)
         res["sizes"][str(B)] = r
         print(f"B={B}: iteration {r['iteration_s']:.2f} s ({r['policy_steps_per_s']:.0f} steps/s), "
               f"env only {r['env_only_s']:.2f} s ({r['env_only_steps_per_s']:.0f} steps/s, "

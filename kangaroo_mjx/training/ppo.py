@@ -370,10 +370,11 @@ class PPOTrainer:
             (opt_state, params, k_grad), jax.tree.map(shuffle, data), length=n_mb)
         return (opt_state, params, key), metrics
 
-    def _iteration(self, ts: TrainState):
-        """One PPO iteration: (new TrainState, metrics of its unrolls and losses)."""
+    def _collect(self, ts: TrainState, key):
+        """The iteration's unrolls of every environment from ``ts`` (the curriculum's levels
+        handed to the environments first): (env_state, data), data's leaves
+        ``[n_unrolls * num_envs, unroll_length, ...]``."""
         cfg = self.cfg
-        k_sgd, k_unroll, k_next = jax.random.split(ts.key, 3)
         policy = self.make_policy((ts.normalizer, ts.params.policy))
 
         def unroll(carry, _):
@@ -388,17 +389,31 @@ class PPOTrainer:
         env_state = ts.env_state
         if self.curriculum is not None:  # the levels of the train state into every env
             env_state = _with_levels(env_state, ts.push_level_N)
-        (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None,
-                                            length=n_unrolls)
+        (env_state, _), data = jax.lax.scan(unroll, (env_state, key), None, length=n_unrolls)
         # [n_unrolls, T, num_envs, ...] -> [n_unrolls * num_envs, T, ...]
         data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
         data = jax.tree.map(lambda x: jnp.reshape(x, (-1,) + x.shape[2:]), data)
+        return env_state, data
+
+    def _update(self, ts: TrainState, data, key):
+        """The iteration's update on its data (``_collect``): the observation normaliser, then
+        ``num_updates_per_batch`` SGD passes (the actor held during the critic's warm-up):
+        (normalizer, opt_state, params, actor_on, losses)."""
+        cfg = self.cfg
         normalizer = running_statistics.update(ts.normalizer, data.observation)
         actor_on = ts.iteration >= cfg.critic_warmup_iterations
         (opt_state, params, _), losses = jax.lax.scan(
             functools.partial(self._sgd_pass, data=data, normalizer=normalizer,
                               actor_on=actor_on),
-            (ts.opt_state, ts.params, k_sgd), None, length=cfg.num_updates_per_batch)
+            (ts.opt_state, ts.params, key), None, length=cfg.num_updates_per_batch)
+        return normalizer, opt_state, params, actor_on, losses
+
+    def _iteration(self, ts: TrainState):
+        """One PPO iteration: (new TrainState, metrics of its unrolls and losses)."""
+        cfg = self.cfg
+        k_sgd, k_unroll, k_next = jax.random.split(ts.key, 3)
+        env_state, data = self._collect(ts, k_unroll)
+        normalizer, opt_state, params, actor_on, losses = self._update(ts, data, k_sgd)
         metrics = {k: jnp.mean(v) for k, v in losses.items()}
         metrics["actor_updated"] = actor_on.astype(jnp.float32)
         metrics.update(_unroll_metrics(data))
