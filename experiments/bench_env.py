@@ -18,9 +18,7 @@ The controlled step is timed once per ``--variant NAME:SECTION.KEY=VALUE,...`` (
 defaults with those overrides, ``config``'s syntax; default: one variant ``default`` with
 none), e.g. ``--variant "fixed:wbc.solver.loop=fixed"``; ``sim.KEY=VALUE`` sets a field of
 ``SimConfig`` instead (``--variant "unshared:sim.shared_forward=false"``: the controller
-computes its own dynamics before ``mjx.step``; ``sim.mode="parametrised_qp"`` or
-``"parametrised"``: the policy's controller modes with the nominal step parameters, instead of
-the baseline's).
+computes its own dynamics before ``mjx.step``).
 Reported: compile time (first call), the steady time per call (median of ``--repeats`` after
 two warm-ups), physics steps/s = B * ticks / time, and the ratio controlled / bare throughput.
 
@@ -55,7 +53,6 @@ from experiments.common import (
     timeit,
 )
 from kangaroo_mjx import config as config_lib
-from kangaroo_mjx.controller import StepParams
 from kangaroo_mjx.envs.pushes import Pushes
 from kangaroo_mjx.envs.walking_sim import SimConfig
 from kangaroo_mjx.results_io import write_json_atomic
@@ -108,8 +105,7 @@ def bench(sizes, ticks, repeats, variants, start: str = "keyframe", seed: int = 
     sims = {}
     for name, over in variants:
         over, sim_kw = split_sim_overrides(over)
-        sim_kw = dict(mode="baseline") | sim_kw  # sim.mode=... times a policy's mode
-        sims[name] = config_lib.resolve("default", over).sim(m=m, **sim_kw)
+        sims[name] = config_lib.resolve("default", over).sim(mode="baseline", m=m, **sim_kw)
     base = next(iter(sims.values()))
     mx = base.mx
     devices = jax.devices()
@@ -131,14 +127,8 @@ def bench(sizes, ticks, repeats, variants, start: str = "keyframe", seed: int = 
 
                 c_bare, t_bare = _time_calls(jax.jit(jax.vmap(bare)), (d0,), repeats)
 
-            # the parametrised modes take step parameters: the nominal ones, theta = 0
-            pcfg = sim.ctl.planner_cfg
-            prm = None if sim.cfg.mode == "baseline" else StepParams(
-                f_hz=jnp.float32(pcfg.f_nom_hz), r_ss=jnp.float32(pcfg.r_ss_nom),
-                theta_rad=jnp.float32(0.0))
-
-            def ctl(s, v, p, sim=sim, prm=prm):
-                return sim.rollout(s, ticks, v, p, prm)[0]
+            def ctl(s, v, p, sim=sim):
+                return sim.rollout(s, ticks, v, p)[0]
 
             ctl = jax.jit(jax.vmap(ctl))
             c_ctl, _ = first_call(ctl, s0, v, pushes)

@@ -226,3 +226,30 @@ def test_batch_sharded_over_four_cpu_devices_equals_one_device():
             assert (a[k] is None) == (b[k] is None), (k, a, b)
             if a[k] is not None:
                 assert a[k] == pytest.approx(b[k], abs=0.011), (k, a, b)
+
+
+@pytest.mark.slow
+def test_paper_mode_trials_branch_from_the_baseline_walk_and_refuse_a_fall_before_the_push():
+    """The paper's mode with the nominal parameters cannot walk from rest on this robot (it
+    falls at about 1.4 s): from rest its trial at 1.6 s is an error naming the fall, while
+    the same trial branched (from the baseline's walk, as training's state bank) walks on."""
+    from kangaroo_mjx import config as config_lib
+    from kangaroo_mjx.controller import StepSchedule
+
+    rows = np.asarray([[60.0, 90.0, 1.6]])
+    params = StepSchedule(f_hz=np.array([1.6]), r_ss=np.array([0.8]), theta_rad=np.zeros(1),
+                          t_start_s=np.array([1.6]), t_end_s=np.array([1.9]))
+    kw = dict(mode="parametrised", batch=1, params=params, setup=config_lib.resolve("capacity"),
+              sim_kw=dict(recovery_window_s=0.2))
+    branched = evaluate.run_trials(rows, start="branch", **kw)
+    assert not branched[0]["fell"], branched
+    with pytest.raises(ValueError, match=r"fell at 1\.\d+ s, before its push \(parametrised"):
+        evaluate.run_trials(rows, start="rest", **kw)
+    # a walk to branch from that falls is refused as well
+    from kangaroo_mjx.evaluation.trials import record_walk, trial_sim
+
+    sim, _ = trial_sim("parametrised", setup=config_lib.resolve("capacity"))
+    nominal = jax.tree.map(lambda x: jnp.asarray(x[0]), params).replace(
+        t_start_s=jnp.asarray(-1.0), t_end_s=jnp.asarray(-1.0))
+    with pytest.raises(ValueError, match=r"walk to branch from fell at about 1\.\d+ s"):
+        record_walk(sim, None, jnp.asarray([0.3, 0.0]), 1.6, t_from_s=1.0, params=nominal)

@@ -230,6 +230,11 @@ class WalkingSim:
             raise ValueError(f"model timestep {self.dt_s} s differs from the planner's dt_s "
                              f"{self.ctl.planner_cfg.dt_s} s")
 
+    def with_mode(self, mode: str) -> WalkingSim:
+        """The same model, controller and settings in another controller mode
+        (``SimConfig.mode``): e.g. the baseline walk a parametrised simulation starts from."""
+        return WalkingSim(self.m, self.ctl, self.cfg.replace(mode=mode))
+
     # ---------------------------------------------------------------------------- state
     def keyframe_state(self):
         """(qpos [nq], qvel [nv]) of the nominal stance keyframe, as numpy float64."""

@@ -15,6 +15,13 @@ until every robot has fallen or reached the end of its window; with ``start="bra
 states of one recorded unpushed walk, ``record_walk``, instead of from rest) or
 ``run_batches_mujoco`` (the C engine, ``batch`` robots in lock step with the controller
 batched: the engine check).
+
+A trial needs a robot that walks to its onset: a walk to branch from that falls, or a robot
+that falls before its push, is an error, not a record. The paper's mode (``parametrised``)
+holds the nominal timing, which does not absorb the start from rest on this robot (its
+unpushed walk falls at about 1.4 s: the first steps need the timing QP's shorter phases);
+with ``start="branch"`` its walk is therefore the baseline's, as the state bank's that
+training starts from.
 """
 
 from __future__ import annotations
@@ -140,6 +147,12 @@ def trial_result(log_one, row, sim_cfg, vref_mps: float, quarter: str | None = N
     cut = jax.tree.map(lambda x: np.asarray(x)[keep], log_one)
     pushes = [(force, direction, onset)] if force > 0 else []
     s = summarize(cut, pushes, sim_cfg, v_ref_W=(vref_mps, 0.0))
+    if s["fell"] and s["fall_time_s"] is not None and s["fall_time_s"] < onset:
+        raise ValueError(
+            f"the robot of the trial ({force:g} N, {direction:g} deg, onset {onset:g} s) fell "
+            f"at {s['fall_time_s']:.2f} s, before its push ({sim_cfg.mode} mode): a trial "
+            f"needs a robot that walks to its onset (in the parametrised mode the nominal "
+            f"timing falls at about 1.4 s from rest; start='branch' walks the baseline)")
     if force > 0:
         p = s["pushes"][0]
         recovered, rec_t = p["recovered"], p["recovery_time_s"]
@@ -222,6 +235,13 @@ def record_walk(sim, driver, v_ref_W, t_to_s: float, t_from_s: float = 0.0,
                          f"{t_to_s:g} s")
     if batched:
         lg = jax.tree.map(lambda x: x[0], lg)
+    fell = np.asarray(lg.fell)
+    if fell.any():  # a fallen state cannot start a trial
+        t_fall = float(np.asarray(lg.t_s)[np.argmax(fell)])
+        raise ValueError(
+            f"the unpushed walk to branch from fell at about {t_fall:.2f} s "
+            f"({sim.cfg.mode} mode{', policy-driven' if driver is not None else ''}); "
+            f"the trials need a walk that reaches {t_to_s:g} s")
     return np.asarray(times), jax.tree.map(lambda *x: jnp.stack(x), *kept), lg
 
 
@@ -292,7 +312,11 @@ def run_batches_mjx(rows, batches, sim, driver, *, vref_mps: float, params=None,
                                        jax.sharding.PartitionSpec("robots"))
     if walk_in_batch is None:
         walk_in_batch = devices[0].platform != "cpu"
-    walk_in_batch = walk_in_batch and start == "branch"
+    # the paper's mode holds the nominal timing, which does not absorb the start from rest
+    # (its unpushed walk falls at about 1.4 s): there the walk is the baseline's, as the state
+    # bank's that training starts from (envs.state_bank), in a program of its own
+    walk_baseline = start == "branch" and driver is None and cfg.mode == "parametrised"
+    walk_in_batch = walk_in_batch and start == "branch" and not walk_baseline
     runner = ChunkRunner(sim, chunk_s=BRANCH_EVERY_S if walk_in_batch else chunk_s,
                          batched=True, driver=driver)
     nominal = None
@@ -300,9 +324,12 @@ def run_batches_mjx(rows, batches, sim, driver, *, vref_mps: float, params=None,
         nominal = jax.tree.map(lambda x: jnp.asarray(x[0]), params).replace(
             t_start_s=jnp.asarray(-1.0, v_ref.dtype), t_end_s=jnp.asarray(-1.0, v_ref.dtype))
     if start == "branch":
+        walk_sim, walk_params = sim, nominal
+        if walk_baseline:
+            walk_sim, walk_params = sim.with_mode("baseline"), None
         walk_t, walk_s, walk_log = record_walk(
-            sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
-            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0), params=nominal,
+            walk_sim, driver, v_ref, float(rows[:, 2].max()) + 1e-6,
+            t_from_s=max(float(rows[:, 2].min()) - BRANCH_EVERY_S, 0.0), params=walk_params,
             runner=runner if walk_in_batch else None, lanes=size,
             place=lambda tree: jax.device_put(tree, lanes))
         walk_one = jax.tree.map(np.asarray, walk_log)

@@ -62,7 +62,6 @@ import jax
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.push_recovery import CELL_NAMES, PushRecoveryEnv
 from kangaroo_mjx.envs.state_bank import StateBank, record_bank
-from kangaroo_mjx.envs.walking_sim import WalkingSim
 from kangaroo_mjx.policy import Policy
 from kangaroo_mjx.results_io import tree_commit, write_json_atomic
 from kangaroo_mjx.training import checkpoint, distributed
@@ -194,7 +193,7 @@ def build(cfg: dict, run_dir=None):
         if cached is not None and is_primary():
             bank.save(cached)
             write_json_atomic(cached.with_suffix(".json"), key)
-    sim = WalkingSim(base.m, base.ctl, base.cfg.replace(mode=env_cfg.controller_mode))
+    sim = base.with_mode(env_cfg.controller_mode)
     env = PushRecoveryEnv(sim, bank, env_cfg, su.rule)
     ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in cfg["ppo"].items()})
