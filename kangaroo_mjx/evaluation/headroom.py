@@ -12,7 +12,8 @@ For every trial of ``FILE.csv`` (the header ``force_N,direction_deg,onset_s`` of
 constant schedule of the grid ``--theta-deg x --f-hz x --r``: the step parameters held from the
 push's onset for ``--hold-s`` seconds (``controller.StepSchedule``), the nominal ones before and
 after, through the environment's controller mode (``env.controller_mode``: ``parametrised_qp``
-by default, ``parametrised`` with ``--setup paper``), eta-gated as a policy's action is. Every
+by default, ``parametrised`` with ``--setup paper``, whose branched trials start from the
+baseline's walk: ``evaluation.trials``), eta-gated as a policy's action is. Every
 (trial, schedule) pair is one robot, batched as lanes of ``evaluation.trials.run_trials``; in
 ``parametrised_qp`` the baseline's trials are lanes of the same batches (the nominal
 parameters into the same timing QP are the baseline's law), so one program is compiled.
