@@ -46,7 +46,7 @@ def test_profile_times_every_part_and_reports_after_each():
     np.testing.assert_allclose(out["policy_steps_per_s"], steps / out["iteration_s"])
     np.testing.assert_allclose(out["ratio"], out["env_only_s"] / out["iteration_s"])
     # one report per part, each holding the parts before it
-    assert len(seen) == 5 and all(set(a) < set(b) for a, b in zip(seen, seen[1:]))
+    assert len(seen) == 5 and all(set(a) < set(b) for a, b in zip(seen[:-1], seen[1:], strict=True))
     assert "update_s" in seen[3] and "update_s" not in seen[2]
 
 
