@@ -83,8 +83,8 @@ def profile(cfg: dict, repeats: int, warmups: int, bank_dir=None, settle: int = 
         return trainer._collect(ts, ts.key)
 
     @jax.jit
-    def update(ts, data):
-        return trainer._update(ts, data, ts.key)[:3]
+    def update(ts, data):  # every output, so that XLA prunes nothing the iteration computes
+        return trainer._update(ts, data, ts.key)
 
     def iteration(ts):
         ts2, m = trainer.iteration(ts)

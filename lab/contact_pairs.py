@@ -9,11 +9,11 @@ Usage::
 For each trial of a headroom record whose best schedule touched the legs (``--all``: every
 trial), the best schedule is run again in MJX from the same branched walk as the headroom tool
 (``evaluation.trials.record_walk`` and ``branch_from``, ``controller.StepSchedule`` held for the
-record's ``hold_s``, the record's setup, ``parametrised_qp``), and every 1 ms tick each of the
-16 left-right pairs of leg geoms (thigh, shank and ankle capsules, the sole box) is checked:
-the first tick at which a pair's contact slots report ``dist <= 0`` before any fall is kept.
-The WBC's leg-clearance rows (``wbc_jax``) hold the 9 capsule-capsule pairs; the 7 pairs with
-a sole are not among them.
+record's ``hold_s``, the record's setup, ``parametrised_qp``), and every 1 ms tick each
+left-right pair of leg geoms that has contact slots is checked: the first tick at which a
+pair's slots report ``dist <= 0`` before any fall is kept. In this model those are the 9 pairs
+of the thigh, shank and ankle capsules (a sole box has no slot against the other leg), the
+pairs the WBC's leg-clearance rows (``wbc_jax``) hold.
 
 Reported per trial: the first pair to touch and when (after the onset), every pair that
 touched, fell, and whether the run agrees with the record's outcome (fell, touched). The
@@ -50,7 +50,7 @@ def pair_masks(sim):
     names, masks = [], []
     for a in left:
         for b in right:
-            m = ((g1 == a) & (g2 == b)) | ((g1 == b) & (g2 == a))
+            m = sen._pair_mask(g1, g2, a, b)
             if m.any():
                 names.append(f"{mujoco.mj_id2name(sim.m, mujoco.mjtObj.mjOBJ_GEOM, a)}|"
                              f"{mujoco.mj_id2name(sim.m, mujoco.mjtObj.mjOBJ_GEOM, b)}")
@@ -147,8 +147,7 @@ def main(argv=None) -> int:
     counts = {}
     for r in out:
         counts[r["first_pair"]] = counts.get(r["first_pair"], 0) + 1
-    with_sole = sum(1 for r in out if r["first_pair"] and "foot_col" in r["first_pair"])
-    summary = dict(n=len(out), first_pair_counts=counts, first_pair_with_a_sole=with_sole,
+    summary = dict(n=len(out), first_pair_counts=counts, pairs=names,
                    touched=sum(1 for r in out if r["pairs"]),
                    agree_fell=sum(r["fell"] == r["record_fell"] for r in out),
                    agree_touched=sum(bool(r["pairs"]) == r["record_self_collision"] for r in out),
