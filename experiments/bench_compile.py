@@ -3,7 +3,7 @@
 Usage::
 
     python -m experiments.bench_compile [--batch 64] [--ticks 10] [--setup PRESET]
-        [--set SECTION.KEY=VALUE ...] [--out results/bench_compile.json]
+        [--set SECTION.KEY=VALUE ...] [--repeats N] [--out results/bench_compile.json]
 
 In one process, with the persistent compilation cache off, each part is jitted under ``vmap``
 over ``--batch`` robots of the stance keyframe (float32) and lowered, then compiled, each timed
@@ -25,9 +25,16 @@ on its own:
 
 Reported per part: the time to trace and lower (``jit(...).lower``) and to compile
 (``.compile()``), the size of the lowered program (StableHLO text, characters), and the compile
-time as a multiple of ``bare``'s. The parts overlap (``targets`` holds ``dynamics``,
-``controller`` holds all but ``bare``); the compile time of a part is not additive, but it tells
-which part's program is large. Writes ``--out`` (JSON, with ``experiments.common.run_info``).
+time as a multiple of ``bare``'s. With ``--repeats N`` (N >= 1) each compiled part is also run:
+``run_ms``, the median of N calls after two warm-ups (blocking on the output), and
+``tick_ms``, the time of one 1 ms tick's worth of the part (``run_ms`` over ``--ticks`` for
+``bare`` and ``controlled``, which scan that many ticks; ``run_ms`` for the others, one tick
+each), with ``tick_over_bare`` its multiple of the bare step's tick. These are the unpushed
+walk's costs (every lane's WBC QP converges in about 10 iterations; ``bench_env --start
+pushed`` times the controlled step where lanes take the solver's full iterations). The parts
+overlap (``targets`` holds ``dynamics``, ``controller`` holds all but ``bare``); the compile
+time of a part is not additive, but it tells which part's program is large. Writes ``--out``
+(JSON, with ``experiments.common.run_info``).
 """
 
 from __future__ import annotations
@@ -42,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from experiments.common import cpu_batch_error, run_info, tile
+from experiments.common import cpu_batch_error, run_info, tile, timeit
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import wbc_jax
 from kangaroo_mjx.envs.pushes import Pushes
@@ -52,18 +59,20 @@ from kangaroo_mjx.robot import load_model
 PARTS = ("bare", "dynamics", "targets", "wbc_build", "wbc_solve", "controller", "controlled")
 
 
-def lower_and_compile(fn, args) -> dict:
-    """{lower_s, compile_s, hlo_chars} of ``jax.jit(fn)`` at ``args``."""
+def lower_and_compile(fn, args) -> tuple[dict, object]:
+    """({lower_s, compile_s, hlo_chars}, the compiled function) of ``jax.jit(fn)`` at
+    ``args``."""
     t0 = time.perf_counter()
     lowered = jax.jit(fn).lower(*args)
     t1 = time.perf_counter()
-    lowered.compile()
+    compiled = lowered.compile()
     t2 = time.perf_counter()
-    return dict(lower_s=t1 - t0, compile_s=t2 - t1, hlo_chars=len(lowered.as_text()))
+    return dict(lower_s=t1 - t0, compile_s=t2 - t1, hlo_chars=len(lowered.as_text())), compiled
 
 
-def bench(batch: int, ticks: int, setup) -> list[dict]:
-    """The rows of the benchmark (module docstring), in ``PARTS`` order."""
+def bench(batch: int, ticks: int, setup, repeats: int = 0) -> list[dict]:
+    """The rows of the benchmark (module docstring), in ``PARTS`` order; ``repeats`` > 0 also
+    times each compiled part's calls."""
     m = load_model()
     sim = setup.sim(mode="baseline", m=m)
     ctl = sim.ctl
@@ -101,12 +110,19 @@ def bench(batch: int, ticks: int, setup) -> list[dict]:
     rows = []
     for part in PARTS:
         fn, args = cases[part]
-        row = dict(part=part, batch=batch, **lower_and_compile(jax.vmap(fn), args))
+        times, compiled = lower_and_compile(jax.vmap(fn), args)
+        row = dict(part=part, batch=batch, **times)
         row["compile_over_bare"] = row["compile_s"] / rows[0]["compile_s"] if rows else 1.0
+        run = ""
+        if repeats > 0:
+            row["run_ms"] = 1e3 * timeit(compiled, *args, repeats=repeats)
+            row["tick_ms"] = row["run_ms"] / (ticks if part in ("bare", "controlled") else 1)
+            row["tick_over_bare"] = row["tick_ms"] / rows[0]["tick_ms"] if rows else 1.0
+            run = f"  tick {row['tick_ms']:7.2f} ms ({row['tick_over_bare']:4.2f} x bare)"
         rows.append(row)
         print(f"{part:11s} lower {row['lower_s']:6.1f} s  compile {row['compile_s']:6.1f} s "
               f"({row['compile_over_bare']:4.2f} x bare)  HLO {row['hlo_chars'] / 1e6:5.2f} M "
-              "characters", flush=True)
+              f"characters{run}", flush=True)
     return rows
 
 
@@ -117,8 +133,12 @@ def main(argv=None) -> int:
                     help="ticks per call of the bare and the controlled scans (default 10)")
     ap.add_argument("--setup", default="default", choices=tuple(config_lib.PRESETS))
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    ap.add_argument("--repeats", type=int, default=0,
+                    help="also time each compiled part: median of N calls (default 0: no)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/bench_compile.json"))
     a = ap.parse_args(argv)
+    if not 0 <= a.repeats <= 1000:
+        ap.error(f"--repeats must be in [0, 1000], got {a.repeats}")
     if not 1 <= a.batch <= 65536:
         ap.error(f"--batch must be in [1, 65536], got {a.batch}")
     if not 1 <= a.ticks <= 10000:
@@ -132,7 +152,7 @@ def main(argv=None) -> int:
         ap.error(str(e))
     # every compile is timed as a newcomer meets it: nothing read back from an earlier run
     jax.config.update("jax_enable_compilation_cache", False)
-    rows = bench(a.batch, a.ticks, setup)
+    rows = bench(a.batch, a.ticks, setup, a.repeats)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(a.out, dict(run_info(command="python -m experiments.bench_compile "
                                            + " ".join(sys.argv[1:] if argv is None else argv),
