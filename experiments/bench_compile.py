@@ -53,6 +53,7 @@ from experiments.common import cpu_batch_error, run_info, tile, timeit
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import wbc_jax
 from kangaroo_mjx.envs.pushes import Pushes
+from kangaroo_mjx.envs.walking_sim import SimConfig
 from kangaroo_mjx.results_io import write_json_atomic
 from kangaroo_mjx.robot import load_model
 
@@ -70,14 +71,28 @@ def lower_and_compile(fn, args) -> tuple[dict, object]:
     return dict(lower_s=t1 - t0, compile_s=t2 - t1, hlo_chars=len(lowered.as_text())), compiled
 
 
+def keyframe_batch(sim, batch: int):
+    """(state, v_ref_W [batch, 2], dyn, tgt, qp) of ``batch`` robots of the stance keyframe
+    walking at 0.3 m/s in baseline mode: the simulation state, and the WBC's inputs (dynamics,
+    targets) and QP of their first tick, computed by the controller's own functions (float32)."""
+    ctl = sim.ctl
+    s0 = sim.reset(np.asarray(tile(sim.keyframe_state()[0], batch)),
+                   np.zeros((batch, sim.m.nv)))
+    v = tile(jnp.asarray([0.3, 0.0], jnp.float32), batch)
+    dyn, tgt = jax.jit(jax.vmap(lambda c, q, qd, v: ctl.wbc_targets(
+        c, q, qd, v, mode="baseline")))(s0.ctl, s0.data.qpos, s0.data.qvel, v)
+    qp = jax.jit(jax.vmap(lambda d, t: wbc_jax.build_wbc_qp(ctl.wbc_cfg, d, t,
+                                                             ctl.tau_max)))(dyn, tgt)
+    return s0, v, dyn, tgt, qp
+
+
 def bench(batch: int, ticks: int, setup, repeats: int = 0) -> list[dict]:
     """The rows of the benchmark (module docstring), in ``PARTS`` order; ``repeats`` > 0 also
     times each compiled part's calls."""
     m = load_model()
     sim = setup.sim(mode="baseline", m=m)
     ctl = sim.ctl
-    s0 = sim.reset(np.asarray(tile(sim.keyframe_state()[0], batch)), np.zeros((batch, m.nv)))
-    v = tile(jnp.asarray([0.3, 0.0], jnp.float32), batch)
+    s0, v, dyn, tgt, qp = keyframe_batch(sim, batch)  # the WBC parts' inputs (not timed)
     pushes = tile(Pushes.make([]), batch)
     q, qd = s0.data.qpos, s0.data.qvel
     mx = sim.mx
@@ -100,9 +115,6 @@ def bench(batch: int, ticks: int, setup, repeats: int = 0) -> list[dict]:
     def controlled(s, v, p):
         return sim.rollout(s, ticks, v, p)[0]
 
-    # the inputs of the WBC's parts, computed (not timed)
-    dyn, tgt = jax.jit(jax.vmap(targets))(s0.ctl, q, qd, v)
-    qp = jax.jit(jax.vmap(build))(dyn, tgt)
     cases = dict(bare=(bare, (s0.data,)), dynamics=(ctl.dyn_model, (q, qd)),
                  targets=(targets, (s0.ctl, q, qd, v)), wbc_build=(build, (dyn, tgt)),
                  wbc_solve=(solve, (qp,)), controller=(step, (s0.ctl, q, qd, v, s0.flags.foot)),
@@ -143,6 +155,9 @@ def main(argv=None) -> int:
         ap.error(f"--batch must be in [1, 65536], got {a.batch}")
     if not 1 <= a.ticks <= 10000:
         ap.error(f"--ticks must be in [1, 10000], got {a.ticks}")
+    if a.ticks % SimConfig.log_every:  # the controlled scan logs every log_every ticks
+        ap.error(f"--ticks must be a multiple of {SimConfig.log_every} (the simulation's "
+                 f"log_every), got {a.ticks}")
     err = cpu_batch_error([a.batch], load_model().nv, jax.devices()[0].platform, "--batch")
     if err:
         ap.error(err)

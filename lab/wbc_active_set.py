@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.bench_compile import keyframe_batch
 from experiments.common import run_info, tile
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
@@ -52,9 +53,7 @@ def main(argv=None):
     B = a.batch
     sim = config_lib.resolve("default", []).sim(mode="baseline")
     ctl = sim.ctl
-    m = sim.m
-    s = sim.reset(np.asarray(tile(sim.keyframe_state()[0], B)), np.zeros((B, m.nv)))
-    v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)
+    s, v = keyframe_batch(sim, B)[:2]
 
     def tick(s, v_ref, pushes):  # WalkingSim.step's unshared path, keeping the WBC's output
         ctl_in, q_in, v_in = sim._controller_inputs(s)

@@ -23,13 +23,12 @@ import json
 import sys
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from experiments.common import int_list, run_info, tile, timeit
+from experiments.bench_compile import keyframe_batch
+from experiments.common import int_list, run_info, timeit
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import wbc_jax
-from kangaroo_mjx.robot import load_model
 
 VARIANTS = {"default": {}, "unroll32": dict(unroll_max_n=32),
             "nochunk": dict(chunk_cpu_lapack=False), "polish0": dict(polish=0),
@@ -42,17 +41,11 @@ def main(argv=None):
     ap.add_argument("--batch", type=int_list("--batch", 1, 4096), default=[16, 64, 256])
     a = ap.parse_args(argv)
     jax.config.update("jax_enable_compilation_cache", False)
-    m = load_model()
-    sim = config_lib.resolve("default", []).sim(mode="baseline", m=m)
+    sim = config_lib.resolve("default", []).sim(mode="baseline")
     ctl = sim.ctl
     rows = []
     for B in a.batch:
-        s0 = sim.reset(np.asarray(tile(sim.keyframe_state()[0], B)), np.zeros((B, m.nv)))
-        v = tile(jnp.asarray([0.3, 0.0], jnp.float32), B)
-        dyn, tgt = jax.jit(jax.vmap(lambda c, q, qd, v: ctl.wbc_targets(
-            c, q, qd, v, mode="baseline")))(s0.ctl, s0.data.qpos, s0.data.qvel, v)
-        qp = jax.jit(jax.vmap(lambda d, t: wbc_jax.build_wbc_qp(ctl.wbc_cfg, d, t,
-                                                                 ctl.tau_max)))(dyn, tgt)
+        qp = keyframe_batch(sim, B)[-1]
         for name, opts in VARIANTS.items():
             cfg = dataclasses.replace(ctl.wbc_cfg,
                                       solver=dataclasses.replace(ctl.wbc_cfg.solver, **opts))
