@@ -75,6 +75,16 @@ unsolved WBC QPs of docs/results/wbc_replay/, 15 iterations and up to 8 passes s
 in float32, where the interior point alone (40 iterations) solves none; the WBC's solver
 (``wbc_jax.WBC_SOLVER``) uses them.
 
+Warm start (``solve_qp(..., active0=...)``): a guess of the active inequality rows, for example
+the previous tick's ``QPResult.active`` where consecutive QPs are close (the whole-body
+controller at 1 kHz). Up to ``warm_passes`` polishing passes (above) run from that guess before
+the interior point; a lane whose pass meets the tolerances is solved there (``warm`` true, 0
+interior-point iterations), any other lane starts cold as without a guess (the cold starting
+point is computed for every lane). The point a warm lane returns is the same kind as a polished
+lane's: an exact active-set solution within the solver's tolerances, so its accuracy is that of
+a converged solve. Under ``vmap`` the interior point's loop still runs while any lane of the
+batch needs it: the saving comes on batches whose every lane the guess solves.
+
 Structured Newton solve (``dense_head=k``): where H is block diagonal, a dense ``k x k`` block
 on the first k variables, which carry no finite bounds, and a diagonal on the rest (the
 whole-body controller: joint accelerations, then contact-force coefficients), the Newton matrix
@@ -189,6 +199,10 @@ class QPResult:
       status: [] int32 status code (see module docstring).
       converged: [] bool, status == SOLVED.
       iterations: [] int32 iterations this lane took before it froze (<= max_iter).
+      active: [2n + 2m] bool the active inequality rows of the returned point (``z > s``),
+        in the order of the inequality form: upper bounds, lower bounds, upper sides of the
+        general rows, lower sides (a guess for the next, similar QP: ``active0``).
+      warm: [] bool the warm start's passes solved the QP (``active0``; False without it).
       primal_residual: [] max constraint violation (inf-norm), in the Jacobi-scaled variables.
       dual_residual: [] inf-norm of H x + g + C' z + A_eq' y, in the Jacobi-scaled variables.
       gap: [] mean complementarity s' z / m.
@@ -201,6 +215,8 @@ class QPResult:
     status: jax.Array
     converged: jax.Array
     iterations: jax.Array
+    active: jax.Array
+    warm: jax.Array
     primal_residual: jax.Array
     dual_residual: jax.Array
     gap: jax.Array
@@ -237,6 +253,8 @@ class SolverOptions:
       keep_best: return the best iterate of an unsolved lane instead of its last.
       polish: active-set polishing passes on a lane the interior point leaves unsolved
         (0: none; module docstring).
+      warm_passes: polishing passes from the guess ``active0`` before the interior point
+        (used only where ``solve_qp`` is given ``active0``; module docstring).
     """
 
     max_iter: int = 30
@@ -252,6 +270,7 @@ class SolverOptions:
     refine: bool = True
     keep_best: bool = False
     polish: int = 0
+    warm_passes: int = 2
 
     def resolve(self, n: int, dtype) -> SolverOptions:
         """These options with the dtype defaults filled in, checked for ``n`` variables.
@@ -276,6 +295,10 @@ class SolverOptions:
                 or not 0 <= self.polish <= POLISH_MAX:
             raise ValueError(f"polish must be a Python int in [0, {POLISH_MAX}], got "
                              f"{self.polish!r}")
+        if isinstance(self.warm_passes, bool) or not isinstance(self.warm_passes, int) \
+                or not 1 <= self.warm_passes <= POLISH_MAX:
+            raise ValueError(f"warm_passes must be a Python int in [1, {POLISH_MAX}], got "
+                             f"{self.warm_passes!r}")
         if isinstance(self.unroll_max_n, bool) or not isinstance(self.unroll_max_n, int) \
                 or self.unroll_max_n < 0:
             raise ValueError(f"unroll_max_n must be an int >= 0, got {self.unroll_max_n!r}")
@@ -301,7 +324,7 @@ def solve_box_qp(H, g, lb, ub, **options) -> QPResult:
     return solve_qp(H, g, lb, ub, None, None, None, **options)
 
 
-def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
+def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None, active0=None,
              **options) -> QPResult:
     """Minimise 1/2 x'Hx + g'x s.t. lb <= x <= ub, l <= A x <= u, A_eq x = b_eq.
 
@@ -311,6 +334,9 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
       lb, ub: [n] bounds (+-inf drops a side).
       A, l, u: [m, n], [m], [m] general rows, or None for none.
       A_eq, b_eq: [p, n], [p] equality rows, or None for none.
+      active0: None, or [2n + 2m] bool a guess of the active inequality rows (the order of
+        ``QPResult.active``; rows with an infinite side are ignored): the warm start (module
+        docstring).
       **options: the fields of ``SolverOptions``:
         ``max_iter`` (static int >= 1, default 30);
         ``eps_abs``, ``eps_rel`` (tolerances, default by dtype);
@@ -332,7 +358,8 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
         Newton solve;
         ``keep_best``: False (default) or True, an unsolved lane returns its best iterate;
         ``polish``: int in [0, ``POLISH_MAX``] (default 0), active-set polishing passes on a
-        lane the interior point leaves unsolved.
+        lane the interior point leaves unsolved;
+        ``warm_passes``: int in [1, ``POLISH_MAX``] (default 2), the passes from ``active0``.
 
     Returns:
       QPResult.
@@ -344,8 +371,15 @@ def solve_qp(H, g, lb, ub, A=None, l=None, u=None, *, A_eq=None, b_eq=None,
     """
     opts = SolverOptions(**options)
     prob, opts = _problem(H, g, lb, ub, A, l, u, A_eq, b_eq, opts)
+    if active0 is not None:
+        n, m = prob.g.shape[0], prob.A.shape[0]
+        active0 = jnp.asarray(active0)
+        if active0.shape != (2 * n + 2 * m,):
+            raise ValueError(f"active0 must have shape ({2 * n + 2 * m},) (2n + 2m rows, n = "
+                             f"{n}, m = {m}), got {active0.shape}")
+        active0 = active0.astype(bool)
     with jax.default_matmul_precision(opts.matmul_precision):
-        return _solve(prob, opts)
+        return _solve(prob, opts, active0)
 
 
 @struct.dataclass
@@ -748,7 +782,7 @@ def _polish(prob: QP, ineq: _Inequalities, it: _Iterate, factory, opts: SolverOp
 
 
 # ---------------------------------------------------------------------------- the solve
-def _solve(prob: QP, opts: SolverOptions) -> QPResult:
+def _solve(prob: QP, opts: SolverOptions, active0=None) -> QPResult:
     dtype = prob.g.dtype
     n, m = prob.g.shape[0], prob.A.shape[0]
     tiny = jnp.finfo(dtype).tiny ** 0.5
@@ -777,6 +811,16 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
         it0 = _lsq_starting_point(prob, ineq, valid, factory, opts)
     else:
         it0 = _starting_point(prob, ineq, valid)
+    warm = jnp.zeros((), bool)
+    if active0 is not None:  # passes from the guess; a lane they solve starts converged
+        act = active0 & ineq.on
+        p = prob.A_eq.shape[0]
+        it_g = _Iterate(jnp.zeros((n,), dtype), jnp.where(act, 0.0, 1.0).astype(dtype),
+                        act.astype(dtype), jnp.zeros((p,), dtype))
+        it_w, ok_w = _polish(prob, ineq, it_g, factory,
+                             dataclasses.replace(opts, polish=opts.warm_passes), ~valid)
+        warm = valid & ok_w & _convergence(prob, ineq, it_w, opts)[0]
+        it0 = jax.tree.map(lambda a, b: jnp.where(warm, a, b), it_w, it0)
     conv0, _, _, _, res0 = _convergence(prob, ineq, it0, opts)
     best0 = (it0, res0.merit) if opts.keep_best else None
     carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0, best0)
@@ -800,5 +844,6 @@ def _solve(prob: QP, opts: SolverOptions) -> QPResult:
     z = it.z.at[:n].divide(Dv).at[n:2 * n].divide(Dv)
     return QPResult(x=x_out, z_bounds=z[:n] - z[n:2 * n],
                     z_rows=z[2 * n:2 * n + m] - z[2 * n + m:], y_eq=it.y, status=status,
-                    converged=status == SOLVED, iterations=iters, primal_residual=prim,
+                    converged=status == SOLVED, iterations=iters,
+                    active=ineq.on & (it.z > it.s), warm=warm, primal_residual=prim,
                     dual_residual=dual, gap=gap)

@@ -408,17 +408,19 @@ def build_wbc_qp(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_m
     return WBCQP(H, g, lb, ub, A, l, u, A_eq, b_eq, G)
 
 
-def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP) -> qp_jax.QPResult:
+def solve_wbc_qp(cfg: WBCConfig, qp: WBCQP, active0=None) -> qp_jax.QPResult:
     """Solve a whole-body QP with the config's solver settings (``cfg.solver``, the structured
     Newton solve over the nv joint accelerations), in the dtype of ``qp``'s arrays.
 
     Args:
       cfg: WBC configuration.
       qp: the QP of ``build_wbc_qp`` (n = nv + 32 variables, the joint accelerations first).
+      active0: None, or [2n + 2m] bool a guess of the active rows, such as the previous
+        tick's ``QPResult.active``: ``qp_jax``'s warm start.
     """
     opts = dataclasses.replace(cfg.solver, dense_head=qp.G.shape[0])
     return qp_jax.solve_qp(qp.H, qp.g, qp.lb, qp.ub, qp.A, qp.l, qp.u, A_eq=qp.A_eq,
-                           b_eq=qp.b_eq, **dataclasses.asdict(opts))
+                           b_eq=qp.b_eq, active0=active0, **dataclasses.asdict(opts))
 
 
 def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max) -> WBCOutput:
@@ -431,12 +433,12 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     return solve_wbc_with_result(cfg, dyn, tgt, tau_max)[0]
 
 
-def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max
-                          ) -> tuple[WBCOutput, qp_jax.QPResult]:
-    """``solve_wbc``, also returning the QP's full result (residuals, multipliers), for
-    diagnostics."""
+def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max,
+                          active0=None) -> tuple[WBCOutput, qp_jax.QPResult]:
+    """``solve_wbc``, also returning the QP's full result (residuals, multipliers, the active
+    rows), for diagnostics; ``active0`` as for ``solve_wbc_qp``."""
     with jax.default_matmul_precision(cfg.solver.matmul_precision):
-        return _solve_wbc(cfg, dyn, tgt, tau_max)
+        return _solve_wbc(cfg, dyn, tgt, tau_max, active0)
 
 
 def joint_torques(dyn: DynamicsQuantities, G, x, tau_max):
@@ -449,10 +451,10 @@ def joint_torques(dyn: DynamicsQuantities, G, x, tau_max):
     return jnp.clip(tau, -jnp.asarray(tau_max), jnp.asarray(tau_max))
 
 
-def _solve_wbc(cfg, dyn, tgt, tau_max):
+def _solve_wbc(cfg, dyn, tgt, tau_max, active0=None):
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
     nv = dyn.M.shape[0]
-    res = solve_wbc_qp(cfg, qp)
+    res = solve_wbc_qp(cfg, qp, active0)
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]
     tau = joint_torques(dyn, qp.G, x, tau_max)

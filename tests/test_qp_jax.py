@@ -385,6 +385,54 @@ def test_polish_stops_per_lane_and_the_two_loops_agree():
     assert (np.asarray(loop_w.status) == qp_jax.SOLVED).sum() > ok.sum()
 
 
+WARM64 = jax.jit(jax.vmap(lambda H, g, lb, ub, A, l, u, Ae, be, act: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, active0=act, dense_head=K_HEAD, start="lsq")))
+COLD64 = jax.jit(jax.vmap(lambda H, g, lb, ub, A, l, u, Ae, be: qp_jax.solve_qp(
+    H, g, lb, ub, A, l, u, A_eq=Ae, b_eq=be, dense_head=K_HEAD, start="lsq")))
+
+
+def test_warm_start_solves_a_nearby_qp_at_piqps_solution():
+    """active0 from the cold solve of a QP: the warm passes solve the same QP and one whose
+    linear term has moved (the next tick's, in the WBC) without an interior-point iteration,
+    at PIQP's solution; under vmap the lanes given a wrong guess (none active) start cold and
+    reach PIQP's solution in the cold solve's iterations."""
+    rng = np.random.default_rng(91)
+    probs = [random_structured_qp(rng, K_HEAD, 32, c, m=12, p=6) for c in (10.0, 1e3) * 3]
+    batch = [np.stack(a) for a in zip(*probs, strict=True)]
+    cold = COLD64(*batch)
+    assert np.all(np.asarray(cold.status) == qp_jax.SOLVED)
+    act = np.asarray(cold.active)
+    assert act.shape == (6, 2 * (K_HEAD + 32) + 2 * 12) and act.sum() > 0
+    moved = list(batch)
+    moved[1] = batch[1] + 1e-4 * rng.standard_normal(batch[1].shape) * np.abs(batch[1]).max()
+    guess = act.copy()
+    guess[3:] = False  # lanes 3-5: a wrong guess
+    for data, name in ((batch, "same"), (moved, "moved")):
+        res = WARM64(*data, guess)
+        warm = np.asarray(res.warm)
+        assert warm[:3].all() and not warm[3:].any(), (name, warm)
+        np.testing.assert_array_equal(np.asarray(res.iterations)[:3], 0)
+        assert np.all(np.asarray(res.status) == qp_jax.SOLVED), name
+        for k in range(6):
+            x_ref = piqp_solve(*(d[k] for d in data))
+            assert rel_err(res.x[k], x_ref) <= 1e-6, (name, k)
+    np.testing.assert_array_equal(np.asarray(WARM64(*batch, guess).iterations)[3:],
+                                  np.asarray(cold.iterations)[3:])
+
+
+def test_warm_start_argument_errors():
+    H, g, lb, ub = np.eye(2), np.zeros(2), -np.ones(2), np.ones(2)
+    with pytest.raises(ValueError, match=r"active0 must have shape \(4,\)"):
+        qp_jax.solve_box_qp(H, g, lb, ub, active0=np.zeros(3, bool))
+    with pytest.raises(ValueError, match="warm_passes must be a Python int in"):
+        qp_jax.solve_box_qp(H, g, lb, ub, warm_passes=0)
+    res = qp_jax.solve_box_qp(H, np.array([3.0, 0.0]), lb, ub,
+                              active0=np.array([False, False, True, False]))
+    # x0 = -1 (lower bound active): C row n + 0 of [I; -I]; the guess holds and solves it
+    assert bool(res.warm) and int(res.iterations) == 0
+    np.testing.assert_allclose(res.x, [-1.0, 0.0], atol=1e-6)
+
+
 def _dot_precisions(jaxpr):
     """The precision parameter of every dot_general in a jaxpr, nested jaxprs included."""
     out = []

@@ -3,6 +3,8 @@
 float64 applies torques within 0.05 Nm of PIQP's (``WBC_SOLVER``), and so does it in float32,
 where its polishing passes solve all 19 and the interior point alone solves none."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -82,3 +84,26 @@ def test_replay_script_refuses_a_missing_file(tmp_path):
     with pytest.raises(SystemExit) as e:
         wbc_replay.main(["--qps", str(tmp_path / "none.npz"), "--out", str(tmp_path / "o.json")])
     assert e.value.code == 2
+
+
+@pytest.mark.parametrize("passes,min_warm", [(2, 8), (8, 19)])
+def test_float32_warm_start_applies_piqps_torques(qps64, passes, min_warm):
+    """The warm start (``qp_jax``'s ``active0``) in float32 from the active rows of the float64
+    solve of the same QP. These are the hard QPs, where the interior point alone solves none:
+    the default 2 passes solve 11 of them (the others start cold and are solved as before), 8
+    passes all 19; every solve applies PIQP's torques within 0.05 Nm."""
+    cfg = default_wbc_config(RobotInfo.from_model(load_model()))
+    act = jax.jit(jax.vmap(lambda q: wbc_jax.solve_wbc_qp(cfg, q).active))(qps64)
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, warm_passes=passes))
+    qps32 = saved_qps(jnp.float32)
+    res = jax.jit(jax.vmap(lambda q, a: wbc_jax.solve_wbc_qp(cfg, q, a)))(qps32, act)
+    warm = np.asarray(res.warm)
+    assert warm.sum() >= min_warm, warm
+    np.testing.assert_array_equal(np.asarray(res.iterations)[warm], 0)
+    assert int(np.sum(np.asarray(res.status) == 0)) == 19
+    dtau = []
+    for k in range(19):
+        qp = jax.tree.map(lambda a, k=k: a[k], qps64)
+        dtau.append(np.abs(applied_torques(qp, np.asarray(res.x[k], np.float64))
+                           - applied_torques(qp, piqp_x(qp))).max())
+    assert max(dtau) <= 0.05, dtau
