@@ -41,6 +41,18 @@ from kangaroo_mjx import config as config_lib
 from kangaroo_mjx.envs.pushes import Pushes
 
 
+def random_pushes(batch: int, t_onset_s: float, seed: int) -> Pushes:
+    """One push per robot at ``t_onset_s`` [s]: U(200, 400) N for 0.1 s in a direction
+    U(0, 360) deg, drawn from ``seed`` (leading axis [batch])."""
+    rng = np.random.default_rng(seed)
+    one = Pushes.make([(0.0, 0.0, 0.0)])
+    return Pushes(force_N=jnp.asarray(rng.uniform(200.0, 400.0, batch)[:, None],
+                                      one.force_N.dtype),
+                  dir_deg=jnp.asarray(rng.uniform(0.0, 360.0, batch)[:, None],
+                                      one.dir_deg.dtype),
+                  t_onset_s=jnp.full((batch, 1), t_onset_s, one.t_onset_s.dtype))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
@@ -73,13 +85,7 @@ def main(argv=None):
     n_after = int(round(a.after_s / sim.dt_s))
     none = tile(Pushes.make([]), B)
     s, walk = run_b(s, v, none, n_walk)
-    t_on = float(np.asarray(s.data.time).ravel()[0]) + 0.02
-    rng = np.random.default_rng(a.seed)
-    one = Pushes.make([(0.0, 0.0, 0.0)])
-    pushes = Pushes(force_N=jnp.asarray(rng.uniform(200.0, 400.0, B)[:, None],
-                                        one.force_N.dtype),
-                    dir_deg=jnp.asarray(rng.uniform(0.0, 360.0, B)[:, None], one.dir_deg.dtype),
-                    t_onset_s=jnp.full((B, 1), t_on, one.t_onset_s.dtype))
+    pushes = random_pushes(B, float(np.asarray(s.data.time).ravel()[0]) + 0.02, a.seed)
     s, after = run_b(s, v, pushes, n_after)
     tau_max = np.asarray(ctl.tau_max)
 

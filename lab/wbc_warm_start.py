@@ -51,6 +51,7 @@ from experiments.common import int_list, run_info, tile, timeit
 from kangaroo_mjx import config as config_lib
 from kangaroo_mjx import wbc_jax
 from kangaroo_mjx.envs.pushes import Pushes
+from lab.wbc_active_set import random_pushes
 
 
 def main(argv=None):
@@ -101,13 +102,7 @@ def main(argv=None):
     n, m = qp0.g.shape[-1], qp0.A.shape[-2]
     act0 = jnp.zeros((B, 2 * n + 2 * m), bool)
     (s, act), walk = run_b(s, act0, v, tile(Pushes.make([]), B), n_walk)
-    t_on = float(np.asarray(s.data.time).ravel()[0]) + 0.02
-    rng = np.random.default_rng(a.seed)
-    one = Pushes.make([(0.0, 0.0, 0.0)])
-    pushes = Pushes(force_N=jnp.asarray(rng.uniform(200.0, 400.0, B)[:, None],
-                                        one.force_N.dtype),
-                    dir_deg=jnp.asarray(rng.uniform(0.0, 360.0, B)[:, None], one.dir_deg.dtype),
-                    t_onset_s=jnp.full((B, 1), t_on, one.t_onset_s.dtype))
+    pushes = random_pushes(B, float(np.asarray(s.data.time).ravel()[0]) + 0.02, a.seed)
     (s, act), after = run_b(s, act, v, pushes, n_after)
 
     def stats(rec, skip):
