@@ -433,12 +433,12 @@ def solve_wbc(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max)
     return solve_wbc_with_result(cfg, dyn, tgt, tau_max)[0]
 
 
-def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max,
-                          active0=None) -> tuple[WBCOutput, qp_jax.QPResult]:
+def solve_wbc_with_result(cfg: WBCConfig, dyn: DynamicsQuantities, tgt: WBCTargets, tau_max
+                          ) -> tuple[WBCOutput, qp_jax.QPResult]:
     """``solve_wbc``, also returning the QP's full result (residuals, multipliers, the active
-    rows), for diagnostics; ``active0`` as for ``solve_wbc_qp``."""
+    rows), for diagnostics."""
     with jax.default_matmul_precision(cfg.solver.matmul_precision):
-        return _solve_wbc(cfg, dyn, tgt, tau_max, active0)
+        return _solve_wbc(cfg, dyn, tgt, tau_max)
 
 
 def joint_torques(dyn: DynamicsQuantities, G, x, tau_max):
@@ -451,10 +451,10 @@ def joint_torques(dyn: DynamicsQuantities, G, x, tau_max):
     return jnp.clip(tau, -jnp.asarray(tau_max), jnp.asarray(tau_max))
 
 
-def _solve_wbc(cfg, dyn, tgt, tau_max, active0=None):
+def _solve_wbc(cfg, dyn, tgt, tau_max):
     qp = build_wbc_qp(cfg, dyn, tgt, tau_max)
     nv = dyn.M.shape[0]
-    res = solve_wbc_qp(cfg, qp, active0)
+    res = solve_wbc_qp(cfg, qp)
     x = jnp.where(jnp.isfinite(res.x), res.x, 0.0)
     qdd, rho = x[:nv], x[nv:]
     tau = joint_torques(dyn, qp.G, x, tau_max)

@@ -66,7 +66,7 @@ def main(argv=None):
     B = a.batch
     sim = config_lib.resolve("default", []).sim(mode="baseline")
     ctl, wcfg = sim.ctl, sim.ctl.wbc_cfg
-    s, v = keyframe_batch(sim, B)[:2]
+    s, v, _, _, qp0 = keyframe_batch(sim, B)
 
     def qp_of(s, v_ref):
         ctl_in, q_in, v_in = sim._controller_inputs(s)
@@ -98,7 +98,6 @@ def main(argv=None):
     run_b = jax.jit(jax.vmap(run, in_axes=(0, 0, 0, 0, None)), static_argnums=4)
     n_walk = int(round(a.walk_s / sim.dt_s))
     n_after = int(round(a.after_s / sim.dt_s))
-    _, qp0 = jax.jit(jax.vmap(qp_of))(s, v)
     n, m = qp0.g.shape[-1], qp0.A.shape[-2]
     act0 = jnp.zeros((B, 2 * n + 2 * m), bool)
     (s, act), walk = run_b(s, act0, v, tile(Pushes.make([]), B), n_walk)
