@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-# make train [PRESET=auto|cpu|gpu] [SETUP=default|paper|capacity|learn|learn_residual] [RUN=DIR]
+# make train [PRESET=auto|cpu|gpu] [SETUP=default|paper|capacity|learn|learn_parametrised|learn_residual] [RUN=DIR]
 #   [ITERATIONS=N]
 #   [SET="SECTION.KEY=VALUE ..."] | make train RESUME=DIR [ITERATIONS=N]
 PRESET     ?= auto

@@ -2,8 +2,8 @@
 
 Both robots walk from rest at 0.3 m/s and take the same push on the torso (``--push``, by
 default 350 N to the left, 90 deg in the heading frame, at 3.05 s: early in a single support
-of the baseline's walk, late in a double support of the default policy's, whose timing
-differs; the policy recovers from it and the baseline falls):
+of the baseline's walk; the default policy's walk has its own timing; the policy recovers
+from it, with a wide detour, and the baseline falls):
 the baseline (model-based step timing, theta = 0, on the policy's controller settings) and a
 policy (``--policy``, by default ``policy.DEFAULT_POLICY``) choosing f, r and theta every 20 ms
 (``policy.PolicyDriver``).

@@ -17,15 +17,17 @@ rule          ``region_rule.RegionRuleConfig``            the class's
 Training adds its own sections (``ppo``, ``bank``, ``run``: ``training.train``).
 
 **The default setup** (``defaults``, the preset ``default``) is the controller and task of the
-default policy (``policy.DEFAULT_POLICY``, ``ppo-residual-res0``), the one ``make train``
+default policy (``policy.DEFAULT_POLICY``, ``ppo-parametrised-lp0``), the one ``make train``
 trains and every command line runs unless told otherwise: the ``capacity`` controller, the
-``learn`` task and the action ``learn_residual`` names (below). The config classes' own
+``learn`` task and the paper's RL mode, which the preset ``learn_parametrised`` names (below).
+The config classes' own
 defaults (``planner_jax.PlannerConfig()``, ``controller.ControllerConfig()``,
 ``envs.push_recovery.PushRecoveryConfig()``, with the model's figures: ``paper_base``) are the
 paper's controller and task as the paper gives them; every preset is a list of overrides of
 that base, so a preset names the same setup it named before the default moved.
 
-**Presets.** ``default``: the default setup (above), which is ``learn_residual``. ``paper``:
+**Presets.** ``default``: the default setup (above), which is ``learn_parametrised``.
+``paper``:
 the paper's RL mode (``env.controller_mode = "parametrised"``: the policy alone sets the
 timing, the QP's timing term off, eta gating) on the paper's whole-body controller (no
 leg-clearance rows, ``wbc.leg_clear_m = None``; the paper penalises self-collision instead),
@@ -43,10 +45,15 @@ per touch and does not end the episode, the first push within one gait cycle (0.
 the reset, and a push curriculum per phase quarter and direction that holds each cell's
 survival near 50 %, a fifth of the pushes kept in the paper's 200-400 N
 (``env.push_curriculum``), and a critic that also sees the push, the timing and the base's
-tilt (``env.privileged_critic``); the action is the paper's direct (f, r, theta).
+tilt (``env.privileged_critic``); the action is the paper's direct (f, r, theta), acting
+through the step QP's timing (``env.controller_mode = "parametrised_qp"``).
+``learn_parametrised``: ``learn`` in the paper's RL mode (``env.controller_mode =
+"parametrised"``: the policy's f and r set the step timing alone, the QP's timing term off,
+eta gating), the mode of the paper's policy and of the default one.
 ``learn_residual``: ``learn`` with the action a correction added to the capture-region
 rule's (``env.action_mode = "rule_residual"``; the rule's settings are the ``rule``
-section), so that PPO starts from the rule on the same controller.
+section), so that PPO starts from the rule on the same controller (the setup of the earlier
+default policy ``ppo-residual-res0``).
 
 **Overrides** (``apply_overrides``, every command line's ``--set``): ``SECTION.KEY=VALUE``,
 with ``SECTION.KEY.SUBKEY=VALUE`` for a nested config (``wbc.solver.max_iter=60``), the value
@@ -104,6 +111,12 @@ def learn_overrides(info: RobotInfo) -> tuple[str, ...]:
     return capacity_overrides(info) + LEARN_ENV
 
 
+def learn_parametrised_overrides(info: RobotInfo) -> tuple[str, ...]:
+    """The ``learn_parametrised`` preset (module docstring): ``learn`` in the paper's RL
+    mode."""
+    return learn_overrides(info) + ('env.controller_mode="parametrised"',)
+
+
 def learn_residual_overrides(info: RobotInfo) -> tuple[str, ...]:
     """The ``learn_residual`` preset (module docstring): ``learn`` acting around the rule."""
     return learn_overrides(info) + ('env.action_mode="rule_residual"',)
@@ -111,10 +124,11 @@ def learn_residual_overrides(info: RobotInfo) -> tuple[str, ...]:
 
 # a preset's overrides, or a function of the robot's figures that gives them
 PRESETS: dict[str, Any] = {
-    "default": learn_residual_overrides,
+    "default": learn_parametrised_overrides,
     "paper": ("env.controller_mode=\"parametrised\"", "wbc.leg_clear_m=null"),
     "capacity": capacity_overrides,
     "learn": learn_overrides,
+    "learn_parametrised": learn_parametrised_overrides,
     "learn_residual": learn_residual_overrides,
 }
 # nested config classes, by (section, field)

@@ -24,7 +24,7 @@ runs the rows with plain MuJoCo (the C engine), the same controller and policy, 
 robots in lock step with the controller batched (``runners.run_mujoco_batch``).
 
 ``--mode rl`` runs the policy (``--policy DIR``, default ``policy.DEFAULT_POLICY``,
-``assets/policies/ppo-residual-res0``) through ``policy.PolicyDriver`` and its own
+``assets/policies/ppo-parametrised-lp0``) through ``policy.PolicyDriver`` and its own
 controller settings (``Policy.setup``); ``--mode baseline`` the model-based step timing with
 theta = 0 on the controller of ``--setup`` (``config.PRESETS``, default ``default``). ``--set
 SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of that controller, or of the
@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", type=pathlib.Path, default=None,
                    help="policy folder, or 'rule' for the capture-region rule on --setup's "
                         "controller (--mode rl; default: "
-                        "assets/policies/ppo-residual-res0)")
+                        "assets/policies/ppo-parametrised-lp0)")
     p.add_argument("--engine", choices=("mjx", "mujoco"), default="mjx")
     p.add_argument("--trials", type=pathlib.Path, required=True,
                    help="CSV with the header force_N,direction_deg,onset_s")

@@ -51,10 +51,10 @@ from kangaroo_mjx.envs.walking_sim import SimState, TickLog, WalkingSim
 from kangaroo_mjx.results_io import json_text, write_json_atomic
 
 POLICY_DIR = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
-# the policy that tools load when none is named: PPO's correction of the capture-region rule,
-# which beats the rule, the rule's clone and the baseline on the paper's protocol and the
-# rule on the training distribution (its README)
-DEFAULT_POLICY = POLICY_DIR / "ppo-residual-res0"
+# the policy that tools load when none is named: PPO in the paper's own mode and action (f, r,
+# theta), from the near-nominal initial actor, which beats the earlier default (PPO around the
+# capture-region rule), the rule and the baseline on the paper's protocol (its README)
+DEFAULT_POLICY = POLICY_DIR / "ppo-parametrised-lp0"
 POLICY_FILE = "policy.msgpack"
 FORMAT = "kangaroo_mjx-policy-1"
 

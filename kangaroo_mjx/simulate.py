@@ -17,7 +17,7 @@ the first simulated chunk, the compile included. In parametrised mode, ``--f``, 
 ones (theta = 0) outside (``controller.StepSchedule``: how ``evaluation.headroom`` holds a
 schedule after a push). ``--mode rl`` lets a trained policy choose them every 20 ms
 (``policy.PolicyDriver``): ``--policy DIR``, by default ``policy.DEFAULT_POLICY``
-(``assets/policies/ppo-residual-res0``). The controller is the one of ``--setup``
+(``assets/policies/ppo-parametrised-lp0``). The controller is the one of ``--setup``
 (``config.PRESETS``; a policy's own with ``--mode rl``), with ``--set SECTION.KEY=VALUE``
 overriding one of its settings (``config.apply_overrides``).
 """
@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                    default="baseline")
     p.add_argument("--policy", default=None, metavar="DIR",
                    help="--mode rl: policy folder (default: "
-                        "assets/policies/ppo-residual-res0)")
+                        "assets/policies/ppo-parametrised-lp0)")
     p.add_argument("--seconds", type=_ranged("--seconds", 0.01, 600.0, " s"), default=5.0,
                    help="simulated time [s]")
     p.add_argument("--vref", type=_ranged("--vref", -1.0, 1.0, " m/s"), default=0.3,

@@ -32,16 +32,21 @@ def test_base_is_the_models_configs_and_presets_differ_where_named():
     assert cap.controller.swing_replan and not base.controller.swing_replan
     assert (cap.wbc, cap.env, cap.rule) == (base.wbc, base.env, base.rule)
     assert cap.planner.T_ss_min_s == base.planner.T_ss_min_s  # the baseline's cycle: the paper's
-    # learn: capacity's controller, the training task; learn_residual: acting around the rule
+    # learn: capacity's controller, the training task; learn_parametrised: in the paper's mode;
+    # learn_residual: acting around the rule
     learn, res = C.resolve("learn"), C.resolve("learn_residual")
+    par = C.resolve("learn_parametrised")
     assert (learn.planner, learn.wbc, learn.controller) == (cap.planner, cap.wbc, cap.controller)
     assert (learn.env.dcm_error, learn.env.colli_ends_episode, learn.env.push_curriculum,
             learn.env.privileged_critic, learn.env.action_mode) == (
         "residual", False, True, True, "direct")
+    assert learn.env.controller_mode == "parametrised_qp"
     assert res == dataclasses.replace(
         learn, env=dataclasses.replace(learn.env, action_mode="rule_residual"))
-    # the default: learn_residual (the default policy's setup)
-    assert C.resolve() == C.defaults(INFO) == res
+    assert par == dataclasses.replace(
+        learn, env=dataclasses.replace(learn.env, controller_mode="parametrised"))
+    # the default: learn_parametrised (the default policy's setup)
+    assert C.resolve() == C.defaults(INFO) == par
     with pytest.raises(ValueError, match="preset must be one of"):
         C.resolve("fast")
 

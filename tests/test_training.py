@@ -166,7 +166,10 @@ def test_configuration_sections_resolve_and_validate():
     cfg = train.resolve_config("cpu", [])
     assert set(cfg) >= {*config_lib.SECTIONS, "ppo", "bank", "run", "preset", "setup"}
     assert train.setup_of(cfg) == config_lib.resolve("default")
-    assert cfg["env"]["controller_mode"] == "parametrised_qp"
+    # the default setup trains in the paper's mode with its direct action (f, r, theta)
+    assert (cfg["env"]["controller_mode"], cfg["env"]["action_mode"]) == ("parametrised", "direct")
+    assert train.resolve_config("cpu", [], setup="learn")["env"]["controller_mode"] == (
+        "parametrised_qp")
     paper = train.resolve_config("gpu", [], setup="paper")
     assert paper["env"]["controller_mode"] == "parametrised"
     assert paper["wbc"]["leg_clear_m"] is None
