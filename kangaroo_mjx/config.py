@@ -20,15 +20,14 @@ Training adds its own sections (``ppo``, ``bank``, ``run``: ``training.train``).
 default policy (``policy.DEFAULT_POLICY``, ``ppo-parametrised-lp0``), the one ``make train``
 trains and every command line runs unless told otherwise: the ``capacity`` controller, the
 ``learn`` task and the paper's RL mode, which the preset ``learn_parametrised`` names (below).
-The config classes' own
-defaults (``planner_jax.PlannerConfig()``, ``controller.ControllerConfig()``,
-``envs.push_recovery.PushRecoveryConfig()``, with the model's figures: ``paper_base``) are the
-paper's controller and task as the paper gives them; every preset is a list of overrides of
-that base, so a preset names the same setup it named before the default moved.
+The config classes' own defaults (``planner_jax.PlannerConfig()``,
+``controller.ControllerConfig()``, ``envs.push_recovery.PushRecoveryConfig()``, with the
+model's figures: ``paper_base``) are the paper's controller and task as the paper gives them;
+every preset is a list of overrides of that base, so a preset names the same setup it named
+before the default moved.
 
 **Presets.** ``default``: the default setup (above), which is ``learn_parametrised``.
-``paper``:
-the paper's RL mode (``env.controller_mode = "parametrised"``: the policy alone sets the
+``paper``: the paper's RL mode (``env.controller_mode = "parametrised"``: the policy alone sets the
 timing, the QP's timing term off, eta gating) on the paper's whole-body controller (no
 leg-clearance rows, ``wbc.leg_clear_m = None``; the paper penalises self-collision instead),
 with the paper's timing minima, region and task. ``capacity``: the paper's base with the
