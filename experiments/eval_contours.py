@@ -46,7 +46,8 @@ Both methods run on the same controller settings: the policy's (``Policy.setup``
 code's defaults where no policy is loaded (``--methods baseline`` without ``--policy``);
 ``--setup`` and ``--set`` replace them (the policy then acts through the settings given,
 ``Policy.with_setup``). ``--policy rule`` makes the "rl" method the capture-region rule
-(``region_rule.CaptureRegionRule``) on the controller of ``--setup`` and ``--set``. The
+(``region_rule.CaptureRegionRule``) on the controller of ``--setup`` (``default``: ``learn``,
+``evaluate.RULE_DEFAULT_SETUP``) and ``--set``. The
 baseline's records name those settings by their content, so records of another controller are
 not reused.
 

@@ -60,7 +60,8 @@ controller): both summaries and the episode-by-episode comparison of B against A
 (``paired``, B in the place of RL), named by ``--names``.
 
 ``--policy rule`` runs ``region_rule.CaptureRegionRule`` as the "rl" method instead of a policy
-folder, on the controller of ``--setup PRESET`` (default: the code's defaults) and the cpu
+folder, on the controller of ``--setup PRESET`` (default: ``learn``,
+``evaluate.RULE_DEFAULT_SETUP``) and the cpu
 preset's bank settings. ``--set SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a
 setting of the method's setup (the rule's ``rule`` section, or the controller a policy acts
 through), for both methods.

@@ -30,8 +30,11 @@ theta = 0 on the controller of ``--setup`` (``config.PRESETS``, default ``defaul
 SECTION.KEY=VALUE`` (``config.apply_overrides``) changes a setting of that controller, or of the
 policy's with ``--mode rl`` (the policy then acts through a controller it was not trained on).
 ``--mode rl --policy rule`` runs the capture-region rule (``region_rule.CaptureRegionRule``,
-the default policy's teacher) instead of a folder, on the controller of ``--setup`` and
-``--set``: the rule on the same controller as a policy trained there (``--setup learn``).
+the base of ``ppo-residual-res0``) instead of a folder, on the controller of ``--setup`` and
+``--set``: the rule on the same controller as a policy trained there. For the rule the
+``default`` setup is ``learn`` (``RULE_DEFAULT_SETUP``: the default's controller and task with
+the step QP's timing, since in the default's paper mode the rule's nominal f and r cannot walk
+this robot from rest).
 
 stdout (with ``--json``) is one JSON object: ``mode``, ``engine``, ``start``, ``policy`` (the
 folder, ``rule:capture-region``, or null), ``setup`` (the preset of the baseline's or the rule's
@@ -98,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "docstring for how the outcomes compare)")
     p.add_argument("--setup", default="default", choices=tuple(config_lib.PRESETS),
                    help="the controller settings of the baseline and of --policy rule "
-                        "(config.PRESETS)")
+                        "(config.PRESETS; for the rule, default means learn)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting of the controller (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -106,19 +109,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# the preset the capture-region rule runs on when the default is asked for: the default setup
+# is the paper's mode, where the rule's nominal f and r would set the nominal timing, with
+# which this robot does not get from rest to walking (lab/README.md, "The paper's mode walking
+# from rest"); ``learn`` is the same controller and task with the step QP's timing
+RULE_DEFAULT_SETUP = "learn"
+
+
 def load_policy(policy: pathlib.Path | None, setup: str = "default", overrides=()):
     """What ``--mode rl`` runs: the policy folder ``policy`` (None: ``DEFAULT_POLICY``) on its
     own controller with ``overrides`` applied, or (``policy`` = ``rule``) the capture-region
-    rule on the controller of the preset ``setup`` and ``overrides``. The rule sets theta
-    itself (``env.action_mode = "direct"``); on a setup whose action is a correction of the
-    rule's (``rule_residual``, the default), it acts as that setup with no correction.
+    rule on the controller of the preset ``setup`` (``default``: ``RULE_DEFAULT_SETUP``) and
+    ``overrides``. The rule sets theta itself (``env.action_mode = "direct"``); on a setup
+    whose action is a correction of the rule's (``rule_residual``), it acts as that setup with
+    no correction.
 
     Raises:
       FileNotFoundError, ValueError: for a folder that is not a policy, an unknown preset or
         a bad override (naming it).
     """
     if str(policy) == "rule":
-        su = config_lib.resolve(setup, overrides)
+        su = config_lib.resolve(RULE_DEFAULT_SETUP if setup == "default" else setup, overrides)
         if su.env.action_mode == "rule_residual":
             su = config_lib.apply_overrides(su, ['env.action_mode="direct"'])
         return CaptureRegionRule(su)

@@ -51,9 +51,10 @@ def test_usage_errors(argv, needle, capsys):
 
 
 def test_the_rule_as_the_rl_method():
-    """--policy rule: the capture-region rule on the code's default setup with the overrides
-    (the rule's own action: the default's residual action with no correction), and the bank
-    section main reads (the cpu preset's)."""
+    """--policy rule: the capture-region rule, with the default setup asked for, on ``learn``
+    (the default's controller and task with the step QP's timing, since the rule's nominal f
+    and r cannot walk this robot in the default's paper mode) with the overrides, and the
+    bank section main reads (the cpu preset's)."""
     from kangaroo_mjx import config
     from kangaroo_mjx.training.train import resolve_config
 
@@ -62,7 +63,8 @@ def test_the_rule_as_the_rl_method():
     assert r.cfg.keep_out_x_m == 0.3 and r.setup.controller.swing_apex_m == 0.08
     assert r.setup.planner == config.resolve().planner
     assert r.config["env"]["controller_mode"] == "parametrised_qp"
-    assert r.setup.env.action_mode == "direct" and config.resolve().env.action_mode != "direct"
+    assert config.resolve().env.controller_mode == "parametrised"
+    assert r.setup.env.action_mode == "direct"
     assert r.setup == config.resolve("learn", ["rule.keep_out_x_m=0.3",
                                                "controller.swing_apex_m=0.08"])
     assert r.config["bank"] == resolve_config("cpu", [])["bank"]
