@@ -811,6 +811,7 @@ def _solve(prob: QP, opts: SolverOptions, active0=None) -> QPResult:
         it0 = _lsq_starting_point(prob, ineq, valid, factory, opts)
     else:
         it0 = _starting_point(prob, ineq, valid)
+    conv0, _, _, _, res0 = _convergence(prob, ineq, it0, opts)
     warm = jnp.zeros((), bool)
     if active0 is not None:  # passes from the guess; a lane they solve starts converged
         act = active0 & ineq.on
@@ -819,9 +820,10 @@ def _solve(prob: QP, opts: SolverOptions, active0=None) -> QPResult:
                         act.astype(dtype), jnp.zeros((p,), dtype))
         it_w, ok_w = _polish(prob, ineq, it_g, factory,
                              dataclasses.replace(opts, polish=opts.warm_passes), ~valid)
-        warm = valid & ok_w & _convergence(prob, ineq, it_w, opts)[0]
-        it0 = jax.tree.map(lambda a, b: jnp.where(warm, a, b), it_w, it0)
-    conv0, _, _, _, res0 = _convergence(prob, ineq, it0, opts)
+        conv_w, _, _, _, res_w = _convergence(prob, ineq, it_w, opts)
+        warm = valid & ok_w & conv_w
+        it0, conv0, res0 = jax.tree.map(lambda a, b: jnp.where(warm, a, b),
+                                        (it_w, conv_w, res_w), (it0, conv0, res0))
     best0 = (it0, res0.merit) if opts.keep_best else None
     carry = (it0, conv0 | ~valid, jnp.zeros((), jnp.int32), res0, best0)
     if opts.loop == "while":
